@@ -1,0 +1,50 @@
+"""dse_engine: distributed observer design for discrete-time LTI systems.
+
+A pure numerical library (numpy, scipy, cvxpy, Clarabel): no web framework and no
+database. Typical use::
+
+    from dse_engine import paper_problem, analyze, design, simulate
+    problem = paper_problem("gb")
+    analyze(problem).to_dict()
+    result = design(problem)          # Algorithm 1, verified
+    simulate(problem, result.gains, steps=60)
+"""
+
+from dse_engine.algorithm import design
+from dse_engine.analysis import Analysis, analyze
+from dse_engine.document import ProblemDocument, load_problem, parse_problem, problem_to_document
+from dse_engine.errors import FieldError, GainsError, ProblemError
+from dse_engine.examples import paper_document, paper_problem
+from dse_engine.gains import Gains, error_matrix
+from dse_engine.problem import DesignOptions, Limits, Problem
+from dse_engine.result import DesignResult, IterationRecord, Outcome, StopReason
+from dse_engine.simulation import SimulationResult, simulate
+from dse_engine.verification import Verification, verify
+
+__all__ = [
+    "Analysis",
+    "DesignOptions",
+    "DesignResult",
+    "FieldError",
+    "Gains",
+    "GainsError",
+    "IterationRecord",
+    "Limits",
+    "Outcome",
+    "Problem",
+    "ProblemDocument",
+    "ProblemError",
+    "SimulationResult",
+    "StopReason",
+    "Verification",
+    "analyze",
+    "design",
+    "error_matrix",
+    "load_problem",
+    "paper_document",
+    "paper_problem",
+    "parse_problem",
+    "problem_to_document",
+    "simulate",
+    "verify",
+]

@@ -1,0 +1,195 @@
+"""Simulation of the plant and the N observers of eq. (observer).
+
+The estimation errors are computed through the error dynamics e(t+1) = S e(t)
+(eq. (error_dynamics)), which involve only the errors and stay accurate however
+large x grows. The paper's plant has an eigenvalue of 10: x(t) grows like 10^t,
+and x(t) − x̂_i(t) taken from two separately simulated trajectories loses every
+digit within tens of steps. When trajectories are asked for, they come from a
+full plant-and-observer run, which is compared with the exact errors; the step
+where the two part ways is reported and the trajectories are cut there instead
+of returning noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from dse_engine.errors import FieldError, ProblemError
+from dse_engine.gains import Gains, error_matrix
+from dse_engine.matrices import Matrix, as_matrix
+from dse_engine.problem import Problem
+
+# A trajectory difference is trusted while it matches the exact error to this
+# fraction of the error's own size (with a floor relative to the initial error).
+AGREEMENT_TOLERANCE = 1e-6
+MAX_STEPS = 100_000
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    steps: int
+    node_ids: tuple[str, ...]
+    error_norms: Matrix  # (steps + 1, N): ‖x(t) − x̂_i(t)‖ from the error dynamics
+    x: Matrix | None = None  # (valid + 1, n) plant states, when trajectories were asked for
+    x_hat: Matrix | None = None  # (valid + 1, N, n) estimates
+    trajectory_steps: int | None = None  # last step at which the trajectories are trustworthy
+    precision_note: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        data: dict[str, Any] = {
+            "steps": self.steps,
+            "error_norms": {node_id: self.error_norms[:, i].tolist() for i, node_id in enumerate(self.node_ids)},
+        }
+        if self.x is not None:
+            data["trajectories"] = {
+                "steps": self.trajectory_steps,
+                "x": self.x.tolist(),
+                "x_hat": {node_id: self.x_hat[:, i, :].tolist() for i, node_id in enumerate(self.node_ids)},
+            }
+        data["precision_note"] = self.precision_note
+        return data
+
+
+def _vector(value: ArrayLike, name: str, length: int, errors: list[FieldError]) -> np.ndarray | None:
+    array = as_matrix(np.atleast_2d(np.asarray(value, dtype=float)), name, errors, columns=length,
+                      columns_reason=f"{length} entries are expected")
+    if array is None:
+        return None
+    if array.shape[0] != 1:
+        errors.append(FieldError(name, f"{name} must be a vector of {length} numbers"))
+        return None
+    return array[0]
+
+
+def _initial_states(
+    problem: Problem, x0: ArrayLike | None, xhat0: ArrayLike | None, seed: int | None, errors: list[FieldError]
+) -> tuple[np.ndarray, np.ndarray]:
+    n, N = problem.n_states, problem.n_nodes
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal(n) if x0 is None else _vector(x0, "x0", n, errors)
+    if xhat0 is None:
+        x_hat = rng.standard_normal((N, n))
+    else:
+        given = np.asarray(xhat0, dtype=float)
+        if given.ndim == 1:
+            vector = _vector(given, "xhat0", n, errors)
+            x_hat = None if vector is None else np.tile(vector, (N, 1))
+        else:
+            x_hat = as_matrix(given, "xhat0", errors, rows=N, columns=n, columns_reason=f"n = {n}")
+    return x, x_hat
+
+
+def _input_sequence(problem: Problem, inputs: ArrayLike | None, steps: int, errors: list[FieldError]) -> Matrix:
+    m = problem.n_inputs
+    if inputs is None:
+        return np.zeros((steps, m))
+    given = np.asarray(inputs, dtype=float)
+    if given.ndim == 1:
+        vector = _vector(given, "input", m, errors)
+        return np.zeros((steps, m)) if vector is None else np.tile(vector, (steps, 1))
+    sequence = as_matrix(given, "input", errors, rows=steps, columns=m, columns_reason=f"B has {m} columns")
+    return np.zeros((steps, m)) if sequence is None else sequence
+
+
+def simulate(
+    problem: Problem,
+    gains: Gains,
+    steps: int,
+    *,
+    x0: ArrayLike | None = None,
+    xhat0: ArrayLike | None = None,
+    inputs: ArrayLike | None = None,
+    seed: int | None = None,
+    trajectories: bool = False,
+) -> SimulationResult:
+    """Simulate ``steps`` steps and return the per-node error norms for t = 0..steps.
+
+    Parameters
+    ----------
+    x0 : (n,) array, optional
+        Plant state at t = 0; drawn from N(0, I) with ``seed`` when omitted.
+    xhat0 : (n,) or (N, n) array, optional
+        Initial estimates (one vector for every node, or one row per node).
+    inputs : (m,) or (steps, m) array, optional
+        Zero when omitted, constant for a vector, one row per step otherwise.
+    trajectories : bool
+        Also return x(t) and x̂_i(t) from a full plant-and-observer run.
+    """
+    errors: list[FieldError] = []
+    if not 0 <= steps <= MAX_STEPS:
+        errors.append(FieldError("steps", f"steps must be between 0 and {MAX_STEPS}, got {steps}"))
+        steps = 0
+    x, x_hat = _initial_states(problem, x0, xhat0, seed, errors)
+    u = _input_sequence(problem, inputs, steps, errors)
+    if errors:
+        raise ProblemError(errors)
+
+    S = error_matrix(problem, gains)
+    n, N = problem.n_states, problem.n_nodes
+    e = (x[None, :] - x_hat).reshape(-1)
+    exact = np.empty((steps + 1, N * n))
+    exact[0] = e
+    for t in range(steps):
+        exact[t + 1] = S @ exact[t]
+    norms = np.linalg.norm(exact.reshape(steps + 1, N, n), axis=2)
+    if not trajectories:
+        return SimulationResult(steps, problem.node_ids, norms)
+
+    xs, x_hats = _plant_and_observers(problem, gains, x, x_hat, u)
+    valid, note = _trustworthy_steps(xs, x_hats, exact.reshape(steps + 1, N, n), norms)
+    return SimulationResult(
+        steps, problem.node_ids, norms, xs[: valid + 1], x_hats[: valid + 1], valid, note
+    )
+
+
+def _plant_and_observers(
+    problem: Problem, gains: Gains, x: np.ndarray, x_hat: np.ndarray, u: Matrix
+) -> tuple[Matrix, Matrix]:
+    """x(t+1) = A x + B u and eq. (observer) at every node, written out literally."""
+    A, B = problem.A, problem.B
+    steps = u.shape[0]
+    xs = np.empty((steps + 1, *x.shape))
+    x_hats = np.empty((steps + 1, *x_hat.shape))
+    xs[0], x_hats[0] = x, x_hat
+    with np.errstate(over="ignore", invalid="ignore"):
+        for t in range(steps):
+            current, estimates = xs[t], x_hats[t]
+            following = np.empty_like(estimates)
+            for i in range(problem.n_nodes):
+                consensus = gains.W[i, i] * estimates[i]
+                correction = gains.L[i] @ (problem.C[i] @ estimates[i] - problem.C[i] @ current)
+                for k, (j, target) in enumerate(problem.edges):
+                    if target == i:
+                        consensus = consensus + gains.W[i, j] * estimates[j]
+                        correction = correction + gains.M[k] @ (estimates[j] - estimates[i])
+                following[i] = A @ consensus + B @ u[t] + correction
+            xs[t + 1] = A @ current + B @ u[t]
+            x_hats[t + 1] = following
+    return xs, x_hats
+
+
+def _trustworthy_steps(
+    xs: Matrix, x_hats: Matrix, exact: Matrix, norms: Matrix
+) -> tuple[int, str | None]:
+    """Last step at which x − x̂_i from the trajectories agrees with the exact error."""
+    steps = xs.shape[0] - 1
+    with np.errstate(over="ignore", invalid="ignore"):
+        difference = xs[:, None, :] - x_hats
+        discrepancy = np.linalg.norm(difference - exact, axis=2)
+    floor = AGREEMENT_TOLERANCE * max(float(norms[0].max()), np.finfo(float).tiny)
+    allowed = AGREEMENT_TOLERANCE * norms + floor
+    bad = ~np.isfinite(discrepancy) | (discrepancy > allowed)
+    if not bad.any():
+        return steps, None
+    first_bad = int(np.argwhere(bad.any(axis=1))[0, 0])
+    magnitude = float(np.abs(xs[first_bad]).max()) if np.all(np.isfinite(xs[first_bad])) else float("inf")
+    note = (
+        f"Trajectories lose precision at step {first_bad}: ‖x‖ reaches {magnitude:.3g}, so x − x̂_i"
+        " from the simulated states no longer matches the exact error dynamics; they are returned"
+        f" up to step {first_bad - 1} only. The error norms come from e(t+1) = S e(t) and are exact."
+    )
+    return max(first_bad - 1, 0), note
