@@ -1,0 +1,1 @@
+"""The HTTP layer: one router per resource, assembled in :mod:`service.api.main`."""

@@ -1,0 +1,180 @@
+"""/designs: submit, list, read, cancel; the gains, history and simulations of a design."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Query, Response
+
+from dse_engine import FieldError, ProblemDocument, ProblemError, simulate
+from service.api import views
+from service.api.deps import DatabaseDep, ReadSession, SettingsDep
+from service.db.models import FINISHED, DesignStatus
+from service.db.types import utc_now
+from service.errors import ApiError, problem_responses
+from service.schemas import (
+    DesignDetail,
+    DesignPage,
+    GainsDocument,
+    History,
+    Iteration,
+    Simulation,
+    SimulationRequest,
+    Verification,
+)
+from service.store import designs
+
+router = APIRouter(prefix="/designs", tags=["designs"], responses=problem_responses(422))
+
+
+@router.post(
+    "",
+    status_code=202,
+    summary="Queue a design",
+    response_description="Accepted; `Location` names the design to poll.",
+)
+def submit_design(
+    document: ProblemDocument,
+    response: Response,
+    database: DatabaseDep,
+    settings: SettingsDep,
+    idempotency_key: Annotated[
+        str | None,
+        Header(
+            min_length=1,
+            max_length=255,
+            description="Makes retries safe: the same key with the same body returns the same"
+            " design; with another body the request is refused with 422.",
+        ),
+    ] = None,
+) -> DesignDetail:
+    document.to_problem(
+        settings.limits
+    )  # shapes, graph and limits: 422 now, not a failed job later
+    try:
+        submission = designs.submit(database, document, idempotency_key, utc_now())
+    except designs.IdempotencyConflict as conflict:
+        raise ApiError(
+            422,
+            f"Idempotency-Key '{conflict.key}' was used for design {conflict.design_id} with a"
+            " different body; send that body again, or use a new key for a new problem.",
+            title="Idempotency-Key reused",
+        ) from None
+    design = submission.design
+    response.headers["Location"] = f"/designs/{design.id}"
+    if not submission.created:
+        response.headers["Idempotent-Replayed"] = "true"
+    with database.reading() as session:
+        return views.detail(session, design, settings.max_attempts)
+
+
+@router.get("", summary="List designs, newest first")
+def list_designs(
+    session: ReadSession,
+    status: DesignStatus | None = None,
+    limit: Annotated[int, Query(ge=1, le=100)] = 20,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> DesignPage:
+    rows, total = designs.page(session, status, limit, offset)
+    return DesignPage(
+        items=[views.summary(row) for row in rows], total=total, limit=limit, offset=offset
+    )
+
+
+@router.get(
+    "/{design_id}", summary="Status, outcome and live progress", responses=problem_responses(404)
+)
+def get_design(design_id: int, session: ReadSession, settings: SettingsDep) -> DesignDetail:
+    return views.detail(session, views.find(session, design_id), settings.max_attempts)
+
+
+@router.get(
+    "/{design_id}/gains",
+    summary="The verified gains",
+    responses=problem_responses(404, 409),
+)
+def get_gains(design_id: int, session: ReadSession) -> GainsDocument:
+    design = views.find(session, design_id)
+    problem, gains = views.stored_gains(session, design)
+    return GainsDocument(
+        design_id=design.id,
+        **gains.to_document(problem),
+        verification=Verification.model_validate(design.verification),
+    )
+
+
+@router.get(
+    "/{design_id}/history",
+    summary="Convergence history of the current attempt, one row per iteration",
+    responses=problem_responses(404),
+)
+def get_history(design_id: int, session: ReadSession) -> History:
+    design = views.find(session, design_id)
+    rows = designs.history(session, design)
+    return History(
+        design_id=design.id,
+        status=DesignStatus(design.status),
+        attempt=design.attempt,
+        iterations=[Iteration.model_validate(row) for row in rows],
+    )
+
+
+@router.post(
+    "/{design_id}/cancel",
+    summary="Cancel a design",
+    response_description="200 once cancelled (a queued design is, at once); 202 while a running"
+    " one is stopping at its next iteration.",
+    status_code=200,
+    responses={**problem_responses(404, 409), 202: {"model": DesignDetail}},
+)
+def cancel_design(
+    design_id: int, response: Response, database: DatabaseDep, settings: SettingsDep
+) -> DesignDetail:
+    design = designs.request_cancel(database, design_id, utc_now())
+    if design is None:
+        raise ApiError(404, f"Design {design_id} does not exist; GET /designs lists the designs.")
+    status = DesignStatus(design.status)
+    if status in FINISHED and status is not DesignStatus.CANCELLED:
+        raise ApiError(409, f"Design {design.id} has already {status}; there is nothing to cancel.")
+    if status is DesignStatus.RUNNING:
+        response.status_code = 202
+    with database.reading() as session:
+        return views.detail(session, design, settings.max_attempts)
+
+
+@router.post(
+    "/{design_id}/simulations",
+    summary="Simulate the plant and the observers with the design's gains",
+    responses=problem_responses(404, 409),
+)
+def simulate_design(
+    design_id: int, request: SimulationRequest, session: ReadSession, settings: SettingsDep
+) -> Simulation:
+    design = views.find(session, design_id)
+    problem, gains = views.stored_gains(session, design)
+    if request.steps > settings.max_simulation_steps:
+        raise ApiError(
+            422,
+            f"steps is {request.steps}; at most {settings.max_simulation_steps} are allowed.",
+            title="Invalid simulation request",
+            errors=[FieldError("steps", f"steps must be at most {settings.max_simulation_steps}")],
+        )
+    try:
+        result = simulate(
+            problem,
+            gains,
+            request.steps,
+            x0=request.x0,
+            xhat0=request.xhat0,
+            inputs=request.input,
+            seed=request.seed,
+            trajectories=request.trajectories,
+        )
+    except ProblemError as error:
+        raise ApiError(
+            422,
+            f"The simulation request does not fit design {design.id}: {error}.",
+            title="Invalid simulation request",
+            errors=error.errors,
+        ) from None
+    return Simulation(design_id=design.id, **result.to_dict())

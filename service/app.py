@@ -1,0 +1,48 @@
+"""The application factory. Nothing is built at import time: settings, the database
+engine and the worker pool are created by :func:`create_app` and its lifespan."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from importlib.metadata import version
+
+from fastapi import FastAPI
+
+from service.api.main import api_router
+from service.config import Settings, get_settings
+from service.db import migrate
+from service.db.database import Database
+from service.errors import install_error_handlers
+from service.jobs.pool import WorkerPool
+
+DESCRIPTION = """Design distributed state observers (Algorithm 1: iterative SDP with cone
+complementarity linearization) for a discrete-time LTI plant watched by a sensor network.
+
+Submit a problem document to `POST /designs`, poll `GET /designs/{id}` (its `progress` shows
+J_k, ‖Q_kP_k − I‖ and ρ), then fetch `GET /designs/{id}/gains` and simulate with
+`POST /designs/{id}/simulations`. Every error is `application/problem+json`."""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        migrate.upgrade(settings.database_url)
+        database = Database(settings.database_url)
+        pool = WorkerPool(settings, database)
+        pool.start()
+        app.state.database = database
+        app.state.pool = pool
+        try:
+            yield
+        finally:
+            pool.stop()
+            database.dispose()
+
+    app = FastAPI(title="dse", version=version("dse"), description=DESCRIPTION, lifespan=lifespan)
+    app.state.settings = settings
+    install_error_handlers(app)
+    app.include_router(api_router)
+    return app

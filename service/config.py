@@ -1,0 +1,83 @@
+"""Settings from the environment (prefix ``DSE_``), validated once at start."""
+
+from __future__ import annotations
+
+import os
+from functools import lru_cache
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from dse_engine import Limits
+
+
+def _cores() -> int:
+    return os.cpu_count() or 1
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="DSE_", extra="ignore")
+
+    database_url: str = Field(
+        "sqlite:///dse.db",
+        description="SQLAlchemy URL; the default is a SQLite file in the working directory.",
+    )
+    workers: int = Field(
+        default_factory=_cores, ge=1, description="Designs solved at once, one process each."
+    )
+
+    max_states: int = Field(100, ge=1, description="Largest n_x accepted in a problem document.")
+    max_nodes: int = Field(100, ge=1, description="Most sensor nodes N.")
+    max_stacked_states: int = Field(
+        400, ge=1, description="Largest N·n_x, the side of Q and P in Algorithm 1."
+    )
+    max_inputs: int = Field(100, ge=0)
+    max_outputs_per_node: int = Field(100, ge=0)
+    max_edges: int = Field(5_000, ge=0)
+    max_simulation_steps: int = Field(
+        10_000, ge=1, description="Largest T accepted by a simulation request."
+    )
+
+    max_attempts: int = Field(
+        3, ge=1, description="Runs of a design whose worker died before it is marked failed."
+    )
+    heartbeat_seconds: float = Field(
+        5.0, gt=0, description="How often the server renews its running designs."
+    )
+    lease_seconds: float = Field(
+        30.0, gt=0, description="A running design whose heartbeat is older than this is requeued."
+    )
+    poll_seconds: float = Field(
+        0.5, gt=0, description="How often an idle worker looks for a queued design."
+    )
+    shutdown_seconds: float = Field(
+        5.0,
+        ge=0,
+        description="On shutdown, how long workers get to stop before they are terminated.",
+    )
+
+    @model_validator(mode="after")
+    def _lease_outlasts_heartbeats(self) -> Settings:
+        # A lease shorter than two heartbeats would requeue designs that are running fine.
+        if self.lease_seconds < 2 * self.heartbeat_seconds:
+            raise ValueError(
+                f"DSE_LEASE_SECONDS ({self.lease_seconds:g}) must be at least twice"
+                f" DSE_HEARTBEAT_SECONDS ({self.heartbeat_seconds:g})"
+            )
+        return self
+
+    @property
+    def limits(self) -> Limits:
+        return Limits(
+            max_states=self.max_states,
+            max_nodes=self.max_nodes,
+            max_stacked_states=self.max_stacked_states,
+            max_inputs=self.max_inputs,
+            max_outputs_per_node=self.max_outputs_per_node,
+            max_edges=self.max_edges,
+        )
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

@@ -1,0 +1,102 @@
+"""The tables. The API's request and response models live in :mod:`service.schemas`.
+
+``designs`` is the job queue's source of truth: its ``status`` column moves only
+through the compare-and-set transitions of :mod:`service.jobs.transitions`.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from enum import StrEnum
+from typing import Any
+
+from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, LargeBinary, String, Text
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+from service.db.types import UTCDateTime
+
+
+class DesignStatus(StrEnum):
+    QUEUED = "queued"
+    RUNNING = "running"
+    SUCCEEDED = "succeeded"  # Algorithm 1 ran to an outcome, with or without gains
+    FAILED = "failed"  # the run raised, or its worker died too many times
+    CANCELLED = "cancelled"
+
+
+FINISHED = frozenset({DesignStatus.SUCCEEDED, DesignStatus.FAILED, DesignStatus.CANCELLED})
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class Design(Base):
+    __tablename__ = "designs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    problem: Mapped[dict[str, Any]] = mapped_column(JSON)  # system, nodes, edges
+    options: Mapped[dict[str, Any]] = mapped_column(JSON)
+    request_hash: Mapped[str] = mapped_column(String(64))
+    idempotency_key: Mapped[str | None] = mapped_column(String(255), unique=True)
+    # The run number: 1 for the first run, one more each time the design is requeued.
+    attempt: Mapped[int] = mapped_column(Integer, default=1)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    worker_id: Mapped[str | None] = mapped_column(String(64))
+    heartbeat_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    iterations: Mapped[int | None] = mapped_column(Integer)
+    outcome: Mapped[str | None] = mapped_column(String(32))
+    stop_reason: Mapped[str | None] = mapped_column(String(32))
+    message: Mapped[str | None] = mapped_column(Text)
+    seconds: Mapped[float | None] = mapped_column(Float)
+    objective_lower_bound: Mapped[float | None] = mapped_column(Float)
+    verification: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    error: Mapped[str | None] = mapped_column(Text)
+
+
+class DesignIteration(Base):
+    """One row of a run's convergence history; ``index`` 0 is the LMI start.
+
+    SQLite REAL is IEEE float64, so the values are stored exactly; they are
+    nullable because SQLite turns NaN into NULL.
+    """
+
+    __tablename__ = "design_iterations"
+
+    design_id: Mapped[int] = mapped_column(
+        ForeignKey("designs.id", ondelete="CASCADE"), primary_key=True
+    )
+    attempt: Mapped[int] = mapped_column(Integer, primary_key=True)
+    index: Mapped[int] = mapped_column(Integer, primary_key=True)
+    objective: Mapped[float | None] = mapped_column(Float)
+    complementarity_gap: Mapped[float | None] = mapped_column(Float)
+    spectral_radius: Mapped[float | None] = mapped_column(Float)
+    nmi_max_eigenvalue: Mapped[float | None] = mapped_column(Float)
+    solver_status: Mapped[str] = mapped_column(String(64))
+    seconds: Mapped[float] = mapped_column(Float)
+    recorded_at: Mapped[datetime] = mapped_column(UTCDateTime)
+
+
+class GainMatrix(Base):
+    """One gain matrix of a feasible design: W, an L_i per node or an M_ij per edge.
+
+    ``values`` holds the entries as little-endian float64 in row-major order, so
+    the gains read back are bit-for-bit the ones the worker computed.
+    """
+
+    __tablename__ = "gain_matrices"
+
+    design_id: Mapped[int] = mapped_column(
+        ForeignKey("designs.id", ondelete="CASCADE"), primary_key=True
+    )
+    position: Mapped[int] = mapped_column(Integer, primary_key=True)
+    kind: Mapped[str] = mapped_column(String(1))  # "W", "L" or "M"
+    source: Mapped[str | None] = mapped_column(String(64))  # M: the sending node
+    target: Mapped[str | None] = mapped_column(String(64))  # L: its node; M: the receiving node
+    rows: Mapped[int] = mapped_column(Integer)
+    columns: Mapped[int] = mapped_column(Integer)
+    values: Mapped[bytes] = mapped_column(LargeBinary)

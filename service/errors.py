@@ -1,0 +1,151 @@
+"""Every error response is ``application/problem+json`` (RFC 9457).
+
+Routes raise :class:`ApiError`; FastAPI's own errors (422 for a body or query
+that does not validate, 404 for an unknown path, 405) and the engine's
+:class:`~dse_engine.ProblemError` are converted here, in one place.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from http import HTTPStatus
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException
+
+from dse_engine import FieldError, ProblemError
+from dse_engine.document import field_path
+from service.schemas import FieldProblem, ProblemDetail
+
+logger = logging.getLogger(__name__)
+
+PROBLEM_JSON = "application/problem+json"
+MAX_ERRORS_IN_DETAIL = 5
+
+
+class ApiError(Exception):
+    def __init__(
+        self,
+        status: int,
+        detail: str,
+        *,
+        title: str | None = None,
+        errors: Sequence[FieldError] = (),
+    ):
+        super().__init__(detail)
+        self.status = status
+        self.title = title or HTTPStatus(status).phrase
+        self.detail = detail
+        self.errors = list(errors)
+
+
+def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI entries for the problem+json responses of a route."""
+    return {status: {"model": ProblemDetail, "content": {PROBLEM_JSON: {}}} for status in statuses}
+
+
+def problem_response(
+    request: Request,
+    status: int,
+    title: str,
+    detail: str,
+    errors: Sequence[FieldError] = (),
+    headers: dict[str, str] | None = None,
+) -> JSONResponse:
+    body = ProblemDetail(
+        title=title,
+        status=status,
+        detail=detail,
+        instance=request.url.path,
+        errors=[FieldProblem(field=e.field, message=e.message) for e in errors] or None,
+    )
+    return JSONResponse(
+        body.model_dump(exclude_none=True),
+        status_code=status,
+        media_type=PROBLEM_JSON,
+        headers=headers,
+    )
+
+
+def summary(errors: Sequence[FieldError]) -> str:
+    shown = "; ".join(str(error) for error in errors[:MAX_ERRORS_IN_DETAIL])
+    more = len(errors) - MAX_ERRORS_IN_DETAIL
+    return shown + (f"; and {more} more (see errors)" if more > 0 else "")
+
+
+def _location(loc: Sequence[str | int]) -> str:
+    """``("body", "nodes", 3, "C")`` → ``nodes[3].C``; ``("query", "limit")`` → ``query.limit``."""
+    where, rest = (str(loc[0]), tuple(loc[1:])) if loc else ("body", ())
+    if where == "body":
+        return field_path(rest)
+    return f"{where}.{field_path(rest)}" if rest else where
+
+
+def validation_errors(error: RequestValidationError) -> list[FieldError]:
+    result = []
+    for item in error.errors():
+        field = _location(item.get("loc", ()))
+        if item.get("type") == "json_invalid":
+            reason = item.get("ctx", {}).get("error", "")
+            result.append(FieldError("body", f"body is not valid JSON: {reason}".rstrip(": ")))
+        else:
+            result.append(FieldError(field, f"{field}: {item.get('msg', 'invalid')}"))
+    return result
+
+
+async def _api_error(request: Request, error: Exception) -> JSONResponse:
+    assert isinstance(error, ApiError)
+    return problem_response(request, error.status, error.title, error.detail, error.errors)
+
+
+async def _problem_error(request: Request, error: Exception) -> JSONResponse:
+    assert isinstance(error, ProblemError)
+    detail = f"The problem document is invalid: {summary(error.errors)}."
+    return problem_response(request, 422, "Invalid problem document", detail, error.errors)
+
+
+async def _validation_error(request: Request, error: Exception) -> JSONResponse:
+    assert isinstance(error, RequestValidationError)
+    errors = validation_errors(error)
+    return problem_response(
+        request, 422, "Invalid request", f"The request is invalid: {summary(errors)}.", errors
+    )
+
+
+async def _http_error(request: Request, error: Exception) -> JSONResponse:
+    assert isinstance(error, HTTPException)
+    phrase = HTTPStatus(error.status_code).phrase
+    detail = str(error.detail) if error.detail and error.detail != phrase else ""
+    if not detail and error.status_code == 404:
+        detail = f"There is no resource at {request.url.path}; see /docs for the API."
+    elif not detail and error.status_code == 405:
+        detail = f"{request.method} is not allowed on {request.url.path}; see /docs for the API."
+    return problem_response(
+        request, error.status_code, phrase, detail or phrase, headers=error.headers
+    )
+
+
+async def _unexpected(request: Request, error: Exception) -> JSONResponse:
+    logger.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=error)
+    return problem_response(
+        request,
+        500,
+        "Internal Server Error",
+        "The server failed on this request; its log has the details. Retrying may not help.",
+    )
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    handlers: dict[Any, Any] = {
+        ApiError: _api_error,
+        ProblemError: _problem_error,
+        RequestValidationError: _validation_error,
+        HTTPException: _http_error,
+        Exception: _unexpected,
+    }
+    for kind, handler in handlers.items():
+        app.add_exception_handler(kind, handler)

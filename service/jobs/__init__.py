@@ -1,0 +1,1 @@
+"""The design queue: state transitions, the worker process and the pool that owns it."""

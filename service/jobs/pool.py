@@ -1,0 +1,152 @@
+"""The worker processes owned by the server, and the supervisor thread that tends them.
+
+Every ``heartbeat_seconds`` the supervisor
+1. requeues the design of a worker process that died and starts a new process
+   in its place,
+2. renews the heartbeat of the designs its live workers are running, and
+3. requeues designs whose heartbeat is older than ``lease_seconds``: they were
+   left ``running`` by a server that is gone (killed, or its machine lost).
+A design is requeued at most ``max_attempts`` times before it is marked failed.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+from datetime import timedelta
+from multiprocessing.process import BaseProcess
+
+from service.config import Settings
+from service.db.database import Database
+from service.db.types import utc_now
+from service.jobs import queue
+from service.jobs.worker import worker_main
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class _Slot:
+    worker_id: str
+    process: BaseProcess
+
+
+class WorkerPool:
+    def __init__(self, settings: Settings, database: Database):
+        self.settings = settings
+        self.database = database
+        # Spawn, not fork: the server has threads (uvicorn, this supervisor) and open
+        # database connections, neither of which survives a fork safely.
+        self._context = multiprocessing.get_context("spawn")
+        self._stop = self._context.Event()
+        self._supervisor_stop = threading.Event()
+        self._server_id = uuid.uuid4().hex[:12]
+        self._generation = 0
+        self._slots: list[_Slot] = []
+        self._supervisor: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    @property
+    def size(self) -> int:
+        return self.settings.workers
+
+    def alive(self) -> int:
+        with self._lock:
+            return sum(slot.process.is_alive() for slot in self._slots)
+
+    def start(self) -> None:
+        self.reap()
+        with self._lock:
+            self._slots = [self._spawn(index) for index in range(self.size)]
+        self._supervisor = threading.Thread(
+            target=self._supervise, name="dse-supervisor", daemon=True
+        )
+        self._supervisor.start()
+
+    def stop(self) -> None:
+        """Stop the workers (terminating those still in an SDP after the grace period)
+        and requeue what they were running."""
+        self._supervisor_stop.set()
+        if self._supervisor is not None:
+            self._supervisor.join()
+        self._stop.set()
+        with self._lock:
+            slots = list(self._slots)
+        deadline = time.monotonic() + self.settings.shutdown_seconds
+        for slot in slots:
+            slot.process.join(max(deadline - time.monotonic(), 0))
+        for slot in slots:
+            if slot.process.is_alive():
+                slot.process.terminate()
+            slot.process.join()
+        requeued = queue.requeue_abandoned(
+            self.database,
+            utc_now(),
+            "the server stopped while it ran",
+            worker_ids=[slot.worker_id for slot in slots],
+        )
+        if requeued:
+            logger.info("requeued designs %s on shutdown", requeued)
+
+    def reap(self) -> None:
+        """Requeue designs whose lease has expired."""
+        requeued = queue.requeue_abandoned(
+            self.database,
+            utc_now(),
+            f"its heartbeat stopped for more than {self.settings.lease_seconds:g} s",
+            stale_after=timedelta(seconds=self.settings.lease_seconds),
+            max_attempts=self.settings.max_attempts,
+        )
+        if requeued:
+            logger.warning("requeued or failed abandoned designs %s", requeued)
+
+    def _spawn(self, index: int) -> _Slot:
+        self._generation += 1
+        worker_id = f"{self._server_id}-{index}-{self._generation}"
+        process = self._context.Process(
+            target=worker_main,
+            args=(
+                self.settings.database_url,
+                worker_id,
+                self.settings.poll_seconds,
+                self._stop,
+            ),
+            name=f"dse-worker-{index}",
+            daemon=True,
+        )
+        process.start()
+        return _Slot(worker_id, process)
+
+    def _replace_dead_workers(self) -> None:
+        with self._lock:
+            for index, slot in enumerate(self._slots):
+                if slot.process.is_alive():
+                    continue
+                reason = f"its worker process exited with code {slot.process.exitcode}"
+                requeued = queue.requeue_abandoned(
+                    self.database,
+                    utc_now(),
+                    reason,
+                    worker_ids=[slot.worker_id],
+                    max_attempts=self.settings.max_attempts,
+                )
+                logger.error(
+                    "worker %s died (%s); designs %s released", slot.worker_id, reason, requeued
+                )
+                self._slots[index] = self._spawn(index)
+
+    def _supervise(self) -> None:
+        while not self._supervisor_stop.wait(self.settings.heartbeat_seconds):
+            try:
+                self._replace_dead_workers()
+                with self._lock:
+                    live = [slot.worker_id for slot in self._slots if slot.process.is_alive()]
+                queue.heartbeat(self.database, live, utc_now())
+                self.reap()
+            except Exception:
+                # A locked or unreachable database must not end supervision; /ready reports it.
+                logger.exception("supervisor round failed")

@@ -1,0 +1,1 @@
+"""Queries and writes behind the routes, one module per kind of row."""

@@ -1,0 +1,168 @@
+"""Designs as the API sees them: submit, read, list, history, cancel."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from dataclasses import dataclass, fields
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from dse_engine import Limits, Problem, ProblemDocument, parse_problem
+from service.db.database import Database
+from service.db.models import FINISHED, Design, DesignIteration, DesignStatus
+from service.jobs.transitions import compare_and_set
+
+# A stored problem passed the limits in force when it was submitted; today's
+# limits must not make it unreadable or stop it from running.
+ACCEPTED = Limits(**{limit.name: sys.maxsize for limit in fields(Limits)})
+
+
+def accepted_problem(document: dict[str, Any]) -> Problem:
+    """The Problem of a stored (already validated) problem document, options included."""
+    return parse_problem(document, ACCEPTED)
+
+
+def stored_problem(design: Design) -> Problem:
+    return accepted_problem({**design.problem, "options": design.options})
+
+
+class IdempotencyConflict(Exception):
+    """The Idempotency-Key was used before with a different body."""
+
+    def __init__(self, key: str, design_id: int):
+        super().__init__(key, design_id)
+        self.key = key
+        self.design_id = design_id
+
+
+@dataclass(frozen=True)
+class Submission:
+    design: Design
+    created: bool  # False when an earlier request with the same Idempotency-Key made it
+
+
+def request_hash(document: ProblemDocument) -> str:
+    """SHA-256 of the validated document in canonical JSON: equal bodies hash alike
+    whatever their key order, spacing or spelled-out defaults."""
+    canonical = json.dumps(document.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def submit(
+    database: Database, document: ProblemDocument, idempotency_key: str | None, now: datetime
+) -> Submission:
+    """Queue a design, or return the one an earlier request with the same key queued.
+
+    Raises :class:`IdempotencyConflict` when that earlier request had another body.
+    """
+    digest = request_hash(document)
+    data = document.model_dump(mode="json")
+    options = data.pop("options")
+    try:
+        with database.writing() as session:
+            if idempotency_key is not None:
+                existing = _by_key(session, idempotency_key)
+                if existing is not None:
+                    return _replay(existing, idempotency_key, digest)
+            design = Design(
+                status=DesignStatus.QUEUED.value,
+                problem=data,
+                options=options,
+                request_hash=digest,
+                idempotency_key=idempotency_key,
+                attempt=1,
+                cancel_requested=False,
+                created_at=now,
+            )
+            session.add(design)
+            session.flush()
+            return Submission(design, created=True)
+    except IntegrityError:
+        # Another request with the same key won the race between our read and insert.
+        with database.reading() as session:
+            existing = _by_key(session, idempotency_key or "")
+        if existing is None:
+            raise
+        return _replay(existing, idempotency_key or "", digest)
+
+
+def _by_key(session: Session, key: str) -> Design | None:
+    return session.scalars(select(Design).where(Design.idempotency_key == key)).first()
+
+
+def _replay(existing: Design, key: str, digest: str) -> Submission:
+    if existing.request_hash != digest:
+        raise IdempotencyConflict(key, existing.id)
+    return Submission(existing, created=False)
+
+
+def get(session: Session, design_id: int) -> Design | None:
+    return session.get(Design, design_id)
+
+
+def page(
+    session: Session, status: DesignStatus | None, limit: int, offset: int
+) -> tuple[list[Design], int]:
+    """Designs newest first, and how many match in all."""
+    query = select(Design)
+    count = select(func.count()).select_from(Design)
+    if status is not None:
+        query = query.where(Design.status == status.value)
+        count = count.where(Design.status == status.value)
+    designs = session.scalars(query.order_by(Design.id.desc()).limit(limit).offset(offset)).all()
+    return list(designs), session.scalar(count) or 0
+
+
+def history(session: Session, design: Design) -> list[DesignIteration]:
+    """The iterations of the design's current attempt, in order."""
+    return list(
+        session.scalars(
+            select(DesignIteration)
+            .where(
+                DesignIteration.design_id == design.id, DesignIteration.attempt == design.attempt
+            )
+            .order_by(DesignIteration.index)
+        ).all()
+    )
+
+
+def latest_iteration(session: Session, design: Design) -> DesignIteration | None:
+    return session.scalars(
+        select(DesignIteration)
+        .where(DesignIteration.design_id == design.id, DesignIteration.attempt == design.attempt)
+        .order_by(DesignIteration.index.desc())
+        .limit(1)
+    ).first()
+
+
+def request_cancel(database: Database, design_id: int, now: datetime) -> Design | None:
+    """Cancel a queued design at once; flag a running one, which stops at its next
+    iteration. A finished design is returned unchanged; None for an unknown id."""
+    with database.writing() as session:
+        design = session.get(Design, design_id)
+        if design is None or DesignStatus(design.status) in FINISHED:
+            return design
+        changes: dict[str, Any]
+        if design.status == DesignStatus.QUEUED:
+            changes = {
+                "to": DesignStatus.CANCELLED,
+                "finished_at": now,
+                "message": "Cancelled before it started.",
+            }
+        else:
+            changes = {"cancel_requested": True}
+        compare_and_set(
+            session,
+            design.id,
+            expected_status=DesignStatus(design.status),
+            expected_attempt=design.attempt,
+            **changes,
+        )
+        session.refresh(design)
+        return design
