@@ -1,8 +1,13 @@
 """Algorithm 1 of the paper: cone complementarity linearization for Theorem 1.
 
-1. Solve the LMI (iter_LMI) for a start (Q_0, P_0).
+1. Start from a point (Q_0, P_0) of the feasible set 𝓕 of (iter_LMI).
 2. While ‖Q_k P_k − I‖ > ε_tol: solve 𝒫_k (iter_opt), k ← k+1, and stop early
    once the NMI (nonlinearMI) holds, i.e. Q_k ≻ 0 and S_kᵀ Q_k S_k − Q_k ≺ 0.
+
+The paper starts from any solution of the LMI (``options.start = "lmi"``). By
+default the start is the block-diagonal complementary point when one exists
+(see :mod:`dse_engine.block_diagonal`): it lies in 𝓕 with P_0 = Q_0⁻¹, so by
+Lemma 1(3) it is a point the iteration converges to, and the loop ends at once.
 
 Whatever stops the loop, the outcome is ``feasible`` only if the final gains
 pass :func:`dse_engine.verification.verify`, which looks at the gains alone.
@@ -16,10 +21,12 @@ from collections.abc import Callable
 import numpy as np
 
 from dse_engine.analysis import analyze
+from dse_engine.block_diagonal import BlockDiagonalProgram
+from dse_engine.gains import error_matrix
 from dse_engine.matrices import Matrix
 from dse_engine.problem import DesignOptions, Problem
 from dse_engine.result import DesignResult, IterationRecord, Outcome, StopReason
-from dse_engine.sdp import CCLProgram, SolveReport
+from dse_engine.sdp import CCLProgram, Iterate, SolveReport
 from dse_engine.verification import spectral_radius, verify
 
 IterationCallback = Callable[[IterationRecord], None]
@@ -38,7 +45,60 @@ def nmi_max_eigenvalue(S: Matrix, Q: Matrix) -> float:
 
 
 def nmi_holds(S: Matrix, Q: Matrix) -> bool:
-    return bool(np.linalg.eigvalsh(Q)[0] > 0) and nmi_max_eigenvalue(S, Q) < 0
+    return bool(np.linalg.eigvalsh((Q + Q.T) / 2)[0] > 0) and nmi_max_eigenvalue(S, Q) < 0
+
+
+class _Run:
+    """Bookkeeping of one design: the result being filled in, the clock, the callbacks."""
+
+    def __init__(self, problem: Problem, on_iteration: IterationCallback | None, should_stop: StopRequest | None):
+        self.problem = problem
+        self.on_iteration = on_iteration
+        self.should_stop = should_stop
+        self.started = time.perf_counter()
+        self.result = DesignResult(
+            Outcome.NOT_FOUND, "", objective_lower_bound=2.0 * problem.n_nodes * problem.n_states
+        )
+
+    def stop_requested(self) -> bool:
+        return self.should_stop is not None and self.should_stop()
+
+    def record(self, index: int, report: SolveReport, point: Iterate, iteration_started: float) -> Matrix:
+        """Append one history row for ``point`` and return its error matrix S."""
+        S = error_matrix(self.problem, point.gains)
+        entry = IterationRecord(
+            index=index,
+            objective=report.objective if index > 0 else None,
+            complementarity_gap=complementarity_gap(point.Q, point.P),
+            spectral_radius=spectral_radius(S),
+            nmi_max_eigenvalue=nmi_max_eigenvalue(S, point.Q),
+            solver_status=report.status,
+            seconds=time.perf_counter() - iteration_started,
+        )
+        self.result.history.append(entry)
+        if self.on_iteration is not None:
+            self.on_iteration(entry)
+        return S
+
+    def end(self, outcome: Outcome, message: str) -> DesignResult:
+        self.result.outcome = outcome
+        self.result.message = message
+        self.result.seconds = time.perf_counter() - self.started
+        return self.result
+
+    def cancelled(self) -> DesignResult:
+        return self.end(Outcome.CANCELLED, f"Cancelled after {self.result.iterations} iteration(s).")
+
+    def conclude(self, point: Iterate, how: str) -> DesignResult:
+        """Verify the final gains independently and set the outcome from that alone."""
+        verification = verify(self.problem, point.gains)
+        self.result.verification = verification
+        if verification.passed:
+            self.result.gains = point.gains
+            return self.end(
+                Outcome.FEASIBLE, f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g}."
+            )
+        return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {'; '.join(verification.reasons)}.")
 
 
 def design(
@@ -48,7 +108,7 @@ def design(
     on_iteration: IterationCallback | None = None,
     should_stop: StopRequest | None = None,
 ) -> DesignResult:
-    """Run Algorithm 1 on ``problem`` and verify what it finds.
+    """Design observer gains for ``problem`` and verify them.
 
     Parameters
     ----------
@@ -67,100 +127,89 @@ def design(
     """
     if options is not None:
         problem = problem.with_options(options)
-    options = problem.options
-    started = time.perf_counter()
-
-    def finish(result: DesignResult) -> DesignResult:
-        result.seconds = time.perf_counter() - started
-        return result
-
+    run = _Run(problem, on_iteration, should_stop)
     analysis = analyze(problem)
     if not analysis.necessary_conditions_hold:
-        return finish(DesignResult(Outcome.NOT_DETECTABLE, " ".join(analysis.findings[:1])))
+        return run.end(Outcome.NOT_DETECTABLE, analysis.findings[0])
+    if run.stop_requested():
+        return run.cancelled()
+    if problem.options.lyapunov == "block_diagonal":
+        return _design_block_diagonal(run)
+    return _algorithm_1(run)
 
-    lower_bound = 2.0 * problem.n_nodes * problem.n_states
-    result = DesignResult(Outcome.NOT_FOUND, "", objective_lower_bound=lower_bound)
-    program = CCLProgram(problem)
 
-    def record(index: int, report: SolveReport, iteration_started: float) -> tuple[Matrix, Matrix, Matrix]:
-        Q, P, S = program.solution
-        entry = IterationRecord(
-            index=index,
-            objective=report.objective if index > 0 else None,
-            complementarity_gap=complementarity_gap(Q, P),
-            spectral_radius=spectral_radius(S),
-            nmi_max_eigenvalue=nmi_max_eigenvalue(S, Q),
-            solver_status=report.status,
-            seconds=time.perf_counter() - iteration_started,
-        )
-        result.history.append(entry)
-        if on_iteration is not None:
-            on_iteration(entry)
-        return Q, P, S
-
-    if should_stop is not None and should_stop():
-        return finish(_cancelled(result, 0))
+def _design_block_diagonal(run: _Run) -> DesignResult:
     iteration_started = time.perf_counter()
-    report = program.solve_start()
+    program = BlockDiagonalProgram(run.problem)
+    report = program.solve()
+    run.result.start = "block_diagonal"
     if not report.usable:
         if report.infeasible:
-            result.outcome = Outcome.LMI_INFEASIBLE
-            result.message = "The starting LMI (iter_LMI) is infeasible: Algorithm 1 cannot start."
-        else:
-            result.outcome = Outcome.SOLVER_FAILED
-            result.message = _failure("the starting LMI", report)
-        return finish(result)
-    Q_k, P_k, S_k = record(0, report, iteration_started)
-    gains = program.gains()
+            return run.end(
+                Outcome.LMI_INFEASIBLE,
+                "The block-diagonal LMI is infeasible: no Lyapunov function Σ e_iᵀQ_ie_i exists;"
+                " lyapunov = 'full' (Algorithm 1) is less conservative.",
+            )
+        return run.end(Outcome.SOLVER_FAILED, _failure("the block-diagonal SDP", report))
+    point = program.iterate()
+    run.record(0, report, point, iteration_started)
+    return run.conclude(point, "from the block-diagonal SDP")
+
+
+def _start_point(run: _Run, program: CCLProgram) -> tuple[SolveReport, Iterate | None, str]:
+    """Solve for (Q_0, P_0); returns the report, the point (None on failure) and a note."""
+    note = ""
+    if run.problem.options.start == "block_diagonal":
+        block = BlockDiagonalProgram(run.problem)
+        report = block.solve()
+        if report.usable:
+            run.result.start = "block_diagonal"
+            return report, block.iterate(), note
+        note = f" (the block-diagonal start was not available: status '{report.status}')"
+    run.result.start = "lmi"
+    report = program.solve_start()
+    return report, program.iterate() if report.usable else None, note
+
+
+def _algorithm_1(run: _Run) -> DesignResult:
+    problem, options = run.problem, run.problem.options
+    program = CCLProgram(problem)
+    iteration_started = time.perf_counter()
+    report, point, note = _start_point(run, program)
+    if point is None:
+        if report.infeasible:
+            return run.end(
+                Outcome.LMI_INFEASIBLE, f"The starting LMI (iter_LMI) is infeasible: Algorithm 1 cannot start{note}."
+            )
+        return run.end(Outcome.SOLVER_FAILED, _failure("the starting LMI", report) + note)
+    S = run.record(0, report, point, iteration_started)
 
     k = 0
-    while complementarity_gap(Q_k, P_k) > options.tolerance:
+    while complementarity_gap(point.Q, point.P) > options.tolerance:
         if k >= options.max_iterations:
-            result.stop_reason = StopReason.MAX_ITERATIONS
+            run.result.stop_reason = StopReason.MAX_ITERATIONS
             break
-        if should_stop is not None and should_stop():
-            return finish(_cancelled(result, k))
+        if run.stop_requested():
+            return run.cancelled()
         iteration_started = time.perf_counter()
-        report = program.solve_step(Q_k, P_k)
+        report = program.solve_step(point.Q, point.P)
         if not report.usable:
-            result.iterations = k
-            result.outcome = Outcome.SOLVER_FAILED
-            result.message = _failure(f"SDP 𝒫_{k}", report)
-            result.verification = verify(problem, gains)  # the last iterate the solver did return
-            return finish(result)
+            # Report how far the last iterate the solver did return got.
+            run.result.verification = verify(problem, point.gains)
+            return run.end(Outcome.SOLVER_FAILED, _failure(f"SDP 𝒫_{k}", report) + note)
         k += 1
-        Q_k, P_k, S_k = record(k, report, iteration_started)
-        gains = program.gains()
-        if nmi_holds(S_k, Q_k):
-            result.stop_reason = StopReason.NMI
+        run.result.iterations = k
+        point = program.iterate()
+        S = run.record(k, report, point, iteration_started)
+        if nmi_holds(S, point.Q):
+            run.result.stop_reason = StopReason.NMI
             break
     else:
-        result.stop_reason = StopReason.TOLERANCE
-
-    result.iterations = k
-    result.verification = verify(problem, gains)
-    if result.verification.passed:
-        result.outcome = Outcome.FEASIBLE
-        result.gains = gains
-        result.message = (
-            f"Verified gains after {k} iteration(s) (stopped by {result.stop_reason.value}):"
-            f" ρ(S) = {result.verification.spectral_radius:.6g}."
-        )
-    else:
-        result.message = (
-            f"Algorithm 1 stopped by {result.stop_reason.value} after {k} iteration(s) without"
-            f" verified gains: {'; '.join(result.verification.reasons)}."
-        )
-    return finish(result)
-
-
-def _cancelled(result: DesignResult, iterations: int) -> DesignResult:
-    result.outcome = Outcome.CANCELLED
-    result.iterations = iterations
-    result.message = f"Cancelled after {iterations} iteration(s)."
-    return result
+        run.result.stop_reason = StopReason.TOLERANCE
+    how = f"after {k} iteration(s) from the {run.result.start} start, stopped by {run.result.stop_reason.value}"
+    return run.conclude(point, how + note)
 
 
 def _failure(what: str, report: SolveReport) -> str:
     detail = f": {report.error}" if report.error else ""
-    return f"The solver failed on {what} with status '{report.status}'{detail}."
+    return f"The solver failed on {what} with status '{report.status}'{detail}"

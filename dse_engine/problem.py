@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field
@@ -34,6 +35,21 @@ class DesignOptions(BaseModel):
         gt=0,
         le=1,
         description="Strict inequalities X ≺ 0 are imposed as X ⪯ −margin·I (and Q ⪰ margin·I).",
+    )
+    lyapunov: Literal["full", "block_diagonal"] = Field(
+        "full",
+        description=(
+            "full: Algorithm 1 with a full Lyapunov matrix Q (the paper). block_diagonal: one SDP with"
+            " Q = diag(Q_1..Q_N), which scales to large networks but is more conservative."
+        ),
+    )
+    start: Literal["block_diagonal", "lmi"] = Field(
+        "block_diagonal",
+        description=(
+            "Start of Algorithm 1 in full mode. lmi: the feasibility LMI (iter_LMI), as in the paper."
+            " block_diagonal: the complementary point Q_0 = diag(Q_i), P_0 = Q_0⁻¹ from the"
+            " block-diagonal SDP when it is feasible (else the lmi start)."
+        ),
     )
     detectability_tolerance: float = Field(
         1e-9, gt=0, le=1e-2, description="Relative tolerance of the PBH rank tests."

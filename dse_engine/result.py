@@ -54,6 +54,7 @@ class DesignResult:
     iterations: int = 0
     seconds: float = 0.0
     stop_reason: StopReason | None = None
+    start: str | None = None  # which start Algorithm 1 used: "block_diagonal" or "lmi"
     objective_lower_bound: float | None = None
     history: list[IterationRecord] = field(default_factory=list)
     verification: Verification | None = None
@@ -68,6 +69,7 @@ class DesignResult:
             "outcome": self.outcome.value,
             "message": self.message,
             "stop_reason": self.stop_reason.value if self.stop_reason else None,
+            "start": self.start,
             "iterations": self.iterations,
             "seconds": self.seconds,
             "objective_lower_bound": self.objective_lower_bound,

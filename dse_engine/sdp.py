@@ -46,6 +46,30 @@ class SolveReport:
         return self.status in INFEASIBLE_STATUSES
 
 
+def solve(program: cp.Problem) -> SolveReport:
+    """Solve with Clarabel; solver trouble becomes a status, never an exception."""
+    started = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            # "Solution may be inaccurate" is kept as the status optimal_inaccurate.
+            warnings.simplefilter("ignore", UserWarning)
+            program.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError as error:
+        return SolveReport("error", None, time.perf_counter() - started, str(error))
+    seconds = time.perf_counter() - started
+    objective = float(program.value) if program.status in USABLE_STATUSES else None
+    return SolveReport(program.status, objective, seconds)
+
+
+@dataclass(frozen=True)
+class Iterate:
+    """One point of Algorithm 1: the Lyapunov pair (Q, P) and the gains."""
+
+    Q: Matrix
+    P: Matrix
+    gains: Gains
+
+
 class CCLProgram:
     """The SDP of one problem, built once and re-solved with new Q_k, P_k."""
 
@@ -104,31 +128,17 @@ class CCLProgram:
 
     def solve_start(self) -> SolveReport:
         """The LMI feasibility problem that gives Q_0, P_0 (Algorithm 1, line 2)."""
-        return self._solve(self._start)
+        return solve(self._start)
 
     def solve_step(self, Q_k: Matrix, P_k: Matrix) -> SolveReport:
         """𝒫_k: minimise Tr(Q_k P) + Tr(P_k Q) over the same constraints."""
         self.Q_k.value = (Q_k + Q_k.T) / 2
         self.P_k.value = (P_k + P_k.T) / 2
-        return self._solve(self._step)
+        return solve(self._step)
 
-    def _solve(self, program: cp.Problem) -> SolveReport:
-        started = time.perf_counter()
-        try:
-            with warnings.catch_warnings():
-                # "Solution may be inaccurate" is kept as the status optimal_inaccurate.
-                warnings.simplefilter("ignore", UserWarning)
-                program.solve(solver=cp.CLARABEL)
-        except cp.error.SolverError as error:
-            return SolveReport("error", None, time.perf_counter() - started, str(error))
-        seconds = time.perf_counter() - started
-        objective = float(program.value) if program.status in USABLE_STATUSES else None
-        return SolveReport(program.status, objective, seconds)
-
-    @property
-    def solution(self) -> tuple[Matrix, Matrix, Matrix]:
-        """Q, P and S of the last usable solve."""
-        return self.Q.value, self.P.value, self.S.value
+    def iterate(self) -> Iterate:
+        """Q, P and the gains of the last usable solve."""
+        return Iterate(Q=self.Q.value, P=self.P.value, gains=self.gains())
 
     def gains(self) -> Gains:
         """The gains of the last usable solve, with each W row made to sum to 1 exactly.
