@@ -1,0 +1,194 @@
+"""The ``dse_engine.cli`` command line, run in-process on temporary files."""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from dse_engine import Gains, paper_problem, parse_problem, simulate, verify
+from dse_engine.cli import EXIT_INVALID, EXIT_OK, main
+from dse_engine.examples import PAPER_CASES
+
+ANALYSIS_KEYS = {
+    "jointly_detectable",
+    "marginally_jointly_detectable",
+    "strongly_connected",
+    "minimal_strong_digraph",
+    "nodes",
+    "source_components",
+}
+
+# x(t+1) = 1.2 x(t), measured by both nodes, which talk both ways.
+SCALAR_PROBLEM = {
+    "system": {"A": [[1.2]]},
+    "nodes": [{"id": "1", "C": [[1.0]]}, {"id": "2", "C": [[1.0]]}],
+    "edges": [{"source": "1", "target": "2"}, {"source": "2", "target": "1"}],
+}
+
+
+def write_json(path: Path, data: Any) -> Path:
+    path.write_text(json.dumps(data), encoding="utf-8")
+    return path
+
+
+def scalar_result() -> dict[str, Any]:
+    # L_i = −1.2 + k_i with W = I and M = 0 gives S = diag(k_1, k_2) = diag(0.5, −0.25).
+    problem = parse_problem(SCALAR_PROBLEM)
+    gains = Gains(
+        W=np.eye(2),
+        L=(np.array([[-0.7]]), np.array([[-1.45]])),
+        M=(np.zeros((1, 1)), np.zeros((1, 1))),
+    )
+    return {"outcome": "feasible", "gains": gains.to_document(problem)}
+
+
+def test_analyze_prints_the_analysis_of_a_shipped_example(capsys):
+    with resources.as_file(resources.files("dse_engine.examples") / PAPER_CASES["gb"]) as path:
+        assert main(["analyze", str(path)]) == EXIT_OK
+    data = json.loads(capsys.readouterr().out)
+    assert set(data) >= ANALYSIS_KEYS
+    assert data["jointly_detectable"] and data["marginally_jointly_detectable"]
+    assert data["strongly_connected"] and not data["minimal_strong_digraph"]
+    assert data["redundant_edges"] == [{"source": "2", "target": "4"}]
+    assert list(data["nodes"]) == ["1", "2", "3", "4", "5"]
+
+
+def test_analyze_writes_to_the_output_file(tmp_path, capsys):
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    output = tmp_path / "analysis.json"
+    assert main(["analyze", str(problem), "-o", str(output)]) == EXIT_OK
+    assert capsys.readouterr().out == ""
+    assert set(json.loads(output.read_text(encoding="utf-8"))) >= ANALYSIS_KEYS
+
+
+def test_invalid_problem_exits_2_naming_every_field(tmp_path, capsys):
+    document = json.loads(json.dumps(SCALAR_PROBLEM))
+    document["system"]["A"] = [[1.0, 2.0]]
+    document["edges"].append({"source": "1", "target": "9"})
+    problem = write_json(tmp_path / "problem.json", document)
+    assert main(["analyze", str(problem)]) == EXIT_INVALID
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.splitlines() == [
+        "error: system.A must be square, got 1×2",
+        "error: edges[2].target '9' is not a node",
+    ]
+
+
+def test_wrong_type_in_the_problem_file_names_its_path(tmp_path, capsys):
+    document = json.loads(json.dumps(SCALAR_PROBLEM))
+    document["nodes"][1]["C"] = [[True, "x"]]
+    problem = write_json(tmp_path / "problem.json", document)
+    assert main(["analyze", str(problem)]) == EXIT_INVALID
+    assert "error: nodes[1].C[0][1]" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("contents", [None, "{not json"], ids=["missing", "not JSON"])
+def test_unreadable_problem_file_exits_2(tmp_path, capsys, contents):
+    path = tmp_path / "problem.json"
+    if contents is not None:
+        path.write_text(contents, encoding="utf-8")
+    assert main(["analyze", str(path)]) == EXIT_INVALID
+    assert str(path) in capsys.readouterr().err
+
+
+def test_example_write_dir_writes_the_three_packaged_problems(tmp_path, capsys):
+    target = tmp_path / "examples"
+    assert main(["example", "paper", "--write-dir", str(target)]) == EXIT_OK
+    assert sorted(p.name for p in target.iterdir()) == sorted(PAPER_CASES.values())
+    packaged = resources.files("dse_engine.examples")
+    for case, name in PAPER_CASES.items():
+        written = json.loads((target / name).read_text(encoding="utf-8"))
+        assert written == json.loads(packaged.joinpath(name).read_text(encoding="utf-8"))
+        problem = parse_problem(written)
+        assert np.array_equal(problem.A, paper_problem(case).A)
+    assert capsys.readouterr().out.split() == [str(target / name) for name in PAPER_CASES.values()]
+
+
+def test_example_write_dir_for_one_case(tmp_path):
+    assert main(["example", "paper", "--case", "ga", "--write-dir", str(tmp_path)]) == EXIT_OK
+    assert [p.name for p in tmp_path.iterdir()] == [PAPER_CASES["ga"]]
+
+
+def test_simulate_a_result_file(tmp_path, capsys):
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    result = write_json(tmp_path / "result.json", scalar_result())
+    arguments = ["simulate", str(problem), str(result), "--steps", "20", "--x0", "[2.0]"]
+    assert main([*arguments, "--xhat0", "[[1.0], [0.0]]"]) == EXIT_OK
+    norms = json.loads(capsys.readouterr().out)["error_norms"]
+    # e_1(t) = 0.5^t · (2 − 1), e_2(t) = (−0.25)^t · (2 − 0).
+    assert_allclose(norms["1"], 0.5 ** np.arange(21), rtol=1e-12)
+    assert_allclose(norms["2"], 2 * 0.25 ** np.arange(21), rtol=1e-12)
+
+
+def test_simulate_with_seed_and_trajectories_matches_the_library(tmp_path, capsys):
+    problem_path = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    result_path = write_json(tmp_path / "result.json", scalar_result())
+    output = tmp_path / "simulation.json"
+    arguments = ["simulate", str(problem_path), str(result_path), "--steps", "8", "--seed", "3"]
+    assert main([*arguments, "--trajectories", "-o", str(output)]) == EXIT_OK
+    assert capsys.readouterr().out == ""
+    data = json.loads(output.read_text(encoding="utf-8"))
+    problem = parse_problem(SCALAR_PROBLEM)
+    gains = Gains.from_document(scalar_result()["gains"], problem)
+    expected = simulate(problem, gains, 8, seed=3, trajectories=True)
+    assert_allclose(data["trajectories"]["x"], expected.x, rtol=0)
+    assert_allclose(data["error_norms"]["2"], expected.error_norms[:, 1], rtol=0)
+    assert data["precision_note"] is None
+
+
+def test_simulate_a_result_without_gains_exits_2(tmp_path, capsys):
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    result = write_json(tmp_path / "result.json", {"outcome": "not_found", "message": "no gains"})
+    assert main(["simulate", str(problem), str(result)]) == EXIT_INVALID
+    assert "has no gains (outcome: not_found)" in capsys.readouterr().err
+
+
+def test_simulate_gains_that_do_not_fit_exit_2(tmp_path, capsys):
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    result = scalar_result()
+    del result["gains"]["L"]["2"]
+    result_path = write_json(tmp_path / "result.json", result)
+    assert main(["simulate", str(problem), str(result_path)]) == EXIT_INVALID
+    assert "error: gains.L has no gain for node '2'" in capsys.readouterr().err
+
+
+def test_simulate_with_a_wrong_x0_exits_2(tmp_path, capsys):
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    result = write_json(tmp_path / "result.json", scalar_result())
+    assert main(["simulate", str(problem), str(result), "--x0", "[1.0, 2.0]"]) == EXIT_INVALID
+    assert "error: x0" in capsys.readouterr().err
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="cli.main catches ProblemError but simulate lets numpy's ValueError through for a "
+    "ragged --x0 (simulation._vector), so the command dies with a traceback instead of exit 2",
+)
+def test_simulate_with_a_ragged_x0_exits_2(tmp_path):
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    result = write_json(tmp_path / "result.json", scalar_result())
+    assert main(["simulate", str(problem), str(result), "--x0", "[[1.0], []]"]) == EXIT_INVALID
+
+
+def test_design_then_simulate_a_scalar_problem(tmp_path, capsys):
+    problem_path = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    result_path = tmp_path / "result.json"
+    assert main(["design", str(problem_path), "--quiet", "-o", str(result_path)]) == EXIT_OK
+    assert capsys.readouterr().err.startswith("feasible:")
+    document = json.loads(result_path.read_text(encoding="utf-8"))
+    assert document["outcome"] == "feasible"
+    problem = parse_problem(SCALAR_PROBLEM)
+    verification = verify(problem, Gains.from_document(document["gains"], problem))
+    assert verification.passed and verification.spectral_radius < 1
+
+    assert main(["simulate", str(problem_path), str(result_path), "--steps", "30"]) == EXIT_OK
+    norms = json.loads(capsys.readouterr().out)["error_norms"]
+    expected = simulate(problem, Gains.from_document(document["gains"], problem), 30, seed=0)
+    assert_allclose(norms["1"], expected.error_norms[:, 0], rtol=0)
