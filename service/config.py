@@ -50,11 +50,6 @@ class Settings(BaseSettings):
     poll_seconds: float = Field(
         0.5, gt=0, description="How often an idle worker looks for a queued design."
     )
-    shutdown_seconds: float = Field(
-        5.0,
-        ge=0,
-        description="On shutdown, how long workers get to stop before they are terminated.",
-    )
 
     @model_validator(mode="after")
     def _lease_outlasts_heartbeats(self) -> Settings:

@@ -67,8 +67,9 @@ class Progress(BaseModel):
 class Verification(BaseModel):
     passed: bool
     spectral_radius: float
-    lyapunov_min_eigenvalue: float | None
-    lyapunov_residual: float | None
+    lyapunov_min_eigenvalue: float | None = Field(description="λ_min(X) of the Stein solution SᵀXS − X = −I.")
+    lyapunov_decrease: float | None = Field(description="λ_min(X − SᵀXS); ideally 1, at least 0.5 to pass.")
+    lyapunov_rounding_bound: float | None = Field(description="Bound on the rounding error of X − SᵀXS.")
     max_row_sum_error: float
     structure_ok: bool
     reasons: list[str]

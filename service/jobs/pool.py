@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import threading
-import time
 import uuid
 from dataclasses import dataclass
 from datetime import timedelta
@@ -42,7 +41,6 @@ class WorkerPool:
         # Spawn, not fork: the server has threads (uvicorn, this supervisor) and open
         # database connections, neither of which survives a fork safely.
         self._context = multiprocessing.get_context("spawn")
-        self._stop = self._context.Event()
         self._supervisor_stop = threading.Event()
         self._server_id = uuid.uuid4().hex[:12]
         self._generation = 0
@@ -68,20 +66,19 @@ class WorkerPool:
         self._supervisor.start()
 
     def stop(self) -> None:
-        """Stop the workers (terminating those still in an SDP after the grace period)
-        and requeue what they were running."""
+        """Terminate the workers and requeue what they were running.
+
+        A design restarts from its beginning anyway, so there is nothing to gain by
+        letting a worker finish its current SDP; SQLite rolls back a write cut short.
+        """
         self._supervisor_stop.set()
         if self._supervisor is not None:
             self._supervisor.join()
-        self._stop.set()
         with self._lock:
             slots = list(self._slots)
-        deadline = time.monotonic() + self.settings.shutdown_seconds
         for slot in slots:
-            slot.process.join(max(deadline - time.monotonic(), 0))
+            slot.process.terminate()
         for slot in slots:
-            if slot.process.is_alive():
-                slot.process.terminate()
             slot.process.join()
         requeued = queue.requeue_abandoned(
             self.database,
@@ -113,7 +110,6 @@ class WorkerPool:
                 self.settings.database_url,
                 worker_id,
                 self.settings.poll_seconds,
-                self._stop,
             ),
             name=f"dse-worker-{index}",
             daemon=True,

@@ -12,8 +12,8 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import signal
+import time
 from collections.abc import Callable
-from multiprocessing.synchronize import Event
 
 from dse_engine import design
 from service.db.database import Database
@@ -26,27 +26,27 @@ logger = logging.getLogger(__name__)
 
 
 class Interrupted(Exception):
-    """The server is stopping or has died; the run is left for the server to requeue."""
+    """The server has died; the run is left for the next server to requeue."""
 
 
-def worker_main(database_url: str, worker_id: str, poll_seconds: float, stop: Event) -> None:
-    """Entry point of a worker process: run designs until ``stop`` is set or the server dies."""
-    # Ctrl-C in a terminal reaches the whole process group; the server decides
-    # when its workers stop, through ``stop``.
+def worker_main(database_url: str, worker_id: str, poll_seconds: float) -> None:
+    """Entry point of a worker process: run designs until terminated or the server dies."""
+    # Ctrl-C in a terminal reaches the whole process group; the server decides when
+    # its workers stop (it terminates them and requeues what they were running).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.basicConfig(level=logging.INFO, format=f"%(levelname)s [{worker_id}] %(message)s")
     parent = multiprocessing.parent_process()
 
     def interrupted() -> bool:
         # A worker whose server was killed must not outlive it: nobody renews its lease.
-        return stop.is_set() or (parent is not None and not parent.is_alive())
+        return parent is not None and not parent.is_alive()
 
     database = Database(database_url)
     try:
         while not interrupted():
             claim = queue.claim_next_design(database, worker_id, utc_now())
             if claim is None:
-                stop.wait(poll_seconds)
+                time.sleep(poll_seconds)
                 continue
             try:
                 run_claimed(database, claim, interrupted)
@@ -62,7 +62,7 @@ def worker_main(database_url: str, worker_id: str, poll_seconds: float, stop: Ev
 def run_claimed(database: Database, claim: queue.Claim, interrupted: Callable[[], bool]) -> None:
     """Run one claimed design to its end and record how it ended.
 
-    Raises :class:`Interrupted` when the server stops, and :class:`TransitionError`
+    Raises :class:`Interrupted` when the server has died, and :class:`TransitionError`
     when the run no longer belongs to this worker; in both cases nothing more is written.
     """
     logger.info("design %s: attempt %s started", claim.design_id, claim.attempt)

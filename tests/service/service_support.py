@@ -1,0 +1,131 @@
+"""Helpers of the service tests: waiting with a bound, and the real server in a subprocess."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+
+# Fast clocks so that requeues and polls happen within a test's patience.
+FAST = {
+    "poll_seconds": 0.05,
+    "heartbeat_seconds": 0.25,
+    "lease_seconds": 1.5,
+}
+PATIENCE = 60.0  # seconds any wait may take before the test fails
+
+
+def wait_for(condition: Callable[[], Any], what: str, timeout: float = PATIENCE) -> Any:
+    """Poll ``condition`` until it returns something truthy; fail after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(0.02)
+
+
+def wait_status(
+    client: httpx.Client | TestClient, design_id: int, *statuses: str
+) -> dict[str, Any]:
+    def reached() -> dict[str, Any] | None:
+        design = client.get(f"/designs/{design_id}").json()
+        return design if design["status"] in statuses else None
+
+    return wait_for(reached, f"design {design_id} to be {' or '.join(statuses)}")
+
+
+def wait_iterating(client: httpx.Client | TestClient, design_id: int) -> dict[str, Any]:
+    """Wait until the design is running and has recorded at least one iteration."""
+
+    def iterating() -> dict[str, Any] | None:
+        design = client.get(f"/designs/{design_id}").json()
+        progress = design["progress"]
+        return (
+            design
+            if design["status"] == "running" and progress and progress["iteration"] >= 1
+            else None
+        )
+
+    return wait_for(
+        iterating,
+        f"design {design_id} to be running past its start (does service_problems.stubborn"
+        " still keep the engine busy?)",
+    )
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+class Server:
+    """``dse serve`` in a subprocess, as a user starts it, on a temporary database."""
+
+    def __init__(self, database_url: str, log: Path, **settings: Any):
+        self.port = free_port()
+        self.base_url = f"http://127.0.0.1:{self.port}"
+        env = {**os.environ, "DSE_DATABASE_URL": database_url}
+        env.update(
+            {f"DSE_{key.upper()}": str(value) for key, value in {**FAST, **settings}.items()}
+        )
+        dse = Path(sys.executable).with_name("dse")
+        self._log = log.open("ab")
+        self.process = subprocess.Popen(
+            [str(dse), "serve", "--port", str(self.port)],
+            env=env,
+            stdout=self._log,
+            stderr=self._log,
+        )
+        self.client = httpx.Client(base_url=self.base_url, timeout=30)
+        wait_for(self._ready, f"the server on port {self.port} to be ready")
+
+    def _ready(self) -> bool:
+        if self.process.poll() is not None:
+            pytest.fail(f"the server exited with code {self.process.returncode}")
+        try:
+            return self.client.get("/ready").status_code == 200
+        except httpx.TransportError:
+            return False
+
+    def children(self) -> list[int]:
+        """Pids of the server's child processes (its workers, multiprocessing's helper)."""
+        pids = []
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == self.process.pid:
+                pids.append(int(stat.parent.name))
+        return pids
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=PATIENCE)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self.client.close()
+        self._log.close()
+
+    def kill(self) -> None:
+        self.process.kill()
+        self.process.wait()
+        self.client.close()
+        self._log.close()

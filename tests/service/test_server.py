@@ -1,0 +1,47 @@
+"""The real server (``dse serve`` under uvicorn) over HTTP: restarts and a crash."""
+
+from __future__ import annotations
+
+import os
+
+from service_problems import ENDLESS, quick, stubborn
+from service_support import wait_for, wait_iterating, wait_status
+
+
+def test_queued_designs_survive_a_restart_and_then_finish(start_server) -> None:
+    server = start_server(workers=1)
+    busy = server.client.post("/designs", json=ENDLESS).json()["id"]
+    wait_iterating(server.client, busy)
+    waiting = [server.client.post("/designs", json=quick(a)).json()["id"] for a in (1.1, 1.3)]
+    assert {server.client.get(f"/designs/{i}").json()["status"] for i in waiting} == {"queued"}
+    server.stop()  # SIGTERM: a graceful shutdown
+
+    server = start_server(workers=2)
+    for design_id in waiting:
+        done = wait_status(server.client, design_id, "succeeded", "failed")
+        assert done["status"] == "succeeded" and done["outcome"] == "feasible"
+        assert done["attempt"] == 1
+    # The design interrupted by the shutdown runs again as its second attempt.
+    resumed = wait_iterating(server.client, busy)
+    assert resumed["attempt"] == 2 and "server stopped" in resumed["error"]
+    assert server.client.post(f"/designs/{busy}/cancel").status_code == 202
+    assert wait_status(server.client, busy, "cancelled")["attempt"] == 2
+
+
+def test_a_design_running_when_the_server_is_killed_completes_after_restart(start_server) -> None:
+    server = start_server(workers=1)
+    design_id = server.client.post("/designs", json=stubborn(400)).json()["id"]
+    wait_iterating(server.client, design_id)
+    workers = server.children()
+    server.kill()  # SIGKILL: no shutdown code runs
+
+    # Orphaned workers notice that their server is gone and exit on their own.
+    wait_for(lambda: not any(os.path.exists(f"/proc/{pid}") for pid in workers), "orphans to exit")
+
+    server = start_server(workers=1)
+    done = wait_status(server.client, design_id, "succeeded", "failed")
+    assert done["status"] == "succeeded" and done["outcome"] == "not_found"
+    assert done["attempt"] == 2 and "heartbeat stopped" in done["error"]
+    history = server.client.get(f"/designs/{design_id}/history").json()
+    assert history["attempt"] == 2
+    assert [row["index"] for row in history["iterations"]] == list(range(401))
