@@ -95,9 +95,7 @@ class _Run:
         self.result.verification = verification
         if verification.passed:
             self.result.gains = point.gains
-            return self.end(
-                Outcome.FEASIBLE, f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g}."
-            )
+            return self.end(Outcome.FEASIBLE, f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g}.")
         return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {'; '.join(verification.reasons)}.")
 
 

@@ -114,8 +114,6 @@ def problem_to_document(problem: Problem) -> dict[str, Any]:
     return {
         "system": system,
         "nodes": [{"id": node_id, "C": c.tolist()} for node_id, c in zip(problem.node_ids, problem.C, strict=True)],
-        "edges": [
-            {"source": problem.node_ids[s], "target": problem.node_ids[t]} for s, t in problem.edges
-        ],
+        "edges": [{"source": problem.node_ids[s], "target": problem.node_ids[t]} for s, t in problem.edges],
         "options": problem.options.model_dump(),
     }

@@ -66,17 +66,35 @@ class Gains:
             if node_id not in L_doc:
                 raise GainsError(f"gains.L has no gain for node '{node_id}'")
             L.append(
-                as_matrix(L_doc[node_id], f"gains.L['{node_id}']", errors, rows=n, columns=c.shape[0],
-                          columns_reason=f"node '{node_id}' has {c.shape[0]} outputs")
+                as_matrix(
+                    L_doc[node_id],
+                    f"gains.L['{node_id}']",
+                    errors,
+                    rows=n,
+                    columns=c.shape[0],
+                    columns_reason=f"node '{node_id}' has {c.shape[0]} outputs",
+                )
             )
         by_edge = {(item.get("source"), item.get("target")): item.get("M") for item in document.get("M", [])}
+        graph_edges = {(ids[s], ids[t]) for s, t in problem.edges}
+        for source, target in by_edge:
+            if (source, target) not in graph_edges:
+                raise GainsError(f"gains.M has a gain for '{source}' → '{target}', which is not an edge of the graph")
         M = []
         for s, t in problem.edges:
             key = (ids[s], ids[t])
             if key not in by_edge:
                 raise GainsError(f"gains.M has no gain for edge '{key[0]}' → '{key[1]}'")
-            M.append(as_matrix(by_edge[key], f"gains.M['{key[0]}'→'{key[1]}']", errors, rows=n, columns=n,
-                               columns_reason=f"A is {n}×{n}"))
+            M.append(
+                as_matrix(
+                    by_edge[key],
+                    f"gains.M['{key[0]}'→'{key[1]}']",
+                    errors,
+                    rows=n,
+                    columns=n,
+                    columns_reason=f"A is {n}×{n}",
+                )
+            )
         if errors:
             raise GainsError("; ".join(str(e) for e in errors))
         return cls(W=W, L=tuple(L), M=tuple(M))
@@ -87,8 +105,8 @@ def aggregated_coupling(problem: Problem, M: tuple[Matrix, ...]) -> Matrix:
     n, N = problem.n_states, problem.n_nodes
     coupling = np.zeros((N * n, N * n))
     for (j, i), gain in zip(problem.edges, M, strict=True):
-        coupling[i * n:(i + 1) * n, i * n:(i + 1) * n] += gain
-        coupling[i * n:(i + 1) * n, j * n:(j + 1) * n] -= gain
+        coupling[i * n : (i + 1) * n, i * n : (i + 1) * n] += gain
+        coupling[i * n : (i + 1) * n, j * n : (j + 1) * n] -= gain
     return coupling
 
 

@@ -50,7 +50,5 @@ def source_components(n_nodes: int, edges: Sequence[Edge]) -> list[list[int]]:
     """
     graph = digraph(n_nodes, edges)
     condensed = nx.condensation(graph)
-    components = [
-        sorted(condensed.nodes[c]["members"]) for c in condensed.nodes if condensed.in_degree(c) == 0
-    ]
+    components = [sorted(condensed.nodes[c]["members"]) for c in condensed.nodes if condensed.in_degree(c) == 0]
     return sorted(components)

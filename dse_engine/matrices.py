@@ -16,8 +16,30 @@ from dse_engine.errors import FieldError
 Matrix = NDArray[np.float64]
 
 
-def _plural(count: int, word: str) -> str:
-    return f"{count} {word}" if count == 1 else f"{count} {word}s"
+def count(number: int, singular: str, plural: str | None = None) -> str:
+    """``count(1, 'row')`` → '1 row'; ``count(2, 'entry', 'entries')`` → '2 entries'."""
+    return f"{number} {singular if number == 1 else plural or singular + 's'}"
+
+
+def _to_array(value: ArrayLike, name: str, errors: list[FieldError]) -> np.ndarray | None:
+    """numpy conversion that reports ragged or non-numeric input instead of raising."""
+    if isinstance(value, Sequence) and not isinstance(value, str) and value:
+        lengths = [len(row) if isinstance(row, Sequence) and not isinstance(row, str) else None for row in value]
+        if all(length is not None for length in lengths) and len(set(lengths)) > 1:
+            bad = next(i for i, length in enumerate(lengths) if length != lengths[0])
+            errors.append(
+                FieldError(
+                    name,
+                    f"{name} is ragged: row {bad} has {count(lengths[bad], 'entry', 'entries')}"
+                    f" but row 0 has {lengths[0]}",
+                )
+            )
+            return None
+    try:
+        return np.array(value, dtype=np.float64)  # own copy: callers may keep theirs
+    except (TypeError, ValueError):
+        errors.append(FieldError(name, f"{name} must contain only numbers"))
+        return None
 
 
 def as_matrix(
@@ -31,56 +53,42 @@ def as_matrix(
 ) -> Matrix | None:
     """Convert ``value`` to a 2-D float64 array, appending problems to ``errors``.
 
-    ``[]`` is accepted as a matrix with no rows (a relay node without a sensor);
-    its column count is then taken from ``columns``. Returns ``None`` when the
-    value cannot be used at all.
+    ``[]`` is a matrix with no rows (a relay node without a sensor); its column
+    count is then ``columns``. Returns ``None`` when the value cannot be used.
     """
-    if isinstance(value, np.ndarray):
-        array = value
-    else:
-        if isinstance(value, Sequence) and not isinstance(value, str):
-            if len(value) == 0:
-                return np.zeros((0, columns or 0))
-            lengths = [len(row) if isinstance(row, Sequence) else None for row in value]
-            if any(length is None for length in lengths):
-                errors.append(FieldError(name, f"{name} must be a list of rows (a list of lists)"))
-                return None
-            if len(set(lengths)) > 1:
-                bad = next(i for i, length in enumerate(lengths) if length != lengths[0])
-                errors.append(
-                    FieldError(
-                        name,
-                        f"{name} is ragged: row {bad} has {_plural(lengths[bad], 'entry')}"
-                        f" but row 0 has {lengths[0]}",
-                    )
-                )
-                return None
-        try:
-            array = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            errors.append(FieldError(name, f"{name} must contain only numbers"))
-            return None
+    array = _to_array(value, name, errors)
+    if array is None:
+        return None
     if array.ndim == 1 and array.size == 0:
         array = np.zeros((0, columns or 0))
     if array.ndim != 2:
-        errors.append(FieldError(name, f"{name} must be a matrix (2-D), got {array.ndim}-D"))
+        errors.append(FieldError(name, f"{name} must be a matrix (a list of rows), got {array.ndim}-D"))
         return None
-    array = np.array(array, dtype=np.float64)  # own copy: callers may keep theirs
     if not np.all(np.isfinite(array)):
         r, c = np.argwhere(~np.isfinite(array))[0]
         errors.append(FieldError(name, f"{name}[{r}][{c}] is {array[r, c]}; entries must be finite"))
         return None
-    if columns is not None and array.shape[1] != columns and array.shape[0] > 0:
-        errors.append(
-            FieldError(
-                name,
-                f"{name} has {_plural(array.shape[1], 'column')} but {columns_reason or f'{columns} expected'}",
-            )
-        )
-        return None
     if rows is not None and array.shape[0] != rows:
-        errors.append(FieldError(name, f"{name} has {_plural(array.shape[0], 'row')}, expected {rows}"))
+        errors.append(FieldError(name, f"{name} has {count(array.shape[0], 'row')}, expected {rows}"))
         return None
-    if array.shape[0] == 0:
-        array = np.zeros((0, columns if columns is not None else array.shape[1]))
+    if array.shape[0] == 0 and columns is not None:
+        return np.zeros((0, columns))
+    if columns is not None and array.shape[1] != columns:
+        reason = columns_reason or f"{columns} expected"
+        errors.append(FieldError(name, f"{name} has {count(array.shape[1], 'column')} but {reason}"))
+        return None
+    return array
+
+
+def as_vector(value: ArrayLike, name: str, length: int, errors: list[FieldError]) -> np.ndarray | None:
+    """A 1-D float vector of exactly ``length`` finite entries."""
+    array = _to_array(value, name, errors)
+    if array is None:
+        return None
+    if array.ndim != 1 or array.shape[0] != length:
+        errors.append(FieldError(name, f"{name} must be a list of {count(length, 'number')}, got shape {array.shape}"))
+        return None
+    if not np.all(np.isfinite(array)):
+        errors.append(FieldError(name, f"{name} has non-finite entries; entries must be finite"))
+        return None
     return array

@@ -13,12 +13,13 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
+
 import numpy as np
 from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field
 
 from dse_engine.errors import FieldError, ProblemError
-from dse_engine.matrices import Matrix, as_matrix
+from dse_engine.matrices import Matrix, as_matrix, count
 
 
 class DesignOptions(BaseModel):
@@ -51,9 +52,7 @@ class DesignOptions(BaseModel):
             " block-diagonal SDP when it is feasible (else the lmi start)."
         ),
     )
-    detectability_tolerance: float = Field(
-        1e-9, gt=0, le=1e-2, description="Relative tolerance of the PBH rank tests."
-    )
+    detectability_tolerance: float = Field(1e-9, gt=0, le=1e-2, description="Relative tolerance of the PBH rank tests.")
 
 
 @dataclass(frozen=True)
@@ -117,9 +116,7 @@ class Problem:
             if a.size == 0:
                 errors.append(FieldError("system.A", "system.A is empty; it must be n×n with n ≥ 1"))
             elif a.shape[0] != a.shape[1]:
-                errors.append(
-                    FieldError("system.A", f"system.A must be square, got {a.shape[0]}×{a.shape[1]}")
-                )
+                errors.append(FieldError("system.A", f"system.A must be square, got {a.shape[0]}×{a.shape[1]}"))
             else:
                 n = a.shape[0]
                 if n > limits.max_states:
@@ -134,7 +131,11 @@ class Problem:
             if checked is not None:
                 if checked.shape[1] > limits.max_inputs:
                     errors.append(
-                        FieldError("system.B", f"system.B has {checked.shape[1]} columns; at most {limits.max_inputs} inputs are allowed")
+                        FieldError(
+                            "system.B",
+                            f"system.B has {checked.shape[1]} columns;"
+                            f" at most {count(limits.max_inputs, 'input')} are allowed",
+                        )
                     )
                 b = checked
 
@@ -160,7 +161,11 @@ class Problem:
                 continue
             if checked.shape[0] > limits.max_outputs_per_node:
                 errors.append(
-                    FieldError(name, f"{name} has {checked.shape[0]} rows; at most {limits.max_outputs_per_node} outputs per node")
+                    FieldError(
+                        name,
+                        f"{name} has {checked.shape[0]} rows;"
+                        f" at most {count(limits.max_outputs_per_node, 'output')} per node",
+                    )
                 )
             cs.append(checked)
 
@@ -208,10 +213,12 @@ class Problem:
         return Problem(self.A, self.B, self.C, self.node_ids, self.edges, options)
 
 
-def _check_node_ids(node_ids: Sequence[str] | None, count: int, errors: list[FieldError]) -> list[str]:
+def _check_node_ids(node_ids: Sequence[str] | None, n_nodes: int, errors: list[FieldError]) -> list[str]:
     if node_ids is None:
-        return [str(i + 1) for i in range(count)]
+        return [str(i + 1) for i in range(n_nodes)]
     ids = [str(node_id) for node_id in node_ids]
+    if len(ids) != n_nodes:
+        errors.append(FieldError("nodes", f"{len(ids)} node ids were given for {n_nodes} output matrices"))
     seen: dict[str, int] = {}
     for i, node_id in enumerate(ids):
         if not node_id.strip():
@@ -233,7 +240,9 @@ def _check_edges(
     seen: dict[tuple[int, int], int] = {}
     edge_list = list(edges)
     if len(edge_list) > limits.max_edges:
-        errors.append(FieldError("edges", f"edges has {len(edge_list)} entries; at most {limits.max_edges} are allowed"))
+        errors.append(
+            FieldError("edges", f"edges has {len(edge_list)} entries; at most {limits.max_edges} are allowed")
+        )
         return result
     for k, (source, target) in enumerate(edge_list):
         ends = []
@@ -246,10 +255,14 @@ def _check_edges(
         pair = (ends[0], ends[1])
         if pair[0] == pair[1]:
             errors.append(
-                FieldError(f"edges[{k}]", f"edges[{k}] is a self-loop on '{source}'; a node always uses its own estimate")
+                FieldError(
+                    f"edges[{k}]", f"edges[{k}] is a self-loop on '{source}'; a node always uses its own estimate"
+                )
             )
         elif pair in seen:
-            errors.append(FieldError(f"edges[{k}]", f"edges[{k}] repeats edges[{seen[pair]}] ('{source}' → '{target}')"))
+            errors.append(
+                FieldError(f"edges[{k}]", f"edges[{k}] repeats edges[{seen[pair]}] ('{source}' → '{target}')")
+            )
         else:
             seen[pair] = k
             result.append(pair)

@@ -95,9 +95,7 @@ class CCLProgram:
             cp.bmat([[self.Q, identity], [identity, self.P]]) >> 0,
             self.Q >> margin * identity,
         ]
-        constraints += [
-            sum(self.weights[(i, j)] for j in (i, *problem.in_neighbours[i])) == 1 for i in range(N)
-        ]
+        constraints += [sum(self.weights[(i, j)] for j in (i, *problem.in_neighbours[i])) == 1 for i in range(N)]
         self._start = cp.Problem(cp.Minimize(0), constraints)
         objective = cp.trace(self.Q_k @ self.P) + cp.trace(self.P_k @ self.Q)
         self._step = cp.Problem(cp.Minimize(objective), constraints)
@@ -153,8 +151,6 @@ class CCLProgram:
             if i != j:
                 W[i, j] = float(weight.value)
         W[np.diag_indices(N)] = 1.0 - W.sum(axis=1)
-        L = tuple(
-            np.array(gain.value, dtype=float) if gain is not None else np.zeros((n, 0)) for gain in self.L
-        )
+        L = tuple(np.array(gain.value, dtype=float) if gain is not None else np.zeros((n, 0)) for gain in self.L)
         M = tuple(np.array(gain.value, dtype=float) for gain in self.M)
         return Gains(W=W, L=L, M=M)

@@ -20,11 +20,11 @@ from numpy.typing import ArrayLike
 
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.gains import Gains, error_matrix
-from dse_engine.matrices import Matrix, as_matrix
+from dse_engine.matrices import Matrix, as_matrix, as_vector
 from dse_engine.problem import Problem
 
 # A trajectory difference is trusted while it matches the exact error to this
-# fraction of the error's own size (with a floor relative to the initial error).
+# fraction of the error's own size.
 AGREEMENT_TOLERANCE = 1e-6
 MAX_STEPS = 100_000
 
@@ -54,44 +54,39 @@ class SimulationResult:
         return data
 
 
-def _vector(value: ArrayLike, name: str, length: int, errors: list[FieldError]) -> np.ndarray | None:
-    array = as_matrix(np.atleast_2d(np.asarray(value, dtype=float)), name, errors, columns=length,
-                      columns_reason=f"{length} entries are expected")
-    if array is None:
-        return None
-    if array.shape[0] != 1:
-        errors.append(FieldError(name, f"{name} must be a vector of {length} numbers"))
-        return None
-    return array[0]
-
-
 def _initial_states(
     problem: Problem, x0: ArrayLike | None, xhat0: ArrayLike | None, seed: int | None, errors: list[FieldError]
 ) -> tuple[np.ndarray, np.ndarray]:
     n, N = problem.n_states, problem.n_nodes
     rng = np.random.default_rng(seed)
-    x = rng.standard_normal(n) if x0 is None else _vector(x0, "x0", n, errors)
+    x = rng.standard_normal(n) if x0 is None else as_vector(x0, "x0", n, errors)
     if xhat0 is None:
         x_hat = rng.standard_normal((N, n))
+    elif _is_flat(xhat0):
+        vector = as_vector(xhat0, "xhat0", n, errors)
+        x_hat = None if vector is None else np.tile(vector, (N, 1))
     else:
-        given = np.asarray(xhat0, dtype=float)
-        if given.ndim == 1:
-            vector = _vector(given, "xhat0", n, errors)
-            x_hat = None if vector is None else np.tile(vector, (N, 1))
-        else:
-            x_hat = as_matrix(given, "xhat0", errors, rows=N, columns=n, columns_reason=f"n = {n}")
+        x_hat = as_matrix(xhat0, "xhat0", errors, rows=N, columns=n, columns_reason=f"n = {n}")
     return x, x_hat
+
+
+def _is_flat(value: ArrayLike) -> bool:
+    """A single vector (not a list of rows)."""
+    if isinstance(value, np.ndarray):
+        return value.ndim <= 1
+    if not isinstance(value, (list, tuple)):
+        return True
+    return not any(isinstance(item, (list, tuple, np.ndarray)) for item in value)
 
 
 def _input_sequence(problem: Problem, inputs: ArrayLike | None, steps: int, errors: list[FieldError]) -> Matrix:
     m = problem.n_inputs
     if inputs is None:
         return np.zeros((steps, m))
-    given = np.asarray(inputs, dtype=float)
-    if given.ndim == 1:
-        vector = _vector(given, "input", m, errors)
+    if _is_flat(inputs):
+        vector = as_vector(inputs, "input", m, errors)
         return np.zeros((steps, m)) if vector is None else np.tile(vector, (steps, 1))
-    sequence = as_matrix(given, "input", errors, rows=steps, columns=m, columns_reason=f"B has {m} columns")
+    sequence = as_matrix(inputs, "input", errors, rows=steps, columns=m, columns_reason=f"B has {m} columns")
     return np.zeros((steps, m)) if sequence is None else sequence
 
 
@@ -141,9 +136,7 @@ def simulate(
 
     xs, x_hats = _plant_and_observers(problem, gains, x, x_hat, u)
     valid, note = _trustworthy_steps(xs, x_hats, exact.reshape(steps + 1, N, n), norms)
-    return SimulationResult(
-        steps, problem.node_ids, norms, xs[: valid + 1], x_hats[: valid + 1], valid, note
-    )
+    return SimulationResult(steps, problem.node_ids, norms, xs[: valid + 1], x_hats[: valid + 1], valid, note)
 
 
 def _plant_and_observers(
@@ -172,17 +165,13 @@ def _plant_and_observers(
     return xs, x_hats
 
 
-def _trustworthy_steps(
-    xs: Matrix, x_hats: Matrix, exact: Matrix, norms: Matrix
-) -> tuple[int, str | None]:
+def _trustworthy_steps(xs: Matrix, x_hats: Matrix, exact: Matrix, norms: Matrix) -> tuple[int, str | None]:
     """Last step at which x − x̂_i from the trajectories agrees with the exact error."""
     steps = xs.shape[0] - 1
     with np.errstate(over="ignore", invalid="ignore"):
         difference = xs[:, None, :] - x_hats
         discrepancy = np.linalg.norm(difference - exact, axis=2)
-    floor = AGREEMENT_TOLERANCE * max(float(norms[0].max()), np.finfo(float).tiny)
-    allowed = AGREEMENT_TOLERANCE * norms + floor
-    bad = ~np.isfinite(discrepancy) | (discrepancy > allowed)
+    bad = ~np.isfinite(discrepancy) | (discrepancy > AGREEMENT_TOLERANCE * norms)
     if not bad.any():
         return steps, None
     first_bad = int(np.argwhere(bad.any(axis=1))[0, 0])

@@ -3,32 +3,42 @@
 A design is accepted only when
 1. W has the graph's sparsity and rows summing to 1 (the constraints of Theorem 1),
 2. the error matrix S = W⊗A + LC − M̄ has spectral radius ρ(S) < 1, and
-3. the Stein equation SᵀXS − X = −I has a solution X ≻ 0 with a small residual
-   (a Lyapunov certificate: V(e) = eᵀXe decreases along e(t+1) = S e(t)).
+3. a Lyapunov certificate holds in floating point: X, the solution of the Stein
+   equation SᵀXS − X = −I, is positive definite and X − SᵀXS, recomputed from
+   X and S, is at least I/2 — by more than the rounding error of that product.
+   V(e) = eᵀXe then decreases along e(t+1) = S e(t).
+
+The decrease test is absolute on purpose: for S with an eigenvalue at (or
+within rounding of) 1, the Stein solver still returns an X ≻ 0, huge along the
+critical direction, whose *relative* residual is tiny; its absolute decrease
+X − SᵀXS is then nowhere near I.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import solve_discrete_lyapunov
+from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
 from dse_engine.gains import Gains, error_matrix
 from dse_engine.matrices import Matrix
 from dse_engine.problem import Problem
 
 ROW_SUM_TOLERANCE = 1e-9
-RESIDUAL_TOLERANCE = 1e-8
+MIN_DECREASE = 0.5  # λ_min(X − SᵀXS) must reach this; the exact solution gives 1
+ROUNDING_SAFETY = 100.0  # margin over the first-order rounding bound of SᵀXS
 
 
 @dataclass(frozen=True)
 class Verification:
     passed: bool
     spectral_radius: float
-    lyapunov_min_eigenvalue: float | None
-    lyapunov_residual: float | None
+    lyapunov_min_eigenvalue: float | None  # λ_min(X)
+    lyapunov_decrease: float | None  # λ_min(X − SᵀXS), ideally 1
+    lyapunov_rounding_bound: float | None  # bound on the rounding error of X − SᵀXS
     max_row_sum_error: float
     structure_ok: bool
     reasons: tuple[str, ...]
@@ -43,24 +53,28 @@ def spectral_radius(S: Matrix) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(S)))) if S.size else 0.0
 
 
-def lyapunov_certificate(S: Matrix) -> tuple[Matrix | None, float | None]:
-    """Solve SᵀXS − X = −I; return X (symmetrised) and the relative residual.
-
-    Returns ``(None, None)`` when the equation is singular (an eigenvalue pair of
-    S with λ_i λ_j = 1), which also means S is not Schur stable.
-    """
-    identity = np.eye(S.shape[0])
+def lyapunov_certificate(S: Matrix) -> Matrix | None:
+    """X solving SᵀXS − X = −I (symmetrised), or None when the solver cannot produce one."""
     try:
-        X = solve_discrete_lyapunov(S.T, identity)
+        with warnings.catch_warnings():
+            # Ill-conditioning is judged by lyapunov_decrease, not by a warning.
+            warnings.simplefilter("ignore", LinAlgWarning)
+            X = solve_discrete_lyapunov(S.T, np.eye(S.shape[0]))
     except (np.linalg.LinAlgError, ValueError):
-        return None, None
+        return None
     X = (X + X.T) / 2
-    if not np.all(np.isfinite(X)):
-        return None, None
-    residual = np.linalg.norm(S.T @ X @ S - X + identity) / (
-        1.0 + np.linalg.norm(X) * (1.0 + np.linalg.norm(S) ** 2)
+    return X if np.all(np.isfinite(X)) else None
+
+
+def lyapunov_decrease(S: Matrix, X: Matrix) -> tuple[float, float]:
+    """λ_min(X − SᵀXS) and a bound on the floating-point error of computing it."""
+    difference = X - S.T @ X @ S
+    decrease = float(np.linalg.eigvalsh((difference + difference.T) / 2)[0])
+    size = S.shape[0]
+    rounding = (
+        ROUNDING_SAFETY * size * np.finfo(float).eps * float(np.linalg.norm(X, 2) * (1.0 + np.linalg.norm(S, 2) ** 2))
     )
-    return X, float(residual)
+    return decrease, rounding
 
 
 def check_structure(problem: Problem, W: Matrix) -> tuple[bool, float, list[str]]:
@@ -87,21 +101,27 @@ def verify(problem: Problem, gains: Gains) -> Verification:
     rho = spectral_radius(S)
     if not rho < 1:
         reasons.append(f"ρ(S) = {rho:.9g} ≥ 1: the estimation error does not converge")
-    X, residual = lyapunov_certificate(S)
-    min_eigenvalue = None
+    X = lyapunov_certificate(S)
+    min_eigenvalue = decrease = rounding = None
     if X is None:
-        reasons.append("the Stein equation SᵀXS − X = −I has no unique solution")
+        reasons.append("the Stein equation SᵀXS − X = −I has no usable solution")
     else:
         min_eigenvalue = float(np.linalg.eigvalsh(X)[0])
+        decrease, rounding = lyapunov_decrease(S, X)
         if not min_eigenvalue > 0:
             reasons.append(f"the Lyapunov matrix X is not positive definite (λ_min = {min_eigenvalue:.3g})")
-        if not residual <= RESIDUAL_TOLERANCE:
-            reasons.append(f"the Stein equation residual {residual:.3g} exceeds {RESIDUAL_TOLERANCE:g}")
+        if not decrease >= MIN_DECREASE:
+            reasons.append(f"X − SᵀXS has λ_min = {decrease:.3g}, below {MIN_DECREASE}: no Lyapunov decrease")
+        elif not rounding < decrease:
+            reasons.append(
+                f"X − SᵀXS ≥ {decrease:.3g}·I is not resolved in floating point (rounding bound {rounding:.3g})"
+            )
     return Verification(
         passed=not reasons,
         spectral_radius=rho,
         lyapunov_min_eigenvalue=min_eigenvalue,
-        lyapunov_residual=residual,
+        lyapunov_decrease=decrease,
+        lyapunov_rounding_bound=rounding,
         max_row_sum_error=row_error,
         structure_ok=structure_ok,
         reasons=tuple(reasons),

@@ -82,12 +82,6 @@ def test_mode_just_inside_the_unit_circle_need_not_be_observed():
     assert is_detectable(np.array([[0.999]]), np.zeros((0, 1)))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="detectability.undetectable_modes tests the numerically computed eigenvalue; for a "
-    "defective one it is off by ~sqrt(eps) and the PBH singular value (~1e-8) exceeds the "
-    "tolerance 1e-9·scale, so the hidden mode is missed",
-)
 def test_defective_unstable_eigenvalue_hidden_from_the_output():
     # A = [[3, 1], [−1, 1]]: trace 4, det 4, so λ = 2 twice; A − 2I = [[1, 1], [−1, −1]] has
     # rank 1 (a Jordan block) with eigenvector v = (1, −1). C = [1 1] gives C v = 0.
@@ -211,9 +205,7 @@ def test_blind_source_component_defeats_a_jointly_detectable_network():
     # A = [[2]]: only node "sensor" measures x. With edge blind → sensor, node "blind" hears
     # from no one and cannot see λ = 2, so its error grows as 2^t whatever the gains, although
     # (C, A) as a whole is detectable.
-    problem = Problem.build(
-        [[2.0]], [[[0.0]], [[1.0]]], [("blind", "sensor")], node_ids=["blind", "sensor"]
-    )
+    problem = Problem.build([[2.0]], [[[0.0]], [[1.0]]], [("blind", "sensor")], node_ids=["blind", "sensor"])
     analysis = analyze(problem)
     assert analysis.jointly_detectable
     assert not analysis.necessary_conditions_hold
@@ -229,9 +221,7 @@ def test_blind_source_component_defeats_a_jointly_detectable_network():
 
 def test_reversing_the_edge_makes_the_seeing_node_the_source():
     # Edge sensor → blind: the source {sensor} sees λ = 2 and feeds "blind".
-    problem = Problem.build(
-        [[2.0]], [[[0.0]], [[1.0]]], [("sensor", "blind")], node_ids=["blind", "sensor"]
-    )
+    problem = Problem.build([[2.0]], [[[0.0]], [[1.0]]], [("sensor", "blind")], node_ids=["blind", "sensor"])
     analysis = analyze(problem)
     assert [c.nodes for c in analysis.source_components] == [("sensor",)]
     assert analysis.necessary_conditions_hold

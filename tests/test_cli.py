@@ -166,11 +166,6 @@ def test_simulate_with_a_wrong_x0_exits_2(tmp_path, capsys):
     assert "error: x0" in capsys.readouterr().err
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="cli.main catches ProblemError but simulate lets numpy's ValueError through for a "
-    "ragged --x0 (simulation._vector), so the command dies with a traceback instead of exit 2",
-)
 def test_simulate_with_a_ragged_x0_exits_2(tmp_path):
     problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
     result = write_json(tmp_path / "result.json", scalar_result())

@@ -74,11 +74,6 @@ def test_B_with_the_wrong_number_of_rows_is_rejected():
     assert problem_errors(document)["system.B"] == "system.B has 3 rows, expected 2"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="matrices.as_matrix returns np.zeros((0, 0)) for [] before the rows check, so B=[] "
-    "yields a 0×0 B for an n-state plant and simulate(trajectories=True) fails on B @ u",
-)
 def test_B_given_as_empty_list_is_either_rejected_or_has_one_row_per_state():
     try:
         problem = Problem.build([[0.5, 0.0], [0.0, 0.5]], [[[1.0, 0.0]]], B=[])
@@ -105,7 +100,6 @@ def test_ragged_rows_are_reported_with_the_offending_row():
     assert errors["nodes[1].C"].startswith("nodes[1].C is ragged: row 1 has 1 entry")
 
 
-@pytest.mark.xfail(strict=True, reason="matrices._plural appends 's' to 'entry': '2 entrys'")
 def test_ragged_row_message_spells_the_plural_of_entry():
     with pytest.raises(ProblemError) as raised:
         Problem.build([[1.0, 2.0, 3.0], [4.0, 5.0]], [[[1.0, 0.0, 0.0]]])
@@ -139,7 +133,7 @@ def test_non_finite_entries_in_numpy_arrays_are_located():
 
 
 def test_one_dimensional_array_is_not_a_matrix():
-    with pytest.raises(ProblemError, match=r"system\.A must be a matrix \(2-D\), got 1-D"):
+    with pytest.raises(ProblemError, match=r"system\.A must be a matrix \(a list of rows\), got 1-D"):
         Problem.build(np.array([1.0, 2.0]), [np.eye(2)])
 
 
@@ -304,11 +298,6 @@ def test_build_keeps_its_own_copy_of_the_arrays():
     assert problem.A[0, 0] == 0.5
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="problem._check_node_ids never compares len(node_ids) with len(C): "
-    "two nodes with one id are accepted",
-)
 def test_node_ids_must_match_the_number_of_nodes():
     with pytest.raises(ProblemError):
         Problem.build([[0.5]], [[[1.0]], [[1.0]]], node_ids=["a"])

@@ -60,9 +60,7 @@ def random_ring(seed: int) -> tuple[Problem, Gains]:
 
 def exact_errors(S: np.ndarray, e0: np.ndarray, steps: int, n_nodes: int) -> np.ndarray:
     """e(t) = S^t e(0) for t = 0..steps, shaped (steps + 1, N, n)."""
-    return np.stack([np.linalg.matrix_power(S, t) @ e0 for t in range(steps + 1)]).reshape(
-        steps + 1, n_nodes, -1
-    )
+    return np.stack([np.linalg.matrix_power(S, t) @ e0 for t in range(steps + 1)]).reshape(steps + 1, n_nodes, -1)
 
 
 def test_error_norms_are_those_of_matrix_powers_of_S():
@@ -183,9 +181,9 @@ def paper_deadbeat_gains(problem: Problem) -> Gains:
 
 
 def test_trajectories_on_the_paper_plant_are_cut_where_precision_is_lost():
-    # x(t) grows like 10^t while the true error is zero from t = 5 on. x − x̂_i from two
-    # simulated states then carries rounding ≈ eps·‖x(t)‖, which passes the agreement
-    # tolerance 1e-6·‖e(0)‖ once ‖x‖ ≈ 1e-6/eps ≈ 5e9, i.e. near t = 10.
+    # x(t) grows like 10^t while the true error is exactly zero from t = 5 on: from then on
+    # x − x̂_i, taken from two simulated states, is pure rounding (≈ eps·‖x(t)‖), infinitely
+    # larger relative to the error it should show. The trajectories are trusted up to t = 4.
     problem = paper_problem("ga")
     gains = paper_deadbeat_gains(problem)
     steps = 40
@@ -193,15 +191,14 @@ def test_trajectories_on_the_paper_plant_are_cut_where_precision_is_lost():
     assert result.error_norms.shape == (steps + 1, 5)
     assert np.all(result.error_norms[5:] <= 1e-9 * result.error_norms[0].max())
     assert result.precision_note is not None
-    assert 5 <= result.trajectory_steps <= 15
+    assert result.trajectory_steps == 4
     valid = result.trajectory_steps
     assert result.x.shape == (valid + 1, 5)
     assert result.x_hat.shape == (valid + 1, 5, 5)
     assert f"at step {valid + 1}" in result.precision_note
     assert f"up to step {valid} only" in result.precision_note
     trusted = np.linalg.norm(result.x[:, None, :] - result.x_hat, axis=2)
-    tolerance = 1e-6 * result.error_norms[0].max()
-    assert_allclose(trusted, result.error_norms[: valid + 1], atol=tolerance)
+    assert_allclose(trusted, result.error_norms[: valid + 1], rtol=1e-6)
 
 
 def test_trajectories_are_only_computed_when_asked():
@@ -235,8 +232,16 @@ def test_trajectories_appear_in_the_dictionary():
         ({"steps": -1}, "steps"),
         ({"steps": MAX_STEPS + 1}, "steps"),
     ],
-    ids=["x0 length", "xhat0 length", "xhat0 rows", "xhat0 columns", "input width", "input rows",
-         "negative steps", "too many steps"],
+    ids=[
+        "x0 length",
+        "xhat0 length",
+        "xhat0 rows",
+        "xhat0 columns",
+        "input width",
+        "input rows",
+        "negative steps",
+        "too many steps",
+    ],
 )
 def test_bad_shapes_name_the_argument(arguments, field):
     problem = fully_measured_pair(UNSTABLE_A)
@@ -255,11 +260,6 @@ def test_several_bad_arguments_are_reported_together():
     assert [error.field for error in raised.value.errors] == ["x0", "input"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="simulation._vector calls np.asarray(value, dtype=float) before as_matrix, so a "
-    "ragged or non-numeric x0 raises numpy's ValueError instead of a ProblemError naming x0",
-)
 @pytest.mark.parametrize("x0", [[[1.0, 2.0], [3.0]], ["a", "b"]], ids=["ragged", "text"])
 def test_malformed_x0_is_a_problem_error_naming_it(x0):
     problem = fully_measured_pair(UNSTABLE_A)

@@ -38,9 +38,7 @@ def build(A: np.ndarray, C: list[np.ndarray], edges: list[tuple[int, int]]) -> P
     return Problem.build(A, C, [(str(s + 1), str(t + 1)) for s, t in edges])
 
 
-def random_weights(
-    rng: np.random.Generator, n_nodes: int, edges: list[tuple[int, int]]
-) -> np.ndarray:
+def random_weights(rng: np.random.Generator, n_nodes: int, edges: list[tuple[int, int]]) -> np.ndarray:
     """W with ϖ_ij ≠ 0 only on the graph's edges j → i and the diagonal, rows summing to 1."""
     W = np.zeros((n_nodes, n_nodes))
     for source, target in edges:
@@ -129,9 +127,7 @@ def test_error_matrix_matches_the_node_by_node_recursion(network, n_states, seed
     seed=seeds,
 )
 @pytest.mark.filterwarnings("ignore::scipy.linalg.LinAlgWarning")  # Stein equation near λ_iλ_j = 1
-def test_unstable_mode_hidden_from_every_node_is_rejected(
-    network, n_states, magnitude, negative, seed
-):
+def test_unstable_mode_hidden_from_every_node_is_rejected(network, n_states, magnitude, negative, seed):
     # A e_0 = λ e_0 with |λ| ≥ 1 and C_i e_0 = 0 at every node. For e = 1_N ⊗ e_0:
     # (W⊗A) e = (W 1) ⊗ λe_0 = λe, LC e = 0, M̄ e = 0 (each block row of M̄ sums to zero),
     # so S e = λ e for every W with W 1 = 1 and every L and M: ρ(S) ≥ |λ| > 1.
@@ -174,15 +170,9 @@ def test_spectral_radius_exactly_one_is_rejected():
     assert verification.spectral_radius == 1.0
     assert verification.lyapunov_min_eigenvalue is None
     assert any(reason.startswith("ρ(S) = 1 ≥ 1") for reason in verification.reasons)
-    assert any("no unique solution" in reason for reason in verification.reasons)
+    assert any("no usable solution" in reason for reason in verification.reasons)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="verification.verify tests ρ(S) < 1 with no margin: the exact eigenvalue 1 of this S "
-    "is computed as 0.9999999999999999, the Stein solution for the rounded S is positive "
-    "definite, and the non-convergent gains pass",
-)
 @pytest.mark.filterwarnings("ignore::scipy.linalg.LinAlgWarning")
 def test_unit_eigenvalue_is_rejected_when_rounding_puts_it_inside():
     # A = [[1]] seen by no node, edges 1 ⇄ 2, L = 0, W = [[0.9, 0.1], [0.1, 0.9]],
@@ -244,10 +234,11 @@ def test_constructed_convergent_gains_are_accepted(network, n_states, contractio
     assert verification.spectral_radius <= contraction + 1e-9
     # X = I + SᵀXS ⪰ I, so its smallest eigenvalue is at least 1.
     assert verification.lyapunov_min_eigenvalue >= 1 - 1e-9
-    assert verification.lyapunov_residual <= 1e-8
+    # X − SᵀXS = I exactly; computed, it must be resolved well above its rounding bound.
+    assert_allclose(verification.lyapunov_decrease, 1.0, rtol=1e-9)
+    assert verification.lyapunov_rounding_bound < 1e-6
 
-    X, residual = lyapunov_certificate(S)
-    assert residual == verification.lyapunov_residual
+    X = lyapunov_certificate(S)
     identity = np.eye(S.shape[0])
     assert_allclose(S.T @ X @ S - X, -identity, atol=1e-9 * np.linalg.norm(X))
     # ‖S^k‖₂ ≤ 0.9^k, so 400 terms of the series leave a tail below 0.81^400 ≈ 1e-37.
@@ -387,7 +378,7 @@ def test_M_entries_may_come_in_any_order():
         (lambda d: d["L"].update({"3": [[1.0], [2.0]]}), "gains.L['3'] has 1 column but node '3'"),
         (lambda d: d["M"].pop(1), "gains.M has no gain for edge '2' → '3'"),
         (lambda d: d["M"][0].update(M=[[1.0, 2.0]]), "gains.M['1'→'2'] has 1 row, expected 2"),
-        (lambda d: d.update(W=[[1.0, 0.0], [0.0, 1.0]]), "gains.W has 2 columns but N = 3"),
+        (lambda d: d.update(W=[[1.0, 0.0], [0.0, 1.0]]), "gains.W has 2 rows, expected 3"),
         (lambda d: d.update(W=[[1.0, 0.0, "x"]] * 3), "gains.W must contain only numbers"),
     ],
     ids=["node order", "missing L", "L rows", "L cols", "missing M", "M rows", "W cols", "W type"],
@@ -400,11 +391,6 @@ def test_gains_document_that_does_not_fit_is_rejected(change, message):
         Gains.from_document(document, problem)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="gains.from_document builds a dict of M by (source, target) and only looks up the "
-    "problem's edges; an M for an edge the graph does not have is silently dropped",
-)
 def test_gain_for_an_edge_the_graph_lacks_is_rejected():
     problem = chain_with_relay()
     document = random_gains(problem, seed=7).to_document(problem)
@@ -413,12 +399,6 @@ def test_gain_for_an_edge_the_graph_lacks_is_rejected():
         Gains.from_document(document, problem)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="matrices.as_matrix returns np.zeros((0, columns)) for [] before the rows check: a "
-    "missing W is read as a 0×N W (verify() then raises numpy's IndexError) and L = [] for a "
-    "node with outputs as a 0×p_i L",
-)
 @pytest.mark.parametrize("missing", ["W", "L"])
 def test_empty_gain_for_a_node_with_outputs_is_rejected(missing):
     problem = chain_with_relay()
