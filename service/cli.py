@@ -21,9 +21,7 @@ SERVICE_COMMANDS = {"serve", "db"}
 
 def _subcommands(parser: argparse.ArgumentParser) -> argparse._SubParsersAction:
     # argparse offers no public way to reach the subparsers of a built parser.
-    return next(
-        action for action in parser._actions if isinstance(action, argparse._SubParsersAction)
-    )
+    return next(action for action in parser._actions if isinstance(action, argparse._SubParsersAction))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,17 +29,13 @@ def build_parser() -> argparse.ArgumentParser:
     commands = _subcommands(parser)
 
     serve = commands.add_parser("serve", help="run the HTTP API and its design workers")
-    serve.add_argument(
-        "--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)"
-    )
+    serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=8000, help="port to listen on (default 8000)")
     serve.set_defaults(run=cmd_serve)
 
     database = commands.add_parser("db", help="database maintenance")
     database_commands = database.add_subparsers(dest="db_command", required=True)
-    upgrade = database_commands.add_parser(
-        "upgrade", help="apply the migrations (the server does too)"
-    )
+    upgrade = database_commands.add_parser("upgrade", help="apply the migrations (the server does too)")
     upgrade.set_defaults(run=cmd_db_upgrade)
     return parser
 

@@ -22,34 +22,22 @@ class Settings(BaseSettings):
         "sqlite:///dse.db",
         description="SQLAlchemy URL; the default is a SQLite file in the working directory.",
     )
-    workers: int = Field(
-        default_factory=_cores, ge=1, description="Designs solved at once, one process each."
-    )
+    workers: int = Field(default_factory=_cores, ge=1, description="Designs solved at once, one process each.")
 
     max_states: int = Field(100, ge=1, description="Largest n_x accepted in a problem document.")
     max_nodes: int = Field(100, ge=1, description="Most sensor nodes N.")
-    max_stacked_states: int = Field(
-        400, ge=1, description="Largest N·n_x, the side of Q and P in Algorithm 1."
-    )
+    max_stacked_states: int = Field(400, ge=1, description="Largest N·n_x, the side of Q and P in Algorithm 1.")
     max_inputs: int = Field(100, ge=0)
     max_outputs_per_node: int = Field(100, ge=0)
     max_edges: int = Field(5_000, ge=0)
-    max_simulation_steps: int = Field(
-        10_000, ge=1, description="Largest T accepted by a simulation request."
-    )
+    max_simulation_steps: int = Field(10_000, ge=1, description="Largest T accepted by a simulation request.")
 
-    max_attempts: int = Field(
-        3, ge=1, description="Runs of a design whose worker died before it is marked failed."
-    )
-    heartbeat_seconds: float = Field(
-        5.0, gt=0, description="How often the server renews its running designs."
-    )
+    max_attempts: int = Field(3, ge=1, description="Runs of a design whose worker died before it is marked failed.")
+    heartbeat_seconds: float = Field(5.0, gt=0, description="How often the server renews its running designs.")
     lease_seconds: float = Field(
         30.0, gt=0, description="A running design whose heartbeat is older than this is requeued."
     )
-    poll_seconds: float = Field(
-        0.5, gt=0, description="How often an idle worker looks for a queued design."
-    )
+    poll_seconds: float = Field(0.5, gt=0, description="How often an idle worker looks for a queued design.")
 
     @model_validator(mode="after")
     def _lease_outlasts_heartbeats(self) -> Settings:

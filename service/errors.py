@@ -111,9 +111,7 @@ async def _problem_error(request: Request, error: Exception) -> JSONResponse:
 async def _validation_error(request: Request, error: Exception) -> JSONResponse:
     assert isinstance(error, RequestValidationError)
     errors = validation_errors(error)
-    return problem_response(
-        request, 422, "Invalid request", f"The request is invalid: {summary(errors)}.", errors
-    )
+    return problem_response(request, 422, "Invalid request", f"The request is invalid: {summary(errors)}.", errors)
 
 
 async def _http_error(request: Request, error: Exception) -> JSONResponse:
@@ -124,9 +122,7 @@ async def _http_error(request: Request, error: Exception) -> JSONResponse:
         detail = f"There is no resource at {request.url.path}; see /docs for the API."
     elif not detail and error.status_code == 405:
         detail = f"{request.method} is not allowed on {request.url.path}; see /docs for the API."
-    return problem_response(
-        request, error.status_code, phrase, detail or phrase, headers=error.headers
-    )
+    return problem_response(request, error.status_code, phrase, detail or phrase, headers=error.headers)
 
 
 async def _unexpected(request: Request, error: Exception) -> JSONResponse:

@@ -58,21 +58,27 @@ class Progress(BaseModel):
     objective: float | None = Field(description="J_k of the SDP solved at this iteration.")
     complementarity_gap: float | None = Field(description="‖Q_k P_k − I‖ (spectral norm).")
     spectral_radius: float | None = Field(description="ρ(S_k) of the current gains.")
-    nmi_max_eigenvalue: float | None = Field(
-        description="λ_max(S_kᵀQ_kS_k − Q_k); < 0 once the NMI holds."
-    )
+    nmi_max_eigenvalue: float | None = Field(description="λ_max(S_kᵀQ_kS_k − Q_k); < 0 once the NMI holds.")
     recorded_at: datetime
 
 
 class Verification(BaseModel):
+    """The engine's independent check of the gains (:func:`dse_engine.verify`).
+
+    Only ``passed``, ``spectral_radius`` and ``reasons`` are guaranteed; the other
+    figures follow the engine's verification and are passed through as it reports them.
+    """
+
+    model_config = ConfigDict(extra="allow")
+
     passed: bool
-    spectral_radius: float
-    lyapunov_min_eigenvalue: float | None = Field(description="λ_min(X) of the Stein solution SᵀXS − X = −I.")
-    lyapunov_decrease: float | None = Field(description="λ_min(X − SᵀXS); ideally 1, at least 0.5 to pass.")
-    lyapunov_rounding_bound: float | None = Field(description="Bound on the rounding error of X − SᵀXS.")
-    max_row_sum_error: float
-    structure_ok: bool
-    reasons: list[str]
+    spectral_radius: float = Field(description="ρ(S) of the error matrix; < 1 when it passed.")
+    reasons: list[str] = Field(description="Why it did not pass; empty when it passed.")
+    lyapunov_min_eigenvalue: float | None = Field(None, description="λ_min(X) of the Stein solution SᵀXS − X = −I.")
+    lyapunov_decrease: float | None = Field(None, description="λ_min(X − SᵀXS); ideally 1, at least 0.5 to pass.")
+    lyapunov_rounding_bound: float | None = Field(None, description="Bound on the rounding error of X − SᵀXS.")
+    max_row_sum_error: float | None = None
+    structure_ok: bool | None = None
 
 
 class DesignDetail(DesignSummary):
@@ -87,9 +93,7 @@ class DesignDetail(DesignSummary):
     cancel_requested: bool
     heartbeat_at: datetime | None = None
     max_attempts: int
-    error: str | None = Field(
-        None, description="Why the design failed, or why an earlier attempt of it was run again."
-    )
+    error: str | None = Field(None, description="Why the design failed, or why an earlier attempt of it was run again.")
 
 
 class DesignPage(BaseModel):
@@ -143,9 +147,7 @@ class SimulationRequest(BaseModel):
     xhat0: list[float] | Matrix | None = Field(
         None, description="x̂_i(0): one vector for every node, or one row per node."
     )
-    input: list[float] | Matrix | None = Field(
-        None, description="u: one vector held constant, or one row per step."
-    )
+    input: list[float] | Matrix | None = Field(None, description="u: one vector held constant, or one row per step.")
     trajectories: bool = Field(False, description="Also return x(t) and x̂_i(t).")
 
 

@@ -56,9 +56,7 @@ def detail(session: Session, design: Design, max_attempts: int) -> DesignDetail:
         iterations=design.iterations,
         seconds=design.seconds,
         objective_lower_bound=design.objective_lower_bound,
-        verification=Verification.model_validate(design.verification)
-        if design.verification
-        else None,
+        verification=Verification.model_validate(design.verification) if design.verification else None,
         progress=progress,
         cancel_requested=design.cancel_requested,
         heartbeat_at=design.heartbeat_at,
@@ -85,8 +83,7 @@ def require_gains(design: Design) -> None:
     if design.outcome != "feasible":
         raise ApiError(
             409,
-            f"Design {design.id} succeeded with outcome {design.outcome} and has no gains:"
-            f" {design.message}",
+            f"Design {design.id} succeeded with outcome {design.outcome} and has no gains: {design.message}",
         )
 
 
@@ -96,7 +93,5 @@ def stored_gains(session: Session, design: Design) -> tuple[Problem, Gains]:
     problem = designs.stored_problem(design)
     gains = load_gains(session, design.id, problem)
     if gains is None:
-        raise ApiError(
-            500, f"Design {design.id} is feasible but its gains are missing from the database."
-        )
+        raise ApiError(500, f"Design {design.id} is feasible but its gains are missing from the database.")
     return problem, gains

@@ -42,9 +42,7 @@ class Database:
     def __init__(self, url: str):
         self.url = url
         self.is_sqlite = url.startswith("sqlite")
-        connect_args = (
-            {"timeout": BUSY_TIMEOUT_SECONDS, "check_same_thread": False} if self.is_sqlite else {}
-        )
+        connect_args = {"timeout": BUSY_TIMEOUT_SECONDS, "check_same_thread": False} if self.is_sqlite else {}
         self.engine = create_engine(url, connect_args=connect_args)
         writer = self.engine
         if self.is_sqlite:

@@ -67,9 +67,7 @@ class DesignIteration(Base):
 
     __tablename__ = "design_iterations"
 
-    design_id: Mapped[int] = mapped_column(
-        ForeignKey("designs.id", ondelete="CASCADE"), primary_key=True
-    )
+    design_id: Mapped[int] = mapped_column(ForeignKey("designs.id", ondelete="CASCADE"), primary_key=True)
     attempt: Mapped[int] = mapped_column(Integer, primary_key=True)
     index: Mapped[int] = mapped_column(Integer, primary_key=True)
     objective: Mapped[float | None] = mapped_column(Float)
@@ -90,9 +88,7 @@ class GainMatrix(Base):
 
     __tablename__ = "gain_matrices"
 
-    design_id: Mapped[int] = mapped_column(
-        ForeignKey("designs.id", ondelete="CASCADE"), primary_key=True
-    )
+    design_id: Mapped[int] = mapped_column(ForeignKey("designs.id", ondelete="CASCADE"), primary_key=True)
     position: Mapped[int] = mapped_column(Integer, primary_key=True)
     kind: Mapped[str] = mapped_column(String(1))  # "W", "L" or "M"
     source: Mapped[str | None] = mapped_column(String(64))  # M: the sending node

@@ -60,9 +60,7 @@ class WorkerPool:
         self.reap()
         with self._lock:
             self._slots = [self._spawn(index) for index in range(self.size)]
-        self._supervisor = threading.Thread(
-            target=self._supervise, name="dse-supervisor", daemon=True
-        )
+        self._supervisor = threading.Thread(target=self._supervise, name="dse-supervisor", daemon=True)
         self._supervisor.start()
 
     def stop(self) -> None:
@@ -130,9 +128,7 @@ class WorkerPool:
                     worker_ids=[slot.worker_id],
                     max_attempts=self.settings.max_attempts,
                 )
-                logger.error(
-                    "worker %s died (%s); designs %s released", slot.worker_id, reason, requeued
-                )
+                logger.error("worker %s died (%s); designs %s released", slot.worker_id, reason, requeued)
                 self._slots[index] = self._spawn(index)
 
     def _supervise(self) -> None:

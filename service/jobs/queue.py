@@ -36,10 +36,7 @@ def claim_next_design(database: Database, worker_id: str, now: datetime) -> Clai
     """Move the oldest queued design to ``running`` for ``worker_id``; None when none waits."""
     with database.reading() as session:
         # A cheap read first: idle workers poll, and BEGIN IMMEDIATE would take the write lock.
-        if (
-            session.scalar(select(Design.id).where(Design.status == DesignStatus.QUEUED).limit(1))
-            is None
-        ):
+        if session.scalar(select(Design.id).where(Design.status == DesignStatus.QUEUED).limit(1)) is None:
             return None
     with database.writing() as session:
         design = session.scalars(
@@ -61,9 +58,7 @@ def claim_next_design(database: Database, worker_id: str, now: datetime) -> Clai
         return Claim(design.id, design.attempt, {**design.problem, "options": design.options})
 
 
-def record_iteration(
-    database: Database, claim: Claim, record: IterationRecord, now: datetime
-) -> None:
+def record_iteration(database: Database, claim: Claim, record: IterationRecord, now: datetime) -> None:
     """Append one history row; raises :class:`TransitionError` once the run is no longer ours."""
     with database.writing() as session:
         compare_and_set(
@@ -90,20 +85,14 @@ def cancel_requested(database: Database, claim: Claim) -> bool:
     """
     with database.reading() as session:
         row = session.execute(
-            select(Design.status, Design.attempt, Design.cancel_requested).where(
-                Design.id == claim.design_id
-            )
+            select(Design.status, Design.attempt, Design.cancel_requested).where(Design.id == claim.design_id)
         ).first()
     if row is None or row.status != DesignStatus.RUNNING or row.attempt != claim.attempt:
-        raise TransitionError(
-            f"design {claim.design_id} attempt {claim.attempt} is no longer running"
-        )
+        raise TransitionError(f"design {claim.design_id} attempt {claim.attempt} is no longer running")
     return bool(row.cancel_requested)
 
 
-def finish(
-    database: Database, claim: Claim, problem: Problem, result: DesignResult, now: datetime
-) -> None:
+def finish(database: Database, claim: Claim, problem: Problem, result: DesignResult, now: datetime) -> None:
     """Store the result (and the gains, when feasible) and end the run."""
     cancelled = result.outcome is Outcome.CANCELLED
     with database.writing() as session:
@@ -175,17 +164,13 @@ def requeue_abandoned(
     if not conditions:
         return []
     with database.writing() as session:
-        designs = session.scalars(
-            select(Design).where(Design.status == DesignStatus.RUNNING, or_(*conditions))
-        ).all()
+        designs = session.scalars(select(Design).where(Design.status == DesignStatus.RUNNING, or_(*conditions))).all()
         for design in designs:
             _release(session, design, now, reason, max_attempts)
         return [design.id for design in designs]
 
 
-def _release(
-    session: Session, design: Design, now: datetime, reason: str, max_attempts: int | None
-) -> None:
+def _release(session: Session, design: Design, now: datetime, reason: str, max_attempts: int | None) -> None:
     values: dict[str, Any]
     if design.cancel_requested:
         values = {

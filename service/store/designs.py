@@ -54,9 +54,7 @@ def request_hash(document: ProblemDocument) -> str:
     return hashlib.sha256(canonical.encode()).hexdigest()
 
 
-def submit(
-    database: Database, document: ProblemDocument, idempotency_key: str | None, now: datetime
-) -> Submission:
+def submit(database: Database, document: ProblemDocument, idempotency_key: str | None, now: datetime) -> Submission:
     """Queue a design, or return the one an earlier request with the same key queued.
 
     Raises :class:`IdempotencyConflict` when that earlier request had another body.
@@ -106,9 +104,7 @@ def get(session: Session, design_id: int) -> Design | None:
     return session.get(Design, design_id)
 
 
-def page(
-    session: Session, status: DesignStatus | None, limit: int, offset: int
-) -> tuple[list[Design], int]:
+def page(session: Session, status: DesignStatus | None, limit: int, offset: int) -> tuple[list[Design], int]:
     """Designs newest first, and how many match in all."""
     query = select(Design)
     count = select(func.count()).select_from(Design)
@@ -124,9 +120,7 @@ def history(session: Session, design: Design) -> list[DesignIteration]:
     return list(
         session.scalars(
             select(DesignIteration)
-            .where(
-                DesignIteration.design_id == design.id, DesignIteration.attempt == design.attempt
-            )
+            .where(DesignIteration.design_id == design.id, DesignIteration.attempt == design.attempt)
             .order_by(DesignIteration.index)
         ).all()
     )

@@ -25,9 +25,7 @@ def gain_rows(design_id: int, problem: Problem, gains: Gains) -> list[GainMatrix
     ids = problem.node_ids
     entries: list[tuple[str, str | None, str | None, np.ndarray]] = [("W", None, None, gains.W)]
     entries += [("L", None, node_id, gain) for node_id, gain in zip(ids, gains.L, strict=True)]
-    entries += [
-        ("M", ids[s], ids[t], gain) for (s, t), gain in zip(problem.edges, gains.M, strict=True)
-    ]
+    entries += [("M", ids[s], ids[t], gain) for (s, t), gain in zip(problem.edges, gains.M, strict=True)]
     return [
         GainMatrix(
             design_id=design_id,
@@ -49,10 +47,7 @@ def load_gains(session: Session, design_id: int, problem: Problem) -> Gains | No
     ).all()
     if not rows:
         return None
-    matrices = {
-        (row.kind, row.source, row.target): unpack(row.values, row.rows, row.columns)
-        for row in rows
-    }
+    matrices = {(row.kind, row.source, row.target): unpack(row.values, row.rows, row.columns) for row in rows}
     ids = problem.node_ids
     return Gains(
         W=matrices[("W", None, None)],

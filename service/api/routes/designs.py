@@ -48,9 +48,7 @@ def submit_design(
         ),
     ] = None,
 ) -> DesignDetail:
-    document.to_problem(
-        settings.limits
-    )  # shapes, graph and limits: 422 now, not a failed job later
+    document.to_problem(settings.limits)  # shapes, graph and limits: 422 now, not a failed job later
     try:
         submission = designs.submit(database, document, idempotency_key, utc_now())
     except designs.IdempotencyConflict as conflict:
@@ -76,14 +74,10 @@ def list_designs(
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> DesignPage:
     rows, total = designs.page(session, status, limit, offset)
-    return DesignPage(
-        items=[views.summary(row) for row in rows], total=total, limit=limit, offset=offset
-    )
+    return DesignPage(items=[views.summary(row) for row in rows], total=total, limit=limit, offset=offset)
 
 
-@router.get(
-    "/{design_id}", summary="Status, outcome and live progress", responses=problem_responses(404)
-)
+@router.get("/{design_id}", summary="Status, outcome and live progress", responses=problem_responses(404))
 def get_design(design_id: int, session: ReadSession, settings: SettingsDep) -> DesignDetail:
     return views.detail(session, views.find(session, design_id), settings.max_attempts)
 
@@ -127,9 +121,7 @@ def get_history(design_id: int, session: ReadSession) -> History:
     status_code=200,
     responses={**problem_responses(404, 409), 202: {"model": DesignDetail}},
 )
-def cancel_design(
-    design_id: int, response: Response, database: DatabaseDep, settings: SettingsDep
-) -> DesignDetail:
+def cancel_design(design_id: int, response: Response, database: DatabaseDep, settings: SettingsDep) -> DesignDetail:
     design = designs.request_cancel(database, design_id, utc_now())
     if design is None:
         raise ApiError(404, f"Design {design_id} does not exist; GET /designs lists the designs.")
