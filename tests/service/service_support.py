@@ -37,9 +37,7 @@ def wait_for(condition: Callable[[], Any], what: str, timeout: float = PATIENCE)
         time.sleep(0.02)
 
 
-def wait_status(
-    client: httpx.Client | TestClient, design_id: int, *statuses: str
-) -> dict[str, Any]:
+def wait_status(client: httpx.Client | TestClient, design_id: int, *statuses: str) -> dict[str, Any]:
     def reached() -> dict[str, Any] | None:
         design = client.get(f"/designs/{design_id}").json()
         return design if design["status"] in statuses else None
@@ -53,16 +51,11 @@ def wait_iterating(client: httpx.Client | TestClient, design_id: int) -> dict[st
     def iterating() -> dict[str, Any] | None:
         design = client.get(f"/designs/{design_id}").json()
         progress = design["progress"]
-        return (
-            design
-            if design["status"] == "running" and progress and progress["iteration"] >= 1
-            else None
-        )
+        return design if design["status"] == "running" and progress and progress["iteration"] >= 1 else None
 
     return wait_for(
         iterating,
-        f"design {design_id} to be running past its start (does service_problems.stubborn"
-        " still keep the engine busy?)",
+        f"design {design_id} to be running past its start (does service_problems.stubborn still keep the engine busy?)",
     )
 
 
@@ -79,9 +72,7 @@ class Server:
         self.port = free_port()
         self.base_url = f"http://127.0.0.1:{self.port}"
         env = {**os.environ, "DSE_DATABASE_URL": database_url}
-        env.update(
-            {f"DSE_{key.upper()}": str(value) for key, value in {**FAST, **settings}.items()}
-        )
+        env.update({f"DSE_{key.upper()}": str(value) for key, value in {**FAST, **settings}.items()})
         dse = Path(sys.executable).with_name("dse")
         self._log = log.open("ab")
         self.process = subprocess.Popen(

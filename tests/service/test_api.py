@@ -51,18 +51,14 @@ def test_a_design_is_accepted_solved_and_simulated(client: TestClient, database:
     assert gains["verification"]["passed"]
     # JSON carries float64 exactly (shortest round-trip repr): the served gains are the stored bits.
     with database.reading() as session:
-        stored = load_gains(
-            session, design["id"], designs.stored_problem(designs.get(session, design["id"]))
-        )
+        stored = load_gains(session, design["id"], designs.stored_problem(designs.get(session, design["id"])))
     assert np.array(gains["W"]).tobytes() == stored.W.tobytes()
 
     simulation = client.post(f"/designs/{design['id']}/simulations", json={"steps": 30, "seed": 3})
     assert simulation.status_code == 200
     norms = simulation.json()["error_norms"]
     assert set(norms) == {"1", "2"} and all(len(values) == 31 for values in norms.values())
-    assert max(values[-1] for values in norms.values()) < 1e-9 * max(
-        values[0] for values in norms.values()
-    )
+    assert max(values[-1] for values in norms.values()) < 1e-9 * max(values[0] for values in norms.values())
 
 
 def test_simulation_takes_initial_states_and_checks_them(client: TestClient) -> None:
@@ -70,9 +66,7 @@ def test_simulation_takes_initial_states_and_checks_them(client: TestClient) -> 
     wait_status(client, design_id, "succeeded")
     url = f"/designs/{design_id}/simulations"
 
-    given = client.post(
-        url, json={"steps": 2, "x0": [1.0], "xhat0": [0.0], "trajectories": True}
-    ).json()
+    given = client.post(url, json={"steps": 2, "x0": [1.0], "xhat0": [0.0], "trajectories": True}).json()
     assert given["error_norms"]["1"][0] == pytest.approx(1.0)
     assert given["trajectories"]["x"][0] == [1.0]
 
@@ -117,9 +111,7 @@ def test_bad_bodies_are_problem_json_with_fields(client: TestClient) -> None:
     body = assert_problem(client.post("/designs", json=types), 422)
     assert {"system.A", "nodes[0].id", "colour"} <= {error["field"] for error in body["errors"]}
 
-    garbled = client.post(
-        "/designs", content=b"{not json", headers={"content-type": "application/json"}
-    )
+    garbled = client.post("/designs", content=b"{not json", headers={"content-type": "application/json"})
     assert assert_problem(garbled, 422)["errors"][0]["field"] == "body"
     assert_problem(client.post("/designs"), 422)
     assert_problem(client.post("/analyses", json=shapes), 422)
@@ -185,9 +177,7 @@ def test_health_ready_and_openapi(client: TestClient) -> None:
     assert ready["status"] == "ready" and ready["workers_alive"] == ready["workers"] == 1
     spec = client.get("/openapi.json").json()
     submit = spec["paths"]["/designs"]["post"]
-    assert submit["requestBody"]["content"]["application/json"]["schema"]["$ref"].endswith(
-        "ProblemDocument"
-    )
+    assert submit["requestBody"]["content"]["application/json"]["schema"]["$ref"].endswith("ProblemDocument")
     assert "application/problem+json" in submit["responses"]["422"]["content"]
     assert {
         "/designs/{design_id}/gains",

@@ -10,6 +10,8 @@ def test_cancel_a_queued_and_a_running_design(make_client) -> None:
     client = make_client(workers=1)
     running = client.post("/designs", json=ENDLESS).json()["id"]
     wait_iterating(client, running)
+    live = client.get(f"/designs/{running}/history").json()
+    assert live["status"] == "running" and len(live["iterations"]) >= 2
     queued = client.post("/designs", json=quick()).json()["id"]  # waits: the only worker is busy
     assert client.get(f"/designs/{queued}").json()["status"] == "queued"
 

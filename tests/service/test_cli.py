@@ -15,9 +15,7 @@ DSE = str(Path(sys.executable).with_name("dse"))
 
 
 def run(*args: str, **env: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [DSE, *args], capture_output=True, text=True, env={**os.environ, **env}, timeout=120
-    )
+    return subprocess.run([DSE, *args], capture_output=True, text=True, env={**os.environ, **env}, timeout=120)
 
 
 def test_db_upgrade_creates_the_schema_with_alembic(tmp_path: Path) -> None:

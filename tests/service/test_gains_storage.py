@@ -37,9 +37,7 @@ def test_gains_round_trip_bit_exact(database: Database) -> None:
         L=(awkward_values(rng, (2, 1)), np.zeros((2, 0))),
         M=(awkward_values(rng, (2, 2)), awkward_values(rng, (2, 2))),
     )
-    design_id = designs.submit(
-        database, ProblemDocument.model_validate(document), None, utc_now()
-    ).design.id
+    design_id = designs.submit(database, ProblemDocument.model_validate(document), None, utc_now()).design.id
     with database.writing() as session:
         session.add_all(gain_rows(design_id, problem, gains))
     with database.reading() as session:

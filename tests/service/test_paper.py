@@ -12,9 +12,7 @@ from dse_engine import paper_document
 def test_paper_gb_designed_verified_and_simulated(start_server) -> None:
     server = start_server(workers=2)
     client = server.client
-    submitted = client.post(
-        "/designs", json=paper_document("gb"), headers={"Idempotency-Key": "gb"}
-    )
+    submitted = client.post("/designs", json=paper_document("gb"), headers={"Idempotency-Key": "gb"})
     assert submitted.status_code == 202
     location = submitted.headers["location"]
 

@@ -66,9 +66,7 @@ def test_a_stale_design_is_requeued_then_failed_after_max_attempts(database: Dat
     assert queue.requeue_abandoned(database, start + LEASE * 1.5, "gone", stale_after=LEASE) == []
 
     later = start + LEASE * 3
-    requeued = queue.requeue_abandoned(
-        database, later, "its heartbeat stopped", stale_after=LEASE, max_attempts=2
-    )
+    requeued = queue.requeue_abandoned(database, later, "its heartbeat stopped", stale_after=LEASE, max_attempts=2)
     assert requeued == [design_id]
     again = row(database, design_id)
     assert (again.status, again.attempt, again.worker_id) == (DesignStatus.QUEUED, 2, None)
@@ -83,9 +81,7 @@ def test_a_stale_design_is_requeued_then_failed_after_max_attempts(database: Dat
 
     second = queue.claim_next_design(database, "w2", later)
     assert second.attempt == 2
-    queue.requeue_abandoned(
-        database, later + LEASE * 2, "its heartbeat stopped", stale_after=LEASE, max_attempts=2
-    )
+    queue.requeue_abandoned(database, later + LEASE * 2, "its heartbeat stopped", stale_after=LEASE, max_attempts=2)
     failed = row(database, design_id)
     assert failed.status == DesignStatus.FAILED and failed.finished_at is not None
     assert "Gave up after 2 attempt(s)" in failed.error
@@ -106,17 +102,13 @@ def test_a_late_result_is_dropped_whole(database: Database) -> None:
     now = utc_now()
     claim = queue.claim_next_design(database, "w1", now)
     problem = designs.accepted_problem(claim.document)
-    gains = Gains(
-        W=np.full((2, 2), 0.5), L=(np.ones((1, 1)), np.ones((1, 1))), M=(np.eye(1), np.eye(1))
-    )
+    gains = Gains(W=np.full((2, 2), 0.5), L=(np.ones((1, 1)), np.ones((1, 1))), M=(np.eye(1), np.eye(1)))
     result = DesignResult(Outcome.FEASIBLE, "found", gains=gains)
     queue.requeue_abandoned(database, now, "worker died", worker_ids=["w1"])
     with pytest.raises(TransitionError):
         queue.finish(database, claim, problem, result, now)
     with database.reading() as session:
-        assert (
-            session.scalars(select(GainMatrix).where(GainMatrix.design_id == design_id)).all() == []
-        )
+        assert session.scalars(select(GainMatrix).where(GainMatrix.design_id == design_id)).all() == []
     assert row(database, design_id).status == DesignStatus.QUEUED
 
 

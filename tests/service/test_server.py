@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import signal
+from pathlib import Path
 
 from service_problems import ENDLESS, quick, stubborn
 from service_support import wait_for, wait_iterating, wait_status
@@ -45,3 +47,18 @@ def test_a_design_running_when_the_server_is_killed_completes_after_restart(star
     history = server.client.get(f"/designs/{design_id}/history").json()
     assert history["attempt"] == 2
     assert [row["index"] for row in history["iterations"]] == list(range(401))
+
+
+def test_a_worker_killed_mid_design_is_replaced_and_the_design_runs_again(start_server) -> None:
+    server = start_server(workers=1)
+    design_id = server.client.post("/designs", json=stubborn(200)).json()["id"]
+    wait_iterating(server.client, design_id)
+    (worker,) = [
+        pid for pid in server.children() if b"resource_tracker" not in Path(f"/proc/{pid}/cmdline").read_bytes()
+    ]
+    os.kill(worker, signal.SIGKILL)
+
+    done = wait_status(server.client, design_id, "succeeded", "failed")
+    assert done["status"] == "succeeded" and done["attempt"] == 2
+    assert f"exited with code {-signal.SIGKILL}" in done["error"]
+    assert server.client.get("/ready").json()["workers_alive"] == 1
