@@ -21,9 +21,7 @@ def run_migrations_online() -> None:
     try:
         with database.engine.connect() as connection:
             # render_as_batch: SQLite alters a table by copying it; batch mode does that.
-            context.configure(
-                connection=connection, target_metadata=Base.metadata, render_as_batch=True
-            )
+            context.configure(connection=connection, target_metadata=Base.metadata, render_as_batch=True)
             with context.begin_transaction():
                 context.run_migrations()
     finally:

@@ -3,6 +3,7 @@ engine and the worker pool are created by :func:`create_app` and its lifespan.""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from importlib.metadata import version
@@ -15,6 +16,8 @@ from service.db import migrate
 from service.db.database import Database
 from service.errors import install_error_handlers
 from service.jobs.pool import WorkerPool
+
+logger = logging.getLogger(__name__)
 
 DESCRIPTION = """Design distributed state observers (Algorithm 1: iterative SDP with cone
 complementarity linearization) for a discrete-time LTI plant watched by a sensor network.
@@ -33,6 +36,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         database = Database(settings.database_url)
         pool = WorkerPool(settings, database)
         pool.start()
+        logger.info("%d worker process(es) on %s", settings.workers, settings.database_url)
         app.state.database = database
         app.state.pool = pool
         try:

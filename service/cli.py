@@ -55,10 +55,14 @@ def _settings() -> Settings:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    import logging
+
     import uvicorn
 
     from service.app import create_app
 
+    # uvicorn configures only its own loggers; the service's go to stderr alike.
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s:     [%(name)s] %(message)s")
     uvicorn.run(create_app(_settings()), host=args.host, port=args.port, log_level="info")
     return engine_cli.EXIT_OK
 
