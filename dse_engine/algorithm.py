@@ -154,26 +154,30 @@ def _design_block_diagonal(run: _Run) -> DesignResult:
     return run.conclude(point, "from the block-diagonal SDP")
 
 
-def _start_point(run: _Run, program: CCLProgram) -> tuple[SolveReport, Iterate | None, str]:
-    """Solve for (Q_0, P_0); returns the report, the point (None on failure) and a note."""
+def _start_point(run: _Run) -> tuple[SolveReport, Iterate | None, CCLProgram | None, str]:
+    """Solve for (Q_0, P_0): the report, the point (None on failure), the CCL program if built, a note.
+
+    The full-Q program is only built when the LMI start or an iteration needs it:
+    compiling it is the most expensive step for large networks.
+    """
     note = ""
     if run.problem.options.start == "block_diagonal":
         block = BlockDiagonalProgram(run.problem)
         report = block.solve()
         if report.usable:
             run.result.start = "block_diagonal"
-            return report, block.iterate(), note
+            return report, block.iterate(), None, note
         note = f" (the block-diagonal start was not available: status '{report.status}')"
     run.result.start = "lmi"
+    program = CCLProgram(run.problem)
     report = program.solve_start()
-    return report, program.iterate() if report.usable else None, note
+    return report, program.iterate() if report.usable else None, program, note
 
 
 def _algorithm_1(run: _Run) -> DesignResult:
     problem, options = run.problem, run.problem.options
-    program = CCLProgram(problem)
     iteration_started = time.perf_counter()
-    report, point, note = _start_point(run, program)
+    report, point, program, note = _start_point(run)
     if point is None:
         if report.infeasible:
             return run.end(
@@ -190,6 +194,7 @@ def _algorithm_1(run: _Run) -> DesignResult:
         if run.stop_requested():
             return run.cancelled()
         iteration_started = time.perf_counter()
+        program = program or CCLProgram(problem)
         report = program.solve_step(point.Q, point.P)
         if not report.usable:
             # Report how far the last iterate the solver did return got.

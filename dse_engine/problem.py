@@ -61,7 +61,10 @@ class Limits:
 
     max_states: int = 100
     max_nodes: int = 100
-    max_stacked_states: int = 400  # N·n_x, the side of Q and P in Algorithm 1
+    max_stacked_states: int = 400  # N·n_x, the side of Q and P
+    # Largest N·n_x for lyapunov = "full": one CCL iteration there takes about 30 s and
+    # 1.9 GB on 2 cores, and the cost grows like (N·n_x)^6 (benchmarks/design_benchmark.py).
+    max_full_stacked_states: int = 40
     max_inputs: int = 100
     max_outputs_per_node: int = 100
     max_edges: int = 5_000
@@ -153,6 +156,18 @@ class Problem:
                 )
             )
 
+        chosen = options or DesignOptions()
+        if n is not None and chosen.lyapunov == "full" and 0 < len(C) * n <= limits.max_stacked_states:
+            if len(C) * n > limits.max_full_stacked_states:
+                errors.append(
+                    FieldError(
+                        "options.lyapunov",
+                        f"N·n_x = {len(C) * n} is above {limits.max_full_stacked_states}, the largest size"
+                        " a full-Q design (Algorithm 1) finishes in reasonable time; set options.lyapunov"
+                        " to 'block_diagonal' (one SDP with Q = diag(Q_1..Q_N), which scales further)",
+                    )
+                )
+
         cs: list[Matrix] = []
         for i, c in enumerate(C):
             name = f"nodes[{i}].C"
@@ -178,7 +193,7 @@ class Problem:
             C=tuple(cs),
             node_ids=tuple(ids),
             edges=tuple(edge_list),
-            options=options or DesignOptions(),
+            options=chosen,
         )
 
     @property

@@ -1,0 +1,28 @@
+"""Scalable benchmark problems: N sensor nodes on a ring watching an n-state plant.
+
+The plant has a random orthogonal basis and eigenvalues spread over (−1.5, 1.5] with
+at least one outside the unit circle; node i measures the modal coordinate
+i mod n, so the network is jointly detectable once N ≥ n and, for N = n,
+marginally so (every node is needed), as in the paper's example. Edges: the
+ring i → i+1 plus one chord, so the graph is strongly connected but not minimal.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dse_engine import DesignOptions, Problem
+
+
+def ring_problem(n_nodes: int, n_states: int, seed: int = 0, options: DesignOptions | None = None) -> Problem:
+    rng = np.random.default_rng(seed)
+    eigenvalues = rng.uniform(-1.5, 1.5, n_states)
+    eigenvalues[0] = 1.5  # at least one unstable mode
+    basis, _ = np.linalg.qr(rng.standard_normal((n_states, n_states)))
+    A = basis @ np.diag(eigenvalues) @ basis.T
+    C = [basis[:, [i % n_states]].T for i in range(n_nodes)]
+    ids = [str(i + 1) for i in range(n_nodes)]
+    edges = [(ids[i], ids[(i + 1) % n_nodes]) for i in range(n_nodes)] if n_nodes > 1 else []
+    if n_nodes > 3:
+        edges.append((ids[1], ids[3]))
+    return Problem.build(A, C, edges, node_ids=ids, options=options)
