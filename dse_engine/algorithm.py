@@ -209,7 +209,11 @@ def _algorithm_1(run: _Run) -> DesignResult:
             break
     else:
         run.result.stop_reason = StopReason.TOLERANCE
-    how = f"after {k} iteration(s) from the {run.result.start} start, stopped by {run.result.stop_reason.value}"
+    start = run.result.start.replace("_", "-")
+    if k == 0 and run.result.stop_reason is StopReason.TOLERANCE:
+        how = f"at the {start} start, already complementary (‖Q_0 P_0 − I‖ < tolerance; no CCL iteration needed)"
+    else:
+        how = f"after {k} CCL iteration(s) from the {start} start, stopped by {run.result.stop_reason.value}"
     return run.conclude(point, how + note)
 
 

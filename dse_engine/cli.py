@@ -48,9 +48,11 @@ def _options_from(args: argparse.Namespace, problem: Problem) -> Problem:
     overrides = {
         key: value
         for key, value in (
-            ("max_iterations", args.max_iterations),
-            ("tolerance", args.tolerance),
-            ("margin", args.margin),
+            ("max_iterations", getattr(args, "max_iterations", None)),
+            ("tolerance", getattr(args, "tolerance", None)),
+            ("margin", getattr(args, "margin", None)),
+            ("start", args.start),
+            ("lyapunov", args.lyapunov),
         )
         if value is not None
     }
@@ -109,7 +111,7 @@ def cmd_example(args: argparse.Namespace) -> int:
         return EXIT_OK
     summary = []
     for case in cases:
-        problem = paper_problem(case)
+        problem = _options_from(args, paper_problem(case))
         analysis = analyze(problem)
         print(f"== paper case {case}", file=sys.stderr)
         for finding in analysis.findings:
@@ -135,6 +137,13 @@ def cmd_example(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _add_method_flags(command: argparse.ArgumentParser) -> None:
+    command.add_argument(
+        "--start", choices=["block_diagonal", "lmi"], help="override options.start ('lmi' is the paper's start)"
+    )
+    command.add_argument("--lyapunov", choices=["full", "block_diagonal"], help="override options.lyapunov")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dse", description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -150,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     design_cmd.add_argument("--max-iterations", type=int, help="override options.max_iterations")
     design_cmd.add_argument("--tolerance", type=float, help="override options.tolerance")
     design_cmd.add_argument("--margin", type=float, help="override options.margin")
+    _add_method_flags(design_cmd)
     design_cmd.add_argument("--quiet", "-q", action="store_true", help="no per-iteration progress")
     design_cmd.set_defaults(run=cmd_design)
 
@@ -171,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     example_cmd.add_argument("--steps", type=int, default=60, help="simulation steps for the summary")
     example_cmd.add_argument("--write-dir", help="write the example problem files here and stop")
     example_cmd.add_argument("--output", "-o", help="write the summary JSON here instead of stdout")
+    _add_method_flags(example_cmd)
     example_cmd.add_argument("--quiet", "-q", action="store_true", help="no per-iteration progress")
     example_cmd.set_defaults(run=cmd_example)
     return parser
