@@ -157,16 +157,16 @@ class Problem:
             )
 
         chosen = options or DesignOptions()
-        if n is not None and chosen.lyapunov == "full" and 0 < len(C) * n <= limits.max_stacked_states:
-            if len(C) * n > limits.max_full_stacked_states:
-                errors.append(
-                    FieldError(
-                        "options.lyapunov",
-                        f"N·n_x = {len(C) * n} is above {limits.max_full_stacked_states}, the largest size"
-                        " a full-Q design (Algorithm 1) finishes in reasonable time; set options.lyapunov"
-                        " to 'block_diagonal' (one SDP with Q = diag(Q_1..Q_N), which scales further)",
-                    )
+        stacked = len(C) * (n or 0)
+        if chosen.lyapunov == "full" and limits.max_full_stacked_states < stacked <= limits.max_stacked_states:
+            errors.append(
+                FieldError(
+                    "options.lyapunov",
+                    f"N·n_x = {stacked} is above {limits.max_full_stacked_states}, the largest size"
+                    " a full-Q design (Algorithm 1) finishes in reasonable time; set options.lyapunov"
+                    " to 'block_diagonal' (one SDP with Q = diag(Q_1..Q_N), which scales further)",
                 )
+            )
 
         cs: list[Matrix] = []
         for i, c in enumerate(C):

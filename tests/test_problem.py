@@ -345,3 +345,15 @@ def test_load_problem_reads_a_valid_file(tmp_path):
     path = tmp_path / "problem.json"
     path.write_text(json.dumps(valid_document()), encoding="utf-8")
     assert load_problem(path).node_ids == ("1", "2", "3")
+
+
+def test_full_mode_refuses_networks_too_large_to_finish():
+    A = np.eye(5) * 0.5
+    C = [np.eye(1, 5, k % 5) for k in range(9)]  # N·n_x = 45 > 40
+    with pytest.raises(ProblemError) as raised:
+        Problem.build(A, C)
+    (error,) = raised.value.errors
+    assert error.field == "options.lyapunov"
+    assert "N·n_x = 45 is above 40" in error.message and "block_diagonal" in error.message
+    scalable = Problem.build(A, C, options=DesignOptions(lyapunov="block_diagonal"))
+    assert scalable.n_nodes * scalable.n_states == 45
