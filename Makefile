@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test example bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,12 +13,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The service on its embedded default (SQLite file dse.db, worker processes), on port 8000.
 run: $(STAMP)
-	$(BIN)/dse example paper
+	$(BIN)/dse serve --host 127.0.0.1 --port 8000
 
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/pytest
+
+example: $(STAMP)
+	$(BIN)/dse example paper
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/design_benchmark.py

@@ -40,7 +40,14 @@ def assert_lemma_1(result, problem: Problem, slack: float = 1e-4) -> None:
     assert all(value >= lower * (1 - slack) for value in objectives)
 
 
-def assert_errors_vanish(problem: Problem, gains, steps: int = 80) -> None:
+def assert_errors_vanish(problem: Problem, gains) -> None:
+    """Simulate long enough for ρ(S)^t to reach 1e-12 and check the errors are gone.
+
+    Gains with ρ(S) close to 1 (the paper's start gives ρ ≈ 0.997) decay slowly and
+    may first grow (S is far from normal), so the horizon follows from ρ.
+    """
+    rho = verify(problem, gains).spectral_radius
+    steps = int(np.ceil(np.log(1e-12) / np.log(rho))) + 100
     norms = simulate(problem, gains, steps, seed=7).error_norms
     assert norms[0].max() > 0.1
     assert norms[-1].max() < 1e-8 * norms[0].max()
