@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import os
+from dataclasses import fields
 from functools import lru_cache
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from dse_engine import Limits
+
+_ENGINE_LIMITS = Limits()
 
 
 def _cores() -> int:
@@ -24,12 +27,18 @@ class Settings(BaseSettings):
     )
     workers: int = Field(default_factory=_cores, ge=1, description="Designs solved at once, one process each.")
 
-    max_states: int = Field(100, ge=1, description="Largest n_x accepted in a problem document.")
-    max_nodes: int = Field(100, ge=1, description="Most sensor nodes N.")
-    max_stacked_states: int = Field(400, ge=1, description="Largest N·n_x, the side of Q and P in Algorithm 1.")
-    max_inputs: int = Field(100, ge=0)
-    max_outputs_per_node: int = Field(100, ge=0)
-    max_edges: int = Field(5_000, ge=0)
+    # Size limits of a problem document; the defaults are the engine's.
+    max_states: int = Field(_ENGINE_LIMITS.max_states, ge=1, description="Largest n_x.")
+    max_nodes: int = Field(_ENGINE_LIMITS.max_nodes, ge=1, description="Most sensor nodes N.")
+    max_stacked_states: int = Field(
+        _ENGINE_LIMITS.max_stacked_states, ge=1, description="Largest N·n_x, the side of Q and P."
+    )
+    max_full_stacked_states: int = Field(
+        _ENGINE_LIMITS.max_full_stacked_states, ge=1, description='Largest N·n_x with options.lyapunov = "full".'
+    )
+    max_inputs: int = Field(_ENGINE_LIMITS.max_inputs, ge=0)
+    max_outputs_per_node: int = Field(_ENGINE_LIMITS.max_outputs_per_node, ge=0)
+    max_edges: int = Field(_ENGINE_LIMITS.max_edges, ge=0)
     max_simulation_steps: int = Field(10_000, ge=1, description="Largest T accepted by a simulation request.")
 
     max_attempts: int = Field(3, ge=1, description="Runs of a design whose worker died before it is marked failed.")
@@ -51,13 +60,13 @@ class Settings(BaseSettings):
 
     @property
     def limits(self) -> Limits:
+        # A limit the engine adds before these settings name it keeps the engine's default.
         return Limits(
-            max_states=self.max_states,
-            max_nodes=self.max_nodes,
-            max_stacked_states=self.max_stacked_states,
-            max_inputs=self.max_inputs,
-            max_outputs_per_node=self.max_outputs_per_node,
-            max_edges=self.max_edges,
+            **{
+                limit.name: getattr(self, limit.name)
+                for limit in fields(Limits)
+                if limit.name in type(self).model_fields
+            }
         )
 
 
