@@ -10,11 +10,14 @@ from importlib.metadata import version
 
 from fastapi import FastAPI
 
+from service.api.body_limit import BodySizeLimit
 from service.api.main import api_router
+from service.api.routes import health
 from service.config import Settings, get_settings
 from service.db import migrate
 from service.db.database import Database
 from service.errors import install_error_handlers
+from service.jobs.cluster import DaskPool
 from service.jobs.pool import WorkerPool
 
 logger = logging.getLogger(__name__)
@@ -34,9 +37,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         migrate.upgrade(settings.database_url)
         database = Database(settings.database_url)
-        pool = WorkerPool(settings, database)
+        pool: WorkerPool | DaskPool
+        if settings.dask_scheduler:
+            pool = DaskPool(settings, database)
+            logger.info("designs run on the Dask cluster at %s", settings.dask_scheduler)
+        else:
+            pool = WorkerPool(settings, database)
+            logger.info("%d worker process(es)", settings.workers)
         pool.start()
-        logger.info("%d worker process(es) on %s", settings.workers, settings.database_url)
         app.state.database = database
         app.state.pool = pool
         try:
@@ -48,5 +56,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="dse", version=version("dse"), description=DESCRIPTION, lifespan=lifespan)
     app.state.settings = settings
     install_error_handlers(app)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.include_router(health.router)
     app.include_router(api_router)
     return app

@@ -6,7 +6,7 @@ import os
 from dataclasses import fields
 from functools import lru_cache
 
-from pydantic import Field, model_validator
+from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from dse_engine import Limits
@@ -26,6 +26,16 @@ class Settings(BaseSettings):
         description="SQLAlchemy URL; the default is a SQLite file in the working directory.",
     )
     workers: int = Field(default_factory=_cores, ge=1, description="Designs solved at once, one process each.")
+    dask_scheduler: str | None = Field(
+        None,
+        description="Address of a Dask scheduler (tcp://host:port): designs run on its workers instead of"
+        " the server's own worker processes.",
+    )
+    api_keys: SecretStr | None = Field(
+        None,
+        description="Comma-separated API keys; when set, every endpoint but /health needs"
+        " `Authorization: Bearer <key>` and a key sees only the designs it submitted.",
+    )
 
     # Size limits of a problem document; the defaults are the engine's.
     max_states: int = Field(_ENGINE_LIMITS.max_states, ge=1, description="Largest n_x.")
@@ -40,6 +50,13 @@ class Settings(BaseSettings):
     max_outputs_per_node: int = Field(_ENGINE_LIMITS.max_outputs_per_node, ge=0)
     max_edges: int = Field(_ENGINE_LIMITS.max_edges, ge=0)
     max_simulation_steps: int = Field(10_000, ge=1, description="Largest T accepted by a simulation request.")
+    max_body_bytes: int = Field(4 * 1024 * 1024, ge=1, description="Largest request body; 413 beyond it.")
+    max_queued_per_client: int = Field(
+        100,
+        ge=1,
+        description="Most unfinished (queued or running) designs of one API key, or of one client host when"
+        " there are no keys; 429 beyond it.",
+    )
 
     max_attempts: int = Field(3, ge=1, description="Runs of a design whose worker died before it is marked failed.")
     heartbeat_seconds: float = Field(5.0, gt=0, description="How often the server renews its running designs.")
@@ -57,6 +74,12 @@ class Settings(BaseSettings):
                 f" DSE_HEARTBEAT_SECONDS ({self.heartbeat_seconds:g})"
             )
         return self
+
+    @property
+    def api_key_list(self) -> tuple[str, ...]:
+        if self.api_keys is None:
+            return ()
+        return tuple(key.strip() for key in self.api_keys.get_secret_value().split(",") if key.strip())
 
     @property
     def limits(self) -> Limits:

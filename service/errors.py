@@ -35,12 +35,14 @@ class ApiError(Exception):
         *,
         title: str | None = None,
         errors: Sequence[FieldError] = (),
+        headers: dict[str, str] | None = None,
     ):
         super().__init__(detail)
         self.status = status
         self.title = title or HTTPStatus(status).phrase
         self.detail = detail
         self.errors = list(errors)
+        self.headers = headers
 
 
 def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
@@ -99,7 +101,7 @@ def validation_errors(error: RequestValidationError) -> list[FieldError]:
 
 async def _api_error(request: Request, error: Exception) -> JSONResponse:
     assert isinstance(error, ApiError)
-    return problem_response(request, error.status, error.title, error.detail, error.errors)
+    return problem_response(request, error.status, error.title, error.detail, error.errors, error.headers)
 
 
 async def _problem_error(request: Request, error: Exception) -> JSONResponse:

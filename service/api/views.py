@@ -5,6 +5,7 @@ from __future__ import annotations
 from sqlalchemy.orm import Session
 
 from dse_engine import Gains, Problem, ProblemDocument
+from service.api.deps import OWNER
 from service.db.models import Design, DesignStatus
 from service.errors import ApiError
 from service.schemas import DesignDetail, DesignSummary, Links, Progress, Verification
@@ -66,7 +67,9 @@ def detail(session: Session, design: Design, max_attempts: int) -> DesignDetail:
 
 
 def find(session: Session, design_id: int) -> Design:
-    design = designs.get(session, design_id)
+    """The design, 404 when it does not exist or (with API keys) another key submitted it:
+    the request's session knows whose designs its caller may see."""
+    design = designs.get(session, design_id, session.info.get(OWNER))
     if design is None:
         raise ApiError(404, f"Design {design_id} does not exist; GET /designs lists the designs.")
     return design

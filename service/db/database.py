@@ -5,6 +5,9 @@ worker recording an iteration). Transactions that write start with
 ``BEGIN IMMEDIATE``: a deferred transaction that reads and then writes fails at
 once with SQLITE_BUSY when another connection committed in between, whatever the
 busy timeout, whereas an immediate one waits for the write lock up front.
+
+PostgreSQL (``postgresql+psycopg://``) needs none of this: it runs at its default
+READ COMMITTED, and the queue locks the rows it changes (``FOR UPDATE SKIP LOCKED``).
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from sqlalchemy import Connection, Engine, create_engine, event, text
+from sqlalchemy import Connection, Engine, create_engine, event, func, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
 BUSY_TIMEOUT_SECONDS = 30
@@ -43,7 +46,8 @@ class Database:
         self.url = url
         self.is_sqlite = url.startswith("sqlite")
         connect_args = {"timeout": BUSY_TIMEOUT_SECONDS, "check_same_thread": False} if self.is_sqlite else {}
-        self.engine = create_engine(url, connect_args=connect_args)
+        # pre_ping: a pooled PostgreSQL connection may have been closed by a server restart.
+        self.engine = create_engine(url, connect_args=connect_args, pool_pre_ping=not self.is_sqlite)
         writer = self.engine
         if self.is_sqlite:
             _configure_sqlite(self.engine)
@@ -59,6 +63,16 @@ class Database:
         """A session in one write transaction, committed on success, rolled back on error."""
         with self._write() as session, session.begin():
             yield session
+
+    def serialise(self, session: Session, name: str) -> None:
+        """Hold a lock named ``name`` until the session's transaction ends.
+
+        SQLite's write transactions are serial already (BEGIN IMMEDIATE); PostgreSQL
+        takes a transaction-level advisory lock, so that a check-then-insert (the
+        per-client queue limit) cannot interleave with another one of the same name.
+        """
+        if not self.is_sqlite:
+            session.execute(select(func.pg_advisory_xact_lock(func.hashtext(name))))
 
     def ping(self) -> None:
         with self.engine.connect() as connection:

@@ -10,7 +10,7 @@ from datetime import datetime
 from enum import StrEnum
 from typing import Any
 
-from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, LargeBinary, String, Text
+from sqlalchemy import JSON, Boolean, Float, ForeignKey, Index, Integer, LargeBinary, String, Text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 from service.db.types import UTCDateTime
@@ -33,6 +33,7 @@ class Base(DeclarativeBase):
 
 class Design(Base):
     __tablename__ = "designs"
+    __table_args__ = (Index("ix_designs_owner_status", "owner", "status"),)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     status: Mapped[str] = mapped_column(String(16), index=True)
@@ -40,6 +41,9 @@ class Design(Base):
     options: Mapped[dict[str, Any]] = mapped_column(JSON)
     request_hash: Mapped[str] = mapped_column(String(64))
     idempotency_key: Mapped[str | None] = mapped_column(String(255), unique=True)
+    # Who submitted it: the SHA-256 (hex) of the caller's API key, never the key, or
+    # "host:<address>" when the service runs without keys. NULL before revision 0002.
+    owner: Mapped[str | None] = mapped_column(String(64))
     # The run number: 1 for the first run, one more each time the design is requeued.
     attempt: Mapped[int] = mapped_column(Integer, default=1)
     cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)

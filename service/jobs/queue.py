@@ -4,6 +4,13 @@ A worker claims the oldest queued design, records each iteration while the run
 still belongs to it, and finishes it. The server renews the heartbeat of its
 workers' designs and requeues those whose worker is gone. Every function that
 depends on the time takes ``now`` so that tests can move the clock.
+
+Claims are the one place where two workers could race. On PostgreSQL the claim
+selects with ``FOR UPDATE SKIP LOCKED``, so concurrent claimers (in several
+service processes, on several machines) each lock a different queued row; on
+SQLite that clause compiles to nothing, and the write transaction's
+``BEGIN IMMEDIATE`` (:class:`~service.db.database.Database`) serialises claimers.
+Every write of a run is fenced by (status, attempt, worker id).
 """
 
 from __future__ import annotations
@@ -30,6 +37,15 @@ class Claim:
     design_id: int
     attempt: int
     document: dict[str, Any]  # the problem document, options included
+    worker_id: str  # who runs it: fences every write of the run
+
+    def fence(self) -> dict[str, Any]:
+        """The compare-and-set arguments that hold while the run is still this claim's."""
+        return {
+            "expected_status": DesignStatus.RUNNING,
+            "expected_attempt": self.attempt,
+            "expected_worker_id": self.worker_id,
+        }
 
 
 def claim_next_design(database: Database, worker_id: str, now: datetime) -> Claim | None:
@@ -40,7 +56,11 @@ def claim_next_design(database: Database, worker_id: str, now: datetime) -> Clai
             return None
     with database.writing() as session:
         design = session.scalars(
-            select(Design).where(Design.status == DesignStatus.QUEUED).order_by(Design.id).limit(1)
+            select(Design)
+            .where(Design.status == DesignStatus.QUEUED)
+            .order_by(Design.id)
+            .limit(1)
+            .with_for_update(skip_locked=True)
         ).first()
         if design is None:
             return None
@@ -55,19 +75,25 @@ def claim_next_design(database: Database, worker_id: str, now: datetime) -> Clai
             started_at=now,
             iterations=0,
         )
-        return Claim(design.id, design.attempt, {**design.problem, "options": design.options})
+        return Claim(design.id, design.attempt, {**design.problem, "options": design.options}, worker_id)
+
+
+def hand_over(database: Database, claim: Claim, worker_id: str, now: datetime) -> Claim:
+    """Give a claimed run to the process that executes it, under a new ``worker_id``.
+
+    The Dask backend claims with a dispatch token and the task takes the run over
+    when it starts. A second execution of the same task (Dask reschedules a task
+    whose worker died) finds the token gone and raises :class:`TransitionError`.
+    """
+    with database.writing() as session:
+        compare_and_set(session, claim.design_id, **claim.fence(), worker_id=worker_id, heartbeat_at=now)
+    return Claim(claim.design_id, claim.attempt, claim.document, worker_id)
 
 
 def record_iteration(database: Database, claim: Claim, record: IterationRecord, now: datetime) -> None:
     """Append one history row; raises :class:`TransitionError` once the run is no longer ours."""
     with database.writing() as session:
-        compare_and_set(
-            session,
-            claim.design_id,
-            expected_status=DesignStatus.RUNNING,
-            expected_attempt=claim.attempt,
-            iterations=record.index,
-        )
+        compare_and_set(session, claim.design_id, **claim.fence(), iterations=record.index)
         session.add(
             DesignIteration(
                 design_id=claim.design_id,
@@ -85,9 +111,16 @@ def cancel_requested(database: Database, claim: Claim) -> bool:
     """
     with database.reading() as session:
         row = session.execute(
-            select(Design.status, Design.attempt, Design.cancel_requested).where(Design.id == claim.design_id)
+            select(Design.status, Design.attempt, Design.worker_id, Design.cancel_requested).where(
+                Design.id == claim.design_id
+            )
         ).first()
-    if row is None or row.status != DesignStatus.RUNNING or row.attempt != claim.attempt:
+    if (
+        row is None
+        or row.status != DesignStatus.RUNNING
+        or row.attempt != claim.attempt
+        or row.worker_id != claim.worker_id
+    ):
         raise TransitionError(f"design {claim.design_id} attempt {claim.attempt} is no longer running")
     return bool(row.cancel_requested)
 
@@ -99,8 +132,7 @@ def finish(database: Database, claim: Claim, problem: Problem, result: DesignRes
         compare_and_set(
             session,
             claim.design_id,
-            expected_status=DesignStatus.RUNNING,
-            expected_attempt=claim.attempt,
+            **claim.fence(),
             to=DesignStatus.CANCELLED if cancelled else DesignStatus.SUCCEEDED,
             finished_at=now,
             outcome=None if cancelled else result.outcome.value,
@@ -120,8 +152,7 @@ def fail(database: Database, claim: Claim, error: str, now: datetime) -> None:
         compare_and_set(
             session,
             claim.design_id,
-            expected_status=DesignStatus.RUNNING,
-            expected_attempt=claim.attempt,
+            **claim.fence(),
             to=DesignStatus.FAILED,
             finished_at=now,
             error=error,
@@ -164,7 +195,12 @@ def requeue_abandoned(
     if not conditions:
         return []
     with database.writing() as session:
-        designs = session.scalars(select(Design).where(Design.status == DesignStatus.RUNNING, or_(*conditions))).all()
+        # SKIP LOCKED: another service process reaping at the same moment takes the other rows.
+        designs = session.scalars(
+            select(Design)
+            .where(Design.status == DesignStatus.RUNNING, or_(*conditions))
+            .with_for_update(skip_locked=True)
+        ).all()
         for design in designs:
             _release(session, design, now, reason, max_attempts)
         return [design.id for design in designs]

@@ -25,25 +25,28 @@ def compare_and_set(
     *,
     expected_status: DesignStatus,
     expected_attempt: int,
+    expected_worker_id: str | None = None,
     to: DesignStatus | None = None,
     **values: Any,
 ) -> None:
     """UPDATE designs SET ... WHERE id = :id AND status = :expected AND attempt = :expected.
 
+    ``expected_worker_id``, when given, also fences on the run's owner: two executions
+    of one attempt (a Dask task rescheduled after its worker died) never both write.
     ``to`` is the new status (``None`` keeps it); ``values`` are further columns,
     ``attempt`` among them when a run is requeued.
     """
     if to is not None:
         values["status"] = to.value
+    conditions = [
+        Design.id == design_id,
+        Design.status == expected_status.value,
+        Design.attempt == expected_attempt,
+    ]
+    if expected_worker_id is not None:
+        conditions.append(Design.worker_id == expected_worker_id)
     result = session.execute(
-        update(Design)
-        .where(
-            Design.id == design_id,
-            Design.status == expected_status.value,
-            Design.attempt == expected_attempt,
-        )
-        .values(**values)
-        .execution_options(synchronize_session=False)
+        update(Design).where(*conditions).values(**values).execution_options(synchronize_session=False)
     )
     if result.rowcount != 1:
         raise TransitionError(

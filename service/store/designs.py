@@ -35,10 +35,22 @@ def stored_problem(design: Design) -> Problem:
 class IdempotencyConflict(Exception):
     """The Idempotency-Key was used before with a different body."""
 
-    def __init__(self, key: str, design_id: int):
+    def __init__(self, key: str, design_id: int | None):
         super().__init__(key, design_id)
         self.key = key
         self.design_id = design_id
+
+
+class QueueFull(Exception):
+    """The client has as many unfinished designs as it may have."""
+
+    def __init__(self, unfinished: int, limit: int):
+        super().__init__(unfinished, limit)
+        self.unfinished = unfinished
+        self.limit = limit
+
+
+UNFINISHED = (DesignStatus.QUEUED.value, DesignStatus.RUNNING.value)
 
 
 @dataclass(frozen=True)
@@ -54,10 +66,20 @@ def request_hash(document: ProblemDocument) -> str:
     return hashlib.sha256(canonical.encode()).hexdigest()
 
 
-def submit(database: Database, document: ProblemDocument, idempotency_key: str | None, now: datetime) -> Submission:
-    """Queue a design, or return the one an earlier request with the same key queued.
+def submit(
+    database: Database,
+    document: ProblemDocument,
+    idempotency_key: str | None,
+    now: datetime,
+    *,
+    owner: str | None = None,
+    max_unfinished: int | None = None,
+) -> Submission:
+    """Queue a design for ``owner``, or return the one an earlier request with the same key queued.
 
-    Raises :class:`IdempotencyConflict` when that earlier request had another body.
+    Raises :class:`IdempotencyConflict` when that earlier request had another body or
+    another owner, and :class:`QueueFull` when ``owner`` already has ``max_unfinished``
+    designs queued or running.
     """
     digest = request_hash(document)
     data = document.model_dump(mode="json")
@@ -67,13 +89,21 @@ def submit(database: Database, document: ProblemDocument, idempotency_key: str |
             if idempotency_key is not None:
                 existing = _by_key(session, idempotency_key)
                 if existing is not None:
-                    return _replay(existing, idempotency_key, digest)
+                    return _replay(existing, idempotency_key, digest, owner)
+            if max_unfinished is not None:
+                database.serialise(session, f"dse-submit-{owner}")
+                unfinished = session.scalar(
+                    select(func.count()).select_from(Design).where(Design.owner == owner, Design.status.in_(UNFINISHED))
+                )
+                if (unfinished or 0) >= max_unfinished:
+                    raise QueueFull(unfinished or 0, max_unfinished)
             design = Design(
                 status=DesignStatus.QUEUED.value,
                 problem=data,
                 options=options,
                 request_hash=digest,
                 idempotency_key=idempotency_key,
+                owner=owner,
                 attempt=1,
                 cancel_requested=False,
                 created_at=now,
@@ -87,27 +117,39 @@ def submit(database: Database, document: ProblemDocument, idempotency_key: str |
             existing = _by_key(session, idempotency_key or "")
         if existing is None:
             raise
-        return _replay(existing, idempotency_key or "", digest)
+        return _replay(existing, idempotency_key or "", digest, owner)
 
 
 def _by_key(session: Session, key: str) -> Design | None:
     return session.scalars(select(Design).where(Design.idempotency_key == key)).first()
 
 
-def _replay(existing: Design, key: str, digest: str) -> Submission:
+def _replay(existing: Design, key: str, digest: str, owner: str | None) -> Submission:
+    if existing.owner != owner:
+        # Another client's key: refuse it without naming that client's design.
+        raise IdempotencyConflict(key, None)
     if existing.request_hash != digest:
         raise IdempotencyConflict(key, existing.id)
     return Submission(existing, created=False)
 
 
-def get(session: Session, design_id: int) -> Design | None:
-    return session.get(Design, design_id)
+def get(session: Session, design_id: int, owner: str | None = None) -> Design | None:
+    """The design, or None; with ``owner``, None also when someone else submitted it."""
+    design = session.get(Design, design_id)
+    if design is None or (owner is not None and design.owner != owner):
+        return None
+    return design
 
 
-def page(session: Session, status: DesignStatus | None, limit: int, offset: int) -> tuple[list[Design], int]:
-    """Designs newest first, and how many match in all."""
+def page(
+    session: Session, status: DesignStatus | None, limit: int, offset: int, owner: str | None = None
+) -> tuple[list[Design], int]:
+    """Designs newest first (only ``owner``'s when given), and how many match in all."""
     query = select(Design)
     count = select(func.count()).select_from(Design)
+    if owner is not None:
+        query = query.where(Design.owner == owner)
+        count = count.where(Design.owner == owner)
     if status is not None:
         query = query.where(Design.status == status.value)
         count = count.where(Design.status == status.value)
@@ -135,11 +177,15 @@ def latest_iteration(session: Session, design: Design) -> DesignIteration | None
     ).first()
 
 
-def request_cancel(database: Database, design_id: int, now: datetime) -> Design | None:
+def request_cancel(database: Database, design_id: int, now: datetime, owner: str | None = None) -> Design | None:
     """Cancel a queued design at once; flag a running one, which stops at its next
-    iteration. A finished design is returned unchanged; None for an unknown id."""
+    iteration. A finished design is returned unchanged; None for an unknown id (or,
+    with ``owner``, one that someone else submitted)."""
     with database.writing() as session:
-        design = session.get(Design, design_id)
+        # FOR UPDATE: on PostgreSQL a worker must not claim the row between this read and the write.
+        design = session.get(Design, design_id, with_for_update=True)
+        if design is not None and owner is not None and design.owner != owner:
+            return None
         if design is None or DesignStatus(design.status) in FINISHED:
             return design
         changes: dict[str, Any]

@@ -1,6 +1,12 @@
-"""Fixtures: a migrated SQLite file per test, the app in-process (TestClient) and the
-real server (``dse serve``) in a subprocess on a free loopback port. Worker
-processes are real in both; nothing of ours is mocked."""
+"""Fixtures: a migrated database per test (a SQLite file, or a fresh PostgreSQL
+database), the app in-process (TestClient) and the real server (``dse serve``) in
+a subprocess on a free loopback port. Worker processes are real in both; nothing
+of ours is mocked.
+
+The queue and API tests run on both databases (:data:`BOTH_DATABASES`); PostgreSQL
+is the server on 127.0.0.1:5432 (or ``DSE_TEST_POSTGRES_URL``), and its tests are
+skipped, saying so, where no server answers there.
+"""
 
 from __future__ import annotations
 
@@ -10,16 +16,53 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from service_support import FAST, Server
+from service_support import FAST, PostgresServer, Server
 
 from service.app import create_app
 from service.config import Settings
 from service.db import migrate
 from service.db.database import Database
 
+# Modules whose tests run once on SQLite and once on PostgreSQL.
+BOTH_DATABASES = {
+    "test_service_api",
+    "test_service_cancel",
+    "test_service_gains_storage",
+    "test_service_queue",
+    "test_service_limits",
+    "test_service_auth",
+}
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    if "database_backend" in metafunc.fixturenames and metafunc.module.__name__ in BOTH_DATABASES:
+        metafunc.parametrize("database_backend", ["sqlite", "postgresql"], indirect=True)
+
+
+@pytest.fixture(scope="session")
+def postgres_server() -> PostgresServer:
+    server = PostgresServer.find()
+    if server is None:
+        pytest.skip(f"no PostgreSQL server answers at {PostgresServer.where()}; its tests are skipped")
+    return server
+
 
 @pytest.fixture
-def database_url(tmp_path: Path) -> str:
+def postgres_url(postgres_server: PostgresServer) -> Iterator[str]:
+    """A fresh PostgreSQL database for one test, dropped afterwards."""
+    with postgres_server.scratch_database() as url:
+        yield url
+
+
+@pytest.fixture
+def database_backend(request: pytest.FixtureRequest) -> str:
+    return getattr(request, "param", "sqlite")
+
+
+@pytest.fixture
+def database_url(database_backend: str, request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    if database_backend == "postgresql":
+        return request.getfixturevalue("postgres_url")
     return f"sqlite:///{tmp_path / 'dse.db'}"
 
 

@@ -8,13 +8,18 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import create_engine, make_url, text
+from sqlalchemy.engine import URL
+from sqlalchemy.exc import OperationalError
 
 # Fast clocks so that requeues and polls happen within a test's patience.
 FAST = {
@@ -120,3 +125,57 @@ class Server:
         self.process.wait()
         self.client.close()
         self._log.close()
+
+
+class PostgresServer:
+    """The PostgreSQL server the tests may use: ``DSE_TEST_POSTGRES_URL``, or the local
+    one on 127.0.0.1:5432 as user ``postgres`` or ``root`` (trust authentication).
+
+    Each test gets a database of its own, created here and dropped afterwards.
+    """
+
+    DEFAULT_CANDIDATES = (
+        "postgresql+psycopg://postgres@127.0.0.1:5432/postgres",
+        "postgresql+psycopg://postgres@127.0.0.1:5432/test",
+        "postgresql+psycopg://root@127.0.0.1:5432/test",
+        "postgresql+psycopg://root@127.0.0.1:5432/postgres",
+    )
+
+    def __init__(self, admin_url: URL):
+        self.admin_url = admin_url
+        self._engine = create_engine(admin_url, isolation_level="AUTOCOMMIT", pool_size=1)
+
+    @classmethod
+    def where(cls) -> str:
+        return os.environ.get("DSE_TEST_POSTGRES_URL") or "127.0.0.1:5432"
+
+    @classmethod
+    def find(cls) -> PostgresServer | None:
+        candidates = [os.environ["DSE_TEST_POSTGRES_URL"]] if "DSE_TEST_POSTGRES_URL" in os.environ else []
+        for candidate in candidates or cls.DEFAULT_CANDIDATES:
+            url = make_url(candidate)
+            engine = create_engine(url, connect_args={"connect_timeout": 3})
+            try:
+                with engine.connect() as connection:
+                    can_create = connection.scalar(
+                        text("SELECT rolcreatedb OR rolsuper FROM pg_roles WHERE rolname = current_user")
+                    )
+            except OperationalError:
+                continue
+            finally:
+                engine.dispose()
+            if can_create:
+                return cls(url)
+        return None
+
+    @contextmanager
+    def scratch_database(self) -> Iterator[str]:
+        name = f"dse_test_{uuid.uuid4().hex[:16]}"
+        with self._engine.connect() as connection:
+            connection.execute(text(f'CREATE DATABASE "{name}"'))
+        try:
+            yield self.admin_url.set(database=name).render_as_string(hide_password=False)
+        finally:
+            with self._engine.connect() as connection:
+                # FORCE: a worker a test left behind must not keep the database alive.
+                connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Header, Query, Response
 
 from dse_engine import FieldError, ProblemDocument, ProblemError, simulate
 from service.api import views
-from service.api.deps import DatabaseDep, ReadSession, SettingsDep
+from service.api.deps import CallerDep, DatabaseDep, ReadSession, SettingsDep
 from service.db.models import FINISHED, DesignStatus
 from service.db.types import utc_now
 from service.errors import ApiError, problem_responses
@@ -32,12 +32,14 @@ router = APIRouter(prefix="/designs", tags=["designs"], responses=problem_respon
     status_code=202,
     summary="Queue a design",
     response_description="Accepted; `Location` names the design to poll.",
+    responses=problem_responses(429),
 )
 def submit_design(
     document: ProblemDocument,
     response: Response,
     database: DatabaseDep,
     settings: SettingsDep,
+    caller: CallerDep,
     idempotency_key: Annotated[
         str | None,
         Header(
@@ -50,13 +52,29 @@ def submit_design(
 ) -> DesignDetail:
     document.to_problem(settings.limits)  # shapes, graph and limits: 422 now, not a failed job later
     try:
-        submission = designs.submit(database, document, idempotency_key, utc_now())
+        submission = designs.submit(
+            database,
+            document,
+            idempotency_key,
+            utc_now(),
+            owner=caller.owner,
+            max_unfinished=settings.max_queued_per_client,
+        )
     except designs.IdempotencyConflict as conflict:
+        used_for = "another client's design" if conflict.design_id is None else f"design {conflict.design_id}"
         raise ApiError(
             422,
-            f"Idempotency-Key '{conflict.key}' was used for design {conflict.design_id} with a"
+            f"Idempotency-Key '{conflict.key}' was used for {used_for} with a"
             " different body; send that body again, or use a new key for a new problem.",
             title="Idempotency-Key reused",
+        ) from None
+    except designs.QueueFull as full:
+        raise ApiError(
+            429,
+            f"You have {full.unfinished} designs queued or running, the most allowed"
+            f" (DSE_MAX_QUEUED_PER_CLIENT = {full.limit}); submit more once some have finished.",
+            title="Too many unfinished designs",
+            headers={"Retry-After": str(max(1, round(settings.heartbeat_seconds)))},
         ) from None
     design = submission.design
     response.headers["Location"] = f"/designs/{design.id}"
@@ -69,11 +87,12 @@ def submit_design(
 @router.get("", summary="List designs, newest first")
 def list_designs(
     session: ReadSession,
+    caller: CallerDep,
     status: DesignStatus | None = None,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> DesignPage:
-    rows, total = designs.page(session, status, limit, offset)
+    rows, total = designs.page(session, status, limit, offset, caller.only_own)
     return DesignPage(items=[views.summary(row) for row in rows], total=total, limit=limit, offset=offset)
 
 
@@ -121,8 +140,10 @@ def get_history(design_id: int, session: ReadSession) -> History:
     status_code=200,
     responses={**problem_responses(404, 409), 202: {"model": DesignDetail}},
 )
-def cancel_design(design_id: int, response: Response, database: DatabaseDep, settings: SettingsDep) -> DesignDetail:
-    design = designs.request_cancel(database, design_id, utc_now())
+def cancel_design(
+    design_id: int, response: Response, database: DatabaseDep, settings: SettingsDep, caller: CallerDep
+) -> DesignDetail:
+    design = designs.request_cancel(database, design_id, utc_now(), caller.only_own)
     if design is None:
         raise ApiError(404, f"Design {design_id} does not exist; GET /designs lists the designs.")
     status = DesignStatus(design.status)

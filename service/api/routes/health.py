@@ -1,4 +1,4 @@
-"""/health (the process answers) and /ready (database reachable, workers alive)."""
+"""/health (the process answers; needs no API key) and /ready (database reachable, workers alive)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from service.api.deps import DatabaseDep, PoolDep
 from service.errors import ApiError, problem_responses
 from service.schemas import Health, Readiness
 
-router = APIRouter(tags=["health"])
+router = APIRouter(tags=["health"])  # open to all, with or without API keys
+ready_router = APIRouter(tags=["health"])  # needs a key like the other routes
 
 
 @router.get("/health", summary="The process answers")
@@ -16,7 +17,7 @@ def health() -> Health:
     return Health(status="ok")
 
 
-@router.get("/ready", summary="Ready for designs", responses=problem_responses(503))
+@ready_router.get("/ready", summary="Ready for designs", responses=problem_responses(503))
 def ready(database: DatabaseDep, pool: PoolDep) -> Readiness:
     try:
         database.ping()
