@@ -179,3 +179,69 @@ class PostgresServer:
             with self._engine.connect() as connection:
                 # FORCE: a worker a test left behind must not keep the database alive.
                 connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+
+
+class DaskCluster:
+    """A real Dask cluster on loopback: ``dask scheduler`` and ``dask worker`` processes
+    (one thread each, no nanny, so that a SIGKILL of a worker is final)."""
+
+    def __init__(self, log_dir: Path, workers: int = 2):
+        self.port = free_port()
+        self.address = f"tcp://127.0.0.1:{self.port}"
+        self._log_dir = log_dir
+        self._logs: list[Any] = []
+        dask = str(Path(sys.executable).with_name("dask"))
+        self.scheduler = self._start(
+            "scheduler", [dask, "scheduler", "--host", "127.0.0.1", "--port", str(self.port), "--no-dashboard"]
+        )
+        self.workers: dict[str, subprocess.Popen[bytes]] = {}
+        for index in range(1, workers + 1):
+            name = f"w{index}"
+            self.workers[name] = self._start(
+                name,
+                [
+                    *(dask, "worker", self.address, "--name", name, "--nthreads", "1", "--no-nanny"),
+                    *("--no-dashboard", "--host", "127.0.0.1", "--death-timeout", "30"),
+                ],
+            )
+        self.wait_for_workers(workers)
+
+    def _start(self, name: str, command: list[str]) -> subprocess.Popen[bytes]:
+        log = (self._log_dir / f"dask-{name}.log").open("ab")
+        self._logs.append(log)
+        return subprocess.Popen(command, stdout=log, stderr=log, cwd=self._log_dir)
+
+    def worker_count(self) -> int:
+        from distributed import Client
+
+        try:
+            with Client(self.address, timeout=5, set_as_default=False) as client:
+                return len(client.nthreads())
+        except OSError:
+            return 0
+
+    def wait_for_workers(self, count: int) -> None:
+        def connected() -> bool:
+            for name, process in [("scheduler", self.scheduler), *self.workers.items()]:
+                if process.poll() is not None and process.returncode != -signal.SIGKILL:
+                    pytest.fail(f"dask {name} exited with code {process.returncode}; see {self._log_dir}")
+            return self.worker_count() == count
+
+        wait_for(connected, f"{count} Dask workers at {self.address}")
+
+    def kill_worker(self, name: str) -> None:
+        self.workers[name].send_signal(signal.SIGKILL)
+        self.workers[name].wait(timeout=PATIENCE)
+
+    def stop(self) -> None:
+        for process in [*self.workers.values(), self.scheduler]:
+            if process.poll() is None:
+                process.terminate()
+        for process in [*self.workers.values(), self.scheduler]:
+            try:
+                process.wait(timeout=PATIENCE)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        for log in self._logs:
+            log.close()
