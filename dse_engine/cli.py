@@ -1,4 +1,4 @@
-"""The ``dse`` command line: analyze, design, simulate, and the paper's example.
+"""The ``dse`` command line: analyze, design, simulate, plot, export, and the paper's example.
 
 Exit codes: 0 success (for ``design``: verified gains found), 1 the design ran
 but found no verified gains, 2 invalid input.
@@ -76,13 +76,22 @@ def cmd_design(args: argparse.Namespace) -> int:
     return EXIT_OK if result.feasible else EXIT_NOT_FOUND
 
 
+def read_result(path: str) -> dict[str, Any]:
+    """A RESULT.json written by ``dse design``, as a dict."""
+    return json.loads(Path(path).read_text(encoding="utf-8"))
+
+
+def load_gains(problem: Problem, path: str) -> Gains:
+    """The gains in a RESULT.json, checked against ``problem``; :class:`GainsError` when it has none."""
+    result = read_result(path)
+    if "gains" not in result:
+        raise GainsError(f"{path} has no gains (outcome: {result.get('outcome')})")
+    return Gains.from_document(result["gains"], problem)
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     problem = load_problem(args.problem)
-    result = json.loads(Path(args.result).read_text(encoding="utf-8"))
-    if "gains" not in result:
-        print(f"error: {args.result} has no gains (outcome: {result.get('outcome')})", file=sys.stderr)
-        return EXIT_INVALID
-    gains = Gains.from_document(result["gains"], problem)
+    gains = load_gains(problem, args.result)
     simulation = simulate(
         problem,
         gains,
@@ -184,6 +193,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_method_flags(example_cmd)
     example_cmd.add_argument("--quiet", "-q", action="store_true", help="no per-iteration progress")
     example_cmd.set_defaults(run=cmd_example)
+
+    # Imported here because those commands use this module's helpers.
+    from dse_engine.cli_plots import add_export_command, add_plot_commands
+
+    add_plot_commands(commands)
+    add_export_command(commands)
     return parser
 
 

@@ -1,0 +1,236 @@
+"""Convergence and error plots: valid PNG/SVG of the requested size, one line per node, log scales."""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+import subprocess
+import sys
+import warnings
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from dse_engine import IterationRecord, SimulationResult, convergence_plot, error_plot, problem_to_document, simulate
+from dse_engine.cli import EXIT_INVALID, EXIT_OK, main
+from dse_engine.plots import convergence_figure, error_figure
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+SVG_ROOT = "{http://www.w3.org/2000/svg}svg"
+SIZES = [(800, 500, 100), (333, 217, 72), (1001, 299, 150)]
+
+
+def png_size(data: bytes) -> tuple[int, int]:
+    """(width, height) from the IHDR chunk, which the PNG standard puts first."""
+    assert data[:8] == PNG_SIGNATURE
+    length, kind = struct.unpack(">I4s", data[8:16])
+    assert kind == b"IHDR" and length == 13
+    return struct.unpack(">II", data[16:24])
+
+
+def svg_root(data: bytes) -> ET.Element:
+    root = ET.fromstring(data)
+    assert root.tag == SVG_ROOT
+    return root
+
+
+def record(index: int, objective: float | None, gap: float) -> IterationRecord:
+    return IterationRecord(index, objective, gap, 0.9, -1e-3, "optimal", 0.1)
+
+
+def one_simulation(norms: list[list[float]], node_ids: tuple[str, ...]) -> SimulationResult:
+    array = np.array(norms, dtype=np.float64)
+    return SimulationResult(steps=array.shape[0] - 1, node_ids=node_ids, error_norms=array)
+
+
+@pytest.fixture(scope="module")
+def gb_simulation(paper_designs) -> SimulationResult:
+    problem, result = paper_designs("gb")
+    return simulate(problem, result.gains, 60, seed=0)
+
+
+# --- error plot -----------------------------------------------------------------------------
+
+
+def test_error_figure_has_one_line_per_node_with_the_error_norms(gb_simulation):
+    figure = error_figure(gb_simulation)
+    (axes,) = figure.axes
+    lines = axes.get_lines()
+    assert [line.get_label() for line in lines] == list(gb_simulation.node_ids) == ["1", "2", "3", "4", "5"]
+    assert axes.get_yscale() == "log"
+    for i, line in enumerate(lines):
+        np.testing.assert_array_equal(line.get_xdata(), np.arange(61))
+        np.testing.assert_array_equal(line.get_ydata(), gb_simulation.error_norms[:, i])
+    # G_b's observer converges (the paper's Fig. 3(b)): every node's error shrinks by orders of magnitude.
+    assert np.all(gb_simulation.error_norms[-1] < 1e-6 * gb_simulation.error_norms[0])
+    assert [text.get_text() for text in axes.get_legend().get_texts()] == list(gb_simulation.node_ids)
+
+
+@pytest.mark.parametrize(("width", "height", "dpi"), SIZES)
+def test_error_plot_png_has_the_requested_pixels(gb_simulation, width, height, dpi):
+    data = error_plot(gb_simulation, width=width, height=height, dpi=dpi)
+    assert png_size(data) == (width, height)
+    assert imread(io.BytesIO(data), format="png").shape[:2] == (height, width)
+
+
+@pytest.mark.parametrize(("width", "height", "dpi"), SIZES)
+def test_error_plot_svg_has_the_requested_size(gb_simulation, width, height, dpi):
+    root = svg_root(error_plot(gb_simulation, format="svg", width=width, height=height, dpi=dpi))
+    assert (root.get("width"), root.get("height")) == (f"{width}px", f"{height}px")
+    _, _, box_width, box_height = map(float, root.get("viewBox").split())
+    assert box_width / box_height == pytest.approx(width / height, rel=1e-3)
+    assert len(root.findall(".//{http://www.w3.org/2000/svg}path")) > 0
+
+
+def test_zero_and_infinite_errors_are_left_out_of_the_log_scale():
+    simulation = one_simulation([[1.0, 2.0], [0.1, np.inf], [0.0, np.nan]], ("a", "b"))
+    figure = error_figure(simulation)
+    a, b = figure.axes[0].get_lines()
+    np.testing.assert_array_equal(a.get_ydata(), [1.0, 0.1, np.nan])
+    np.testing.assert_array_equal(b.get_ydata(), [2.0, np.nan, np.nan])
+    assert "3 value(s) equal to 0 or not finite" in figure.axes[0].texts[0].get_text()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert png_size(error_plot(simulation)) == (800, 500)
+
+
+def test_many_nodes_get_distinct_colours_and_no_legend():
+    ids = tuple(f"n{i}" for i in range(20))
+    figure = error_figure(one_simulation(np.ones((3, 20)).tolist(), ids))
+    axes = figure.axes[0]
+    assert len(axes.get_lines()) == 20 and axes.get_legend() is None
+    assert "20 nodes" in axes.get_title()
+    assert len({tuple(np.atleast_1d(line.get_color())) for line in axes.get_lines()}) == 20
+
+
+# --- convergence plot -----------------------------------------------------------------------
+
+
+def test_convergence_figure_shows_the_excess_objective_and_the_gap_on_log_scales():
+    history = [record(0, None, 5.0), record(1, 60.0, 1.0), record(2, 52.0, 0.1), record(3, 50.5, 1e-4)]
+    figure = convergence_figure(history, 50.0)
+    objective_axes, gap_axes = figure.axes
+    assert objective_axes.get_yscale() == gap_axes.get_yscale() == "log"
+    (objective,) = objective_axes.get_lines()
+    (gap,) = gap_axes.get_lines()
+    np.testing.assert_array_equal(objective.get_xdata(), [0, 1, 2, 3])
+    np.testing.assert_array_equal(objective.get_ydata(), [np.nan, 10.0, 2.0, 0.5])
+    np.testing.assert_array_equal(gap.get_ydata(), [5.0, 1.0, 0.1, 1e-4])
+    assert not objective_axes.texts and not gap_axes.texts
+
+
+def test_objectives_at_or_below_the_bound_are_noted_not_plotted():
+    history = [record(0, None, 1.0), record(1, 51.0, 0.5), record(2, 50.0, 0.0), record(3, 50.0 - 1e-9, 1e-7)]
+    figure = convergence_figure(history, 50.0)
+    objective_axes, gap_axes = figure.axes
+    np.testing.assert_array_equal(objective_axes.get_lines()[0].get_ydata(), [np.nan, 1.0, np.nan, np.nan])
+    assert "2 value(s) ≤ 0" in objective_axes.texts[0].get_text()
+    np.testing.assert_array_equal(gap_axes.get_lines()[0].get_ydata(), [1.0, 0.5, np.nan, 1e-7])
+    assert "1 value(s) ≤ 0" in gap_axes.texts[0].get_text()
+
+
+def test_a_single_start_row_is_one_point_on_an_integer_axis(paper_designs):
+    _, result = paper_designs("gb")  # the block-diagonal start is already complementary: one row, no J
+    assert len(result.history) == 1 and result.history[0].objective is None
+    figure = convergence_figure(result)
+    objective_axes, gap_axes = figure.axes
+    assert np.all(np.isnan(objective_axes.get_lines()[0].get_ydata()))
+    assert "only the start" in objective_axes.texts[0].get_text()
+    np.testing.assert_array_equal(gap_axes.get_lines()[0].get_ydata(), [result.history[0].complementarity_gap])
+    assert gap_axes.get_xlim() == (-0.5, 0.5) and list(gap_axes.get_xticks()) == [0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert png_size(convergence_plot(result)) == (800, 500)
+
+
+@pytest.mark.parametrize(("width", "height", "dpi"), SIZES)
+def test_convergence_plot_in_both_formats_has_the_requested_size(width, height, dpi):
+    history = [record(0, None, 5.0), record(1, 60.0, 1.0), record(2, 52.0, 0.1)]
+    assert png_size(convergence_plot(history, 50.0, width=width, height=height, dpi=dpi)) == (width, height)
+    root = svg_root(convergence_plot(history, 50.0, format="svg", width=width, height=height, dpi=dpi))
+    assert (root.get("width"), root.get("height")) == (f"{width}px", f"{height}px")
+
+
+def test_the_lower_bound_comes_from_the_result(paper_designs):
+    _, result = paper_designs("gb")
+    assert result.objective_lower_bound == 2 * 5 * 5
+    history = [record(0, None, 5.0), record(1, 60.0, 1.0)]
+    result = type(result)(result.outcome, "", history=history, objective_lower_bound=50.0)
+    np.testing.assert_array_equal(convergence_figure(result).axes[0].get_lines()[0].get_ydata(), [np.nan, 10.0])
+
+
+def test_bad_arguments_are_value_errors():
+    history = [record(0, None, 5.0), record(1, 60.0, 1.0)]
+    with pytest.raises(ValueError, match="history is empty"):
+        convergence_plot([], 50.0)
+    with pytest.raises(ValueError, match="lower_bound"):
+        convergence_plot(history)
+    with pytest.raises(ValueError, match="format must be one of png, svg"):
+        convergence_plot(history, 50.0, format="jpg")
+    with pytest.raises(ValueError, match="width must be between"):
+        error_plot(one_simulation([[1.0]], ("a",)), width=10)
+    with pytest.raises(ValueError, match="dpi must be between"):
+        error_plot(one_simulation([[1.0]], ("a",)), dpi=0)
+
+
+def test_rendering_never_imports_pyplot():
+    """No pyplot means no backend was chosen or switched and no global figure exists (safe in a server)."""
+    code = (
+        "import sys; from dse_engine import IterationRecord, convergence_plot;"
+        "history = [IterationRecord(0, None, 1.0, 0.5, -1.0, 'optimal', 0.0)];"
+        "convergence_plot(history, 2.0); convergence_plot(history, 2.0, format='svg');"
+        "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot was imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# --- dse plot -------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def gb_files(tmp_path, paper_designs) -> tuple[Path, Path]:
+    problem, result = paper_designs("gb")
+    problem_path = tmp_path / "problem.json"
+    problem_path.write_text(json.dumps(problem_to_document(problem)), encoding="utf-8")
+    result_path = tmp_path / "result.json"
+    result_path.write_text(json.dumps(result.to_document(problem)), encoding="utf-8")
+    return problem_path, result_path
+
+
+def test_dse_plot_convergence_writes_a_png(gb_files, tmp_path):
+    output = tmp_path / "convergence.png"
+    assert main(["plot", "convergence", str(gb_files[1]), "--output", str(output)]) == EXIT_OK
+    assert png_size(output.read_bytes()) == (800, 500)
+
+
+def test_dse_plot_convergence_of_a_longer_history_writes_an_svg(tmp_path):
+    history = [record(0, None, 5.0), record(1, 60.0, 1.0), record(2, 52.0, 0.1)]
+    result = tmp_path / "result.json"
+    document = {"outcome": "not_found", "objective_lower_bound": 50.0, "history": [r.to_dict() for r in history]}
+    result.write_text(json.dumps(document), encoding="utf-8")
+    output = tmp_path / "convergence.svg"
+    assert main(["plot", "convergence", str(result), "-o", str(output), "--width", "640", "--height", "480"]) == 0
+    assert svg_root(output.read_bytes()).get("width") == "640px"
+
+
+def test_dse_plot_errors_writes_png_and_svg(gb_files, tmp_path):
+    png, svg = tmp_path / "errors.png", tmp_path / "errors.svg"
+    assert main(["plot", "errors", *map(str, gb_files), "--steps", "40", "--output", str(png), "--dpi", "80"]) == 0
+    assert png_size(png.read_bytes()) == (800, 500)
+    assert main(["plot", "errors", *map(str, gb_files), "--output", str(svg), "--width", "1200"]) == EXIT_OK
+    assert svg_root(svg.read_bytes()).get("width") == "1200px"
+
+
+def test_dse_plot_refuses_unknown_formats_and_empty_histories(gb_files, tmp_path, capsys):
+    assert main(["plot", "errors", *map(str, gb_files), "--output", str(tmp_path / "e.jpg")]) == EXIT_INVALID
+    assert "must end in .png or .svg" in capsys.readouterr().err
+    empty = tmp_path / "empty.json"
+    empty.write_text(json.dumps({"outcome": "not_detectable", "history": []}), encoding="utf-8")
+    assert main(["plot", "convergence", str(empty), "--output", str(tmp_path / "c.png")]) == EXIT_INVALID
+    assert "no iteration history to plot (outcome: not_detectable)" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["plot", "convergence", str(empty), "--output", str(tmp_path / "c.png"), "--width", "5"])
