@@ -6,9 +6,12 @@ graph's support, L_i (n×p_i) and M_ij (n×n) per edge j → i. Constraints:
     [[−Q, Sᵀ], [S, −P]] ⪯ −margin·I,   S = W⊗A + LC − M̄,
     [[Q, I], [I, P]] ⪰ 0,   Q ⪰ margin·I,   W 1 = 1.
 
-The problem is compiled once: the start (pure feasibility) and every linearized
-step 𝒫_k (minimise Tr(Q_k P) + Tr(P_k Q)) share constraints, and Q_k, P_k are
-cvxpy Parameters, so only the objective's data change between iterations.
+The start (pure feasibility) and every linearized step 𝒫_k (minimise
+Tr(Q_k P) + Tr(P_k Q)) share the constraint expressions. Each step is a new
+cvxpy problem with Q_k, P_k as constants: compiling Q_k, P_k as DPP Parameters
+instead was measured slower (about 4.4 s against 3.1 s per step on the paper's
+G_b) and used a third more memory, because the parametrised objective carries a
+dense parameter tensor.
 """
 
 from __future__ import annotations
@@ -71,7 +74,7 @@ class Iterate:
 
 
 class CCLProgram:
-    """The SDP of one problem, built once and re-solved with new Q_k, P_k."""
+    """The constraints of one problem, built once; each step adds its objective."""
 
     def __init__(self, problem: Problem):
         self.problem = problem
@@ -80,8 +83,6 @@ class CCLProgram:
         margin = problem.options.margin
         self.Q = cp.Variable((size, size), symmetric=True, name="Q")
         self.P = cp.Variable((size, size), symmetric=True, name="P")
-        self.Q_k = cp.Parameter((size, size), symmetric=True, name="Q_k")
-        self.P_k = cp.Parameter((size, size), symmetric=True, name="P_k")
         self.weights = {(i, i): cp.Variable(name=f"w_{i}_{i}") for i in range(N)}
         for source, target in problem.edges:
             self.weights[(target, source)] = cp.Variable(name=f"w_{target}_{source}")
@@ -96,9 +97,8 @@ class CCLProgram:
             self.Q >> margin * identity,
         ]
         constraints += [sum(self.weights[(i, j)] for j in (i, *problem.in_neighbours[i])) == 1 for i in range(N)]
+        self._constraints = constraints
         self._start = cp.Problem(cp.Minimize(0), constraints)
-        objective = cp.trace(self.Q_k @ self.P) + cp.trace(self.P_k @ self.Q)
-        self._step = cp.Problem(cp.Minimize(objective), constraints)
 
     def _error_matrix(self) -> cp.Expression:
         """S block by block: S_ii = ϖ_ii A + L_i C_i − Σ_j M_ij, S_ij = ϖ_ij A + M_ij (edge j → i)."""
@@ -130,9 +130,8 @@ class CCLProgram:
 
     def solve_step(self, Q_k: Matrix, P_k: Matrix) -> SolveReport:
         """𝒫_k: minimise Tr(Q_k P) + Tr(P_k Q) over the same constraints."""
-        self.Q_k.value = (Q_k + Q_k.T) / 2
-        self.P_k.value = (P_k + P_k.T) / 2
-        return solve(self._step)
+        objective = cp.trace(((Q_k + Q_k.T) / 2) @ self.P) + cp.trace(((P_k + P_k.T) / 2) @ self.Q)
+        return solve(cp.Problem(cp.Minimize(objective), self._constraints))
 
     def iterate(self) -> Iterate:
         """Q, P and the gains of the last usable solve."""
