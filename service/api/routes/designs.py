@@ -61,13 +61,14 @@ def submit_design(
             max_unfinished=settings.max_queued_per_client,
         )
     except designs.IdempotencyConflict as conflict:
-        used_for = "another client's design" if conflict.design_id is None else f"design {conflict.design_id}"
-        raise ApiError(
-            422,
-            f"Idempotency-Key '{conflict.key}' was used for {used_for} with a"
-            " different body; send that body again, or use a new key for a new problem.",
-            title="Idempotency-Key reused",
-        ) from None
+        if conflict.design_id is None:
+            detail = f"Idempotency-Key '{conflict.key}' is in use by another client; use a key of your own."
+        else:
+            detail = (
+                f"Idempotency-Key '{conflict.key}' was used for design {conflict.design_id} with a"
+                " different body; send that body again, or use a new key for a new problem."
+            )
+        raise ApiError(422, detail, title="Idempotency-Key reused") from None
     except designs.QueueFull as full:
         raise ApiError(
             429,

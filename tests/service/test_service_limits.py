@@ -1,0 +1,77 @@
+"""Documented limits: request body size (413), simulation steps and problem sizes
+(422), unfinished designs per client (429); every refusal is problem+json and the
+server keeps serving afterwards. Runs on SQLite and on PostgreSQL."""
+
+from __future__ import annotations
+
+import json
+
+from service_problems import ENDLESS, quick
+from service_support import wait_iterating, wait_status
+from test_service_api import assert_problem
+
+
+def test_an_oversized_body_is_refused_with_413_and_the_server_keeps_serving(make_client) -> None:
+    client = make_client(max_body_bytes=2_000)
+    big = {**quick(), "nodes": [{"id": str(k), "C": [[1.0]]} for k in range(200)]}
+    body = assert_problem(client.post("/designs", json=big), 413)
+    assert "2000 bytes" in body["detail"] and "DSE_MAX_BODY_BYTES" in body["detail"]
+
+    # Without Content-Length (chunked), the limit holds as the bytes arrive.
+    data = json.dumps(big).encode()
+    chunked = client.post(
+        "/analyses",
+        content=(data[i : i + 500] for i in range(0, len(data), 500)),
+        headers={"content-type": "application/json"},
+    )
+    assert_problem(chunked, 413)
+
+    assert client.get("/health").status_code == 200
+    accepted = client.post("/designs", json=quick())
+    assert accepted.status_code == 202
+    assert wait_status(client, accepted.json()["id"], "succeeded", "failed")["status"] == "succeeded"
+
+
+def test_problem_size_limits_name_the_field(make_client) -> None:
+    cases = {
+        "max_nodes": (1, "nodes"),
+        "max_edges": (1, "edges"),
+        "max_outputs_per_node": (0, "nodes[0].C"),
+        "max_stacked_states": (1, "nodes"),
+    }
+    for setting, (value, field) in cases.items():
+        client = make_client(**{setting: value})
+        body = assert_problem(client.post("/designs", json=quick()), 422)
+        assert any(error["field"].startswith(field) for error in body["errors"]), (setting, body)
+        assert client.post("/analyses", json=quick()).status_code == 422
+        assert client.get("/health").status_code == 200
+
+
+def test_simulation_steps_are_limited(make_client) -> None:
+    client = make_client(max_simulation_steps=50)
+    design_id = client.post("/designs", json=quick()).json()["id"]
+    wait_status(client, design_id, "succeeded")
+    url = f"/designs/{design_id}/simulations"
+    body = assert_problem(client.post(url, json={"steps": 51}), 422)
+    assert body["errors"][0]["field"] == "steps"
+    assert client.post(url, json={"steps": 50}).status_code == 200
+
+
+def test_unfinished_designs_per_client_are_limited(make_client) -> None:
+    client = make_client(max_queued_per_client=2, workers=1)
+    running = client.post("/designs", json=ENDLESS).json()["id"]
+    wait_iterating(client, running)
+    waiting = client.post("/designs", json=quick(), headers={"Idempotency-Key": "k1"})
+    assert waiting.status_code == 202
+
+    refused = client.post("/designs", json=quick(a=1.3))
+    body = assert_problem(refused, 429)
+    assert "2 designs queued or running" in body["detail"]
+    assert int(refused.headers["retry-after"]) >= 1
+    # A retry of an accepted submission is not a new design: it is answered, not refused.
+    assert client.post("/designs", json=quick(), headers={"Idempotency-Key": "k1"}).status_code == 202
+
+    client.post(f"/designs/{running}/cancel")
+    wait_status(client, running, "cancelled")
+    assert client.post("/designs", json=quick(a=1.3)).status_code == 202
+    assert client.get("/designs").json()["total"] == 3
