@@ -9,6 +9,7 @@ from fastapi import APIRouter, Header, Query, Response
 from dse_engine import FieldError, ProblemDocument, ProblemError, simulate
 from service.api import views
 from service.api.deps import CallerDep, DatabaseDep, ReadSession, SettingsDep
+from service.api.routes import exports
 from service.db.models import FINISHED, DesignStatus
 from service.db.types import utc_now
 from service.errors import ApiError, problem_responses
@@ -104,12 +105,17 @@ def get_design(design_id: int, session: ReadSession, settings: SettingsDep) -> D
 
 @router.get(
     "/{design_id}/gains",
-    summary="The verified gains",
-    responses=problem_responses(404, 409),
+    summary="The verified gains, as JSON or as a NumPy .npz or MATLAB .mat file",
+    response_model=GainsDocument,
+    responses={**problem_responses(404, 409), 200: exports.GAINS_FILE_RESPONSE},
 )
-def get_gains(design_id: int, session: ReadSession) -> GainsDocument:
+def get_gains(
+    design_id: int, session: ReadSession, format: exports.GainsFormatQuery = exports.GainsFormat.JSON
+) -> GainsDocument | Response:
     design = views.find(session, design_id)
     problem, gains = views.stored_gains(session, design)
+    if format is not exports.GainsFormat.JSON:
+        return exports.gains_file(design, problem, gains, format)
     return GainsDocument(
         design_id=design.id,
         **gains.to_document(problem),
