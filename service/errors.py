@@ -16,6 +16,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
+from starlette.routing import Match
 
 from dse_engine import FieldError, ProblemError
 from dse_engine.document import field_path
@@ -118,13 +119,30 @@ async def _validation_error(request: Request, error: Exception) -> JSONResponse:
 
 async def _http_error(request: Request, error: Exception) -> JSONResponse:
     assert isinstance(error, HTTPException)
+    if error.status_code == 400 and isinstance(error.__cause__, UnicodeDecodeError):
+        # FastAPI's 400 for a body that is not UTF-8: the same 422 as any other body that is not JSON.
+        errors = [FieldError("body", f"body is not valid JSON: it is not UTF-8 ({error.__cause__.reason})")]
+        return problem_response(request, 422, "Invalid request", f"The request is invalid: {summary(errors)}.", errors)
+    headers = dict(error.headers or {})
+    if error.status_code == 405:
+        headers["Allow"] = ", ".join(_allowed_methods(request))
     phrase = HTTPStatus(error.status_code).phrase
     detail = str(error.detail) if error.detail and error.detail != phrase else ""
     if not detail and error.status_code == 404:
         detail = f"There is no resource at {request.url.path}; see /docs for the API."
     elif not detail and error.status_code == 405:
         detail = f"{request.method} is not allowed on {request.url.path}; see /docs for the API."
-    return problem_response(request, error.status_code, phrase, detail or phrase, headers=error.headers)
+    return problem_response(request, error.status_code, phrase, detail or phrase, headers=headers or None)
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves at the request's path (Starlette names only the first route's)."""
+    methods: set[str] = set()
+    for route in request.app.router.routes:
+        match, _ = route.matches(request.scope)
+        if match is not Match.NONE:
+            methods.update(getattr(route, "methods", None) or ())
+    return sorted(methods)
 
 
 async def _unexpected(request: Request, error: Exception) -> JSONResponse:

@@ -9,12 +9,15 @@ from dataclasses import dataclass
 from typing import Annotated, Protocol
 
 from fastapi import Depends, Request
+from fastapi.dependencies.models import Dependant
+from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
+from dse_engine import FieldError
 from service.config import Settings
 from service.db.database import Database
-from service.errors import ApiError
+from service.errors import ApiError, summary
 
 
 class Executor(Protocol):
@@ -87,6 +90,25 @@ def authenticate(
 
 
 CallerDep = Annotated[Caller, Depends(authenticate)]
+
+
+def _query_names(dependant: Dependant) -> Iterator[str]:
+    yield from (param.alias for param in dependant.query_params)
+    for sub in dependant.dependencies:
+        yield from _query_names(sub)
+
+
+def known_query_only(request: Request) -> None:
+    """422 for a query parameter the route does not take: a misspelt ``?stauts=`` must not
+    be ignored silently."""
+    route = request.scope.get("route")
+    if not isinstance(route, APIRoute):
+        return
+    known = set(_query_names(route.dependant))
+    unknown = sorted(set(request.query_params) - known)
+    if unknown:
+        errors = [FieldError(f"query.{name}", f"query.{name}: not a parameter of this endpoint") for name in unknown]
+        raise ApiError(422, f"The request is invalid: {summary(errors)}.", title="Invalid request", errors=errors)
 
 
 # The key of ``Session.info`` that holds the owner whose designs the session may read.

@@ -2,12 +2,17 @@
 
 from fastapi import APIRouter, Depends
 
-from service.api.deps import authenticate
+from service.api.deps import authenticate, known_query_only
 from service.api.routes import analyses, designs, exports, health
+from service.errors import problem_responses
 
 # Every route needs the caller's API key when the service has keys; only /health is
-# open (health.router is included beside this one, by the app).
-api_router = APIRouter(dependencies=[Depends(authenticate)])
+# open (health.router is included beside this one, by the app). No route takes query
+# parameters it does not declare.
+api_router = APIRouter(
+    dependencies=[Depends(authenticate), Depends(known_query_only)],
+    responses=problem_responses(401),
+)
 api_router.include_router(designs.router)
 api_router.include_router(exports.router)
 api_router.include_router(analyses.router)

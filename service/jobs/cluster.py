@@ -32,6 +32,7 @@ from service.jobs.remote import run_design
 logger = logging.getLogger(__name__)
 
 CONNECT_TIMEOUT_SECONDS = 10
+CLOSE_TIMEOUT_SECONDS = 5  # a scheduler that is gone must not hold up the service's shutdown
 
 
 class DaskPool:
@@ -102,7 +103,7 @@ class DaskPool:
                     logger.exception("dispatch round failed")
         finally:
             if client is not None:
-                client.close()
+                client.close(timeout=CLOSE_TIMEOUT_SECONDS)
 
     def _submit(self, client: Any) -> None:
         from distributed import fire_and_forget

@@ -22,6 +22,10 @@ from service.jobs.transitions import compare_and_set
 # limits must not make it unreadable or stop it from running.
 ACCEPTED = Limits(**{limit.name: sys.maxsize for limit in fields(Limits)})
 
+# designs.id is an INTEGER column: 32 bits on PostgreSQL. A larger id names no design
+# (and would not even bind as a parameter).
+MAX_DESIGN_ID = 2**31 - 1
+
 
 def accepted_problem(document: dict[str, Any]) -> Problem:
     """The Problem of a stored (already validated) problem document, options included."""
@@ -135,6 +139,8 @@ def _replay(existing: Design, key: str, digest: str, owner: str | None) -> Submi
 
 def get(session: Session, design_id: int, owner: str | None = None) -> Design | None:
     """The design, or None; with ``owner``, None also when someone else submitted it."""
+    if not 1 <= design_id <= MAX_DESIGN_ID:
+        return None
     design = session.get(Design, design_id)
     if design is None or (owner is not None and design.owner != owner):
         return None
@@ -181,6 +187,8 @@ def request_cancel(database: Database, design_id: int, now: datetime, owner: str
     """Cancel a queued design at once; flag a running one, which stops at its next
     iteration. A finished design is returned unchanged; None for an unknown id (or,
     with ``owner``, one that someone else submitted)."""
+    if not 1 <= design_id <= MAX_DESIGN_ID:
+        return None
     with database.writing() as session:
         # FOR UPDATE: on PostgreSQL a worker must not claim the row between this read and the write.
         design = session.get(Design, design_id, with_for_update=True)

@@ -86,7 +86,10 @@ class Server:
             stdout=self._log,
             stderr=self._log,
         )
-        self.client = httpx.Client(base_url=self.base_url, timeout=30)
+        # With API keys, the helper client speaks with the first one.
+        keys = str(settings.get("api_keys", "")).split(",")
+        headers = {"Authorization": f"Bearer {keys[0].strip()}"} if keys[0].strip() else {}
+        self.client = httpx.Client(base_url=self.base_url, timeout=30, headers=headers)
         wait_for(self._ready, f"the server on port {self.port} to be ready")
 
     def _ready(self) -> bool:
@@ -234,14 +237,11 @@ class DaskCluster:
         self.workers[name].wait(timeout=PATIENCE)
 
     def stop(self) -> None:
+        # SIGKILL: the cluster holds nothing of the test's (the database is the service's),
+        # and a graceful Dask shutdown takes seconds.
         for process in [*self.workers.values(), self.scheduler]:
             if process.poll() is None:
-                process.terminate()
-        for process in [*self.workers.values(), self.scheduler]:
-            try:
-                process.wait(timeout=PATIENCE)
-            except subprocess.TimeoutExpired:
                 process.kill()
-                process.wait()
+            process.wait(timeout=PATIENCE)
         for log in self._logs:
             log.close()

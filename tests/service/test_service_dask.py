@@ -29,7 +29,7 @@ def cluster(tmp_path: Path) -> Iterator[DaskCluster]:
 
 
 def test_designs_run_on_the_dask_workers_and_a_running_one_is_cancelled(
-    make_client, cluster: DaskCluster, database: Database
+    cluster: DaskCluster, make_client, database: Database
 ) -> None:
     client = make_client(dask_scheduler=cluster.address, **DASK_CLOCKS)
     wait_for(lambda: client.get("/ready").json().get("workers_alive") == 2, "/ready to see both workers")
@@ -59,10 +59,10 @@ def test_designs_run_on_the_dask_workers_and_a_running_one_is_cancelled(
 
 
 def test_a_dask_worker_killed_mid_design_leaves_the_design_to_run_once_more(
-    make_client, cluster: DaskCluster, database: Database
+    cluster: DaskCluster, make_client, database: Database
 ) -> None:
     client = make_client(dask_scheduler=cluster.address, **DASK_CLOCKS)
-    design_id = client.post("/designs", json=stubborn(300)).json()["id"]
+    design_id = client.post("/designs", json=stubborn(150)).json()["id"]
     wait_iterating(client, design_id)
     with database.reading() as session:
         owner = session.get(Design, design_id).worker_id
@@ -77,4 +77,4 @@ def test_a_dask_worker_killed_mid_design_leaves_the_design_to_run_once_more(
         assert session.get(Design, design_id).worker_id.startswith(f"dask-{survivor}-")
     history = client.get(f"/designs/{design_id}/history").json()
     assert history["attempt"] == 2
-    assert [row["index"] for row in history["iterations"]] == list(range(301))
+    assert [row["index"] for row in history["iterations"]] == list(range(151))

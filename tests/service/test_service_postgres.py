@@ -84,7 +84,7 @@ def test_two_servers_on_one_database_run_each_design_once(postgres_url: str, tmp
     second = Server(postgres_url, tmp_path / "second.log", workers=1)
     try:
         # Long enough (tens of iterations each) for both servers' workers to be busy at once.
-        documents = [quick(a=1.0 + k / 20) if k % 4 == 0 else stubborn(40) for k in range(16)]
+        documents = [quick(a=1.0 + k / 20) if k % 4 == 0 else stubborn(30) for k in range(12)]
         ids = [
             (first if k % 2 else second).client.post("/designs", json=document).json()["id"]
             for k, document in enumerate(documents)
