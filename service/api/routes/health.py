@@ -9,7 +9,7 @@ from service.errors import ApiError, problem_responses
 from service.schemas import Health, Readiness
 
 router = APIRouter(tags=["health"])  # open to all, with or without API keys
-ready_router = APIRouter(tags=["health"])  # needs a key like the other routes
+ready_router = APIRouter(tags=["health"])  # needs a key like the other routes (service.api.main)
 
 
 @router.get("/health", summary="The process answers")
