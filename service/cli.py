@@ -292,7 +292,10 @@ def cmd_cancel(args: argparse.Namespace) -> int:
 
 
 def _run_client_command(run: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
-    import httpx
+    try:
+        import httpx
+    except ImportError:
+        return _fail(f"`dse {args.command}` talks HTTP through httpx, which is not installed: pip install httpx")
 
     from service.client import DseError
 
