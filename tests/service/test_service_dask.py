@@ -13,8 +13,12 @@ from service_problems import ENDLESS, quick, stubborn
 from service_support import DaskCluster, wait_for, wait_iterating, wait_status
 from sqlalchemy import func, select
 
+from dse_engine import ProblemDocument
 from service.db.database import Database
 from service.db.models import Design, DesignIteration, GainMatrix
+from service.db.types import utc_now
+from service.jobs import queue, remote
+from service.store import designs
 
 # The task renews its own lease; a longer one than the other tests' leaves room for
 # a busy worker thread (the SDP holds the GIL in stretches) without a false requeue.
@@ -78,3 +82,24 @@ def test_a_dask_worker_killed_mid_design_leaves_the_design_to_run_once_more(
     history = client.get(f"/designs/{design_id}/history").json()
     assert history["attempt"] == 2
     assert [row["index"] for row in history["iterations"]] == list(range(151))
+
+
+def test_a_second_execution_of_the_same_task_writes_nothing(database: Database, database_url: str) -> None:
+    """What Dask does after a worker dies: run the same task again. The copy finds the
+    run taken over by the first execution and drops out; the result stays single."""
+    document = ProblemDocument.model_validate(quick())
+    design_id = designs.submit(database, document, None, utc_now()).design.id
+    claim = queue.claim_next_design(database, "dask-dispatch-token", utc_now())
+    assert remote.run_design(database_url, claim, 0.25) == remote.DONE
+    with database.reading() as session:
+        first = session.get(Design, design_id)
+        gains_before = session.scalar(select(func.count()).where(GainMatrix.design_id == design_id))
+        history_before = session.scalar(select(func.count()).where(DesignIteration.design_id == design_id))
+    assert first.status == "succeeded" and first.attempt == 1 and gains_before == 5
+
+    assert remote.run_design(database_url, claim, 0.25) == remote.DROPPED
+    with database.reading() as session:
+        again = session.get(Design, design_id)
+        assert (again.status, again.finished_at, again.worker_id) == (first.status, first.finished_at, first.worker_id)
+        assert session.scalar(select(func.count()).where(GainMatrix.design_id == design_id)) == gains_before
+        assert session.scalar(select(func.count()).where(DesignIteration.design_id == design_id)) == history_before
