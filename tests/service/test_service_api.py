@@ -185,3 +185,16 @@ def test_health_ready_and_openapi(client: TestClient) -> None:
         "/analyses",
         "/ready",
     } <= set(spec["paths"])
+
+
+def test_full_mode_is_refused_where_it_could_not_finish(make_client) -> None:
+    # N·n_x = 9·5 = 45 exceeds the full-Q limit (40); the scalable mode takes the same network.
+    client = make_client()
+    nodes = [{"id": str(i), "C": [np.eye(5)[i % 5].tolist()]} for i in range(9)]
+    ring = [{"source": str(i), "target": str((i + 1) % 9)} for i in range(9)]
+    document = {"system": {"A": (0.5 * np.eye(5)).tolist()}, "nodes": nodes, "edges": ring}
+    body = assert_problem(client.post("/designs", json=document), 422)
+    assert body["errors"][0]["field"] == "options.lyapunov"
+    assert "block_diagonal" in body["errors"][0]["message"]
+    document["options"] = {"lyapunov": "block_diagonal"}
+    assert client.post("/designs", json=document).status_code == 202
