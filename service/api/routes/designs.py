@@ -92,7 +92,7 @@ def list_designs(
     caller: CallerDep,
     status: DesignStatus | None = None,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=designs.MAX_DESIGN_ID)] = 0,
 ) -> DesignPage:
     rows, total = designs.page(session, status, limit, offset, caller.only_own)
     return DesignPage(items=[views.summary(row) for row in rows], total=total, limit=limit, offset=offset)
