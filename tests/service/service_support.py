@@ -90,7 +90,11 @@ class Server:
         keys = str(settings.get("api_keys", "")).split(",")
         headers = {"Authorization": f"Bearer {keys[0].strip()}"} if keys[0].strip() else {}
         self.client = httpx.Client(base_url=self.base_url, timeout=30, headers=headers)
-        wait_for(self._ready, f"the server on port {self.port} to be ready")
+        try:
+            wait_for(self._ready, f"the server on port {self.port} to be ready")
+        except BaseException:
+            self.kill()  # a server that never became ready must not outlive the test
+            raise
 
     def _ready(self) -> bool:
         if self.process.poll() is not None:
@@ -207,7 +211,11 @@ class DaskCluster:
                     *("--no-dashboard", "--host", "127.0.0.1", "--death-timeout", "30"),
                 ],
             )
-        self.wait_for_workers(workers)
+        try:
+            self.wait_for_workers(workers)
+        except BaseException:
+            self.stop()  # a cluster that never came up must not outlive the test
+            raise
 
     def _start(self, name: str, command: list[str]) -> subprocess.Popen[bytes]:
         log = (self._log_dir / f"dask-{name}.log").open("ab")
