@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -153,7 +154,8 @@ def _add_method_flags(command: argparse.ArgumentParser) -> None:
     command.add_argument("--lyapunov", choices=["full", "block_diagonal"], help="override options.lyapunov")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(extend: Callable[[Any], None] | None = None) -> argparse.ArgumentParser:
+    """The ``dse`` parser; ``extend`` receives its subcommand group to add commands of its own."""
     parser = argparse.ArgumentParser(prog="dse", description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
 
@@ -199,6 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_plot_commands(commands)
     add_export_command(commands)
+    if extend is not None:
+        extend(commands)
     return parser
 
 

@@ -47,17 +47,13 @@ OUTCOME_HINTS = {
 }
 
 
-def _subcommands(parser: argparse.ArgumentParser) -> argparse._SubParsersAction:
-    # argparse offers no public way to reach the subparsers of a built parser.
-    return next(action for action in parser._actions if isinstance(action, argparse._SubParsersAction))
-
-
 def build_parser() -> argparse.ArgumentParser:
     from dse_engine import cli as engine_cli
 
-    parser = engine_cli.build_parser()
-    commands = _subcommands(parser)
+    return engine_cli.build_parser(extend=_add_service_commands)
 
+
+def _add_service_commands(commands: argparse._SubParsersAction) -> None:
     serve = commands.add_parser("serve", help="run the HTTP API and its design workers")
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=8000, help="port to listen on (default 8000)")
@@ -69,7 +65,6 @@ def build_parser() -> argparse.ArgumentParser:
     upgrade.set_defaults(run=cmd_db_upgrade)
 
     _add_client_commands(commands)
-    return parser
 
 
 def _add_client_commands(commands: argparse._SubParsersAction) -> None:
