@@ -165,9 +165,14 @@ def _start_point(run: _Run) -> tuple[SolveReport, Iterate | None, CCLProgram | N
         block = BlockDiagonalProgram(run.problem)
         report = block.solve()
         if report.usable:
-            run.result.start = "block_diagonal"
-            return report, block.iterate(), None, note
-        note = f" (the block-diagonal start was not available: status '{report.status}')"
+            point = block.iterate()
+            # P_0 = Q_0⁻¹ exactly, so the loop would end at once: only a start whose gains verify is worth it.
+            if verify(run.problem, point.gains).passed:
+                run.result.start = "block_diagonal"
+                return report, point, None, note
+            note = " (the block-diagonal start's gains did not verify)"
+        else:
+            note = f" (the block-diagonal start was not available: status '{report.status}')"
     run.result.start = "lmi"
     program = CCLProgram(run.problem)
     report = program.solve_start()
