@@ -20,7 +20,6 @@ import logging
 import threading
 import time
 import uuid
-from datetime import timedelta
 from typing import Any
 
 from service.config import Settings
@@ -71,12 +70,8 @@ class DaskPool:
             self._thread.join()
 
     def reap(self) -> None:
-        requeued = queue.requeue_abandoned(
-            self.database,
-            utc_now(),
-            f"its heartbeat stopped for more than {self.settings.lease_seconds:g} s",
-            stale_after=timedelta(seconds=self.settings.lease_seconds),
-            max_attempts=self.settings.max_attempts,
+        requeued = queue.requeue_expired(
+            self.database, utc_now(), self.settings.lease_seconds, self.settings.max_attempts
         )
         if requeued:
             logger.warning("requeued or failed abandoned designs %s", requeued)

@@ -16,7 +16,6 @@ import multiprocessing
 import threading
 import uuid
 from dataclasses import dataclass
-from datetime import timedelta
 from multiprocessing.process import BaseProcess
 
 from service.config import Settings
@@ -89,12 +88,8 @@ class WorkerPool:
 
     def reap(self) -> None:
         """Requeue designs whose lease has expired."""
-        requeued = queue.requeue_abandoned(
-            self.database,
-            utc_now(),
-            f"its heartbeat stopped for more than {self.settings.lease_seconds:g} s",
-            stale_after=timedelta(seconds=self.settings.lease_seconds),
-            max_attempts=self.settings.max_attempts,
+        requeued = queue.requeue_expired(
+            self.database, utc_now(), self.settings.lease_seconds, self.settings.max_attempts
         )
         if requeued:
             logger.warning("requeued or failed abandoned designs %s", requeued)

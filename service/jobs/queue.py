@@ -206,6 +206,17 @@ def requeue_abandoned(
         return [design.id for design in designs]
 
 
+def requeue_expired(database: Database, now: datetime, lease_seconds: float, max_attempts: int) -> list[int]:
+    """Requeue (or fail) running designs whose lease has not been renewed for ``lease_seconds``."""
+    return requeue_abandoned(
+        database,
+        now,
+        f"its heartbeat stopped for more than {lease_seconds:g} s",
+        stale_after=timedelta(seconds=lease_seconds),
+        max_attempts=max_attempts,
+    )
+
+
 def _release(session: Session, design: Design, now: datetime, reason: str, max_attempts: int | None) -> None:
     values: dict[str, Any]
     if design.cancel_requested:
