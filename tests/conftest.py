@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import pytest
 
-from dse_engine import DesignOptions, design, paper_problem
+from dse_engine import DesignOptions, design, paper_problem, problem_to_document
 
 
 @pytest.fixture(scope="session")
@@ -35,3 +38,14 @@ def paper_algorithm_1():
         return cache[key]
 
     return get
+
+
+@pytest.fixture
+def gb_files(tmp_path, paper_designs) -> tuple[Path, Path]:
+    """The paper's G_b as PROBLEM.json and its default design as RESULT.json, for the CLI tests."""
+    problem, result = paper_designs("gb")
+    problem_path = tmp_path / "problem.json"
+    problem_path.write_text(json.dumps(problem_to_document(problem)), encoding="utf-8")
+    result_path = tmp_path / "result.json"
+    result_path.write_text(json.dumps(result.to_document(problem)), encoding="utf-8")
+    return problem_path, result_path

@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +17,6 @@ from dse_engine import (
     error_matrix,
     gains_to_mat,
     gains_to_npz,
-    problem_to_document,
     verify,
 )
 from dse_engine.cli import EXIT_INVALID, EXIT_OK, main
@@ -189,16 +187,6 @@ def test_gains_for_another_graph_are_refused():
 
 
 # --- dse export ------------------------------------------------------------------------------
-
-
-@pytest.fixture
-def gb_files(tmp_path, paper_designs) -> tuple[Path, Path]:
-    problem, result = paper_designs("gb")
-    problem_path = tmp_path / "problem.json"
-    problem_path.write_text(json.dumps(problem_to_document(problem)), encoding="utf-8")
-    result_path = tmp_path / "result.json"
-    result_path.write_text(json.dumps(result.to_document(problem)), encoding="utf-8")
-    return problem_path, result_path
 
 
 def test_dse_export_writes_a_mat_file_that_scipy_loads(gb_files, tmp_path, paper_designs):

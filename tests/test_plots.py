@@ -9,13 +9,12 @@ import subprocess
 import sys
 import warnings
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from dse_engine import IterationRecord, SimulationResult, convergence_plot, error_plot, problem_to_document, simulate
+from dse_engine import IterationRecord, SimulationResult, convergence_plot, error_plot, simulate
 from dse_engine.cli import EXIT_INVALID, EXIT_OK, main
 from dse_engine.plots import convergence_figure, error_figure
 
@@ -189,16 +188,6 @@ def test_rendering_never_imports_pyplot():
 
 
 # --- dse plot -------------------------------------------------------------------------------
-
-
-@pytest.fixture
-def gb_files(tmp_path, paper_designs) -> tuple[Path, Path]:
-    problem, result = paper_designs("gb")
-    problem_path = tmp_path / "problem.json"
-    problem_path.write_text(json.dumps(problem_to_document(problem)), encoding="utf-8")
-    result_path = tmp_path / "result.json"
-    result_path.write_text(json.dumps(result.to_document(problem)), encoding="utf-8")
-    return problem_path, result_path
 
 
 def test_dse_plot_convergence_writes_a_png(gb_files, tmp_path):

@@ -50,6 +50,12 @@ def wait_status(client: httpx.Client | TestClient, design_id: int, *statuses: st
     return wait_for(reached, f"design {design_id} to be {' or '.join(statuses)}")
 
 
+def finished(client: httpx.Client, document: dict[str, Any]) -> dict[str, Any]:
+    """Submit ``document`` and wait until its design has ended, however it ended."""
+    design = client.post("/designs", json=document).json()
+    return wait_status(client, design["id"], "succeeded", "failed", "cancelled")
+
+
 def wait_iterating(client: httpx.Client | TestClient, design_id: int) -> dict[str, Any]:
     """Wait until the design is running and has recorded at least one iteration."""
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import scipy.io
 from service_problems import ENDLESS, quick
-from service_support import Server, wait_iterating, wait_status
+from service_support import Server, finished, wait_iterating, wait_status
 
 from dse_engine import Gains, error_matrix, paper_document, parse_problem
 from dse_engine.exports import gains_from_npz
@@ -33,11 +33,6 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 @pytest.fixture(scope="module")
 def client(server: Server) -> httpx.Client:
     return server.client
-
-
-def finished(client: httpx.Client, document: dict[str, Any]) -> dict[str, Any]:
-    design = client.post("/designs", json=document).json()
-    return wait_status(client, design["id"], "succeeded", "failed", "cancelled")
 
 
 @pytest.fixture(scope="module")

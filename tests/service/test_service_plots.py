@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from matplotlib import image
 from service_problems import ENDLESS, quick, stubborn
-from service_support import Server, wait_iterating, wait_status
+from service_support import Server, finished, wait_iterating, wait_status
 
 from dse_engine import paper_document
 from dse_engine.plots import DEFAULT_HEIGHT, DEFAULT_WIDTH, PIXEL_RANGE
@@ -38,11 +38,6 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 @pytest.fixture(scope="module")
 def client(server: Server) -> httpx.Client:
     return server.client
-
-
-def finished(client: httpx.Client, document: dict[str, Any]) -> dict[str, Any]:
-    design = client.post("/designs", json=document).json()
-    return wait_status(client, design["id"], "succeeded", "failed", "cancelled")
 
 
 @pytest.fixture(scope="module")
