@@ -22,9 +22,10 @@ import numpy as np
 
 from dse_engine.analysis import analyze
 from dse_engine.block_diagonal import BlockDiagonalProgram
+from dse_engine.errors import ProblemError
 from dse_engine.gains import error_matrix
 from dse_engine.matrices import Matrix
-from dse_engine.problem import DesignOptions, Problem
+from dse_engine.problem import DesignOptions, Limits, Problem
 from dse_engine.result import DesignResult, IterationRecord, Outcome, StopReason
 from dse_engine.sdp import CCLProgram, Iterate, SolveReport
 from dse_engine.verification import spectral_radius, verify
@@ -105,6 +106,7 @@ def design(
     *,
     on_iteration: IterationCallback | None = None,
     should_stop: StopRequest | None = None,
+    limits: Limits | None = None,
 ) -> DesignResult:
     """Design observer gains for ``problem`` and verify them.
 
@@ -117,21 +119,32 @@ def design(
         Called with each :class:`IterationRecord` as soon as it exists.
     should_stop : callable, optional
         Polled before every SDP; returning True ends the run as ``cancelled``.
+    limits : Limits, optional
+        Where the full-Q iteration stops being affordable (``lyapunov`` "full" and "auto").
 
     Returns
     -------
     DesignResult
         Never raises for numerical trouble: solver failures are an outcome.
+
+    Raises
+    ------
+    ProblemError
+        When the options cannot be run on this problem (:meth:`Problem.design_errors`).
     """
     if options is not None:
         problem = problem.with_options(options)
+    limits = limits or Limits()
+    if errors := problem.design_errors(limits):
+        raise ProblemError(errors)
     run = _Run(problem, on_iteration, should_stop)
     analysis = analyze(problem)
     if not analysis.necessary_conditions_hold:
         return run.end(Outcome.NOT_DETECTABLE, analysis.findings[0])
     if run.stop_requested():
         return run.cancelled()
-    if problem.options.lyapunov == "block_diagonal":
+    affordable = problem.n_nodes * problem.n_states <= limits.max_full_stacked_states
+    if problem.options.lyapunov == "block_diagonal" or (problem.options.lyapunov == "auto" and not affordable):
         return _design_block_diagonal(run)
     return _algorithm_1(run)
 

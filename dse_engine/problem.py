@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.matrices import Matrix, as_matrix, count
+from dse_engine.noise import Noise, NoiseSpec, build_noise
 
 
 class DesignOptions(BaseModel):
@@ -37,12 +38,30 @@ class DesignOptions(BaseModel):
         le=1,
         description="Strict inequalities X ≺ 0 are imposed as X ⪯ −margin·I (and Q ⪰ margin·I).",
     )
-    lyapunov: Literal["full", "block_diagonal"] = Field(
-        "full",
+    lyapunov: Literal["auto", "full", "block_diagonal"] = Field(
+        "auto",
         description=(
             "full: Algorithm 1 with a full Lyapunov matrix Q (the paper). block_diagonal: one SDP with"
-            " Q = diag(Q_1..Q_N), which scales to large networks but is more conservative."
+            " Q = diag(Q_1..Q_N), which scales to large networks but is more conservative. auto: the"
+            " block-diagonal programs first, the full-Q iteration only where it is affordable and needed."
         ),
+    )
+    objective: Literal["feasible", "fastest", "min_variance"] = Field(
+        "feasible",
+        description=(
+            "feasible: any verified observer. fastest: the smallest certified decay rate λ (ρ(S) ≤ λ)."
+            " min_variance: the smallest certified steady-state mean-square error under options.noise."
+        ),
+    )
+    rate: float | None = Field(
+        None,
+        gt=0,
+        le=1,
+        description="Required decay rate r: a design that cannot certify ρ(S) ≤ r ends not_found.",
+    )
+    noise: NoiseSpec | None = Field(
+        None,
+        description="Process and measurement noise covariances; required by objective min_variance.",
     )
     start: Literal["block_diagonal", "lmi"] = Field(
         "block_diagonal",
@@ -90,6 +109,7 @@ class Problem:
     node_ids: tuple[str, ...]
     edges: tuple[tuple[int, int], ...]
     options: DesignOptions = field(default_factory=DesignOptions)
+    noise: Noise | None = None  # options.noise, checked against the sizes
 
     @classmethod
     def build(
@@ -157,17 +177,6 @@ class Problem:
             )
 
         chosen = options or DesignOptions()
-        stacked = len(C) * (n or 0)
-        if chosen.lyapunov == "full" and limits.max_full_stacked_states < stacked <= limits.max_stacked_states:
-            errors.append(
-                FieldError(
-                    "options.lyapunov",
-                    f"N·n_x = {stacked} is above {limits.max_full_stacked_states}, the largest size"
-                    " a full-Q design (Algorithm 1) finishes in reasonable time; set options.lyapunov"
-                    " to 'block_diagonal' (one SDP with Q = diag(Q_1..Q_N), which scales further)",
-                )
-            )
-
         cs: list[Matrix] = []
         for i, c in enumerate(C):
             name = f"nodes[{i}].C"
@@ -185,6 +194,9 @@ class Problem:
             cs.append(checked)
 
         edge_list = _check_edges(edges, ids, limits, errors)
+        noise = None
+        if not errors and chosen.noise is not None:
+            noise = build_noise(chosen.noise, n, tuple(ids), tuple(c.shape[0] for c in cs), errors)
         if errors:
             raise ProblemError(errors)
         return cls(
@@ -194,6 +206,7 @@ class Problem:
             node_ids=tuple(ids),
             edges=tuple(edge_list),
             options=chosen,
+            noise=noise,
         )
 
     @property
@@ -225,7 +238,39 @@ class Problem:
         return np.vstack(blocks)
 
     def with_options(self, options: DesignOptions) -> Problem:
-        return Problem(self.A, self.B, self.C, self.node_ids, self.edges, options)
+        """The same problem with other options, checked as :meth:`build` checks them."""
+        errors: list[FieldError] = []
+        noise = None
+        if options.noise is not None:
+            outputs = tuple(c.shape[0] for c in self.C)
+            noise = build_noise(options.noise, self.n_states, self.node_ids, outputs, errors)
+        if errors:
+            raise ProblemError(errors)
+        return Problem(self.A, self.B, self.C, self.node_ids, self.edges, options, noise)
+
+    def design_errors(self, limits: Limits | None = None) -> list[FieldError]:
+        """What stops :func:`dse_engine.design` from running these options; other commands ignore them."""
+        limits = limits or Limits()
+        errors = []
+        stacked = self.n_nodes * self.n_states
+        if self.options.lyapunov == "full" and stacked > limits.max_full_stacked_states:
+            errors.append(
+                FieldError(
+                    "options.lyapunov",
+                    f"N·n_x = {stacked} is above {limits.max_full_stacked_states}, the largest size"
+                    " a full-Q design (Algorithm 1) finishes in reasonable time; use options.lyapunov"
+                    " 'auto' (the default) or 'block_diagonal', which scale further",
+                )
+            )
+        if self.options.objective == "min_variance" and self.noise is None:
+            errors.append(
+                FieldError(
+                    "options.noise",
+                    "options.objective 'min_variance' needs options.noise: the process and measurement"
+                    " noise covariances whose steady-state error variance it minimises",
+                )
+            )
+        return errors
 
 
 def _check_node_ids(node_ids: Sequence[str] | None, n_nodes: int, errors: list[FieldError]) -> list[str]:

@@ -15,6 +15,7 @@ from dse_engine import (
     Limits,
     Problem,
     ProblemError,
+    design,
     load_problem,
     paper_document,
     parse_problem,
@@ -347,13 +348,32 @@ def test_load_problem_reads_a_valid_file(tmp_path):
     assert load_problem(path).node_ids == ("1", "2", "3")
 
 
-def test_full_mode_refuses_networks_too_large_to_finish():
+def test_full_mode_is_refused_by_design_only_and_the_default_takes_any_size():
     A = np.eye(5) * 0.5
     C = [np.eye(1, 5, k % 5) for k in range(9)]  # N·n_x = 45 > 40
-    with pytest.raises(ProblemError) as raised:
-        Problem.build(A, C)
-    (error,) = raised.value.errors
+    default = Problem.build(A, C)
+    assert default.options.lyapunov == "auto" and default.design_errors() == []
+    full = Problem.build(A, C, options=DesignOptions(lyapunov="full"))  # analysis and simulation take it
+    (error,) = full.design_errors()
     assert error.field == "options.lyapunov"
     assert "N·n_x = 45 is above 40" in error.message and "block_diagonal" in error.message
-    scalable = Problem.build(A, C, options=DesignOptions(lyapunov="block_diagonal"))
-    assert scalable.n_nodes * scalable.n_states == 45
+    with pytest.raises(ProblemError) as raised:
+        design(full)
+    assert [e.field for e in raised.value.errors] == ["options.lyapunov"]
+
+
+def test_with_options_checks_the_noise_as_build_does():
+    problem = Problem.build(np.eye(2) * 0.5, [np.eye(2)])
+    with pytest.raises(ProblemError) as raised:
+        problem.with_options(DesignOptions(noise={"process": [[1, 2], [0, 1]], "measurement": {"9": 1}}))
+    fields = sorted(e.field for e in raised.value.errors)
+    assert fields == ["options.noise.measurement.9", "options.noise.process"]
+    noisy = problem.with_options(DesignOptions(noise={"process": 0.5, "measurement": 0.1}))
+    np.testing.assert_array_equal(noisy.noise.process, 0.5 * np.eye(2))
+    np.testing.assert_array_equal(noisy.noise.measurement[0], 0.1 * np.eye(2))
+
+
+def test_min_variance_without_noise_is_refused_by_design():
+    problem = Problem.build(np.eye(2) * 0.5, [np.eye(2)], options=DesignOptions(objective="min_variance"))
+    (error,) = problem.design_errors()
+    assert error.field == "options.noise"
