@@ -1,0 +1,48 @@
+"""What a design proves and how well its observer performs: two parts of every result.
+
+``Certificate`` holds the bounds that the design's Lyapunov matrix proves, each
+re-checked from that matrix and the gains, never taken from the solver.
+``Performance`` holds figures measured on the error matrix S itself.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class Certificate(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+    lyapunov: Literal["block_diagonal", "factor_width_two", "full"] = Field(
+        description="The structure of the Lyapunov matrix Q that proves the bounds."
+    )
+    rate_bound: float | None = Field(
+        None, description="λ with SᵀQS ⪯ λ²Q, re-checked: ρ(S) ≤ λ and ‖e(t)‖ ≤ c·λᵗ‖e(0)‖."
+    )
+    mse_bound: float | None = Field(
+        None, description="A bound on Σ_i E‖e_i‖² in steady state under options.noise, re-checked; null without noise."
+    )
+
+
+class Performance(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+    spectral_radius: float = Field(description="ρ(S): the asymptotic decay rate of the error per step.")
+    settling_steps: int | None = Field(
+        None, description="Steps until ‖S^t‖₂ ≤ 0.01; null if not reached within the horizon examined."
+    )
+    peak_gain: float = Field(description="max_t ‖S^t‖₂: the transient growth that the non-normality of S causes.")
+    rate_floor: float = Field(
+        description=(
+            "Largest |λ| among the modes no sensor observes (0 when (C, A) is observable): no observer of any"
+            " kind makes its error decay faster along them."
+        )
+    )
+    steady_state_mse: dict[str, float] | None = Field(
+        None, description="E‖x − x̂_i‖² in steady state per node, exact (discrete Lyapunov equation); with noise."
+    )
+    centralized_kalman_mse: dict[str, float] | None = Field(
+        None, description="The same for the centralised steady-state Kalman predictor with all sensors: the floor."
+    )
