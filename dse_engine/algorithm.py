@@ -64,12 +64,13 @@ class _Run:
     def stop_requested(self) -> bool:
         return self.should_stop is not None and self.should_stop()
 
-    def record(self, index: int, report: SolveReport, point: Iterate, iteration_started: float) -> Matrix:
+    def record(self, index: int, report: SolveReport, point: Iterate, iteration_started: float, program: str) -> Matrix:
         """Append one history row for ``point`` and return its error matrix S."""
         S = error_matrix(self.problem, point.gains)
         entry = IterationRecord(
             index=index,
-            objective=report.objective if index > 0 else None,
+            program=program,
+            objective=None if program == "lmi_start" else report.objective,
             complementarity_gap=complementarity_gap(point.Q, point.P),
             spectral_radius=spectral_radius(S),
             nmi_max_eigenvalue=nmi_max_eigenvalue(S, point.Q),
@@ -163,7 +164,7 @@ def _design_block_diagonal(run: _Run) -> DesignResult:
             )
         return run.end(Outcome.SOLVER_FAILED, _failure("the block-diagonal SDP", report))
     point = program.iterate()
-    run.record(0, report, point, iteration_started)
+    run.record(0, report, point, iteration_started, "block_diagonal")
     return run.conclude(point, "from the block-diagonal SDP")
 
 
@@ -202,7 +203,7 @@ def _algorithm_1(run: _Run) -> DesignResult:
                 Outcome.LMI_INFEASIBLE, f"The starting LMI (iter_LMI) is infeasible: Algorithm 1 cannot start{note}."
             )
         return run.end(Outcome.SOLVER_FAILED, _failure("the starting LMI", report) + note)
-    S = run.record(0, report, point, iteration_started)
+    S = run.record(0, report, point, iteration_started, "block_diagonal" if program is None else "lmi_start")
 
     k = 0
     while complementarity_gap(point.Q, point.P) > options.tolerance:
@@ -221,7 +222,7 @@ def _algorithm_1(run: _Run) -> DesignResult:
         k += 1
         run.result.iterations = k
         point = program.iterate()
-        S = run.record(k, report, point, iteration_started)
+        S = run.record(k, report, point, iteration_started, "ccl")
         if nmi_holds(S, point.Q):
             run.result.stop_reason = StopReason.NMI
             break

@@ -85,8 +85,9 @@ def convergence_figure(
     Parameters
     ----------
     result_or_history : DesignResult or sequence of IterationRecord
-        Index 0 is the start, which has no objective J (it is then absent from the
-        first panel); a history of that single row is one point per panel.
+        Only rows of CCL steps (``program`` "ccl") have an objective J_k; the start
+        and other programs are absent from the first panel. A history of one row is
+        one point per panel.
     lower_bound : float, optional
         2N·n_x, the bound J_k approaches (Lemma 1); taken from the result when omitted.
 
@@ -104,7 +105,7 @@ def convergence_figure(
         history = list(result_or_history)
     if not history:
         raise ValueError("the history is empty: the design ended before Algorithm 1 produced a start point")
-    objectives = [record.objective for record in history]
+    objectives = [record.objective if record.program == "ccl" else None for record in history]
     has_objectives = any(objective is not None for objective in objectives)
     if has_objectives and lower_bound is None:
         raise ValueError("lower_bound (2N·n_x) is needed to plot J_k − 2N·n_x")

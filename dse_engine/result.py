@@ -28,9 +28,12 @@ class StopReason(StrEnum):
 
 @dataclass(frozen=True)
 class IterationRecord:
-    """One row of the convergence history; index 0 is the LMI start.
+    """One row of the convergence history; index 0 is the start.
 
-    ``objective`` is J of the SDP solved at this iteration (none at the start);
+    ``program`` names the SDP that produced the row: ``block_diagonal`` (the
+    block-diagonal design, objective Σ tr Q_i), ``lmi_start`` (the paper's
+    feasibility LMI, no objective), ``ccl`` (a step 𝒫_k, objective J_k);
+    ``objective`` is that SDP's own optimal value;
     ``complementarity_gap`` is the spectral norm ‖Q_k P_k − I‖;
     ``nmi_max_eigenvalue`` is λ_max(S_kᵀ Q_k S_k − Q_k), negative once the NMI holds.
     """
@@ -42,6 +45,7 @@ class IterationRecord:
     nmi_max_eigenvalue: float
     solver_status: str
     seconds: float
+    program: str = "ccl"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -134,7 +134,8 @@ def test_objectives_at_or_below_the_bound_are_noted_not_plotted():
 
 def test_a_single_start_row_is_one_point_on_an_integer_axis(paper_designs):
     _, result = paper_designs("gb")  # the block-diagonal start is already complementary: one row, no J
-    assert len(result.history) == 1 and result.history[0].objective is None
+    (start,) = result.history
+    assert start.program == "block_diagonal" and start.objective > 0  # Σ tr Q_i, not a J_k
     figure = convergence_figure(result)
     objective_axes, gap_axes = figure.axes
     assert np.all(np.isnan(objective_axes.get_lines()[0].get_ydata()))
