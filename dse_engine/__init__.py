@@ -13,31 +13,43 @@ framework and no database. Typical use::
 """
 
 from dse_engine.algorithm import design
-from dse_engine.analysis import Analysis, analyze
+from dse_engine.analysis import Analysis, AnalysisReport, analyze
 from dse_engine.document import ProblemDocument, load_problem, parse_problem, problem_to_document
-from dse_engine.errors import FieldError, GainsError, ProblemError
+from dse_engine.errors import DseError, ExportError, FieldError, GainsError, PlotError, ProblemError
 from dse_engine.examples import paper_document, paper_problem
 from dse_engine.exports import gains_to_mat, gains_to_npz
-from dse_engine.gains import Gains, error_matrix
+from dse_engine.gains import Gains, GainsDocument, error_matrix
+from dse_engine.noise import Noise, NoiseSpec
 from dse_engine.plots import convergence_plot, error_plot
 from dse_engine.problem import DesignOptions, Limits, Problem
+from dse_engine.quality import Certificate, Performance
 from dse_engine.result import DesignResult, IterationRecord, Outcome, StopReason
-from dse_engine.simulation import SimulationResult, simulate
+from dse_engine.simulation import SimulationDocument, SimulationResult, simulate
 from dse_engine.verification import Verification, verify
 
 __all__ = [
     "Analysis",
+    "AnalysisReport",
+    "Certificate",
     "DesignOptions",
     "DesignResult",
+    "DseError",
+    "ExportError",
     "FieldError",
     "Gains",
+    "GainsDocument",
     "GainsError",
     "IterationRecord",
     "Limits",
+    "Noise",
+    "NoiseSpec",
     "Outcome",
+    "Performance",
+    "PlotError",
     "Problem",
     "ProblemDocument",
     "ProblemError",
+    "SimulationDocument",
     "SimulationResult",
     "StopReason",
     "Verification",

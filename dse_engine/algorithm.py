@@ -58,7 +58,7 @@ class _Run:
         self.should_stop = should_stop
         self.started = time.perf_counter()
         self.result = DesignResult(
-            Outcome.NOT_FOUND, "", objective_lower_bound=2.0 * problem.n_nodes * problem.n_states
+            outcome=Outcome.NOT_FOUND, message="", objective_lower_bound=2.0 * problem.n_nodes * problem.n_states
         )
 
     def stop_requested(self) -> bool:
@@ -96,7 +96,7 @@ class _Run:
         verification = verify(self.problem, point.gains)
         self.result.verification = verification
         if verification.passed:
-            self.result.gains = point.gains
+            self.result.gains = point.gains.to_document(self.problem)
             return self.end(Outcome.FEASIBLE, f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g}.")
         return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {'; '.join(verification.reasons)}.")
 

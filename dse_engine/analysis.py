@@ -18,13 +18,56 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from pydantic import BaseModel, Field
+
 from dse_engine import graph
 from dse_engine.detectability import is_detectable, undetectable_modes
 from dse_engine.problem import Problem
 
 
-def _mode(value: complex) -> dict[str, float]:
-    return {"real": value.real, "imag": value.imag, "abs": abs(value)}
+class Mode(BaseModel):
+    real: float
+    imag: float
+    abs: float
+
+    @classmethod
+    def of(cls, value: complex) -> Mode:
+        return cls(real=value.real, imag=value.imag, abs=abs(value))
+
+
+class Edge(BaseModel):
+    source: str
+    target: str
+
+
+class NodeReport(BaseModel):
+    detectable: bool = Field(description="(C_i, A) is detectable: the node could estimate the state alone.")
+    essential: bool = Field(description="Without this node's sensor, (C, A) is no longer detectable.")
+
+
+class SourceComponentReport(BaseModel):
+    nodes: list[str]
+    jointly_detectable: bool
+    undetectable_modes: list[Mode]
+
+
+class AnalysisReport(BaseModel):
+    """The analysis as JSON: what ``dse analyze`` prints and ``POST /analyses`` returns."""
+
+    jointly_detectable: bool = Field(description="(C, A) with every node's C_i is detectable.")
+    undetectable_modes: list[Mode] = Field(description="Unstable modes no node sees.")
+    marginally_jointly_detectable: bool = Field(
+        description="Assumption 1: jointly detectable, but not once any single node is removed."
+    )
+    strongly_connected: bool
+    minimal_strong_digraph: bool = Field(description="Assumption 3: strongly connected with no removable edge.")
+    redundant_edges: list[Edge] = Field(description="Edges whose removal keeps the graph strongly connected.")
+    nodes: dict[str, NodeReport]
+    source_components: list[SourceComponentReport]
+    necessary_conditions_hold: bool = Field(
+        description="Every source component is jointly detectable; otherwise no observer can work."
+    )
+    findings: list[str] = Field(description="The same in sentences, with what to change.")
 
 
 def _format_modes(modes: list[complex]) -> str:
@@ -63,29 +106,32 @@ class Analysis:
         """Every source component is jointly detectable (implies joint detectability)."""
         return all(component.jointly_detectable for component in self.source_components)
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "jointly_detectable": self.jointly_detectable,
-            "undetectable_modes": [_mode(m) for m in self.undetectable_modes],
-            "marginally_jointly_detectable": self.marginally_jointly_detectable,
-            "strongly_connected": self.strongly_connected,
-            "minimal_strong_digraph": self.minimal_strong_digraph,
-            "redundant_edges": [{"source": s, "target": t} for s, t in self.redundant_edges],
-            "nodes": {
-                node_id: {"detectable": self.node_detectable[node_id], "essential": self.node_essential[node_id]}
+    def to_document(self) -> AnalysisReport:
+        return AnalysisReport(
+            jointly_detectable=self.jointly_detectable,
+            undetectable_modes=[Mode.of(m) for m in self.undetectable_modes],
+            marginally_jointly_detectable=self.marginally_jointly_detectable,
+            strongly_connected=self.strongly_connected,
+            minimal_strong_digraph=self.minimal_strong_digraph,
+            redundant_edges=[Edge(source=s, target=t) for s, t in self.redundant_edges],
+            nodes={
+                node_id: NodeReport(detectable=self.node_detectable[node_id], essential=self.node_essential[node_id])
                 for node_id in self.node_detectable
             },
-            "source_components": [
-                {
-                    "nodes": list(c.nodes),
-                    "jointly_detectable": c.jointly_detectable,
-                    "undetectable_modes": [_mode(m) for m in c.undetectable_modes],
-                }
+            source_components=[
+                SourceComponentReport(
+                    nodes=list(c.nodes),
+                    jointly_detectable=c.jointly_detectable,
+                    undetectable_modes=[Mode.of(m) for m in c.undetectable_modes],
+                )
                 for c in self.source_components
             ],
-            "necessary_conditions_hold": self.necessary_conditions_hold,
-            "findings": list(self.findings),
-        }
+            necessary_conditions_hold=self.necessary_conditions_hold,
+            findings=list(self.findings),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.to_document().model_dump(mode="json")
 
 
 def analyze(problem: Problem, tolerance: float | None = None) -> Analysis:

@@ -27,7 +27,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema
 from pydantic_core import PydanticCustomError
 
-from dse_engine.errors import FieldError, ProblemError
+from dse_engine.errors import FieldError, ProblemError, field_path
 from dse_engine.matrices import count
 from dse_engine.problem import DesignOptions, Limits, Problem
 
@@ -285,17 +285,6 @@ def _adjacency_edges(
         )
         return []
     return edges
-
-
-def field_path(location: tuple[str | int, ...]) -> str:
-    """Render a pydantic error location as ``nodes[3].C[0][1]``."""
-    path = ""
-    for part in location:
-        if isinstance(part, int):
-            path += f"[{part}]"
-        else:
-            path += f".{part}" if path else str(part)
-    return path or "body"
 
 
 def errors_from_validation(error: ValidationError) -> list[FieldError]:

@@ -7,6 +7,7 @@ one HTTP status in a single handler.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 
@@ -25,16 +26,45 @@ class FieldError:
         return self.message if self.message.startswith(self.field) else f"{self.field}: {self.message}"
 
 
-class ProblemError(ValueError):
-    """The problem document (or the arrays given in its place) is not valid.
+class DseError(ValueError):
+    """Base of every input error the engine raises: :attr:`errors` lists each violation.
 
-    All violations found are collected in :attr:`errors`, not only the first.
+    A ``ValueError`` so that callers can catch it generically; the service maps
+    each subclass to one HTTP status.
     """
 
-    def __init__(self, errors: list[FieldError]):
+    def __init__(self, errors: list[FieldError] | str):
+        if isinstance(errors, str):
+            errors = [FieldError("", errors)]
         self.errors = list(errors)
         super().__init__("; ".join(str(e) for e in self.errors))
 
 
-class GainsError(ValueError):
-    """A gains document does not fit the problem it is said to solve."""
+class ProblemError(DseError):
+    """The problem document (or the arrays or request given in its place) is not valid.
+
+    All violations found are collected in :attr:`errors`, not only the first.
+    """
+
+
+class GainsError(DseError):
+    """A gains document does not fit the problem it is said to solve; every mismatch is listed."""
+
+
+class ExportError(DseError):
+    """The gains cannot be written in the requested file format (e.g. node ids that collide as names)."""
+
+
+class PlotError(DseError):
+    """What was asked to be drawn cannot be (an empty history, a size out of range)."""
+
+
+def field_path(location: Sequence[str | int]) -> str:
+    """Render a pydantic error location as ``nodes[3].C[0][1]``."""
+    path = ""
+    for part in location:
+        if isinstance(part, int):
+            path += f"[{part}]"
+        else:
+            path += f".{part}" if path else str(part)
+    return path or "body"

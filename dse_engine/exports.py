@@ -22,7 +22,7 @@ with a letter and have at most 63 characters. Each node id is therefore
 ``_``, so node ``sensor-2.b`` gives ``L_sensor_2_b``; the prefix makes ids with a
 leading digit valid. A name longer than 63 characters keeps its first 54 and ends
 in ``_`` plus the first 8 hex digits of the SHA-1 of the full sanitised name.
-When two ids, or two edges, give the same name, :class:`ValueError` says which:
+When two ids, or two edges, give the same name, :class:`~dse_engine.errors.ExportError` says which:
 rename a node. ``node_ids`` and ``edges`` keep the ids as they are.
 """
 
@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.io
 
-from dse_engine.errors import GainsError
-from dse_engine.gains import Gains, error_matrix
+from dse_engine.errors import ExportError, GainsError
+from dse_engine.gains import Gains, GainsDocument, GainsLike, as_gains, error_matrix
 from dse_engine.problem import Problem
 
 MATLAB_NAME_LIMIT = 63
@@ -79,7 +79,7 @@ def variable_names(problem: Problem) -> VariableNames:
     for node_id in problem.node_ids:
         part = sanitise(node_id)
         if part in parts:
-            raise ValueError(
+            raise ExportError(
                 f"node ids '{parts[part]}' and '{node_id}' both become '{part}' in variable names (characters"
                 " other than ASCII letters, digits and _ are replaced by _); rename one of the nodes to export"
             )
@@ -91,7 +91,7 @@ def variable_names(problem: Problem) -> VariableNames:
     def claim(name: str, what: str) -> str:
         name = _within_limit(name)
         if name in named:
-            raise ValueError(f"{named[name]} and {what} both get the variable name '{name}'; rename a node to export")
+            raise ExportError(f"{named[name]} and {what} both get the variable name '{name}'; rename a node to export")
         named[name] = what
         return name
 
@@ -115,8 +115,9 @@ def _check_fit(problem: Problem, gains: Gains) -> None:
         )
 
 
-def _matrices(problem: Problem, gains: Gains) -> dict[str, np.ndarray]:
+def _matrices(problem: Problem, gains: GainsLike) -> dict[str, np.ndarray]:
     """Every numeric variable of an export, float64, by name."""
+    gains = as_gains(problem, gains)
     _check_fit(problem, gains)
     names = variable_names(problem)
     arrays: dict[str, np.ndarray] = {"W": gains.W, "S": error_matrix(problem, gains), "A": problem.A, "B": problem.B}
@@ -130,7 +131,7 @@ def _edge_ids(problem: Problem) -> list[tuple[str, str]]:
     return [(problem.node_ids[s], problem.node_ids[t]) for s, t in problem.edges]
 
 
-def gains_to_npz(problem: Problem, gains: Gains) -> bytes:
+def gains_to_npz(problem: Problem, gains: GainsLike) -> bytes:
     """The gains of ``problem`` as an ``.npz`` archive (``numpy.load`` reads it without pickle).
 
     Variables and names as in the module docstring; ``node_ids`` is a string array of
@@ -138,7 +139,7 @@ def gains_to_npz(problem: Problem, gains: Gains) -> bytes:
 
     Raises
     ------
-    ValueError
+    ExportError
         When node ids collide after sanitising (see the module docstring).
     """
     arrays: dict[str, np.ndarray] = _matrices(problem, gains)
@@ -158,7 +159,7 @@ def _cell(rows: list[tuple[str, ...]], columns: int) -> np.ndarray:
     return cell
 
 
-def gains_to_mat(problem: Problem, gains: Gains) -> bytes:
+def gains_to_mat(problem: Problem, gains: GainsLike) -> bytes:
     """The gains of ``problem`` as a MATLAB ``.mat`` file (format 5, read by ``load`` and ``scipy.io.loadmat``).
 
     Variables and names as in the module docstring; ``node_ids`` is a 1×N cell array
@@ -166,7 +167,7 @@ def gains_to_mat(problem: Problem, gains: Gains) -> bytes:
 
     Raises
     ------
-    ValueError
+    ExportError
         When node ids collide after sanitising (see the module docstring).
     """
     variables: dict[str, np.ndarray] = _matrices(problem, gains)
@@ -202,13 +203,13 @@ def gains_from_npz(data: bytes, problem: Problem) -> Gains:
     stored_ids = take("node_ids", "the node ids").tolist()
     if stored_ids != list(ids):
         raise GainsError(f"the archive's node_ids {stored_ids} differ from the problem's nodes {list(ids)}")
-    document = {
-        "node_ids": stored_ids,
-        "W": take("W", "the weights ϖ_ij"),
-        "L": {node_id: take(name, f"L of node '{node_id}'") for node_id, name in zip(ids, names.L, strict=True)},
-        "M": [
-            {"source": ids[s], "target": ids[t], "M": take(name, f"M of edge '{ids[s]}' → '{ids[t]}'")}
+    document = GainsDocument(
+        node_ids=stored_ids,
+        W=take("W", "the weights ϖ_ij").tolist(),
+        L={node_id: take(name, f"L of node '{node_id}'").tolist() for node_id, name in zip(ids, names.L, strict=True)},
+        M=[
+            {"source": ids[s], "target": ids[t], "M": take(name, f"M of edge '{ids[s]}' → '{ids[t]}'").tolist()}
             for (s, t), name in zip(problem.edges, names.M, strict=True)
         ],
-    }
-    return Gains.from_document(document, problem)
+    )
+    return document.to_gains(problem)

@@ -14,6 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 from dse_engine.errors import FieldError
 
 Matrix = NDArray[np.float64]
+MatrixRows = list[list[float]]  # a matrix in JSON: a list of rows
 
 
 def count(number: int, singular: str, plural: str | None = None) -> str:

@@ -28,6 +28,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from dse_engine.errors import PlotError
 from dse_engine.result import DesignResult, IterationRecord
 from dse_engine.simulation import SimulationResult
 
@@ -43,14 +44,14 @@ def _check_size(width: int, height: int, dpi: float) -> None:
     low, high = PIXEL_RANGE
     for name, value in (("width", width), ("height", height)):
         if not low <= value <= high:
-            raise ValueError(f"{name} must be between {low} and {high} pixels, got {value}")
+            raise PlotError(f"{name} must be between {low} and {high} pixels, got {value}")
     if not DPI_RANGE[0] <= dpi <= DPI_RANGE[1]:
-        raise ValueError(f"dpi must be between {DPI_RANGE[0]} and {DPI_RANGE[1]}, got {dpi}")
+        raise PlotError(f"dpi must be between {DPI_RANGE[0]} and {DPI_RANGE[1]}, got {dpi}")
 
 
 def _check_format(format: str) -> None:
     if format not in FORMATS:
-        raise ValueError(f"format must be one of {', '.join(FORMATS)}, got '{format}'")
+        raise PlotError(f"format must be one of {', '.join(FORMATS)}, got '{format}'")
 
 
 def _figure(width: int, height: int, dpi: float) -> Figure:
@@ -93,7 +94,7 @@ def convergence_figure(
 
     Raises
     ------
-    ValueError
+    PlotError
         For an empty history, a missing ``lower_bound`` when there are objectives, or a
         size out of range.
     """
@@ -104,11 +105,11 @@ def convergence_figure(
     else:
         history = list(result_or_history)
     if not history:
-        raise ValueError("the history is empty: the design ended before Algorithm 1 produced a start point")
+        raise PlotError("the history is empty: the design ended before Algorithm 1 produced a start point")
     objectives = [record.objective if record.program == "ccl" else None for record in history]
     has_objectives = any(objective is not None for objective in objectives)
     if has_objectives and lower_bound is None:
-        raise ValueError("lower_bound (2N·n_x) is needed to plot J_k − 2N·n_x")
+        raise PlotError("lower_bound (2N·n_x) is needed to plot J_k − 2N·n_x")
 
     figure = _figure(width, height, dpi)
     objective_axes, gap_axes = figure.subplots(2, 1, sharex=True)

@@ -1,13 +1,20 @@
-"""The outcome of a design run, its convergence history, and their JSON form."""
+"""The outcome of a design run and its convergence history: the RESULT.json model.
+
+:class:`DesignResult` is the wire format itself: ``result.model_dump(mode="json")``
+is what ``dse design -o`` writes, what ``GET /designs/{id}/result`` returns and what
+the service stores; ``DesignResult.model_validate`` reads any of them back.
+"""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from typing import Any
 
-from dse_engine.gains import Gains
+from pydantic import BaseModel, ConfigDict, Field
+
+from dse_engine.gains import Gains, GainsDocument
 from dse_engine.problem import Problem
+from dse_engine.quality import Certificate, Performance
 from dse_engine.verification import Verification
 
 
@@ -26,8 +33,7 @@ class StopReason(StrEnum):
     MAX_ITERATIONS = "max_iterations"
 
 
-@dataclass(frozen=True)
-class IterationRecord:
+class IterationRecord(BaseModel):
     """One row of the convergence history; index 0 is the start.
 
     ``program`` names the SDP that produced the row: ``block_diagonal`` (the
@@ -36,50 +42,48 @@ class IterationRecord:
     ``objective`` is that SDP's own optimal value;
     ``complementarity_gap`` is the spectral norm ‖Q_k P_k − I‖;
     ``nmi_max_eigenvalue`` is λ_max(S_kᵀ Q_k S_k − Q_k), negative once the NMI holds.
+    The figures are nullable because a database may store NaN as NULL.
     """
 
-    index: int
-    objective: float | None
-    complementarity_gap: float
-    spectral_radius: float
-    nmi_max_eigenvalue: float
+    model_config = ConfigDict(frozen=True)
+
+    index: int = Field(description="k; 0 is the start.")
+    program: str = Field("ccl", description="The SDP of this row: block_diagonal, lmi_start, ccl, ….")
+    objective: float | None = Field(description="That SDP's optimal value (J_k for ccl); null for lmi_start.")
+    complementarity_gap: float | None = Field(description="‖Q_k P_k − I‖ (spectral norm).")
+    spectral_radius: float | None = Field(description="ρ(S_k) of this row's gains.")
+    nmi_max_eigenvalue: float | None = Field(description="λ_max(S_kᵀQ_kS_k − Q_k); < 0 once the NMI holds.")
     solver_status: str
     seconds: float
-    program: str = "ccl"
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        return self.model_dump(mode="json")
 
 
-@dataclass
-class DesignResult:
+class DesignResult(BaseModel):
+    """How a design ended, its history, its independent verification and, when feasible, its gains."""
+
     outcome: Outcome
-    message: str
-    iterations: int = 0
+    message: str = Field("", description="How the run ended, in a sentence.")
+    iterations: int = Field(0, description="CCL iterations after the start.")
     seconds: float = 0.0
     stop_reason: StopReason | None = None
-    start: str | None = None  # which start Algorithm 1 used: "block_diagonal" or "lmi"
-    objective_lower_bound: float | None = None
-    history: list[IterationRecord] = field(default_factory=list)
+    start: str | None = Field(None, description='Which start Algorithm 1 used: "block_diagonal" or "lmi".')
+    objective_lower_bound: float | None = Field(None, description="2N·n_x, the bound J_k approaches (Lemma 1).")
+    history: list[IterationRecord] = Field(default_factory=list)
     verification: Verification | None = None
-    gains: Gains | None = None
+    certificate: Certificate | None = None
+    performance: Performance | None = None
+    gains: GainsDocument | None = Field(None, description="The verified gains; present only when feasible.")
 
     @property
     def feasible(self) -> bool:
         return self.outcome is Outcome.FEASIBLE
 
-    def to_document(self, problem: Problem) -> dict[str, Any]:
-        document: dict[str, Any] = {
-            "outcome": self.outcome.value,
-            "message": self.message,
-            "stop_reason": self.stop_reason.value if self.stop_reason else None,
-            "start": self.start,
-            "iterations": self.iterations,
-            "seconds": self.seconds,
-            "objective_lower_bound": self.objective_lower_bound,
-            "history": [record.to_dict() for record in self.history],
-            "verification": self.verification.to_dict() if self.verification else None,
-        }
-        if self.gains is not None:
-            document["gains"] = self.gains.to_document(problem)
-        return document
+    def numeric_gains(self, problem: Problem) -> Gains | None:
+        """The gains as arrays, checked against ``problem``."""
+        return None if self.gains is None else self.gains.to_gains(problem)
+
+    def to_document(self) -> dict[str, Any]:
+        """RESULT.json as a dict."""
+        return self.model_dump(mode="json")

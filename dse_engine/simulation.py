@@ -17,16 +17,32 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
+from pydantic import BaseModel, Field
 
 from dse_engine.errors import FieldError, ProblemError
-from dse_engine.gains import Gains, error_matrix
-from dse_engine.matrices import Matrix, as_matrix, as_vector
+from dse_engine.gains import Gains, GainsLike, as_gains, error_matrix
+from dse_engine.matrices import Matrix, MatrixRows, as_matrix, as_vector
 from dse_engine.problem import Problem
 
 # A trajectory difference is trusted while it matches the exact error to this
 # fraction of the error's own size.
 AGREEMENT_TOLERANCE = 1e-6
 MAX_STEPS = 100_000
+
+
+class Trajectories(BaseModel):
+    steps: int = Field(description="The last step at which the trajectories are trustworthy.")
+    x: MatrixRows = Field(description="x(t), one row per step.")
+    x_hat: dict[str, MatrixRows] = Field(description="x̂_i(t) per node, one row per step.")
+
+
+class SimulationDocument(BaseModel):
+    """A simulation as JSON: what ``dse simulate`` prints and ``POST /designs/{id}/simulations`` returns."""
+
+    steps: int
+    error_norms: dict[str, list[float]] = Field(description="‖x(t) − x̂_i(t)‖ per node, t = 0..T.")
+    trajectories: Trajectories | None = None
+    precision_note: str | None = None
 
 
 @dataclass(frozen=True)
@@ -39,19 +55,23 @@ class SimulationResult:
     trajectory_steps: int | None = None  # last step at which the trajectories are trustworthy
     precision_note: str | None = None
 
-    def to_dict(self) -> dict[str, Any]:
-        data: dict[str, Any] = {
-            "steps": self.steps,
-            "error_norms": {node_id: self.error_norms[:, i].tolist() for i, node_id in enumerate(self.node_ids)},
-        }
+    def to_document(self) -> SimulationDocument:
+        trajectories = None
         if self.x is not None:
-            data["trajectories"] = {
-                "steps": self.trajectory_steps,
-                "x": self.x.tolist(),
-                "x_hat": {node_id: self.x_hat[:, i, :].tolist() for i, node_id in enumerate(self.node_ids)},
-            }
-        data["precision_note"] = self.precision_note
-        return data
+            trajectories = Trajectories(
+                steps=self.trajectory_steps,
+                x=self.x.tolist(),
+                x_hat={node_id: self.x_hat[:, i, :].tolist() for i, node_id in enumerate(self.node_ids)},
+            )
+        return SimulationDocument(
+            steps=self.steps,
+            error_norms={node_id: self.error_norms[:, i].tolist() for i, node_id in enumerate(self.node_ids)},
+            trajectories=trajectories,
+            precision_note=self.precision_note,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.to_document().model_dump(mode="json")
 
 
 def _initial_states(
@@ -92,7 +112,7 @@ def _input_sequence(problem: Problem, inputs: ArrayLike | None, steps: int, erro
 
 def simulate(
     problem: Problem,
-    gains: Gains,
+    gains: GainsLike,
     steps: int,
     *,
     x0: ArrayLike | None = None,
@@ -123,6 +143,7 @@ def simulate(
     if errors:
         raise ProblemError(errors)
 
+    gains = as_gains(problem, gains)
     S = error_matrix(problem, gains)
     n, N = problem.n_states, problem.n_nodes
     e = (x[None, :] - x_hat).reshape(-1)

@@ -17,13 +17,13 @@ X − SᵀXS is then nowhere near I.
 from __future__ import annotations
 
 import warnings
-from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
-from dse_engine.gains import Gains, error_matrix
+from dse_engine.gains import GainsLike, as_gains, error_matrix
 from dse_engine.matrices import Matrix
 from dse_engine.problem import Problem
 
@@ -32,21 +32,22 @@ MIN_DECREASE = 0.5  # λ_min(X − SᵀXS) must reach this; the exact solution g
 ROUNDING_SAFETY = 100.0  # margin over the first-order rounding bound of SᵀXS
 
 
-@dataclass(frozen=True)
-class Verification:
-    passed: bool
-    spectral_radius: float
-    lyapunov_min_eigenvalue: float | None  # λ_min(X)
-    lyapunov_decrease: float | None  # λ_min(X − SᵀXS), ideally 1
-    lyapunov_rounding_bound: float | None  # bound on the rounding error of X − SᵀXS
-    max_row_sum_error: float
-    structure_ok: bool
-    reasons: tuple[str, ...]
+class Verification(BaseModel):
+    """The independent check of a design's gains (:func:`verify`)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    passed: bool = Field(description="All checks below hold: only then is a design reported feasible.")
+    spectral_radius: float = Field(description="ρ(S) of the error matrix rebuilt from the gains; < 1 when passed.")
+    lyapunov_min_eigenvalue: float | None = Field(description="λ_min(X) of the Stein solution SᵀXS − X = −I.")
+    lyapunov_decrease: float | None = Field(description="λ_min(X − SᵀXS), recomputed; ideally 1, at least 0.5.")
+    lyapunov_rounding_bound: float | None = Field(description="Bound on the rounding error of X − SᵀXS.")
+    max_row_sum_error: float = Field(description="max_i |Σ_j ϖ_ij − 1|.")
+    structure_ok: bool = Field(description="W has the graph's support and rows summing to 1.")
+    reasons: tuple[str, ...] = Field(description="Why it did not pass; empty when it passed.")
 
     def to_dict(self) -> dict[str, Any]:
-        data = asdict(self)
-        data["reasons"] = list(self.reasons)
-        return data
+        return self.model_dump(mode="json")
 
 
 def spectral_radius(S: Matrix) -> float:
@@ -94,8 +95,9 @@ def check_structure(problem: Problem, W: Matrix) -> tuple[bool, float, list[str]
     return not reasons, row_error, reasons
 
 
-def verify(problem: Problem, gains: Gains) -> Verification:
+def verify(problem: Problem, gains: GainsLike) -> Verification:
     """Check the gains independently of how they were found."""
+    gains = as_gains(problem, gains)
     structure_ok, row_error, reasons = check_structure(problem, gains.W)
     S = error_matrix(problem, gains)
     rho = spectral_radius(S)

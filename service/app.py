@@ -17,8 +17,7 @@ from service.config import Settings, get_settings
 from service.db import migrate
 from service.db.database import Database
 from service.errors import install_error_handlers
-from service.jobs.cluster import DaskPool
-from service.jobs.pool import WorkerPool
+from service.jobs.backend import make_backend
 
 logger = logging.getLogger(__name__)
 
@@ -37,13 +36,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         migrate.upgrade(settings.database_url)
         database = Database(settings.database_url)
-        pool: WorkerPool | DaskPool
-        if settings.dask_scheduler:
-            pool = DaskPool(settings, database)
-            logger.info("designs run on the Dask cluster at %s", settings.dask_scheduler)
-        else:
-            pool = WorkerPool(settings, database)
-            logger.info("%d worker process(es)", settings.workers)
+        pool = make_backend(settings, database)
         pool.start()
         app.state.database = database
         app.state.pool = pool

@@ -164,7 +164,7 @@ class DseClient:
         if design["attempt"] != attempt:
             attempt, last = design["attempt"], -1
         progress = design.get("progress")
-        if progress is None or progress["iteration"] <= last:
+        if progress is None or progress["index"] <= last:
             return attempt, last
         history = self.history(design["id"])
         if history["attempt"] != attempt:  # the design was run again between the two requests
@@ -179,9 +179,20 @@ class DseClient:
         """Cancel a design: a queued one at once, a running one at its next iteration."""
         return self._json("POST", f"/designs/{design_id}/cancel")
 
-    def designs(self, status: str | None = None, limit: int = 20, offset: int = 0) -> dict[str, Any]:
+    def designs(
+        self, status: str | None = None, outcome: str | None = None, limit: int = 20, offset: int = 0
+    ) -> dict[str, Any]:
         """A page of designs, newest first: ``items``, ``total``, ``limit``, ``offset``."""
-        return self._json("GET", "/designs", params=_given(status=status, limit=limit, offset=offset))
+        params = _given(status=status, outcome=outcome, limit=limit, offset=offset)
+        return self._json("GET", "/designs", params=params)
+
+    def problem(self, design_id: int) -> dict[str, Any]:
+        """The problem document the design was submitted with, options included."""
+        return self._json("GET", f"/designs/{design_id}/problem")
+
+    def result(self, design_id: int) -> dict[str, Any]:
+        """RESULT.json of the design: what ``dse design`` writes (outcome, history, verification, gains, …)."""
+        return self._json("GET", f"/designs/{design_id}/result")
 
     # Results
 

@@ -2,7 +2,7 @@
 
 Routes raise :class:`ApiError`; FastAPI's own errors (422 for a body or query
 that does not validate, 404 for an unknown path, 405) and the engine's
-:class:`~dse_engine.ProblemError` are converted here, in one place.
+:class:`~dse_engine.DseError` (every input error of the engine) are converted here, in one place.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 from starlette.routing import Match
 
-from dse_engine import FieldError, ProblemError
-from dse_engine.document import field_path
+from dse_engine import DseError, FieldError, ProblemError
+from dse_engine.errors import field_path
 from service.schemas import FieldProblem, ProblemDetail
 
 logger = logging.getLogger(__name__)
@@ -105,10 +105,14 @@ async def _api_error(request: Request, error: Exception) -> JSONResponse:
     return problem_response(request, error.status, error.title, error.detail, error.errors, error.headers)
 
 
-async def _problem_error(request: Request, error: Exception) -> JSONResponse:
-    assert isinstance(error, ProblemError)
-    detail = f"The problem document is invalid: {summary(error.errors)}."
-    return problem_response(request, 422, "Invalid problem document", detail, error.errors)
+async def _engine_error(request: Request, error: Exception) -> JSONResponse:
+    """Any input error of the engine (the one hierarchy under :class:`~dse_engine.DseError`) is a 422."""
+    assert isinstance(error, DseError)
+    if isinstance(error, ProblemError):
+        title, detail = "Invalid problem document", f"The problem document is invalid: {summary(error.errors)}."
+    else:
+        title, detail = "Invalid request", f"The request cannot be served: {summary(error.errors)}."
+    return problem_response(request, 422, title, detail, error.errors)
 
 
 async def _validation_error(request: Request, error: Exception) -> JSONResponse:
@@ -158,7 +162,7 @@ async def _unexpected(request: Request, error: Exception) -> JSONResponse:
 def install_error_handlers(app: FastAPI) -> None:
     handlers: dict[Any, Any] = {
         ApiError: _api_error,
-        ProblemError: _problem_error,
+        DseError: _engine_error,
         RequestValidationError: _validation_error,
         HTTPException: _http_error,
         Exception: _unexpected,

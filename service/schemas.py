@@ -6,7 +6,9 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from dse_engine import ProblemDocument
+from dse_engine import DesignResult, GainsDocument, IterationRecord, Outcome, StopReason, Verification
+from dse_engine.quality import Certificate, Performance
+from dse_engine.simulation import SimulationDocument
 from service.db.models import DesignStatus
 
 Matrix = list[list[float]]
@@ -30,6 +32,8 @@ class ProblemDetail(BaseModel):
 
 class Links(BaseModel):
     self: str
+    problem: str
+    result: str
     gains: str
     history: str
     cancel: str
@@ -39,11 +43,12 @@ class Links(BaseModel):
 class DesignSummary(BaseModel):
     id: int
     status: DesignStatus
-    outcome: str | None = Field(
+    outcome: Outcome | None = Field(
         None,
         description="Once succeeded, the engine's outcome: feasible, not_found, lmi_infeasible,"
         " solver_failed or not_detectable.",
     )
+    has_gains: bool = Field(description="True exactly when verified gains can be fetched (succeeded and feasible).")
     attempt: int = Field(description="The run number: more than 1 when the design was run again.")
     created_at: datetime
     started_at: datetime | None = Field(None, description="When the current attempt started.")
@@ -51,44 +56,25 @@ class DesignSummary(BaseModel):
     links: Links
 
 
-class Progress(BaseModel):
-    """The latest iteration of the current attempt."""
+class Progress(IterationRecord):
+    """The latest history row of the current attempt: which program, its objective, ‖QP − I‖, ρ(S)."""
 
-    iteration: int = Field(description="k; 0 is the LMI start.")
-    objective: float | None = Field(description="J_k of the SDP solved at this iteration.")
-    complementarity_gap: float | None = Field(description="‖Q_k P_k − I‖ (spectral norm).")
-    spectral_radius: float | None = Field(description="ρ(S_k) of the current gains.")
-    nmi_max_eigenvalue: float | None = Field(description="λ_max(S_kᵀQ_kS_k − Q_k); < 0 once the NMI holds.")
+    model_config = ConfigDict(from_attributes=True)
     recorded_at: datetime
 
 
-class Verification(BaseModel):
-    """The engine's independent check of the gains (:func:`dse_engine.verify`).
-
-    Only ``passed``, ``spectral_radius`` and ``reasons`` are guaranteed; the other
-    figures follow the engine's verification and are passed through as it reports them.
-    """
-
-    model_config = ConfigDict(extra="allow")
-
-    passed: bool
-    spectral_radius: float = Field(description="ρ(S) of the error matrix; < 1 when it passed.")
-    reasons: list[str] = Field(description="Why it did not pass; empty when it passed.")
-    lyapunov_min_eigenvalue: float | None = Field(None, description="λ_min(X) of the Stein solution SᵀXS − X = −I.")
-    lyapunov_decrease: float | None = Field(None, description="λ_min(X − SᵀXS); ideally 1, at least 0.5 to pass.")
-    lyapunov_rounding_bound: float | None = Field(None, description="Bound on the rounding error of X − SᵀXS.")
-    max_row_sum_error: float | None = None
-    structure_ok: bool | None = None
-
-
 class DesignDetail(DesignSummary):
-    problem: ProblemDocument
+    """A design as pipelines poll it; the problem is at ``links.problem``, the whole result at ``links.result``."""
+
     message: str | None = Field(None, description="The engine's account of how the run ended.")
-    stop_reason: str | None = None
+    stop_reason: StopReason | None = None
+    start: str | None = Field(None, description='Which start Algorithm 1 used: "block_diagonal" or "lmi".')
     iterations: int | None = Field(None, description="CCL iterations done (so far, while running).")
     seconds: float | None = Field(None, description="Solve time of the finished run.")
     objective_lower_bound: float | None = None
     verification: Verification | None = None
+    certificate: Certificate | None = None
+    performance: Performance | None = None
     progress: Progress | None = None
     cancel_requested: bool
     heartbeat_at: datetime | None = None
@@ -103,16 +89,8 @@ class DesignPage(BaseModel):
     offset: int
 
 
-class Iteration(BaseModel):
+class Iteration(IterationRecord):
     model_config = ConfigDict(from_attributes=True)
-
-    index: int
-    objective: float | None
-    complementarity_gap: float | None
-    spectral_radius: float | None
-    nmi_max_eigenvalue: float | None
-    solver_status: str
-    seconds: float
     recorded_at: datetime
 
 
@@ -123,19 +101,15 @@ class History(BaseModel):
     iterations: list[Iteration]
 
 
-class EdgeGain(BaseModel):
-    source: str
-    target: str
-    M: Matrix
+class DesignGains(GainsDocument):
+    """The verified gains of a design and the verification they passed."""
 
-
-class GainsDocument(BaseModel):
     design_id: int
-    node_ids: list[str]
-    W: Matrix
-    L: dict[str, Matrix] = Field(description="L_i per node id (n×p_i; n×0 for a relay node).")
-    M: list[EdgeGain] = Field(description="M_ij per edge j → i.")
     verification: Verification
+
+
+class DesignResultDocument(DesignResult):
+    """RESULT.json of a design: exactly what ``dse design`` writes for the same problem."""
 
 
 class SimulationRequest(BaseModel):
@@ -151,53 +125,8 @@ class SimulationRequest(BaseModel):
     trajectories: bool = Field(False, description="Also return x(t) and x̂_i(t).")
 
 
-class Trajectories(BaseModel):
-    steps: int = Field(description="The last step at which the trajectories are trustworthy.")
-    x: Matrix
-    x_hat: dict[str, Matrix]
-
-
-class Simulation(BaseModel):
+class Simulation(SimulationDocument):
     design_id: int
-    steps: int
-    error_norms: dict[str, list[float]] = Field(description="‖x(t) − x̂_i(t)‖ per node, t = 0..T.")
-    trajectories: Trajectories | None = None
-    precision_note: str | None = None
-
-
-class Mode(BaseModel):
-    real: float
-    imag: float
-    abs: float
-
-
-class Edge(BaseModel):
-    source: str
-    target: str
-
-
-class NodeAnalysis(BaseModel):
-    detectable: bool
-    essential: bool
-
-
-class SourceComponent(BaseModel):
-    nodes: list[str]
-    jointly_detectable: bool
-    undetectable_modes: list[Mode]
-
-
-class Analysis(BaseModel):
-    jointly_detectable: bool
-    undetectable_modes: list[Mode]
-    marginally_jointly_detectable: bool
-    strongly_connected: bool
-    minimal_strong_digraph: bool
-    redundant_edges: list[Edge]
-    nodes: dict[str, NodeAnalysis]
-    source_components: list[SourceComponent]
-    necessary_conditions_hold: bool
-    findings: list[str]
 
 
 class Health(BaseModel):

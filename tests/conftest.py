@@ -47,5 +47,5 @@ def gb_files(tmp_path, paper_designs) -> tuple[Path, Path]:
     problem_path = tmp_path / "problem.json"
     problem_path.write_text(json.dumps(problem_to_document(problem)), encoding="utf-8")
     result_path = tmp_path / "result.json"
-    result_path.write_text(json.dumps(result.to_document(problem)), encoding="utf-8")
+    result_path.write_text(json.dumps(result.to_document()), encoding="utf-8")
     return problem_path, result_path

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from dse_cli.main import main
+from dse_cli.output import EXIT_INVALID, EXIT_OK
 from dse_engine import Gains, paper_problem, parse_problem, simulate, verify
-from dse_engine.cli import EXIT_INVALID, EXIT_OK, main
 from dse_engine.examples import PAPER_CASES
 
 ANALYSIS_KEYS = {
@@ -45,7 +46,7 @@ def scalar_result() -> dict[str, Any]:
         L=(np.array([[-0.7]]), np.array([[-1.45]])),
         M=(np.zeros((1, 1)), np.zeros((1, 1))),
     )
-    return {"outcome": "feasible", "gains": gains.to_document(problem)}
+    return {"outcome": "feasible", "gains": gains.to_document(problem).model_dump()}
 
 
 def test_analyze_prints_the_analysis_of_a_shipped_example(capsys):

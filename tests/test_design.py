@@ -74,7 +74,7 @@ def test_ring_ga_has_verified_gains_with_a_block_diagonal_lyapunov_function(pape
 
 def test_gains_respect_the_structure_of_eq_observer(paper_designs):
     problem, result = paper_designs("gb")
-    gains = result.gains
+    gains = result.numeric_gains(problem)
     assert_allclose(gains.W.sum(axis=1), 1.0, rtol=0, atol=1e-12)
     for i in range(problem.n_nodes):
         for j in range(problem.n_nodes):

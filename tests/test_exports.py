@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import scipy.io
 
+from dse_cli.main import main
+from dse_cli.output import EXIT_INVALID, EXIT_OK
 from dse_engine import (
     Gains,
     GainsError,
@@ -19,7 +21,6 @@ from dse_engine import (
     gains_to_npz,
     verify,
 )
-from dse_engine.cli import EXIT_INVALID, EXIT_OK, main
 from dse_engine.exports import MATLAB_NAME_LIMIT, gains_from_npz, sanitise, variable_names
 from dse_engine.verification import spectral_radius
 
@@ -65,11 +66,11 @@ def test_mat_of_the_papers_gb_design_has_the_gains_and_a_stable_S(paper_designs)
     S = error_matrix(problem, result.gains)
     assert same_bits(data["S"], S)
     assert spectral_radius(data["S"]) < 1
-    assert same_bits(data["W"], result.gains.W)
-    for node_id, gain, c in zip(problem.node_ids, result.gains.L, problem.C, strict=True):
+    assert same_bits(data["W"], result.numeric_gains(problem).W)
+    for node_id, gain, c in zip(problem.node_ids, result.numeric_gains(problem).L, problem.C, strict=True):
         assert same_bits(data[f"L_{node_id}"], gain)
         assert same_bits(data[f"C_{node_id}"], c)
-    for (s, t), gain in zip(problem.edges, result.gains.M, strict=True):
+    for (s, t), gain in zip(problem.edges, result.numeric_gains(problem).M, strict=True):
         assert same_bits(data[f"M_{problem.node_ids[s]}_{problem.node_ids[t]}"], gain)
     assert same_bits(data["A"], problem.A) and same_bits(data["B"], problem.B)
     assert cell_strings(data["node_ids"]) == list(problem.node_ids)
@@ -91,13 +92,13 @@ def test_npz_round_trips_every_array_bit_for_bit(paper_designs):
     problem, result = paper_designs("gb")
     with np.load(io.BytesIO(gains_to_npz(problem, result.gains)), allow_pickle=False) as archive:
         assert same_bits(archive["S"], error_matrix(problem, result.gains))
-        assert same_bits(archive["W"], result.gains.W)
+        assert same_bits(archive["W"], result.numeric_gains(problem).W)
         assert archive["node_ids"].tolist() == list(problem.node_ids)
         assert archive["edges"].shape == (len(problem.edges), 2)
     gains = gains_from_npz(gains_to_npz(problem, result.gains), problem)
-    assert same_bits(gains.W, result.gains.W)
-    assert all(same_bits(a, b) for a, b in zip(gains.L, result.gains.L, strict=True))
-    assert all(same_bits(a, b) for a, b in zip(gains.M, result.gains.M, strict=True))
+    assert same_bits(gains.W, result.numeric_gains(problem).W)
+    assert all(same_bits(a, b) for a, b in zip(gains.L, result.numeric_gains(problem).L, strict=True))
+    assert all(same_bits(a, b) for a, b in zip(gains.M, result.numeric_gains(problem).M, strict=True))
     assert verify(problem, gains).passed
 
 
@@ -203,7 +204,7 @@ def test_dse_export_takes_the_format_from_the_extension(gb_files, tmp_path, pape
     output = tmp_path / "gains.npz"
     assert main(["export", *map(str, gb_files), "--output", str(output)]) == EXIT_OK
     gains = gains_from_npz(output.read_bytes(), problem)
-    assert same_bits(gains.W, result.gains.W)
+    assert same_bits(gains.W, result.numeric_gains(problem).W)
 
 
 def test_dse_export_without_a_known_format_or_gains_exits_2(gb_files, tmp_path, capsys):

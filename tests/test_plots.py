@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
+from dse_cli.main import main
+from dse_cli.output import EXIT_INVALID, EXIT_OK
 from dse_engine import IterationRecord, SimulationResult, convergence_plot, error_plot, simulate
-from dse_engine.cli import EXIT_INVALID, EXIT_OK, main
 from dse_engine.plots import convergence_figure, error_figure
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -38,7 +39,15 @@ def svg_root(data: bytes) -> ET.Element:
 
 
 def record(index: int, objective: float | None, gap: float) -> IterationRecord:
-    return IterationRecord(index, objective, gap, 0.9, -1e-3, "optimal", 0.1)
+    return IterationRecord(
+        index=index,
+        objective=objective,
+        complementarity_gap=gap,
+        spectral_radius=0.9,
+        nmi_max_eigenvalue=-1e-3,
+        solver_status="optimal",
+        seconds=0.1,
+    )
 
 
 def one_simulation(norms: list[list[float]], node_ids: tuple[str, ...]) -> SimulationResult:
@@ -159,7 +168,7 @@ def test_the_lower_bound_comes_from_the_result(paper_designs):
     _, result = paper_designs("gb")
     assert result.objective_lower_bound == 2 * 5 * 5
     history = [record(0, None, 5.0), record(1, 60.0, 1.0)]
-    result = type(result)(result.outcome, "", history=history, objective_lower_bound=50.0)
+    result = type(result)(outcome=result.outcome, history=history, objective_lower_bound=50.0)
     np.testing.assert_array_equal(convergence_figure(result).axes[0].get_lines()[0].get_ydata(), [np.nan, 10.0])
 
 
@@ -181,7 +190,8 @@ def test_rendering_never_imports_pyplot():
     """No pyplot means no backend was chosen or switched and no global figure exists (safe in a server)."""
     code = (
         "import sys; from dse_engine import IterationRecord, convergence_plot;"
-        "history = [IterationRecord(0, None, 1.0, 0.5, -1.0, 'optimal', 0.0)];"
+        "history = [IterationRecord(index=0, objective=None, complementarity_gap=1.0, spectral_radius=0.5,"
+        " nmi_max_eigenvalue=-1.0, solver_status='optimal', seconds=0.0)];"
         "convergence_plot(history, 2.0); convergence_plot(history, 2.0, format='svg');"
         "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot was imported'"
     )

@@ -206,7 +206,7 @@ def test_trajectories_are_only_computed_when_asked():
     result = simulate(problem, contracting_gains(problem, seed=12), 4, seed=0)
     assert result.x is None and result.x_hat is None and result.trajectory_steps is None
     data = json.loads(json.dumps(result.to_dict()))
-    assert set(data) == {"steps", "error_norms", "precision_note"}
+    assert set(data) == {"steps", "error_norms", "trajectories", "precision_note"} and data["trajectories"] is None
     assert list(data["error_norms"]) == ["1", "2"]
     assert_allclose(data["error_norms"]["2"], result.error_norms[:, 1], rtol=0)
 

@@ -338,7 +338,7 @@ def random_gains(problem: Problem, seed: int) -> Gains:
 def test_gains_document_round_trips_through_JSON():
     problem = chain_with_relay()
     gains = random_gains(problem, seed=3)
-    document = json.loads(json.dumps(gains.to_document(problem)))
+    document = json.loads(json.dumps(gains.to_document(problem).model_dump()))
     assert document["node_ids"] == ["1", "2", "3"]
     assert [(m["source"], m["target"]) for m in document["M"]] == [
         ("1", "2"),
@@ -356,7 +356,7 @@ def test_gains_document_round_trips_through_JSON():
 
 def test_relay_node_needs_no_L_in_the_document():
     problem = chain_with_relay()
-    document = random_gains(problem, seed=4).to_document(problem)
+    document = random_gains(problem, seed=4).to_document(problem).model_dump()
     del document["L"]["2"]
     assert Gains.from_document(document, problem).L[1].shape == (2, 0)
 
@@ -364,7 +364,7 @@ def test_relay_node_needs_no_L_in_the_document():
 def test_M_entries_may_come_in_any_order():
     problem = chain_with_relay()
     gains = random_gains(problem, seed=5)
-    document = gains.to_document(problem)
+    document = gains.to_document(problem).model_dump()
     document["M"].reverse()
     assert_array_equal(Gains.from_document(document, problem).M[0], gains.M[0])
 
@@ -379,13 +379,13 @@ def test_M_entries_may_come_in_any_order():
         (lambda d: d["M"].pop(1), "gains.M has no gain for edge '2' → '3'"),
         (lambda d: d["M"][0].update(M=[[1.0, 2.0]]), "gains.M['1'→'2'] has 1 row, expected 2"),
         (lambda d: d.update(W=[[1.0, 0.0], [0.0, 1.0]]), "gains.W has 2 rows, expected 3"),
-        (lambda d: d.update(W=[[1.0, 0.0, "x"]] * 3), "gains.W must contain only numbers"),
+        (lambda d: d.update(W=[[1.0, 0.0, "x"]] * 3), "gains.W[0][2]"),
     ],
     ids=["node order", "missing L", "L rows", "L cols", "missing M", "M rows", "W cols", "W type"],
 )
 def test_gains_document_that_does_not_fit_is_rejected(change, message):
     problem = chain_with_relay()
-    document = random_gains(problem, seed=6).to_document(problem)
+    document = random_gains(problem, seed=6).to_document(problem).model_dump()
     change(document)
     with pytest.raises(GainsError, match=re.escape(message)):
         Gains.from_document(document, problem)
@@ -393,7 +393,7 @@ def test_gains_document_that_does_not_fit_is_rejected(change, message):
 
 def test_gain_for_an_edge_the_graph_lacks_is_rejected():
     problem = chain_with_relay()
-    document = random_gains(problem, seed=7).to_document(problem)
+    document = random_gains(problem, seed=7).to_document(problem).model_dump()
     document["M"].append({"source": "2", "target": "1", "M": [[1.0, 0.0], [0.0, 1.0]]})
     with pytest.raises(GainsError, match="'2' → '1'"):
         Gains.from_document(document, problem)
@@ -402,7 +402,7 @@ def test_gain_for_an_edge_the_graph_lacks_is_rejected():
 @pytest.mark.parametrize("missing", ["W", "L"])
 def test_empty_gain_for_a_node_with_outputs_is_rejected(missing):
     problem = chain_with_relay()
-    document = random_gains(problem, seed=8).to_document(problem)
+    document = random_gains(problem, seed=8).to_document(problem).model_dump()
     if missing == "W":
         del document["W"]
     else:

@@ -1,22 +1,29 @@
-"""Designs rows rendered as response models, and the lookups every design route shares."""
+"""Designs rows rendered as response models, and the lookups every design route shares.
+
+Everything a finished design reports comes from :func:`service.store.results.load_result`,
+the one mapping of a stored result; these functions only add the queue's own fields.
+"""
 
 from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
-from dse_engine import Gains, Problem, ProblemDocument
+from dse_engine import DesignResult, Gains, Outcome, Problem
 from service.api.deps import OWNER
 from service.db.models import Design, DesignStatus
 from service.errors import ApiError
-from service.schemas import DesignDetail, DesignSummary, Links, Progress, Verification
+from service.schemas import DesignDetail, DesignSummary, Links, Progress
 from service.store import designs
 from service.store.gains import load_gains
+from service.store.results import RESULT_COLUMNS, load_result
 
 
 def links(design_id: int) -> Links:
     base = f"/designs/{design_id}"
     return Links(
         self=base,
+        problem=f"{base}/problem",
+        result=f"{base}/result",
         gains=f"{base}/gains",
         history=f"{base}/history",
         cancel=f"{base}/cancel",
@@ -24,11 +31,16 @@ def links(design_id: int) -> Links:
     )
 
 
+def has_gains(design: Design) -> bool:
+    return design.status == DesignStatus.SUCCEEDED and design.outcome == Outcome.FEASIBLE.value
+
+
 def summary(design: Design) -> DesignSummary:
     return DesignSummary(
         id=design.id,
         status=DesignStatus(design.status),
         outcome=design.outcome,
+        has_gains=has_gains(design),
         attempt=design.attempt,
         created_at=design.created_at,
         started_at=design.started_at,
@@ -39,26 +51,12 @@ def summary(design: Design) -> DesignSummary:
 
 def detail(session: Session, design: Design, max_attempts: int) -> DesignDetail:
     latest = designs.latest_iteration(session, design)
-    progress = None
-    if latest is not None:
-        progress = Progress(
-            iteration=latest.index,
-            objective=latest.objective,
-            complementarity_gap=latest.complementarity_gap,
-            spectral_radius=latest.spectral_radius,
-            nmi_max_eigenvalue=latest.nmi_max_eigenvalue,
-            recorded_at=latest.recorded_at,
-        )
+    # The result's own fields, as the worker stored them (partly set while a design runs).
+    reported = {name: getattr(design, name) for name in RESULT_COLUMNS}
     return DesignDetail(
         **summary(design).model_dump(),
-        problem=ProblemDocument.model_validate({**design.problem, "options": design.options}),
-        message=design.message,
-        stop_reason=design.stop_reason,
-        iterations=design.iterations,
-        seconds=design.seconds,
-        objective_lower_bound=design.objective_lower_bound,
-        verification=Verification.model_validate(design.verification) if design.verification else None,
-        progress=progress,
+        **reported,
+        progress=Progress.model_validate(latest) if latest is not None else None,
         cancel_requested=design.cancel_requested,
         heartbeat_at=design.heartbeat_at,
         max_attempts=max_attempts,
@@ -75,6 +73,19 @@ def find(session: Session, design_id: int) -> Design:
     return design
 
 
+def result(session: Session, design: Design) -> DesignResult:
+    """The stored result; 409 while the design is queued or running, or when it failed."""
+    stored = load_result(session, design)
+    if stored is None:
+        reason = f": {design.error}" if design.error and design.status == DesignStatus.FAILED else ""
+        raise ApiError(
+            409,
+            f"Design {design.id} is {design.status} and has no result{reason}"
+            + ("" if design.status == DesignStatus.FAILED else f"; poll GET /designs/{design.id} until it has ended."),
+        )
+    return stored
+
+
 def require_gains(design: Design) -> None:
     """409 unless the design succeeded with verified gains."""
     if design.status != DesignStatus.SUCCEEDED:
@@ -83,7 +94,7 @@ def require_gains(design: Design) -> None:
             f"Design {design.id} is {design.status}; gains exist once it has succeeded with"
             f" outcome feasible. Poll GET /designs/{design.id} until then.",
         )
-    if design.outcome != "feasible":
+    if design.outcome != Outcome.FEASIBLE.value:
         raise ApiError(
             409,
             f"Design {design.id} succeeded with outcome {design.outcome} and has no gains: {design.message}",

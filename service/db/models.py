@@ -37,8 +37,8 @@ class Design(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     status: Mapped[str] = mapped_column(String(16), index=True)
-    problem: Mapped[dict[str, Any]] = mapped_column(JSON)  # system, nodes, edges
-    options: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # The validated problem document, whole (options included), as the engine's ProblemDocument dumps it.
+    problem: Mapped[dict[str, Any]] = mapped_column(JSON)
     request_hash: Mapped[str] = mapped_column(String(64))
     idempotency_key: Mapped[str | None] = mapped_column(String(255), unique=True)
     # Who submitted it: the SHA-256 (hex) of the caller's API key, never the key, or
@@ -58,7 +58,11 @@ class Design(Base):
     message: Mapped[str | None] = mapped_column(Text)
     seconds: Mapped[float | None] = mapped_column(Float)
     objective_lower_bound: Mapped[float | None] = mapped_column(Float)
+    start: Mapped[str | None] = mapped_column(String(32))
+    # The engine's Verification, Certificate and Performance, as their models dump them.
     verification: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    certificate: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    performance: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     error: Mapped[str | None] = mapped_column(Text)
 
 
@@ -74,6 +78,7 @@ class DesignIteration(Base):
     design_id: Mapped[int] = mapped_column(ForeignKey("designs.id", ondelete="CASCADE"), primary_key=True)
     attempt: Mapped[int] = mapped_column(Integer, primary_key=True)
     index: Mapped[int] = mapped_column(Integer, primary_key=True)
+    program: Mapped[str] = mapped_column(String(32), server_default="ccl")
     objective: Mapped[float | None] = mapped_column(Float)
     complementarity_gap: Mapped[float | None] = mapped_column(Float)
     spectral_radius: Mapped[float | None] = mapped_column(Float)

@@ -26,6 +26,7 @@ from service.config import Settings
 from service.db.database import Database
 from service.db.types import utc_now
 from service.jobs import queue
+from service.jobs.backend import Backend
 from service.jobs.remote import run_design
 
 logger = logging.getLogger(__name__)
@@ -34,14 +35,13 @@ CONNECT_TIMEOUT_SECONDS = 10
 CLOSE_TIMEOUT_SECONDS = 5  # a scheduler that is gone must not hold up the service's shutdown
 
 
-class DaskPool:
-    """Same surface as :class:`service.jobs.pool.WorkerPool`: ``start``, ``stop``, ``size``, ``alive``."""
+class DaskPool(Backend):
+    """Designs on the workers of a Dask cluster."""
 
     def __init__(self, settings: Settings, database: Database):
         if not settings.dask_scheduler:
             raise ValueError("DaskPool needs DSE_DASK_SCHEDULER")
-        self.settings = settings
-        self.database = database
+        super().__init__(settings, database)
         self.address = settings.dask_scheduler
         self._server_id = uuid.uuid4().hex[:12]
         self._tokens = itertools.count(1)
@@ -68,13 +68,6 @@ class DaskPool:
         self._stop.set()
         if self._thread is not None:
             self._thread.join()
-
-    def reap(self) -> None:
-        requeued = queue.requeue_expired(
-            self.database, utc_now(), self.settings.lease_seconds, self.settings.max_attempts
-        )
-        if requeued:
-            logger.warning("requeued or failed abandoned designs %s", requeued)
 
     def _dispatch(self) -> None:
         # The client lives in this thread only: distributed runs its own event loop beside it.

@@ -22,6 +22,7 @@ from service.config import Settings
 from service.db.database import Database
 from service.db.types import utc_now
 from service.jobs import queue
+from service.jobs.backend import Backend
 from service.jobs.worker import worker_main
 
 logger = logging.getLogger(__name__)
@@ -33,10 +34,11 @@ class _Slot:
     process: BaseProcess
 
 
-class WorkerPool:
+class WorkerPool(Backend):
+    """Worker processes on this machine, one design each."""
+
     def __init__(self, settings: Settings, database: Database):
-        self.settings = settings
-        self.database = database
+        super().__init__(settings, database)
         # Spawn, not fork: the server has threads (uvicorn, this supervisor) and open
         # database connections, neither of which survives a fork safely.
         self._context = multiprocessing.get_context("spawn")
@@ -85,14 +87,6 @@ class WorkerPool:
         )
         if requeued:
             logger.info("requeued designs %s on shutdown", requeued)
-
-    def reap(self) -> None:
-        """Requeue designs whose lease has expired."""
-        requeued = queue.requeue_expired(
-            self.database, utc_now(), self.settings.lease_seconds, self.settings.max_attempts
-        )
-        if requeued:
-            logger.warning("requeued or failed abandoned designs %s", requeued)
 
     def _spawn(self, index: int) -> _Slot:
         self._generation += 1

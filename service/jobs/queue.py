@@ -25,9 +25,10 @@ from sqlalchemy.orm import Session
 
 from dse_engine import DesignResult, IterationRecord, Outcome, Problem
 from service.db.database import Database
-from service.db.models import Design, DesignIteration, DesignStatus
-from service.jobs.transitions import TransitionError, compare_and_set
+from service.db.models import Design, DesignStatus
+from service.jobs.transitions import compare_and_set, read_fenced
 from service.store.gains import gain_rows
+from service.store.results import iteration_row, result_columns
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ def claim_next_design(database: Database, worker_id: str, now: datetime) -> Clai
             started_at=now,
             iterations=0,
         )
-        return Claim(design.id, design.attempt, {**design.problem, "options": design.options}, worker_id)
+        return Claim(design.id, design.attempt, design.problem, worker_id)
 
 
 def hand_over(database: Database, claim: Claim, worker_id: str, now: datetime) -> Claim:
@@ -94,14 +95,7 @@ def record_iteration(database: Database, claim: Claim, record: IterationRecord, 
     """Append one history row; raises :class:`TransitionError` once the run is no longer ours."""
     with database.writing() as session:
         compare_and_set(session, claim.design_id, **claim.fence(), iterations=record.index)
-        session.add(
-            DesignIteration(
-                design_id=claim.design_id,
-                attempt=claim.attempt,
-                recorded_at=now,
-                **record.to_dict(),
-            )
-        )
+        session.add(iteration_row(claim.design_id, claim.attempt, record, now))
 
 
 def cancel_requested(database: Database, claim: Claim) -> bool:
@@ -110,19 +104,7 @@ def cancel_requested(database: Database, claim: Claim) -> bool:
     Raises :class:`TransitionError` once the run is no longer ours.
     """
     with database.reading() as session:
-        row = session.execute(
-            select(Design.status, Design.attempt, Design.worker_id, Design.cancel_requested).where(
-                Design.id == claim.design_id
-            )
-        ).first()
-    if (
-        row is None
-        or row.status != DesignStatus.RUNNING
-        or row.attempt != claim.attempt
-        or row.worker_id != claim.worker_id
-    ):
-        raise TransitionError(f"design {claim.design_id} attempt {claim.attempt} is no longer running")
-    return bool(row.cancel_requested)
+        return bool(read_fenced(session, Design.cancel_requested, claim.design_id, **claim.fence()))
 
 
 def finish(database: Database, claim: Claim, problem: Problem, result: DesignResult, now: datetime) -> None:
@@ -135,16 +117,11 @@ def finish(database: Database, claim: Claim, problem: Problem, result: DesignRes
             **claim.fence(),
             to=DesignStatus.CANCELLED if cancelled else DesignStatus.SUCCEEDED,
             finished_at=now,
-            outcome=None if cancelled else result.outcome.value,
-            message=result.message,
-            stop_reason=result.stop_reason.value if result.stop_reason else None,
-            iterations=result.iterations,
-            seconds=result.seconds,
-            objective_lower_bound=result.objective_lower_bound,
-            verification=result.verification.to_dict() if result.verification else None,
+            **result_columns(result),
         )
-        if result.gains is not None:
-            session.add_all(gain_rows(claim.design_id, problem, result.gains))
+        gains = result.numeric_gains(problem)
+        if gains is not None:
+            session.add_all(gain_rows(claim.design_id, problem, gains))
 
 
 def fail(database: Database, claim: Claim, error: str, now: datetime) -> None:

@@ -20,7 +20,7 @@ from service.db.database import Database
 from service.db.types import utc_now
 from service.jobs import queue
 from service.jobs.transitions import TransitionError
-from service.store.designs import accepted_problem
+from service.store.designs import accepted_problem, run_limits
 
 logger = logging.getLogger(__name__)
 
@@ -78,6 +78,7 @@ def run_claimed(database: Database, claim: queue.Claim, interrupted: Callable[[]
             problem,
             on_iteration=lambda record: queue.record_iteration(database, claim, record, utc_now()),
             should_stop=should_stop,
+            limits=run_limits(problem),
         )
     except (Interrupted, TransitionError):
         raise

@@ -27,13 +27,22 @@ ACCEPTED = Limits(**{limit.name: sys.maxsize for limit in fields(Limits)})
 MAX_DESIGN_ID = 2**31 - 1
 
 
+def run_limits(problem: Problem) -> Limits:
+    """The limits a stored design runs under: an explicit ``lyapunov: full`` was accepted at
+    submission, so it runs whatever its size; ``auto`` keeps the engine's own threshold for
+    when the full-Q iteration is affordable."""
+    if problem.options.lyapunov == "full":
+        return ACCEPTED
+    return Limits()
+
+
 def accepted_problem(document: dict[str, Any]) -> Problem:
     """The Problem of a stored (already validated) problem document, options included."""
     return parse_problem(document, ACCEPTED)
 
 
 def stored_problem(design: Design) -> Problem:
-    return accepted_problem({**design.problem, "options": design.options})
+    return accepted_problem(design.problem)
 
 
 class IdempotencyConflict(Exception):
@@ -86,8 +95,6 @@ def submit(
     designs queued or running.
     """
     digest = request_hash(document)
-    data = document.model_dump(mode="json")
-    options = data.pop("options")
     try:
         with database.writing() as session:
             if idempotency_key is not None:
@@ -103,8 +110,7 @@ def submit(
                     raise QueueFull(unfinished or 0, max_unfinished)
             design = Design(
                 status=DesignStatus.QUEUED.value,
-                problem=data,
-                options=options,
+                problem=document.model_dump(mode="json"),
                 request_hash=digest,
                 idempotency_key=idempotency_key,
                 owner=owner,
@@ -148,17 +154,23 @@ def get(session: Session, design_id: int, owner: str | None = None) -> Design | 
 
 
 def page(
-    session: Session, status: DesignStatus | None, limit: int, offset: int, owner: str | None = None
+    session: Session,
+    status: DesignStatus | None,
+    limit: int,
+    offset: int,
+    owner: str | None = None,
+    outcome: str | None = None,
 ) -> tuple[list[Design], int]:
-    """Designs newest first (only ``owner``'s when given), and how many match in all."""
-    query = select(Design)
-    count = select(func.count()).select_from(Design)
+    """Designs newest first (only ``owner``'s, ``status`` and ``outcome`` when given), and how many match."""
+    conditions = []
     if owner is not None:
-        query = query.where(Design.owner == owner)
-        count = count.where(Design.owner == owner)
+        conditions.append(Design.owner == owner)
     if status is not None:
-        query = query.where(Design.status == status.value)
-        count = count.where(Design.status == status.value)
+        conditions.append(Design.status == status.value)
+    if outcome is not None:
+        conditions.append(Design.outcome == outcome)
+    query = select(Design).where(*conditions)
+    count = select(func.count()).select_from(Design).where(*conditions)
     designs = session.scalars(query.order_by(Design.id.desc()).limit(limit).offset(offset)).all()
     return list(designs), session.scalar(count) or 0
 

@@ -3,7 +3,7 @@ database), the app in-process (TestClient) and the real server (``dse serve``) i
 a subprocess on a free loopback port. Worker processes are real in both; nothing
 of ours is mocked.
 
-The queue and API tests run on both databases (:data:`BOTH_DATABASES`); PostgreSQL
+Tests marked ``both_databases`` (a module's ``pytestmark``) run on both; PostgreSQL
 is the server on 127.0.0.1:5432 (or ``DSE_TEST_POSTGRES_URL``), and its tests are
 skipped, saying so, where no server answers there.
 """
@@ -23,19 +23,10 @@ from service.config import Settings
 from service.db import migrate
 from service.db.database import Database
 
-# Modules whose tests run once on SQLite and once on PostgreSQL.
-BOTH_DATABASES = {
-    "test_service_api",
-    "test_service_cancel",
-    "test_service_gains_storage",
-    "test_service_queue",
-    "test_service_limits",
-    "test_service_auth",
-}
-
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
-    if "database_backend" in metafunc.fixturenames and metafunc.module.__name__ in BOTH_DATABASES:
+    """A test marked ``both_databases`` runs once on SQLite and once on PostgreSQL."""
+    if "database_backend" in metafunc.fixturenames and metafunc.definition.get_closest_marker("both_databases"):
         metafunc.parametrize("database_backend", ["sqlite", "postgresql"], indirect=True)
 
 

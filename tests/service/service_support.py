@@ -62,7 +62,7 @@ def wait_iterating(client: httpx.Client | TestClient, design_id: int) -> dict[st
     def iterating() -> dict[str, Any] | None:
         design = client.get(f"/designs/{design_id}").json()
         progress = design["progress"]
-        return design if design["status"] == "running" and progress and progress["iteration"] >= 1 else None
+        return design if design["status"] == "running" and progress and progress["index"] >= 1 else None
 
     return wait_for(
         iterating,

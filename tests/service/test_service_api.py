@@ -12,6 +12,8 @@ from service.db.database import Database
 from service.store import designs
 from service.store.gains import load_gains
 
+pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
+
 PROBLEM_JSON = "application/problem+json"
 
 
@@ -39,7 +41,7 @@ def test_a_design_is_accepted_solved_and_simulated(client: TestClient, database:
     done = wait_status(client, design["id"], "succeeded", "failed")
     assert done["status"] == "succeeded" and done["outcome"] == "feasible"
     assert done["attempt"] == 1 and done["finished_at"] >= done["started_at"] >= done["created_at"]
-    assert done["progress"]["iteration"] == done["iterations"]
+    assert done["progress"]["index"] == done["iterations"]
     assert done["verification"]["passed"] and done["verification"]["spectral_radius"] < 1
 
     history = client.get(f"/designs/{design['id']}/history").json()
@@ -188,13 +190,17 @@ def test_health_ready_and_openapi(client: TestClient) -> None:
 
 
 def test_full_mode_is_refused_where_it_could_not_finish(make_client) -> None:
-    # N·n_x = 9·5 = 45 exceeds the full-Q limit (40); the scalable mode takes the same network.
+    # N·n_x = 9·5 = 45 exceeds the full-Q limit (40); the default (auto) and the scalable mode take it,
+    # and the analysis never looks at the option.
     client = make_client()
     nodes = [{"id": str(i), "C": [np.eye(5)[i % 5].tolist()]} for i in range(9)]
     ring = [{"source": str(i), "target": str((i + 1) % 9)} for i in range(9)]
     document = {"system": {"A": (0.5 * np.eye(5)).tolist()}, "nodes": nodes, "edges": ring}
+    document["options"] = {"lyapunov": "full"}
     body = assert_problem(client.post("/designs", json=document), 422)
     assert body["errors"][0]["field"] == "options.lyapunov"
     assert "block_diagonal" in body["errors"][0]["message"]
-    document["options"] = {"lyapunov": "block_diagonal"}
-    assert client.post("/designs", json=document).status_code == 202
+    assert client.post("/analyses", json=document).status_code == 200
+    for lyapunov in ("auto", "block_diagonal"):
+        document["options"] = {"lyapunov": lyapunov}
+        assert client.post("/designs", json=document).status_code == 202

@@ -16,6 +16,8 @@ from test_service_api import assert_problem
 from service.db.database import Database
 from service.db.models import Design
 
+pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
+
 ALPHA, BETA = "alpha-0123456789", "beta-9876543210"
 
 

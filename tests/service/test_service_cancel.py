@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
 from service_problems import ENDLESS, quick
 from service_support import wait_iterating, wait_status
+
+pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
 
 
 def test_cancel_a_queued_and_a_running_design(make_client) -> None:

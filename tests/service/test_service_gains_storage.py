@@ -5,6 +5,7 @@ from __future__ import annotations
 import struct
 
 import numpy as np
+import pytest
 from service_problems import quick
 
 from dse_engine import Gains, ProblemDocument, parse_problem
@@ -12,6 +13,8 @@ from service.db.database import Database
 from service.db.types import utc_now
 from service.store import designs
 from service.store.gains import gain_rows, load_gains
+
+pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
 
 
 def awkward_values(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:

@@ -6,9 +6,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from service_problems import ENDLESS, quick
 from service_support import wait_iterating, wait_status
 from test_service_api import assert_problem
+
+pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
 
 
 def test_an_oversized_body_is_refused_with_413_and_the_server_keeps_serving(make_client) -> None:

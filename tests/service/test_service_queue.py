@@ -17,6 +17,8 @@ from service.jobs import queue
 from service.jobs.transitions import TransitionError, compare_and_set
 from service.store import designs
 
+pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
+
 LEASE = timedelta(seconds=30)
 
 
@@ -73,7 +75,15 @@ def test_a_stale_design_is_requeued_then_failed_after_max_attempts(database: Dat
     assert "Attempt 1 stopped (its heartbeat stopped)" in again.error
 
     # The first worker comes back late: its writes no longer match (status, attempt).
-    record = IterationRecord(0, None, 7.3, 0.5, -2.3, "optimal", 0.01)
+    record = IterationRecord(
+        index=0,
+        objective=None,
+        complementarity_gap=7.3,
+        spectral_radius=0.5,
+        nmi_max_eigenvalue=-2.3,
+        solver_status="optimal",
+        seconds=0.01,
+    )
     with pytest.raises(TransitionError):
         queue.record_iteration(database, claim, record, later)
     with pytest.raises(TransitionError):
@@ -103,7 +113,7 @@ def test_a_late_result_is_dropped_whole(database: Database) -> None:
     claim = queue.claim_next_design(database, "w1", now)
     problem = designs.accepted_problem(claim.document)
     gains = Gains(W=np.full((2, 2), 0.5), L=(np.ones((1, 1)), np.ones((1, 1))), M=(np.eye(1), np.eye(1)))
-    result = DesignResult(Outcome.FEASIBLE, "found", gains=gains)
+    result = DesignResult(outcome=Outcome.FEASIBLE, message="found", gains=gains.to_document(problem))
     queue.requeue_abandoned(database, now, "worker died", worker_ids=["w1"])
     with pytest.raises(TransitionError):
         queue.finish(database, claim, problem, result, now)

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Response
 
-from dse_engine import FieldError, ProblemDocument, ProblemError, simulate
+from dse_engine import FieldError, Outcome, ProblemDocument, ProblemError, Verification, simulate
 from service.api import views
 from service.api.deps import CallerDep, DatabaseDep, ReadSession, SettingsDep
 from service.api.routes import exports
@@ -15,13 +15,13 @@ from service.db.types import utc_now
 from service.errors import ApiError, problem_responses
 from service.schemas import (
     DesignDetail,
+    DesignGains,
     DesignPage,
-    GainsDocument,
+    DesignResultDocument,
     History,
     Iteration,
     Simulation,
     SimulationRequest,
-    Verification,
 )
 from service.store import designs
 
@@ -51,7 +51,9 @@ def submit_design(
         ),
     ] = None,
 ) -> DesignDetail:
-    document.to_problem(settings.limits)  # shapes, graph and limits: 422 now, not a failed job later
+    problem = document.to_problem(settings.limits)  # shapes, graph and limits: 422 now, not a failed job later
+    if errors := problem.design_errors(settings.limits):
+        raise ProblemError(errors)
     try:
         submission = designs.submit(
             database,
@@ -91,10 +93,12 @@ def list_designs(
     session: ReadSession,
     caller: CallerDep,
     status: DesignStatus | None = None,
+    outcome: Annotated[Outcome | None, Query(description="Only designs that succeeded with this outcome.")] = None,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
     offset: Annotated[int, Query(ge=0, le=designs.MAX_DESIGN_ID)] = 0,
 ) -> DesignPage:
-    rows, total = designs.page(session, status, limit, offset, caller.only_own)
+    outcome_value = outcome.value if outcome is not None else None
+    rows, total = designs.page(session, status, limit, offset, caller.only_own, outcome_value)
     return DesignPage(items=[views.summary(row) for row in rows], total=total, limit=limit, offset=offset)
 
 
@@ -104,21 +108,42 @@ def get_design(design_id: int, session: ReadSession, settings: SettingsDep) -> D
 
 
 @router.get(
+    "/{design_id}/problem",
+    summary="The problem document the design was submitted with, options included",
+    responses=problem_responses(404),
+)
+def get_problem(design_id: int, session: ReadSession) -> ProblemDocument:
+    return ProblemDocument.model_validate(views.find(session, design_id).problem)
+
+
+@router.get(
+    "/{design_id}/result",
+    summary="RESULT.json: outcome, history, verification, certificate, performance and gains",
+    description="Exactly what `dse design` writes for the same problem. 409 while the design is queued or"
+    " running, and when it failed.",
+    responses=problem_responses(404, 409),
+)
+def get_result(design_id: int, session: ReadSession) -> DesignResultDocument:
+    stored = views.result(session, views.find(session, design_id))
+    return DesignResultDocument.model_validate(stored.model_dump())
+
+
+@router.get(
     "/{design_id}/gains",
     summary="The verified gains, as JSON or as a NumPy .npz or MATLAB .mat file",
-    response_model=GainsDocument,
+    response_model=DesignGains,
     responses={**problem_responses(404, 409), 200: exports.GAINS_FILE_RESPONSE},
 )
 def get_gains(
     design_id: int, session: ReadSession, format: exports.GainsFormatQuery = exports.GainsFormat.JSON
-) -> GainsDocument | Response:
+) -> DesignGains | Response:
     design = views.find(session, design_id)
     problem, gains = views.stored_gains(session, design)
     if format is not exports.GainsFormat.JSON:
         return exports.gains_file(design, problem, gains, format)
-    return GainsDocument(
+    return DesignGains(
         design_id=design.id,
-        **gains.to_document(problem),
+        **gains.to_document(problem).model_dump(),
         verification=Verification.model_validate(design.verification),
     )
 
@@ -197,4 +222,4 @@ def simulate_design(
             title="Invalid simulation request",
             errors=error.errors,
         ) from None
-    return Simulation(design_id=design.id, **result.to_dict())
+    return Simulation(design_id=design.id, **result.to_document().model_dump())

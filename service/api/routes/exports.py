@@ -11,12 +11,12 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Query, Response
 
-from dse_engine import FieldError, Gains, IterationRecord, Problem, gains_to_mat, gains_to_npz, plots, simulate
+from dse_engine import ExportError, FieldError, Gains, Problem, gains_to_mat, gains_to_npz, plots, simulate
 from service.api import views
 from service.api.deps import ReadSession, SettingsDep
 from service.db.models import Design
 from service.errors import ApiError, problem_responses
-from service.store import designs
+from service.store import designs, results
 
 
 class GainsFormat(StrEnum):
@@ -69,7 +69,7 @@ def gains_file(design: Design, problem: Problem, gains: Gains, format: GainsForm
     """The verified gains as a ``.npz`` or ``.mat`` download."""
     try:
         data = _WRITERS[format](problem, gains)
-    except ValueError as error:  # node ids that collide as variable names
+    except ExportError as error:  # node ids that collide as variable names
         raise ApiError(
             422,
             f"Design {design.id} cannot be exported as {format}: {error}; format=json has the gains under"
@@ -99,25 +99,13 @@ def convergence_plot(
     height: Height = plots.DEFAULT_HEIGHT,
 ) -> Response:
     design = views.find(session, design_id)
-    rows = designs.history(session, design)
-    if not rows:
+    history = results.history(session, design)
+    if not history:
         raise ApiError(
             409,
             f"Design {design.id} is {design.status} and has no recorded iterations to plot"
             + (f": {design.message}" if design.message else "; poll GET /designs/{design.id} until it runs."),
         )
-    history = [
-        IterationRecord(
-            index=row.index,
-            objective=row.objective,
-            complementarity_gap=row.complementarity_gap,
-            spectral_radius=row.spectral_radius,
-            nmi_max_eigenvalue=row.nmi_max_eigenvalue,
-            solver_status=row.solver_status,
-            seconds=row.seconds,
-        )
-        for row in rows
-    ]
     lower_bound = design.objective_lower_bound
     if lower_bound is None:  # recorded when the run ends; while it runs, Lemma 1's bound 2N·n_x
         problem = designs.stored_problem(design)

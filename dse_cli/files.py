@@ -1,21 +1,19 @@
-"""``dse plot`` and ``dse export``: pictures and MATLAB/NumPy files of a finished design.
+"""``dse plot`` and ``dse export``: pictures and MATLAB/NumPy files of a design.
 
-Registered on the parser by :func:`dse_engine.cli.build_parser`; the file format
-follows the extension of ``--output`` unless ``--format`` says otherwise.
+Both read a RESULT.json, or with ``--design ID`` fetch from a running service;
+the file format follows the extension of ``--output`` unless ``--format`` says otherwise.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Callable
-from dataclasses import fields
 from pathlib import Path
-from typing import Any
 
-from dse_engine.cli import EXIT_INVALID, EXIT_OK, load_gains, read_result
-from dse_engine.document import load_problem
-from dse_engine.exports import gains_to_mat, gains_to_npz
+from dse_cli.local import load_gains, read_result
+from dse_cli.output import fail, write_bytes
+from dse_cli.remote import add_server_flags, client
+from dse_engine import gains_to_mat, gains_to_npz, load_problem, simulate
 from dse_engine.plots import (
     DEFAULT_DPI,
     DEFAULT_HEIGHT,
@@ -26,15 +24,8 @@ from dse_engine.plots import (
     convergence_plot,
     error_plot,
 )
-from dse_engine.result import IterationRecord
-from dse_engine.simulation import simulate
 
 EXPORT_FORMATS = {"mat": gains_to_mat, "npz": gains_to_npz}
-
-
-def _fail(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    return EXIT_INVALID
 
 
 def _chosen_format(output: str, given: str | None, choices: tuple[str, ...]) -> str | None:
@@ -43,12 +34,6 @@ def _chosen_format(output: str, given: str | None, choices: tuple[str, ...]) -> 
         return given
     suffix = Path(output).suffix.lower().lstrip(".")
     return suffix if suffix in choices else None
-
-
-def _write(output: str, data: bytes) -> int:
-    Path(output).write_bytes(data)
-    print(f"wrote {output} ({len(data)} bytes)", file=sys.stderr)
-    return EXIT_OK
 
 
 def _in_range(low: float, high: float, kind: type[int] | type[float]) -> Callable[[str], float]:
@@ -68,57 +53,59 @@ def _in_range(low: float, high: float, kind: type[int] | type[float]) -> Callabl
     return parse
 
 
-def _history(result: dict[str, Any]) -> list[IterationRecord]:
-    """The history rows of a RESULT.json as records; :class:`ValueError` names a row that lacks a field."""
-    names = [field.name for field in fields(IterationRecord)]
-    records = []
-    for k, row in enumerate(result.get("history") or []):
-        missing = [name for name in names if name not in row]
-        if missing:
-            raise ValueError(f"history[{k}] lacks {', '.join(missing)}")
-        records.append(IterationRecord(**{name: row[name] for name in names}))
-    return records
+def _source_error(args: argparse.Namespace, needs_problem: bool) -> str | None:
+    """Exactly one of the files and --design must say where the design comes from."""
+    local = args.result is not None and (args.problem is not None or not needs_problem)
+    if args.design is not None and (args.result is not None or getattr(args, "problem", None) is not None):
+        return "give either the files or --design ID, not both"
+    if args.design is None and not local:
+        files = "PROBLEM.json RESULT.json" if needs_problem else "RESULT.json"
+        return f"give {files}, or --design ID to draw a design of a running service"
+    return None
 
 
 def cmd_plot_convergence(args: argparse.Namespace) -> int:
     format = _chosen_format(args.output, args.format, FORMATS)
     if format is None:
-        return _fail(f"--output {args.output} must end in .png or .svg, or give --format")
+        return fail(f"--output {args.output} must end in .png or .svg, or give --format")
+    args.problem = None
+    if problem := _source_error(args, needs_problem=False):
+        return fail(problem)
+    if args.design is not None:
+        with client(args) as dse:
+            image = dse.convergence_plot(args.design, format=format, width=args.width, height=args.height)
+        return write_bytes(args.output, image)
     result = read_result(args.result)
-    try:
-        history = _history(result)
-    except ValueError as error:
-        return _fail(f"{args.result}: {error}")
-    if not history:
-        return _fail(f"{args.result} has no iteration history to plot (outcome: {result.get('outcome')})")
-    lower_bound = result.get("objective_lower_bound")
-    if lower_bound is None and any(record.objective is not None for record in history):
-        return _fail(f"{args.result} has no objective_lower_bound (2N·n_x)")
-    image = convergence_plot(history, lower_bound, format=format, width=args.width, height=args.height, dpi=args.dpi)
-    return _write(args.output, image)
+    if not result.history:
+        return fail(f"{args.result} has no iteration history to plot (outcome: {result.outcome.value})")
+    image = convergence_plot(result, format=format, width=args.width, height=args.height, dpi=args.dpi)
+    return write_bytes(args.output, image)
 
 
 def cmd_plot_errors(args: argparse.Namespace) -> int:
     format = _chosen_format(args.output, args.format, FORMATS)
     if format is None:
-        return _fail(f"--output {args.output} must end in .png or .svg, or give --format")
+        return fail(f"--output {args.output} must end in .png or .svg, or give --format")
+    if problem := _source_error(args, needs_problem=True):
+        return fail(problem)
+    if args.design is not None:
+        with client(args) as dse:
+            image = dse.error_plot(
+                args.design, steps=args.steps, seed=args.seed, format=format, width=args.width, height=args.height
+            )
+        return write_bytes(args.output, image)
     problem = load_problem(args.problem)
     simulation = simulate(problem, load_gains(problem, args.result), args.steps, seed=args.seed)
     image = error_plot(simulation, format=format, width=args.width, height=args.height, dpi=args.dpi)
-    return _write(args.output, image)
+    return write_bytes(args.output, image)
 
 
 def cmd_export(args: argparse.Namespace) -> int:
     format = _chosen_format(args.output, args.format, tuple(EXPORT_FORMATS))
     if format is None:
-        return _fail(f"--output {args.output} must end in .mat or .npz, or give --format")
+        return fail(f"--output {args.output} must end in .mat or .npz, or give --format")
     problem = load_problem(args.problem)
-    gains = load_gains(problem, args.result)
-    try:
-        data = EXPORT_FORMATS[format](problem, gains)
-    except ValueError as error:  # node ids that collide as MATLAB variable names
-        return _fail(str(error))
-    return _write(args.output, data)
+    return write_bytes(args.output, EXPORT_FORMATS[format](problem, load_gains(problem, args.result)))
 
 
 def _add_picture_flags(command: argparse.ArgumentParser) -> None:
@@ -126,47 +113,37 @@ def _add_picture_flags(command: argparse.ArgumentParser) -> None:
     command.add_argument("--format", choices=FORMATS, help="png or svg (default: from the --output extension)")
     low, high = PIXEL_RANGE
     pixels = f"pixels, {low}..{high}"
-    command.add_argument(
-        "--width",
-        type=_in_range(low, high, int),
-        default=DEFAULT_WIDTH,
-        help=f"{pixels} (default {DEFAULT_WIDTH})",
-    )
-    command.add_argument(
-        "--height",
-        type=_in_range(low, high, int),
-        default=DEFAULT_HEIGHT,
-        help=f"{pixels} (default {DEFAULT_HEIGHT})",
-    )
+    for name, default in (("--width", DEFAULT_WIDTH), ("--height", DEFAULT_HEIGHT)):
+        command.add_argument(
+            name, type=_in_range(low, high, int), default=default, help=f"{pixels} (default {default})"
+        )
     command.add_argument(
         "--dpi",
         type=_in_range(*DPI_RANGE, float),
         default=DEFAULT_DPI,
-        help=f"resolution in dots per inch (default {DEFAULT_DPI})",
+        help=f"resolution in dots per inch (default {DEFAULT_DPI}; files only)",
     )
+    command.add_argument("--design", type=int, metavar="ID", help="draw design ID of a running service instead")
+    add_server_flags(command)
 
 
-def add_plot_commands(commands: argparse._SubParsersAction) -> None:
-    """``dse plot convergence`` and ``dse plot errors``."""
+def add_commands(commands: argparse._SubParsersAction) -> None:
     plot = commands.add_parser("plot", help="draw a design's convergence or its estimation errors (PNG or SVG)")
     kinds = plot.add_subparsers(dest="plot", required=True)
 
-    convergence = kinds.add_parser("convergence", help="J_k − 2N·n_x and ‖Q_k P_k − I‖ per iteration, log scale")
-    convergence.add_argument("result", help="RESULT.json written by `dse design`")
+    convergence = kinds.add_parser("convergence", help="each history row's objective and ‖Q_k P_k − I‖, log scale")
+    convergence.add_argument("result", nargs="?", help="RESULT.json written by `dse design`")
     _add_picture_flags(convergence)
     convergence.set_defaults(run=cmd_plot_convergence)
 
     errors = kinds.add_parser("errors", help="‖x(t) − x̂_i(t)‖ of every node over time, log scale (paper Fig. 3)")
-    errors.add_argument("problem", help="problem document (JSON)")
-    errors.add_argument("result", help="RESULT.json written by `dse design`")
+    errors.add_argument("problem", nargs="?", help="problem document (JSON)")
+    errors.add_argument("result", nargs="?", help="RESULT.json written by `dse design`")
     errors.add_argument("--steps", type=int, default=50, help="number of steps T (default 50)")
     errors.add_argument("--seed", type=int, default=0, help="seed for x(0) and x̂_i(0) (default 0)")
     _add_picture_flags(errors)
     errors.set_defaults(run=cmd_plot_errors)
 
-
-def add_export_command(commands: argparse._SubParsersAction) -> None:
-    """``dse export``: the gains, S, A, B and C_i as a MATLAB .mat or NumPy .npz file."""
     export = commands.add_parser("export", help="write a design's gains as a MATLAB .mat or NumPy .npz file")
     export.add_argument("problem", help="problem document (JSON)")
     export.add_argument("result", help="RESULT.json written by `dse design`")

@@ -1,0 +1,52 @@
+"""The ``dse`` console script: one parser, one error handler, one set of exit codes (:mod:`dse_cli.output`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import httpx
+
+from dse_cli import files, local, remote, service_commands
+from dse_cli.output import EXIT_INVALID, EXIT_UNAVAILABLE, fail
+from dse_engine import DseError
+from service.client import DseError as ServiceError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dse", description="Design, verify and simulate distributed state observers, locally or on a service."
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    for module in (local, files, service_commands, remote):
+        module.add_commands(commands)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except DseError as error:
+        for item in error.errors:
+            print(f"error: {item}", file=sys.stderr)
+        return EXIT_INVALID
+    except ServiceError as error:
+        for item in error.errors:
+            print(f"error: {item.get('message') or item.get('field')}", file=sys.stderr)
+        if not error.errors:
+            print(f"error: {error}", file=sys.stderr)
+        return EXIT_UNAVAILABLE if error.status >= 500 else EXIT_INVALID
+    except httpx.TransportError as error:
+        return fail(
+            f"cannot reach the dse service at {args.server}: {error} (is `dse serve` running there? --server or"
+            " DSE_SERVER names another)",
+            EXIT_UNAVAILABLE,
+        )
+    except (OSError, json.JSONDecodeError) as error:
+        return fail(str(error))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

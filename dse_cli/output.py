@@ -1,0 +1,83 @@
+"""What every command shares: exit codes, the JSON writer, the progress line, the closing line."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+EXIT_OK = 0  # success; for design and submit --wait: verified gains
+EXIT_NOT_FOUND = 1  # the design ran and ended without verified gains
+EXIT_INVALID = 2  # invalid input, or a request the service refused (4xx)
+EXIT_UNAVAILABLE = 3  # the service is unreachable or failed (5xx), or --timeout passed
+EXIT_INTERRUPTED = 130
+
+# What a user can change when a design ends without gains.
+OUTCOME_HINTS = {
+    "not_found": "raise options.max_iterations, try the other options.start, or strengthen the problem, as the"
+    " trilemma says: more sensing at a node (rows of its C) or another edge; `dse analyze` names the essential"
+    " nodes and the redundant edges",
+    "lmi_infeasible": "with options.lyapunov 'block_diagonal' try 'auto' or 'full'; otherwise strengthen a node's"
+    " sensing or add an edge",
+    "solver_failed": "dse tried the formulations listed in the history; scale A and C to moderate magnitudes, try"
+    " the other options.start, or strengthen the problem (a sensor or an edge) so that it is better conditioned",
+    "not_detectable": "add a sensor that sees the named mode at a node of the named component, or an edge into that"
+    " component from a node that sees it; `dse analyze` lists the source components",
+    "failed": "the run itself raised or its worker died; submit again, and if it repeats the server's log has the"
+    " details",
+    "cancelled": "submit again to run it",
+}
+
+
+def fail(message: str, code: int = EXIT_INVALID) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return code
+
+
+def write_json(data: dict[str, Any], output: str | None) -> None:
+    text = json.dumps(data, indent=2, ensure_ascii=False) + "\n"
+    if output:
+        Path(output).write_text(text, encoding="utf-8")
+    else:
+        sys.stdout.write(text)
+
+
+def write_bytes(output: str, data: bytes) -> int:
+    Path(output).write_bytes(data)
+    print(f"wrote {output} ({len(data)} bytes)", file=sys.stderr)
+    return EXIT_OK
+
+
+def _number(value: float | None, spec: str) -> str:
+    return "—" if value is None else format(value, spec)
+
+
+def print_iteration(row: dict[str, Any]) -> None:
+    """One history row on stderr: the program, its objective, ‖QP−I‖, ρ(S), λmax(SᵀQS−Q), status."""
+    seconds = row.get("seconds")
+    print(
+        f"iteration {row['index']:3d}  {row.get('program', 'ccl'):<14}"
+        f" objective = {_number(row['objective'], '.6g'):>10}"
+        f"  ‖QP−I‖ = {_number(row['complementarity_gap'], '.3e')}"
+        f"  ρ(S) = {_number(row['spectral_radius'], '.6f')}"
+        f"  λmax(SᵀQS−Q) = {_number(row['nmi_max_eigenvalue'], '+.3e')}  {row['solver_status']}"
+        + (f"  {seconds:.2f} s" if seconds is not None else ""),
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def ending(status: str, outcome: str | None, message: str | None, error: str | None = None) -> tuple[int, str]:
+    """The exit code of a finished design and the lines that say how it ended (a hint when there are no gains)."""
+    if status == "succeeded" and outcome == "feasible":
+        return EXIT_OK, f"feasible: {message}"
+    if status == "succeeded":
+        line = f"{outcome}: {message}"
+        key = outcome or ""
+    elif status == "failed":
+        line, key = f"failed: {error}", "failed"
+    else:
+        line, key = f"cancelled: {message or 'the design was cancelled'}", "cancelled"
+    hint = OUTCOME_HINTS.get(key)
+    return EXIT_NOT_FOUND, line + (f"\nhint: {hint}" if hint else "")

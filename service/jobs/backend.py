@@ -1,0 +1,61 @@
+"""What runs the queued designs: the interface that the local worker pool and the Dask backend share.
+
+The server holds one :class:`Backend` (:func:`make_backend` picks it from the settings);
+``/ready`` reads ``size`` and ``alive``, the lifespan calls ``start`` and ``stop``.
+"""
+
+from __future__ import annotations
+
+import logging
+from abc import ABC, abstractmethod
+
+from service.config import Settings
+from service.db.database import Database
+from service.db.types import utc_now
+from service.jobs import queue
+
+logger = logging.getLogger(__name__)
+
+
+class Backend(ABC):
+    def __init__(self, settings: Settings, database: Database):
+        self.settings = settings
+        self.database = database
+
+    @property
+    @abstractmethod
+    def size(self) -> int:
+        """How many designs it runs at once when all is well."""
+
+    @abstractmethod
+    def alive(self) -> int:
+        """How many of those workers are alive now."""
+
+    @abstractmethod
+    def start(self) -> None:
+        """Begin running queued designs (and requeue what an earlier server left behind)."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Stop taking designs; what happens to running ones is the backend's to say."""
+
+    def reap(self) -> None:
+        """Requeue (or fail, after ``max_attempts``) running designs whose lease has expired."""
+        requeued = queue.requeue_expired(
+            self.database, utc_now(), self.settings.lease_seconds, self.settings.max_attempts
+        )
+        if requeued:
+            logger.warning("requeued or failed abandoned designs %s", requeued)
+
+
+def make_backend(settings: Settings, database: Database) -> Backend:
+    """The Dask backend when ``DSE_DASK_SCHEDULER`` is set, else local worker processes."""
+    if settings.dask_scheduler:
+        from service.jobs.cluster import DaskPool
+
+        logger.info("designs run on the Dask cluster at %s", settings.dask_scheduler)
+        return DaskPool(settings, database)
+    from service.jobs.pool import WorkerPool
+
+    logger.info("%d worker process(es)", settings.workers)
+    return WorkerPool(settings, database)

@@ -1,0 +1,58 @@
+"""The Alembic revisions build exactly the tables that the models declare, and revision 0003 keeps old designs."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import sqlalchemy as sa
+from alembic import command
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+from service_problems import quick
+
+from service.db import migrate
+from service.db.database import Database
+from service.db.models import Base
+from service.store import designs
+
+pytestmark = pytest.mark.both_databases
+
+
+def test_the_migrated_schema_matches_the_models(database_url: str) -> None:
+    migrate.upgrade(database_url)
+    engine = sa.create_engine(database_url)
+    try:
+        with engine.connect() as connection:
+            differences = compare_metadata(MigrationContext.configure(connection), Base.metadata)
+    finally:
+        engine.dispose()
+    assert differences == []
+
+
+def test_revision_0003_moves_the_options_into_the_stored_problem(database_url: str) -> None:
+    config = migrate.alembic_config(database_url)
+    command.upgrade(config, "0002")
+    document = quick()
+    options = document.pop("options", {"max_iterations": 7})
+    engine = sa.create_engine(database_url)
+    try:
+        with engine.begin() as connection:
+            connection.execute(
+                sa.text(
+                    "INSERT INTO designs (status, problem, options, request_hash, attempt, cancel_requested,"
+                    " created_at) VALUES ('queued', :problem, :options, 'x', 1, false, '2026-01-01 00:00:00')"
+                ),
+                {"problem": json.dumps(document), "options": json.dumps(options)},
+            )
+    finally:
+        engine.dispose()
+    command.upgrade(config, "head")
+    database = Database(database_url)
+    try:
+        with database.reading() as session:
+            (design,) = designs.page(session, None, 10, 0)[0]
+            assert design.problem["options"] == options
+            assert designs.stored_problem(design).options.model_dump(exclude_unset=True) == options
+    finally:
+        database.dispose()
