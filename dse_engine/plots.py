@@ -129,10 +129,14 @@ def convergence_figure(
     gap_axes.set_ylabel(r"$\|Q_k P_k - I\|$")
     gap_axes.set_xlabel("iteration k")
     if left_out:
-        _note(gap_axes, f"{left_out} value(s) ≤ 0 not shown")
+        _note(gap_axes, f"{left_out} value(s) ≤ 0 not shown (0: P = Q⁻¹ exactly)")
 
     for axes in (objective_axes, gap_axes):
-        axes.set_yscale("log")
+        # A log axis needs a positive value to place its ticks; a panel without one stays blank with its note.
+        if any(np.any(np.isfinite(line.get_ydata())) for line in axes.get_lines()):
+            axes.set_yscale("log")
+        else:
+            axes.set_yticks([])
         axes.grid(True, which="major", alpha=0.3)
     gap_axes.xaxis.set_major_locator(MaxNLocator(integer=True))
     if len(history) == 1:  # otherwise the axis spans ±0.05 around the one point, in fractional ticks

@@ -12,7 +12,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from dse_cli.main import main
-from dse_cli.output import EXIT_INVALID, EXIT_OK
+from dse_cli.output import EXIT_INVALID, EXIT_OK, ending
 from dse_engine import Gains, paper_problem, parse_problem, simulate, verify
 from dse_engine.examples import PAPER_CASES
 
@@ -188,3 +188,19 @@ def test_design_then_simulate_a_scalar_problem(tmp_path, capsys):
     norms = json.loads(capsys.readouterr().out)["error_norms"]
     expected = simulate(problem, Gains.from_document(document["gains"], problem), 30, seed=0)
     assert_allclose(norms["1"], expected.error_norms[:, 0], rtol=0)
+
+
+@pytest.mark.parametrize(
+    ("status", "outcome", "expected"),
+    [
+        ("succeeded", "not_detectable", "add a sensor"),
+        ("succeeded", "solver_failed", "dse tried"),
+        ("failed", None, "submit again"),
+        ("cancelled", None, "submit again"),
+    ],
+)
+def test_every_ending_without_gains_has_a_hint(status, outcome, expected):
+    code, lines = ending(status, outcome, "how it ended", "what raised")
+    first, hint = lines.splitlines()
+    assert code == 1 and hint.startswith("hint:") and expected in hint
+    assert first.startswith(f"{outcome or status}:")

@@ -234,3 +234,12 @@ def test_dse_plot_refuses_unknown_formats_and_empty_histories(gb_files, tmp_path
     assert "no iteration history to plot (outcome: not_detectable)" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["plot", "convergence", str(empty), "--output", str(tmp_path / "c.png"), "--width", "5"])
+
+
+def test_a_start_with_an_exact_complementary_point_still_renders():
+    # A scalar block-diagonal design has P = Q⁻¹ exactly: ‖QP − I‖ = 0, which a log axis cannot show.
+    history = [record(0, None, 0.0)]
+    image = convergence_plot(history, 4.0, format="png", width=200, height=150)
+    assert image.startswith(b"\x89PNG")
+    figure = convergence_figure(history, 4.0)
+    assert "1 value(s) ≤ 0 not shown" in figure.axes[1].texts[0].get_text()

@@ -189,6 +189,35 @@ def test_health_ready_and_openapi(client: TestClient) -> None:
     } <= set(spec["paths"])
 
 
+def test_a_poll_is_small_and_says_whether_there_are_gains(client: TestClient) -> None:
+    feasible = client.post("/designs", json=quick()).json()
+    blind = quick()
+    blind["nodes"] = [{"id": "1", "C": [[0.0]]}, {"id": "2", "C": [[0.0]]}]  # nobody sees the unstable mode
+    hopeless = client.post("/designs", json=blind).json()
+    assert "problem" not in feasible and feasible["has_gains"] is False
+    done = wait_status(client, feasible["id"], "succeeded")
+    ended = wait_status(client, hopeless["id"], "succeeded")
+    assert (done["has_gains"], ended["has_gains"], ended["outcome"]) == (True, False, "not_detectable")
+    problem = client.get(feasible["links"]["problem"]).json()
+    assert problem["system"]["A"] == quick()["system"]["A"] and problem["options"]["lyapunov"] == "auto"
+    result = client.get(done["links"]["result"]).json()
+    assert result["outcome"] == "feasible" and result["gains"]["node_ids"] == ["1", "2"]
+    assert result["history"][0]["program"] == "block_diagonal" and result["history"][0]["objective"] > 0
+    assert client.get(ended["links"]["result"]).json()["gains"] is None
+    only = client.get("/designs", params={"outcome": "not_detectable"}).json()
+    assert [item["id"] for item in only["items"]] == [hopeless["id"]]
+    assert_problem(client.get("/designs", params={"outcome": "great"}), 422)
+
+
+def test_the_result_of_an_unfinished_design_is_a_409(client: TestClient) -> None:
+    design = client.post("/designs", json=ENDLESS).json()
+    body = assert_problem(client.get(f"/designs/{design['id']}/result"), 409)
+    assert "has no result" in body["detail"]
+    client.post(f"/designs/{design['id']}/cancel")
+    wait_status(client, design["id"], "cancelled")
+    assert client.get(f"/designs/{design['id']}/result").json()["outcome"] == "cancelled"
+
+
 def test_full_mode_is_refused_where_it_could_not_finish(make_client) -> None:
     # N·n_x = 9·5 = 45 exceeds the full-Q limit (40); the default (auto) and the scalable mode take it,
     # and the analysis never looks at the option.

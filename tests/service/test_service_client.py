@@ -184,6 +184,16 @@ def test_dse_submit_waits_with_progress_and_writes_a_result_the_engine_reads(ser
     document = json.loads(result.read_text())
     assert document["outcome"] == "feasible" and document["verification"]["passed"]
 
+    # The same keys as `dse design` writes for the same problem, and the same design.
+    local = tmp_path / "local.json"
+    designed = run_dse("design", str(problem), "--quiet", "--output", str(local))
+    assert designed.returncode == 0, designed.stderr
+    mine = json.loads(local.read_text())
+    assert set(document) == set(mine) | {"design_id", "status", "error"}
+    assert {document[key] for key in ("outcome", "start")} == {mine[key] for key in ("outcome", "start")}
+    assert [row["program"] for row in document["history"]] == [row["program"] for row in mine["history"]]
+    assert document["gains"]["node_ids"] == mine["gains"]["node_ids"]
+
     # The RESULT.json is the one `dse design` writes: the engine's commands take it as it is.
     mat = tmp_path / "gains.mat"
     exported = run_dse("export", str(problem), str(result), "--output", str(mat))
@@ -207,6 +217,43 @@ def test_dse_submit_exits_1_with_the_reason_when_no_gains_are_found(server: Serv
     assert any(line.startswith("not_found: No verified gains") for line in lines)
     assert any(line.startswith("hint:") and "edge" in line for line in lines)
     assert json.loads(submitted.stdout)["outcome"] == "not_found"
+
+
+def test_dse_submit_hints_what_to_change_for_an_undetectable_network(server: Server, tmp_path: Path) -> None:
+    blind = paper_document("gb")
+    blind["nodes"][1]["C"] = [[0, 0, 0, 0, 0]]  # node 2 alone measured the unstable mode λ = 10
+    problem = tmp_path / "blind.json"
+    problem.write_text(json.dumps(blind))
+    submitted = run_dse("submit", str(problem), "--wait", "--poll", "0.05", "--server", server.base_url)
+    assert submitted.returncode == 1, submitted.stderr
+    lines = submitted.stderr.splitlines()
+    assert any(line.startswith("not_detectable:") for line in lines)
+    assert any(line.startswith("hint:") and "add a sensor" in line for line in lines)
+
+
+def test_dse_designs_history_and_plot_from_the_service(server: Server, tmp_path: Path) -> None:
+    with DseClient(server.base_url) as client:
+        design_id = client.submit(quick(1.3))["id"]
+        assert client.wait(design_id, poll=0.05, timeout=PATIENCE)["outcome"] == "feasible"
+    listed = run_dse("designs", "--outcome", "feasible", "--json", "--server", server.base_url)
+    assert listed.returncode == 0, listed.stderr
+    page = json.loads(listed.stdout)
+    assert design_id in [item["id"] for item in page["items"]]
+    assert {item["outcome"] for item in page["items"]} == {"feasible"}
+    table = run_dse("designs", "--server", server.base_url)
+    assert table.returncode == 0 and f"{design_id:>6}  succeeded  feasible" in table.stdout
+    history = run_dse("history", str(design_id), "--server", server.base_url)
+    assert history.returncode == 0 and "block_diagonal" in history.stderr and "iteration   0" in history.stderr
+    image = tmp_path / "convergence.png"
+    plotted = run_dse("plot", "convergence", "--design", str(design_id), "-o", str(image), "--server", server.base_url)
+    assert plotted.returncode == 0, plotted.stderr
+    assert image.read_bytes().startswith(PNG_SIGNATURE)
+    errors = tmp_path / "errors.svg"
+    plotted = run_dse("plot", "errors", "--design", str(design_id), "-o", str(errors), "--server", server.base_url)
+    assert plotted.returncode == 0, plotted.stderr
+    assert b"<svg" in errors.read_bytes()
+    both = run_dse("plot", "errors", "p.json", "r.json", "--design", "1", "-o", str(errors))
+    assert both.returncode == 2 and "not both" in both.stderr
 
 
 def test_dse_status_gains_and_cancel(server: Server, tmp_path: Path) -> None:

@@ -11,10 +11,10 @@ from sqlalchemy import select
 
 from dse_engine import DesignResult, Gains, IterationRecord, Outcome, ProblemDocument
 from service.db.database import Database
-from service.db.models import Design, DesignStatus, GainMatrix
+from service.db.models import FINISHED, Design, DesignStatus, GainMatrix
 from service.db.types import utc_now
 from service.jobs import queue
-from service.jobs.transitions import TransitionError, compare_and_set
+from service.jobs.transitions import ALLOWED, TransitionError, compare_and_set
 from service.store import designs
 
 pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
@@ -127,3 +127,14 @@ def test_cancel_of_a_queued_design_is_immediate(database: Database) -> None:
     cancelled = designs.request_cancel(database, design_id, utc_now())
     assert cancelled.status == DesignStatus.CANCELLED and cancelled.started_at is None
     assert queue.claim_next_design(database, "w1", utc_now()) is None
+
+
+def test_the_transition_table_covers_every_status_and_refuses_what_it_does_not_list(database: Database) -> None:
+    assert set(ALLOWED) == set(DesignStatus)
+    assert all(not ALLOWED[status] for status in FINISHED)  # a finished design never changes again
+    design_id = submit(database)
+    with database.writing() as session, pytest.raises(ValueError, match="queued cannot become succeeded"):
+        compare_and_set(
+            session, design_id, expected_status=DesignStatus.QUEUED, expected_attempt=1, to=DesignStatus.SUCCEEDED
+        )
+    assert row(database, design_id).status == DesignStatus.QUEUED
