@@ -28,6 +28,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from dse_engine.baselines import ComparisonResult
 from dse_engine.result import DesignResult, IterationRecord
 from dse_engine.simulation import SimulationResult
 
@@ -232,3 +233,61 @@ def error_plot(
     """:func:`error_figure` rendered as PNG or SVG bytes."""
     _check_format(format)
     return render(error_figure(simulation, width=width, height=height, dpi=dpi, title=title), format)
+
+
+def comparison_figure(
+    comparison: ComparisonResult,
+    *,
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
+    dpi: float = DEFAULT_DPI,
+    title: str | None = None,
+) -> Figure:
+    """RMSE over t of every estimator on a log scale: its worst node, shaded between the 5th and 95th percentiles.
+
+    The worst node is the one with the largest steady-state MSE. Estimators that
+    diverged or do not apply have no line; a note on the axes names them.
+    """
+    figure = _figure(width, height, dpi)
+    axes = figure.subplots()
+    absent = []
+    drawn = 0
+    for name, result in comparison.estimators.items():
+        if result.status != "ok":
+            absent.append(f"{name}: {result.status.replace('_', ' ')}")
+            continue
+        node = max(result.steady_state_mse, key=lambda key: result.steady_state_mse[key])
+        color = f"C{drawn % 10}"
+        drawn += 1
+        rmse, _ = _positive(result.rmse[node])
+        steps = np.arange(rmse.size)
+        axes.plot(steps, rmse, color=color, label=f"{name} (node {node})")
+        if result.rmse_p05 is not None and result.rmse_p95 is not None:
+            low, _ = _positive(result.rmse_p05[node])
+            high, _ = _positive(result.rmse_p95[node])
+            axes.fill_between(steps, low, high, color=color, alpha=0.2, linewidth=0)
+    axes.set_yscale("log")
+    axes.set_xlabel("step t")
+    axes.set_ylabel(r"RMSE of $x(t) - \hat{x}_i(t)$, worst node")
+    axes.xaxis.set_major_locator(MaxNLocator(integer=True))
+    axes.grid(True, which="major", alpha=0.3)
+    if drawn:
+        axes.legend(fontsize="small")
+    axes.set_title(title or "Estimators on the same noise: RMSE (band: 5th–95th percentile over runs)")
+    if absent:
+        _note(axes, "; ".join(absent))
+    return figure
+
+
+def comparison_plot(
+    comparison: ComparisonResult,
+    *,
+    format: PlotFormat = "png",
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
+    dpi: float = DEFAULT_DPI,
+    title: str | None = None,
+) -> bytes:
+    """:func:`comparison_figure` rendered as PNG or SVG bytes."""
+    _check_format(format)
+    return render(comparison_figure(comparison, width=width, height=height, dpi=dpi, title=title), format)
