@@ -1,0 +1,288 @@
+"""Stochastic simulation: the lossy error recursion, Monte Carlo statistics against exact values, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+from scipy.linalg import block_diag, solve_discrete_lyapunov
+
+from dse_engine import DesignOptions, Gains, Problem, ProblemError, error_matrix, simulate
+from dse_engine.stochastic import (
+    StochasticLimits,
+    StochasticOptions,
+    initial_errors,
+    prepare,
+    simulate_stochastic,
+)
+
+Z = 4.0  # two-sided P(|N(0,1)| > 4) ≈ 6e-5: a correct estimator fails a test about once in 16 000 runs
+NOISE = {"process": 0.02, "measurement": {"1": 0.1, "2": [[0.2, 0.05], [0.05, 0.1]], "3": 0.3}}
+
+
+def small_network(A: np.ndarray | None = None) -> Problem:
+    """Three nodes on a ring plus one chord; node 2 has two outputs."""
+    A = np.array([[0.9, 0.3], [-0.2, 0.7]]) if A is None else A
+    C = [[[1.0, 0.0]], [[0.0, 1.0], [1.0, 1.0]], [[1.0, -1.0]]]
+    return Problem.build(A, C, [("1", "2"), ("2", "3"), ("3", "1"), ("1", "3")], node_ids=["1", "2", "3"])
+
+
+def random_gains(problem: Problem, seed: int, scale: float = 0.3) -> Gains:
+    """Gains with rows of W summing to 1, small enough for ρ(S) < 1 on the stable plant of small_network."""
+    rng = np.random.default_rng(seed)
+    N, n = problem.n_nodes, problem.n_states
+    W = np.zeros((N, N))
+    for source, target in problem.edges:
+        W[target, source] = rng.uniform(0, 0.4)
+    W[np.diag_indices(N)] = 1.0 - W.sum(axis=1)
+    gains = Gains(
+        W=W,
+        L=tuple(-scale * rng.uniform(0, 1) * (problem.A @ np.linalg.pinv(c)) for c in problem.C),
+        M=tuple(0.3 * scale * rng.standard_normal((n, n)) for _ in problem.edges),
+    )
+    assert max(abs(np.linalg.eigvals(error_matrix(problem, gains)))) < 1
+    return gains
+
+
+def literal_runs(problem, gains, steps, options, x0=None, xhat0=None):
+    """x(t) and eq. (observer) at every node written out, with the request's own draws.
+
+    A lost message j → i makes node i use x̂_i where x̂_j appears. Returns ‖x − x̂_i‖, (runs, T+1, N).
+    """
+    setup = prepare(problem, options, steps)
+    e0, _ = initial_errors(problem, setup.runs, setup.seed, x0, xhat0)
+    n, N, runs = problem.n_states, problem.n_nodes, setup.runs
+    ws, vs, losts = [], [], []
+    for _, length, w, v, lost in setup.draws(1).chunks():
+        ws.append(np.zeros((length, runs, n)) if w is None else w)
+        vs.append(np.zeros((length, runs, sum(c.shape[0] for c in problem.C))) if v is None else v)
+        losts.append(np.zeros((length, runs, len(problem.edges)), bool) if lost is None else lost)
+    w, v, lost = (np.concatenate(a) for a in (ws, vs, losts))
+    offsets = np.cumsum([0, *(c.shape[0] for c in problem.C)])
+    norms = np.empty((runs, steps + 1, N))
+    rng = np.random.default_rng(99)
+    for r in range(runs):
+        x = rng.standard_normal(n)
+        x_hat = x[None, :] - e0[r].reshape(N, n)
+        norms[r, 0] = np.linalg.norm(x - x_hat, axis=1)
+        for t in range(steps):
+            following = np.empty_like(x_hat)
+            for i in range(N):
+                y = problem.C[i] @ x + v[t, r, offsets[i] : offsets[i + 1]]
+                mixed = gains.W[i, i] * x_hat[i]
+                correction = gains.L[i] @ (problem.C[i] @ x_hat[i] - y)
+                for k, (j, target) in enumerate(problem.edges):
+                    if target == i:
+                        neighbour = x_hat[i] if lost[t, r, k] else x_hat[j]
+                        mixed = mixed + gains.W[i, j] * neighbour
+                        correction = correction + gains.M[k] @ (neighbour - x_hat[i])
+                following[i] = problem.A @ mixed + correction
+            x = problem.A @ x + w[t, r]
+            x_hat = following
+            norms[r, t + 1] = np.linalg.norm(x - x_hat, axis=1)
+    return norms
+
+
+def as_array(series: dict, ids) -> np.ndarray:
+    return np.array([series[node_id] for node_id in ids], dtype=float).T
+
+
+def test_without_noise_and_loss_every_run_is_the_noise_free_simulation():
+    problem = small_network(np.array([[1.2, 0.5], [0.0, -1.1]]))
+    gains = random_gains(small_network(), seed=1)  # not convergent on this plant: errors grow
+    steps = 25
+    free = simulate(problem, gains, steps, seed=7)
+    one = simulate_stochastic(problem, gains, steps, StochasticOptions(seed=7, link_loss=0.0))
+    assert_allclose(as_array(one.rmse, problem.node_ids), free.error_norms, rtol=1e-12)
+    assert_allclose(as_array(one.error_norms, problem.node_ids), free.error_norms, rtol=1e-12)
+    x0, xhat0 = [1.0, -2.0], [[0.5, 0.0], [0.0, 1.0], [2.0, 2.0]]
+    fixed = simulate(problem, gains, steps, x0=x0, xhat0=xhat0)
+    many = simulate_stochastic(problem, gains, steps, StochasticOptions(runs=4, seed=3), x0=x0, xhat0=xhat0)
+    for series in (many.rmse, many.rmse_p05, many.rmse_p95):
+        assert_allclose(as_array(series, problem.node_ids), fixed.error_norms, rtol=1e-12)
+    assert one.realised_loss_rate == 0.0 and many.realised_loss_rate == 0.0
+
+
+def test_noise_and_lost_messages_follow_the_literal_observer():
+    problem = small_network()
+    gains = random_gains(problem, seed=2)
+    options = StochasticOptions(noise=NOISE, link_loss={"1->2": 0.5, "3->1": 0.3, "1->3": 0.9}, runs=3, seed=5)
+    steps = 40
+    result = simulate_stochastic(problem, gains, steps, options)
+    norms = literal_runs(problem, gains, steps, options)
+    assert_allclose(as_array(result.error_norms, problem.node_ids), norms[0], rtol=1e-9)
+    assert_allclose(as_array(result.rmse, problem.node_ids), np.sqrt((norms**2).mean(axis=0)), rtol=1e-9)
+    assert_allclose(as_array(result.rmse_p95, problem.node_ids), np.percentile(norms, 95, axis=0), rtol=1e-9)
+    lossless = simulate_stochastic(problem, gains, steps, options.model_copy(update={"link_loss": 0.0}))
+    assert not np.allclose(as_array(lossless.rmse, problem.node_ids), as_array(result.rmse, problem.node_ids))
+
+
+def test_the_same_request_gives_the_same_numbers_and_another_seed_does_not():
+    problem = small_network()
+    gains = random_gains(problem, seed=3)
+    options = StochasticOptions(noise=NOISE, link_loss=0.2, runs=5, seed=11)
+    first = simulate_stochastic(problem, gains, 50, options)
+    again = simulate_stochastic(problem, gains, 50, options)
+    other = simulate_stochastic(problem, gains, 50, options.model_copy(update={"seed": 12}))
+    assert first.model_dump() == again.model_dump()
+    assert first.rmse != other.rmse
+
+
+def window_mean_variance(S: np.ndarray, sigma: np.ndarray, node: int, n: int, window: int) -> float:
+    """Var of the mean of q(t) = ‖e_i(t)‖² over ``window`` consecutive stationary steps of one run.
+
+    For a zero-mean Gaussian stationary process, Cov(q(t), q(t+k)) = 2 tr(C_k C_kᵀ) with
+    C_k = [S^k Σ]_ii, the node's block of E[e(t+k) e(t)ᵀ].
+    """
+    block = slice(node * n, (node + 1) * n)
+    lagged = sigma.copy()  # S^k Σ
+    total = 0.0
+    for k in range(window):
+        c = lagged[block, block]
+        covariance = 2.0 * np.trace(c @ c.T)
+        total += (window if k == 0 else 2.0 * (window - k)) * covariance  # pairs (t, s) with |t − s| = k
+        if covariance < 1e-16 * total:
+            break
+        lagged = S @ lagged
+    return total / window**2
+
+
+@pytest.mark.parametrize("case", ["small", "gb"])
+def test_monte_carlo_agrees_with_the_exact_steady_state_mse(case, paper_designs):
+    if case == "gb":
+        problem, design = paper_designs("gb")
+        gains, noise = design.gains, {"process": 0.01, "measurement": 0.1}
+    else:
+        problem = small_network()
+        gains, noise = random_gains(problem, seed=4), NOISE
+    runs, steps = 200, 1000
+    result = simulate_stochastic(problem, gains, steps, StochasticOptions(noise=noise, runs=runs, seed=21))
+    S = error_matrix(problem, gains)
+    n, N = problem.n_states, problem.n_nodes
+    setup = prepare(problem, StochasticOptions(noise=noise), steps)
+    F = np.hstack([np.tile(np.eye(n), (N, 1)), block_diag(*gains.L)])
+    Q = F @ block_diag(setup.noise.process, setup.noise.stacked_measurement()) @ F.T
+    sigma = solve_discrete_lyapunov(S, Q)
+    window = steps + 1 - (steps + 1) // 2
+    for i, node_id in enumerate(problem.node_ids):
+        exact = np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n])
+        assert result.exact_steady_state_mse[node_id] == pytest.approx(exact, rel=1e-9)
+        sd = np.sqrt(window_mean_variance(S, sigma, i, n, window) / runs)
+        assert abs(result.steady_state_mse[node_id] - exact) <= Z * sd
+        # The reported standard error, from the spread of the runs, estimates the same sd
+        # (relative error of a sample sd from 200 runs ≈ 1/√400 = 5%).
+        assert 0.75 < result.steady_state_stderr[node_id] / sd < 1.33
+
+
+def test_realised_loss_rate_matches_the_probabilities():
+    problem = small_network()
+    gains = random_gains(problem, seed=5)
+    runs, steps, E = 40, 500, len(problem.edges)
+    for link_loss, expected in ((0.3, 0.3), ({"1->2": 0.6, "2->3": 0.2}, 0.2)):
+        result = simulate_stochastic(problem, gains, steps, StochasticOptions(runs=runs, link_loss=link_loss, seed=8))
+        sent = runs * steps * E
+        assert abs(result.realised_loss_rate - expected) <= Z * np.sqrt(expected * (1 - expected) / sent)
+
+
+def test_diverging_errors_are_cut_and_named():
+    problem = small_network(np.array([[3.0, 0.0], [0.0, 0.5]]))
+    gains = random_gains(small_network(), seed=6)
+    result = simulate_stochastic(problem, gains, 2000, StochasticOptions(noise=NOISE, runs=3))
+    assert result.diverged_at is not None and 0 < result.diverged_at < 2000
+    assert f"at step {result.diverged_at}" in result.precision_note
+    assert all(value is None for value in result.steady_state_mse.values())
+    assert all(value is None for value in result.exact_steady_state_mse.values())
+    rmse = result.rmse["1"]
+    assert rmse[result.diverged_at] is None and rmse[result.diverged_at - 1] is not None
+
+
+def test_the_answer_has_the_documented_keys():
+    problem = small_network()
+    result = simulate_stochastic(problem, random_gains(problem, seed=7), 6, StochasticOptions(noise=NOISE, runs=2))
+    data = json.loads(json.dumps(result.model_dump(mode="json")))
+    assert set(data) == {
+        "steps",
+        "error_norms",
+        "precision_note",
+        "rmse",
+        "rmse_p05",
+        "rmse_p95",
+        "steady_state_mse",
+        "exact_steady_state_mse",
+        "realised_loss_rate",
+    }
+    for key in ("rmse", "rmse_p05", "rmse_p95", "error_norms"):
+        assert list(data[key]) == ["1", "2", "3"] and all(len(v) == 7 for v in data[key].values())
+    assert list(data["steady_state_mse"]) == ["1", "2", "3"]
+
+
+def test_memory_of_a_long_run_does_not_hold_the_runs():
+    # The chunks are bounded, so the work arrays do not grow with T; the answer is O(T·N).
+    from dse_engine.draws import CHUNK_FLOATS
+
+    problem = small_network()
+    options = StochasticOptions(noise=NOISE, runs=50, seed=1)
+    draws = prepare(problem, options, 50_000).draws(problem.n_nodes * problem.n_states)
+    assert draws.chunk_steps * options.runs * problem.n_nodes * problem.n_states <= CHUNK_FLOATS
+    assert draws.chunk_steps < 50_000
+
+
+@pytest.mark.parametrize(
+    ("options", "steps", "limits", "field"),
+    [
+        ({"noise": {"process": -1.0}}, 10, None, "noise.process"),
+        ({"noise": {"process": [[1.0, 0.5], [0.0, 1.0]]}}, 10, None, "noise.process"),
+        ({"noise": {"measurement": {"9": 0.1}}}, 10, None, "noise.measurement.9"),
+        ({"noise": {"measurement": {"2": [[1.0, 2.0], [2.0, 1.0]]}}}, 10, None, "noise.measurement.2"),
+        ({"link_loss": 1.0}, 10, None, "link_loss"),
+        ({"link_loss": -0.1}, 10, None, "link_loss"),
+        ({"link_loss": {"1->2": 1.5}}, 10, None, "link_loss['1->2']"),
+        ({"link_loss": {"2->1": 0.1}}, 10, None, "link_loss['2->1']"),
+        ({"runs": 0}, 10, None, "runs"),
+        ({"runs": 11}, 10, StochasticLimits(max_runs=10), "runs"),
+        ({"runs": 10}, 100, StochasticLimits(max_work=5_000), "runs"),
+        ({}, 101, StochasticLimits(max_steps=100), "steps"),
+        ({}, -1, None, "steps"),
+        ({"seed": -3}, 10, None, "seed"),
+    ],
+    ids=[
+        "negative variance",
+        "non-symmetric",
+        "unknown node",
+        "indefinite",
+        "p = 1",
+        "p < 0",
+        "edge p > 1",
+        "not an edge",
+        "no runs",
+        "too many runs",
+        "too much work",
+        "too many steps",
+        "negative steps",
+        "negative seed",
+    ],
+)
+def test_bad_input_names_its_field(options, steps, limits, field):
+    problem = small_network()
+    with pytest.raises(ProblemError) as raised:
+        simulate_stochastic(problem, random_gains(problem, seed=8), steps, StochasticOptions(**options), limits=limits)
+    assert [error.field for error in raised.value.errors] == [field]
+
+
+def test_default_noise_is_the_designs_own():
+    problem = small_network()
+    with_noise = Problem.build(
+        problem.A,
+        problem.C,
+        [("1", "2"), ("2", "3"), ("3", "1"), ("1", "3")],
+        node_ids=["1", "2", "3"],
+        options=DesignOptions(noise=NOISE),
+    )
+    gains = random_gains(problem, seed=9)
+    default = simulate_stochastic(with_noise, gains, 30, StochasticOptions(runs=2))
+    explicit = simulate_stochastic(problem, gains, 30, StochasticOptions(runs=2, noise=NOISE))
+    silent = simulate_stochastic(problem, gains, 30, StochasticOptions(runs=2))
+    assert_array_equal(as_array(default.rmse, problem.node_ids), as_array(explicit.rmse, problem.node_ids))
+    assert not np.allclose(as_array(default.rmse, problem.node_ids), as_array(silent.rmse, problem.node_ids))
