@@ -184,6 +184,8 @@ class LinearErrorSystem:
         self, e: Matrix, length: int, w: Matrix | None, v: Matrix | None, lost: np.ndarray | None
     ) -> tuple[Matrix, Matrix]:
         runs = e.shape[0]
+        if not self.scatter_t.size:  # no messages (centralised, local filters): nothing to lose
+            lost = None
         injected = None
         if w is not None:
             injected = w @ self.process_t
