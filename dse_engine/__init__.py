@@ -9,24 +9,31 @@ framework and no database. Typical use::
     result = design(problem)                  # Algorithm 1, verified
     simulation = simulate(problem, result.gains, steps=60)
     png = error_plot(simulation)              # like the paper's Fig. 3
+    noise = {"process": 0.01, "measurement": 0.1}
+    noisy = simulate_stochastic(problem, result.gains, 1000, StochasticOptions(noise=noise, runs=100))
+    comparison = compare(problem, {"design": result.gains}, ComparisonOptions(noise=noise))
     mat = gains_to_mat(problem, result.gains) # for MATLAB's load
 """
 
 from dse_engine.algorithm import design
 from dse_engine.analysis import Analysis, analyze
+from dse_engine.baselines import ComparisonOptions, ComparisonResult, compare
 from dse_engine.document import ProblemDocument, load_problem, parse_problem, problem_to_document
 from dse_engine.errors import FieldError, GainsError, ProblemError
 from dse_engine.examples import paper_document, paper_problem
 from dse_engine.exports import gains_to_mat, gains_to_npz
 from dse_engine.gains import Gains, error_matrix
-from dse_engine.plots import convergence_plot, error_plot
+from dse_engine.plots import comparison_plot, convergence_plot, error_plot
 from dse_engine.problem import DesignOptions, Limits, Problem
 from dse_engine.result import DesignResult, IterationRecord, Outcome, StopReason
 from dse_engine.simulation import SimulationResult, simulate
+from dse_engine.stochastic import StochasticLimits, StochasticOptions, StochasticResult, simulate_stochastic
 from dse_engine.verification import Verification, verify
 
 __all__ = [
     "Analysis",
+    "ComparisonOptions",
+    "ComparisonResult",
     "DesignOptions",
     "DesignResult",
     "FieldError",
@@ -39,9 +46,14 @@ __all__ = [
     "ProblemDocument",
     "ProblemError",
     "SimulationResult",
+    "StochasticLimits",
+    "StochasticOptions",
+    "StochasticResult",
     "StopReason",
     "Verification",
     "analyze",
+    "compare",
+    "comparison_plot",
     "convergence_plot",
     "design",
     "error_matrix",
@@ -54,5 +66,6 @@ __all__ = [
     "parse_problem",
     "problem_to_document",
     "simulate",
+    "simulate_stochastic",
     "verify",
 ]

@@ -226,7 +226,11 @@ def _consensus(problem: Problem, setup: Setup, x0: Matrix, gain: float) -> Estim
     threshold = divergence_threshold(squared0, noise_scale(noise))
     draws = setup.draws(N * problem.n_states * (problem.n_states + 1))
     stats = monte_carlo(filter_.advance, (e0, filter_.initial_covariance()), squared0, draws, threshold)
-    return _finished(stats, problem.node_ids, threshold)
+    result = _finished(stats, problem.node_ids, threshold)
+    default = default_consensus_gain(problem)
+    stated = f"consensus gain ε = {gain:.4g}" + (" (the default, 1/(1 + largest in-degree))" if gain == default else "")
+    message = stated if result.message is None else f"{result.message}; {stated}"
+    return result.model_copy(update={"message": message})
 
 
 def _summary(results: dict[str, EstimatorResult]) -> list[SummaryRow]:
