@@ -28,7 +28,7 @@ from dse_engine.detectability import is_detectable
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.gains import Gains
 from dse_engine.kalman import KalmanError, steady_state_predictor
-from dse_engine.kcf import KalmanConsensus, default_consensus_gain
+from dse_engine.kcf import COVARIANCE_LIMIT, KalmanConsensus, default_consensus_gain
 from dse_engine.matrices import Matrix
 from dse_engine.montecarlo import Statistics, divergence_threshold, monte_carlo
 from dse_engine.problem import Problem
@@ -227,6 +227,15 @@ def _consensus(problem: Problem, setup: Setup, x0: Matrix, gain: float) -> Estim
     draws = setup.draws(N * problem.n_states * (problem.n_states + 1))
     stats = monte_carlo(filter_.advance, (e0, filter_.initial_covariance()), squared0, draws, threshold)
     result = _finished(stats, problem.node_ids, threshold)
+    if filter_.unbounded_at is not None and stats.diverged_at == filter_.unbounded_at:
+        names = ", ".join(f"'{problem.node_ids[i]}'" for i in filter_.unbounded_nodes)
+        result = result.model_copy(
+            update={
+                "message": f"diverged at step {filter_.unbounded_at}: the filter's own covariance P_i passed"
+                f" {COVARIANCE_LIMIT:.0e} at node(s) {names}, whose measurements and neighbours' cannot detect"
+                " every unstable mode of A, so P_i grows without bound"
+            }
+        )
     default = default_consensus_gain(problem)
     stated = f"consensus gain ε = {gain:.4g}" + (" (the default, 1/(1 + largest in-degree))" if gain == default else "")
     message = stated if result.message is None else f"{result.message}; {stated}"

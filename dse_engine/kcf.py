@@ -30,6 +30,10 @@ from dse_engine.matrices import Matrix
 from dse_engine.noise import Noise
 from dse_engine.problem import Problem
 
+# P_i past this means the node's own Riccati recursion has no bound (its neighbourhood cannot detect
+# a mode of A); soon after, ‖M_i‖_F² overflows and every number is lost.
+COVARIANCE_LIMIT = 1e100
+
 
 def default_consensus_gain(problem: Problem) -> float:
     """ε = 1/(1 + Δ), Δ the largest in-degree.
@@ -54,6 +58,9 @@ class KalmanConsensus:
         self.incidence = np.zeros((N, len(problem.edges)))
         self.incidence[self.targets, np.arange(len(problem.edges))] = 1.0
         self.covariance_runs = runs if lossy else 1
+        self.step = 0
+        self.unbounded_at: int | None = None  # the step at which some P_i passed COVARIANCE_LIMIT
+        self.unbounded_nodes: list[int] = []
 
     def initial_covariance(self) -> Matrix:
         """P_i(0) = I: the covariance of x(0) ~ N(0, I) about the initial estimate 0."""
@@ -84,4 +91,11 @@ class KalmanConsensus:
                 e = e + w[k][:, None, :]
             P = self.A @ M @ self.At + self.process
             squared[k] = np.einsum("rnk,rnk->rn", e, e)
+            self.step += 1
+            size = np.abs(P).max(axis=(0, 2, 3))
+            if not np.all(size < COVARIANCE_LIMIT):  # also NaN
+                self.unbounded_at = self.step
+                self.unbounded_nodes = [int(i) for i in np.flatnonzero(~(size < COVARIANCE_LIMIT))]
+                squared[k:] = np.inf  # the statistics stop here
+                break
         return (e, P), squared

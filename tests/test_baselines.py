@@ -218,3 +218,16 @@ def test_the_same_request_gives_the_same_numbers():
     assert first.model_dump() != other.model_dump()
     start = late(first.estimators["kalman_consensus"].rmse, 0)[:, 0]
     assert_array_equal(start, start[0])  # every estimate starts at 0: one initial error for all nodes
+
+
+def test_a_consensus_filter_whose_covariance_has_no_bound_is_reported_as_such():
+    # On the ring, node 3 fuses x2 and x3 only: the mode 1.05 along x1 is invisible to it, so its P_3
+    # grows like 1.05^(2t) and passes 1e100 after about 2360 steps, long before the errors do.
+    problem = network(RING)
+    options = ComparisonOptions(runs=2, steps=3000, estimators=["kalman_consensus"])
+    consensus = compare(problem, {}, options).estimators["kalman_consensus"]
+    assert consensus.status == "diverged"
+    assert 2000 < consensus.diverged_at < 2700
+    assert "covariance" in consensus.message and "node(s) '3'" in consensus.message
+    short = compare(problem, {}, options.model_copy(update={"steps": 1000})).estimators["kalman_consensus"]
+    assert short.status == "ok" and "ε = 0.5 (the default" in short.message
