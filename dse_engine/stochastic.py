@@ -193,11 +193,16 @@ class LinearErrorSystem:
             from_v = v @ self.measurement_t
             injected = from_v if injected is None else injected + from_v
         mask = None if lost is None else np.repeat(lost, self.n, axis=2).astype(float)
-        trajectory = np.empty((length, runs, e.shape[1]))
+        d = e.shape[1]
+        trajectory = np.empty((length, runs, d))
+        both = np.hstack([self.phi_t, self.difference_t])  # one product gives Φe and every K_k (e_j − e_i)
         for k in range(length):
-            following = np.matmul(e, self.phi_t, out=trajectory[k])
-            if mask is not None and lost[k].any():
-                following -= ((e @ self.difference_t) * mask[k]) @ self.scatter_t
+            if mask is None:
+                following = np.matmul(e, self.phi_t, out=trajectory[k])
+            else:
+                product = e @ both
+                differences = np.multiply(product[:, d:], mask[k], out=product[:, d:])
+                following = np.subtract(product[:, :d], differences @ self.scatter_t, out=trajectory[k])
             if injected is not None:
                 following += injected[k]
             e = following
