@@ -301,10 +301,10 @@ def divergence_note(stats: Statistics, threshold: float) -> str | None:
     )
 
 
-def initial_errors(
+def initial_states(
     problem: Problem, runs: int, seed: int, x0: ArrayLike | None, xhat0: ArrayLike | None
-) -> tuple[Matrix, list[FieldError]]:
-    """e(0) = x(0) − x̂_i(0) for every run, shaped (runs, N·n).
+) -> tuple[Matrix, Matrix, list[FieldError]]:
+    """x(0), shaped (runs, n), and x̂_i(0), shaped (runs, N, n), with the violations of x0 and xhat0.
 
     As in :func:`dse_engine.simulation.simulate`: given states are used in every run;
     missing ones are drawn from N(0, I) with ``seed``, so that run 0 starts where
@@ -314,11 +314,19 @@ def initial_errors(
     n, N = problem.n_states, problem.n_nodes
     x, x_hat = _initial_states(problem, x0, xhat0, seed, errors)
     if errors:
-        return np.zeros((runs, N * n)), errors
+        return np.zeros((runs, n)), np.zeros((runs, N, n)), errors
     rng = np.random.default_rng(seed)
     xs = np.tile(x, (runs, 1)) if x0 is not None else rng.standard_normal((runs, n))
     x_hats = np.tile(x_hat, (runs, 1, 1)) if xhat0 is not None else rng.standard_normal((runs, N, n))
-    return (xs[:, None, :] - x_hats).reshape(runs, N * n), errors
+    return xs, x_hats, errors
+
+
+def initial_errors(
+    problem: Problem, runs: int, seed: int, x0: ArrayLike | None, xhat0: ArrayLike | None
+) -> tuple[Matrix, list[FieldError]]:
+    """e(0) = x(0) − x̂_i(0) for every run, shaped (runs, N·n); see :func:`initial_states`."""
+    xs, x_hats, errors = initial_states(problem, runs, seed, x0, xhat0)
+    return (xs[:, None, :] - x_hats).reshape(runs, -1), errors
 
 
 def simulate_stochastic(

@@ -286,3 +286,25 @@ def test_default_noise_is_the_designs_own():
     silent = simulate_stochastic(problem, gains, 30, StochasticOptions(runs=2))
     assert_array_equal(as_array(default.rmse, problem.node_ids), as_array(explicit.rmse, problem.node_ids))
     assert not np.allclose(as_array(default.rmse, problem.node_ids), as_array(silent.rmse, problem.node_ids))
+
+
+def test_trajectories_of_run_zero_follow_its_errors_and_are_cut_on_the_paper_plant(paper_designs):
+    from dse_engine.noisy_trajectories import stochastic_trajectories
+
+    problem = small_network()
+    gains = random_gains(problem, seed=10)
+    options = StochasticOptions(noise=NOISE, link_loss=0.3, runs=4, seed=6)
+    result = simulate_stochastic(problem, gains, 60, options)
+    trajectories = stochastic_trajectories(problem, gains, 60, options, inputs=[])
+    assert trajectories.steps == 60 and trajectories.precision_note is None
+    from_states = np.linalg.norm(trajectories.x[:, None, :] - trajectories.x_hat, axis=2)
+    assert_allclose(from_states, as_array(result.error_norms, problem.node_ids), rtol=1e-9)
+    assert set(trajectories.to_dict()) == {"steps", "x", "x_hat"}
+
+    problem, design = paper_designs("gb")
+    options = StochasticOptions(noise={"process": 0.01, "measurement": 0.1}, runs=2, seed=1)
+    cut = stochastic_trajectories(problem, design.gains, 100, options)
+    assert cut.precision_note is not None and 0 < cut.steps < 100
+    exact = simulate_stochastic(problem, design.gains, 100, options)
+    trusted = np.linalg.norm(cut.x[:, None, :] - cut.x_hat, axis=2)
+    assert_allclose(trusted, as_array(exact.error_norms, problem.node_ids)[: cut.steps + 1], rtol=1e-5)
