@@ -18,7 +18,7 @@ from scipy.linalg import block_diag
 from dse_engine.matrices import Matrix
 from dse_engine.noise import Noise
 
-# At most this many floats in one chunk of draws or errors (8 MB), so memory stays flat in T.
+# About this many floats (8 MB) in each work array of a chunk of steps, so memory stays flat in T.
 CHUNK_FLOATS = 1_000_000
 MAX_CHUNK_STEPS = 1024
 

@@ -179,6 +179,7 @@ class LinearErrorSystem:
             self.difference_t[j * n : (j + 1) * n, rows] += coupling.T
             self.difference_t[i * n : (i + 1) * n, rows] -= coupling.T
             self.scatter_t[rows, i * n : (i + 1) * n] = np.eye(n)
+        self.both = np.hstack([self.phi_t, self.difference_t])  # one product gives Φe and every K_k (e_j − e_i)
 
     def advance(
         self, e: Matrix, length: int, w: Matrix | None, v: Matrix | None, lost: np.ndarray | None
@@ -195,12 +196,11 @@ class LinearErrorSystem:
         mask = None if lost is None else np.repeat(lost, self.n, axis=2).astype(float)
         d = e.shape[1]
         trajectory = np.empty((length, runs, d))
-        both = np.hstack([self.phi_t, self.difference_t])  # one product gives Φe and every K_k (e_j − e_i)
         for k in range(length):
             if mask is None:
                 following = np.matmul(e, self.phi_t, out=trajectory[k])
             else:
-                product = e @ both
+                product = e @ self.both
                 differences = np.multiply(product[:, d:], mask[k], out=product[:, d:])
                 following = np.subtract(product[:, :d], differences @ self.scatter_t, out=trajectory[k])
             if injected is not None:
