@@ -193,22 +193,23 @@ class LinearErrorSystem:
         if v is not None and self.measurement_t.size:
             from_v = v @ self.measurement_t
             injected = from_v if injected is None else injected + from_v
-        mask = None if lost is None else np.repeat(lost, self.n, axis=2).astype(float)
         d = e.shape[1]
         trajectory = np.empty((length, runs, d))
         for k in range(length):
-            if mask is None:
+            if lost is None:
                 following = np.matmul(e, self.phi_t, out=trajectory[k])
             else:
                 product = e @ self.both
-                differences = np.multiply(product[:, d:], mask[k], out=product[:, d:])
-                following = np.subtract(product[:, :d], differences @ self.scatter_t, out=trajectory[k])
+                differences = product[:, d:].reshape(runs, -1, self.n) * lost[k][:, :, None]  # lost edges only
+                following = np.subtract(
+                    product[:, :d], differences.reshape(runs, -1) @ self.scatter_t, out=trajectory[k]
+                )
             if injected is not None:
                 following += injected[k]
             e = following
+        e = e.copy()  # not a view into this chunk's buffer
         blocks = trajectory.reshape(length, runs, self.blocks, self.n)
         squared = np.einsum("trbk,trbk->trb", blocks, blocks)
-        e = e.copy()  # not a view into this chunk's buffer
         return e, squared
 
 
