@@ -76,7 +76,7 @@ class KalmanConsensus:
         for k in range(length):
             delivered = np.ones((1, E)) if lost is None else 1.0 - lost[k]
             fuse = delivered[:, None, :] * self.incidence  # (runs or 1, N, E): 1 where j → i arrived
-            S = self.U + (fuse @ self.U[self.sources].reshape(E, -1)).reshape(-1, self.N, self.n, self.n)
+            S = self.U + (fuse @ self.U[self.sources].reshape(E, self.n * self.n)).reshape(-1, self.N, self.n, self.n)
             M = np.linalg.solve(identity + P @ S, P)  # (P⁻¹ + S)⁻¹ = (I + P S)⁻¹ P, also for singular P
             M = (M + np.swapaxes(M, -1, -2)) / 2
             gamma = self.eps / (1.0 + np.sqrt((M * M).sum(axis=(-1, -2))))

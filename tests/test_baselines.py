@@ -231,3 +231,18 @@ def test_a_consensus_filter_whose_covariance_has_no_bound_is_reported_as_such():
     assert "covariance" in consensus.message and "node(s) '3'" in consensus.message
     short = compare(problem, {}, options.model_copy(update={"steps": 1000})).estimators["kalman_consensus"]
     assert short.status == "ok" and "ε = 0.5 (the default" in short.message
+
+
+def test_one_node_without_edges():
+    # Nothing to exchange: every estimator is a one-node filter, the design with L = −0.3 a worse one,
+    # and a loss probability has no message to act on.
+    problem = Problem.build(
+        [[0.5]], [[[1.0]]], [], node_ids=["a"], options=DesignOptions(noise={"process": 1.0, "measurement": 1.0})
+    )
+    gains = Gains(np.eye(1), (np.array([[-0.3]]),), ())
+    result = compare(problem, {"design": gains}, ComparisonOptions(steps=300, runs=20, link_loss=0.5))
+    assert all(estimator.status == "ok" for estimator in result.estimators.values())
+    central = result.estimators["centralized_kalman"].rmse["a"]
+    for name in ("local_kalman", "kalman_consensus"):
+        assert_allclose(result.estimators[name].rmse["a"][100:], central[100:], rtol=1e-8)
+    assert result.estimators["design"].rmse["a"] != central
