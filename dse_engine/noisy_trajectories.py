@@ -78,7 +78,7 @@ def stochastic_trajectories(
     limits = limits or StochasticLimits()
     runs = options.runs if 1 <= options.runs <= limits.max_runs else 1  # run 0's start depends on the runs
     xs0, x_hats0, errors = initial_states(problem, runs, max(options.seed, 0), x0, xhat0)
-    u = _input_sequence(problem, inputs, max(steps, 0), errors)
+    u = _input_sequence(problem, inputs, steps if 0 <= steps <= limits.max_steps else 0, errors)
     setup = prepare(problem, options, steps, limits=limits, errors=errors)
     w, v, lost = run_zero_draws(problem, setup)
     A, B, C, N, n = problem.A, problem.B, problem.C, problem.n_nodes, problem.n_states

@@ -33,7 +33,7 @@ from dse_engine.matrices import Matrix
 from dse_engine.montecarlo import Statistics, divergence_threshold, monte_carlo
 from dse_engine.noise import Noise, NoiseSpec, build_noise
 from dse_engine.problem import Problem
-from dse_engine.simulation import _initial_states
+from dse_engine.simulation import _initial_states, _input_sequence
 from dse_engine.verification import spectral_radius
 
 
@@ -338,21 +338,26 @@ def simulate_stochastic(
     *,
     x0: ArrayLike | None = None,
     xhat0: ArrayLike | None = None,
+    inputs: ArrayLike | None = None,
     limits: StochasticLimits | None = None,
 ) -> StochasticResult:
     """Monte Carlo simulation of the distributed observer under noise and lost messages.
 
-    ``x0`` and ``xhat0`` are as in :func:`dse_engine.simulation.simulate`. Without
-    noise and with ``link_loss`` 0 every run is that noise-free simulation.
+    ``x0``, ``xhat0`` and ``inputs`` are as in :func:`dse_engine.simulation.simulate`;
+    the errors do not depend on the inputs, which are only checked. Without noise
+    and with ``link_loss`` 0 every run is that noise-free simulation.
 
     Raises
     ------
     ProblemError
-        Naming each bad field (see :func:`prepare`, and ``x0``, ``xhat0``).
+        Naming each bad field (see :func:`prepare`, and ``x0``, ``xhat0``, ``input``).
     """
     options = options or StochasticOptions()
-    runs = options.runs if 1 <= options.runs <= (limits or StochasticLimits()).max_runs else 1
+    bounds = limits or StochasticLimits()
+    runs = options.runs if 1 <= options.runs <= bounds.max_runs else 1
     e0, errors = initial_errors(problem, runs, max(options.seed, 0), x0, xhat0)
+    if inputs is not None:
+        _input_sequence(problem, inputs, steps if 0 <= steps <= bounds.max_steps else 0, errors)
     setup = prepare(problem, options, steps, limits=limits, errors=errors)
     system = design_system(problem, gains)
     blocks = e0.reshape(setup.runs, problem.n_nodes, problem.n_states)

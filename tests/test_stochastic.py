@@ -308,3 +308,11 @@ def test_trajectories_of_run_zero_follow_its_errors_and_are_cut_on_the_paper_pla
     exact = simulate_stochastic(problem, design.gains, 100, options)
     trusted = np.linalg.norm(cut.x[:, None, :] - cut.x_hat, axis=2)
     assert_allclose(trusted, as_array(exact.error_norms, problem.node_ids)[: cut.steps + 1], rtol=1e-5)
+
+
+@pytest.mark.parametrize(("arguments", "field"), [({"x0": [1.0]}, "x0"), ({"inputs": [1.0]}, "input")])
+def test_bad_initial_states_and_inputs_name_their_field(arguments, field):
+    problem = small_network()  # B has no columns: any input is the wrong width
+    with pytest.raises(ProblemError) as raised:
+        simulate_stochastic(problem, random_gains(problem, seed=11), 5, StochasticOptions(), **arguments)
+    assert [error.field for error in raised.value.errors] == [field]
