@@ -80,14 +80,17 @@ def main() -> None:
         print(f"{node_id:>5} {mc:>14.6g} {exact:>14.6g} {stderr:>12.3g} {(mc - exact) / stderr:>6.2f}")
 
     print(f"\nthe design under lost messages, {runs} runs × {steps} steps: worst node's steady-state MSE")
-    print(f"{'link_loss':>10} {'worst MSE':>12} {'exact, no loss':>15} {'diverged at':>12}")
-    for loss in (0.0, 0.001, 0.01, 0.03, 0.1):
+    print("(exact with loss: the second moment; '-' where the errors are not mean-square stable)")
+    print(f"{'link_loss':>10} {'monte carlo':>12} {'exact, loss':>12} {'exact, none':>12} {'diverged at':>12}")
+    for loss in (0.0, 0.001, 0.005, 0.01, 0.03, 0.1):
         options = StochasticOptions(noise=NOISE, runs=runs, seed=1, link_loss=loss)
         answer = simulate_stochastic(problem, gains, steps, options)
         values = [value for value in answer.steady_state_mse.values() if value is not None]
         worst = f"{max(values):.4g}" if values else "-"
+        lossy = list(answer.exact_lossy_steady_state_mse.values())
+        lossy = "-" if None in lossy else f"{max(lossy):.4g}"
         exact = max(answer.exact_steady_state_mse.values())
-        print(f"{loss:>10} {worst:>12} {exact:>15.4g} {answer.diverged_at!s:>12}")
+        print(f"{loss:>10} {worst:>12} {lossy:>12} {exact:>12.4g} {answer.diverged_at!s:>12}")
 
     print(f"\nmemory of one call, {runs} runs, no loss (answer = 4 series of (T+1)·N floats as Python lists)")
     print(f"{'steps':>8} {'peak MB':>9} {'answer MB':>10} {'work MB':>8}")

@@ -33,6 +33,7 @@ from dse_engine.matrices import Matrix
 from dse_engine.montecarlo import Statistics, divergence_threshold, monte_carlo
 from dse_engine.noise import Noise, NoiseSpec, build_noise
 from dse_engine.problem import Problem
+from dse_engine.second_moment import MAX_STACKED_STATES, lossy_steady_state_mse
 from dse_engine.simulation import _initial_states, _input_sequence
 from dse_engine.verification import spectral_radius
 
@@ -279,6 +280,12 @@ class StochasticResult(BaseModel):
     steady_state_stderr: dict[str, float | None] = Field(
         exclude=True, description="Standard error of steady_state_mse from the spread of the per-run means."
     )
+    exact_lossy_steady_state_mse: dict[str, float | None] | None = Field(
+        None,
+        exclude=True,
+        description="Stationary E‖x − x̂_i‖² with the loss probabilities (second moment, N·n_x ≤ 30); null"
+        " if not mean-square stable.",
+    )
     diverged_at: int | None = Field(None, exclude=True)
 
 
@@ -330,6 +337,14 @@ def initial_errors(
     return (xs[:, None, :] - x_hats).reshape(runs, -1), errors
 
 
+def _lossy_exact(problem: Problem, gains: Gains, setup: Setup, exact: Matrix | None) -> dict | None:
+    if not np.any(setup.loss > 0):
+        return _per_node(exact, problem.node_ids)
+    if problem.n_nodes * problem.n_states > MAX_STACKED_STATES:
+        return None
+    return _per_node(lossy_steady_state_mse(problem, gains, setup.noise, setup.loss), problem.node_ids)
+
+
 def simulate_stochastic(
     problem: Problem,
     gains: Gains,
@@ -373,6 +388,7 @@ def simulate_stochastic(
         error_norms=_series(stats.first_run, ids),
         precision_note=divergence_note(stats, threshold),
         exact_steady_state_mse=_per_node(exact, ids),
+        exact_lossy_steady_state_mse=_lossy_exact(problem, gains, setup, exact),
         realised_loss_rate=draws.realised_loss_rate(),
         **statistics_fields(stats, ids),
     )

@@ -316,3 +316,51 @@ def test_bad_initial_states_and_inputs_name_their_field(arguments, field):
     with pytest.raises(ProblemError) as raised:
         simulate_stochastic(problem, random_gains(problem, seed=11), 5, StochasticOptions(), **arguments)
     assert [error.field for error in raised.value.errors] == [field]
+
+
+def test_monte_carlo_with_lost_messages_agrees_with_the_exact_second_moment():
+    from dse_engine.second_moment import lossy_steady_state_mse, mean_square_stable
+
+    # An unstable plant and neighbours that matter: losing messages changes the MSE by up to 30 %.
+    problem = small_network(np.array([[1.2, 0.3], [-0.2, 0.8]]))
+    rng = np.random.default_rng(15)
+    W = np.zeros((3, 3))
+    for source, target in problem.edges:
+        W[target, source] = rng.uniform(0, 0.6)
+    W[np.diag_indices(3)] = 1 - W.sum(axis=1)
+    L = tuple(-0.5 * rng.uniform(0, 1) * (problem.A @ np.linalg.pinv(c)) for c in problem.C)
+    gains = Gains(W, L, tuple(0.3 * rng.standard_normal((2, 2)) for _ in problem.edges))
+    link_loss = {"1->2": 0.5, "2->3": 0.2, "3->1": 0.7, "1->3": 0.4}
+    options = StochasticOptions(noise=NOISE, link_loss=link_loss, runs=200, seed=13)
+    result = simulate_stochastic(problem, gains, 1000, options)
+    setup = prepare(problem, options, 1000)
+    assert mean_square_stable(problem, gains, setup.loss)
+    exact = lossy_steady_state_mse(problem, gains, setup.noise, setup.loss)
+    lossless = lossy_steady_state_mse(problem, gains, setup.noise, np.zeros(4))
+    stderr = np.array(list(result.steady_state_stderr.values()))
+    assert np.max(np.abs(exact - lossless) / stderr) > 20  # the loss shows, far beyond Monte Carlo error
+    for i, node_id in enumerate(problem.node_ids):
+        assert lossless[i] == pytest.approx(result.exact_steady_state_mse[node_id], rel=1e-9)
+        # the per-run means are independent, so their spread gives the standard error
+        assert abs(result.steady_state_mse[node_id] - exact[i]) <= Z * stderr[i]
+
+
+def test_the_paper_design_is_mean_square_unstable_from_about_one_percent_loss(paper_designs):
+    from dse_engine.second_moment import mean_square_stable
+
+    problem, design = paper_designs("gb")
+    edges = len(problem.edges)
+    assert mean_square_stable(problem, design.gains, np.full(edges, 0.001))
+    assert not mean_square_stable(problem, design.gains, np.full(edges, 0.01))
+
+
+@pytest.mark.slow
+def test_mean_square_stability_is_the_spectral_radius_of_the_second_moment_map(paper_designs):
+    from dse_engine.second_moment import mean_square_stable, second_moment_map
+
+    problem, design = paper_designs("gb")
+    edges = len(problem.edges)
+    for p in (0.001, 0.0095, 0.0105, 0.01):
+        stable = mean_square_stable(problem, design.gains, np.full(edges, p))
+        radius = np.max(np.abs(np.linalg.eigvals(second_moment_map(problem, design.gains, np.full(edges, p)))))
+        assert (radius < 1) == stable
