@@ -383,12 +383,19 @@ def simulate_stochastic(
     stats = monte_carlo(system.advance, e0, squared0, draws, threshold)
     ids = problem.node_ids
     # model_construct: the engine's own numbers need no validation (it costs ~0.2 s for 10⁴ steps).
+    lossy = _lossy_exact(problem, gains, setup, exact)
+    note = divergence_note(stats, threshold)
+    if note is None and lossy is not None and np.any(setup.loss > 0) and None in lossy.values():
+        note = (
+            "With these loss probabilities the errors are not mean-square stable: E‖x − x̂_i‖² grows without"
+            " bound, so steady_state_mse is the mean over the last half of this horizon, not a stationary value."
+        )
     return StochasticResult.model_construct(
         steps=steps,
         error_norms=_series(stats.first_run, ids),
-        precision_note=divergence_note(stats, threshold),
+        precision_note=note,
         exact_steady_state_mse=_per_node(exact, ids),
-        exact_lossy_steady_state_mse=_lossy_exact(problem, gains, setup, exact),
+        exact_lossy_steady_state_mse=lossy,
         realised_loss_rate=draws.realised_loss_rate(),
         **statistics_fields(stats, ids),
     )

@@ -352,6 +352,11 @@ def test_the_paper_design_is_mean_square_unstable_from_about_one_percent_loss(pa
     edges = len(problem.edges)
     assert mean_square_stable(problem, design.gains, np.full(edges, 0.001))
     assert not mean_square_stable(problem, design.gains, np.full(edges, 0.01))
+    noise = {"process": 0.01, "measurement": 0.1}
+    for loss, stable in ((0.001, True), (0.01, False)):
+        result = simulate_stochastic(problem, design.gains, 200, StochasticOptions(noise=noise, link_loss=loss))
+        assert (result.precision_note is None) == stable
+        assert (None in result.exact_lossy_steady_state_mse.values()) != stable
 
 
 @pytest.mark.slow
