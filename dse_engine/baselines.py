@@ -32,6 +32,7 @@ from dse_engine.kcf import COVARIANCE_LIMIT, KalmanConsensus, default_consensus_
 from dse_engine.matrices import Matrix
 from dse_engine.montecarlo import Statistics, divergence_threshold, monte_carlo
 from dse_engine.problem import Problem
+from dse_engine.second_moment import mean_square_stable
 from dse_engine.stochastic import (
     LinearErrorSystem,
     Series,
@@ -158,7 +159,11 @@ def _linear(
 
 def _design(problem: Problem, gains: Gains, setup: Setup, x0: Matrix) -> EstimatorResult:
     exact = exact_steady_state_mse(problem, gains, setup.noise)
-    return _linear(design_system(problem, gains), setup, x0, problem.node_ids, exact)
+    result = _linear(design_system(problem, gains), setup, x0, problem.node_ids, exact)
+    if result.status == "ok" and np.any(setup.loss > 0) and mean_square_stable(problem, gains, setup.loss) is False:
+        message = "not mean-square stable with these loss probabilities: steady_state_mse is not a stationary value"
+        result = result.model_copy(update={"message": message})
+    return result
 
 
 def _centralized(problem: Problem, setup: Setup, x0: Matrix) -> EstimatorResult:

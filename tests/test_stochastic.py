@@ -346,6 +346,7 @@ def test_monte_carlo_with_lost_messages_agrees_with_the_exact_second_moment():
 
 
 def test_the_paper_design_is_mean_square_unstable_from_about_one_percent_loss(paper_designs):
+    from dse_engine.baselines import ComparisonOptions, compare
     from dse_engine.second_moment import mean_square_stable
 
     problem, design = paper_designs("gb")
@@ -357,6 +358,9 @@ def test_the_paper_design_is_mean_square_unstable_from_about_one_percent_loss(pa
         result = simulate_stochastic(problem, design.gains, 200, StochasticOptions(noise=noise, link_loss=loss))
         assert (result.precision_note is None) == stable
         assert (None in result.exact_lossy_steady_state_mse.values()) != stable
+        options = ComparisonOptions(noise=noise, link_loss=loss, steps=200, estimators=["design"])
+        compared = compare(problem, {"design": design.gains}, options).estimators["design"]
+        assert compared.status == "ok" and (compared.message is None) == stable
 
 
 @pytest.mark.slow
