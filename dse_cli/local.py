@@ -10,22 +10,30 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from dse_cli.output import EXIT_OK, ending, print_iteration, write_json
+from dse_cli.output import EXIT_OK, ending, print_iteration, write_bytes, write_json
 from dse_engine import (
+    ComparisonOptions,
     DesignResult,
     FieldError,
     Gains,
     GainsError,
     Problem,
+    ProblemError,
+    StochasticOptions,
     analyze,
+    compare,
+    comparison_plot,
     design,
     load_problem,
     paper_document,
     paper_problem,
     simulate,
+    simulate_stochastic,
 )
+from dse_engine.baselines import BUILT_IN
 from dse_engine.document import errors_from_validation
 from dse_engine.examples import PAPER_CASES
+from dse_engine.noisy_trajectories import stochastic_trajectories
 
 
 def read_result(path: str) -> DesignResult:
@@ -73,21 +81,69 @@ def cmd_design(args: argparse.Namespace) -> int:
     return code
 
 
+def _stochastic_values(args: argparse.Namespace) -> dict[str, Any]:
+    """The Monte Carlo flags as StochasticOptions fields (JSON for noise and per-edge loss)."""
+    values: dict[str, Any] = {"runs": args.runs, "seed": args.seed}
+    if args.noise:
+        values["noise"] = json.loads(args.noise)
+    if args.link_loss:
+        values["link_loss"] = json.loads(args.link_loss)
+    return values
+
+
+def _options(model: type[StochasticOptions], values: dict[str, Any]) -> StochasticOptions:
+    try:
+        return model.model_validate(values)
+    except ValidationError as error:
+        raise ProblemError(errors_from_validation(error)) from None
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     problem = load_problem(args.problem)
-    simulation = simulate(
-        problem,
-        load_gains(problem, args.result),
-        args.steps,
-        x0=json.loads(args.x0) if args.x0 else None,
-        xhat0=json.loads(args.xhat0) if args.xhat0 else None,
-        inputs=json.loads(args.input) if args.input else None,
-        seed=args.seed,
-        trajectories=args.trajectories,
-    )
-    if simulation.precision_note:
-        print(f"note: {simulation.precision_note}", file=sys.stderr)
-    write_json(simulation.to_dict(), args.output)
+    gains = load_gains(problem, args.result)
+    given = {
+        "x0": json.loads(args.x0) if args.x0 else None,
+        "xhat0": json.loads(args.xhat0) if args.xhat0 else None,
+        "inputs": json.loads(args.input) if args.input else None,
+    }
+    options = _options(StochasticOptions, _stochastic_values(args))
+    lossy = options.link_loss if isinstance(options.link_loss, float | int) else any(options.link_loss.values())
+    if options.noise is None and problem.noise is None and not lossy and options.runs == 1:
+        simulation = simulate(problem, gains, args.steps, seed=args.seed, trajectories=args.trajectories, **given)
+        note, document = simulation.precision_note, simulation.to_dict()
+    else:
+        statistics = simulate_stochastic(problem, gains, args.steps, options, **given)
+        document = statistics.model_dump(mode="json")
+        note = statistics.precision_note
+        if args.trajectories:
+            trajectories = stochastic_trajectories(problem, gains, args.steps, options, **given)
+            document["trajectories"] = trajectories.to_dict()
+            note = note or trajectories.precision_note
+    if note:
+        print(f"note: {note}", file=sys.stderr)
+    write_json(document, args.output)
+    return EXIT_OK
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    problem = load_problem(args.problem)
+    gain_sets = {"design": load_gains(problem, args.result)}
+    for path in args.also:
+        gain_sets[f"design:{Path(path).stem}"] = load_gains(problem, path)
+    values = {**_stochastic_values(args), "steps": args.steps, "consensus_gain": args.consensus_gain}
+    if args.estimators:
+        values["estimators"] = args.estimators.split(",")
+    elif args.also:
+        values["estimators"] = ["design", *(name for name in gain_sets if name != "design"), *BUILT_IN]
+    result = compare(problem, gain_sets, _options(ComparisonOptions, values))
+    for row in result.summary:
+        mean = "—" if row.mean_mse is None else f"{row.mean_mse:.4g}"
+        ratio = "—" if row.ratio_to_centralized is None else f"{row.ratio_to_centralized:.4g}"
+        status = result.estimators[row.estimator].status
+        print(f"{row.estimator:<22} {status:<15} mean MSE {mean:>12}  × centralised {ratio:>10}", file=sys.stderr)
+    write_json(result.model_dump(mode="json"), args.output)
+    if args.plot:
+        write_bytes(args.plot, comparison_plot(result, format="svg" if args.plot.endswith(".svg") else "png"))
     return EXIT_OK
 
 
@@ -129,6 +185,14 @@ def cmd_example(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _add_monte_carlo_flags(command: argparse.ArgumentParser) -> None:
+    command.add_argument("--runs", type=int, default=1, help="Monte Carlo runs (default 1)")
+    command.add_argument(
+        "--noise", help='covariances as JSON, e.g. \'{"process": 0.01, "measurement": 0.1}\' (default: options.noise)'
+    )
+    command.add_argument("--link-loss", help='loss probability per message: 0.01, or JSON {"1->2": 0.05}')
+
+
 def _add_method_flags(command: argparse.ArgumentParser) -> None:
     command.add_argument(
         "--start", choices=["block_diagonal", "lmi"], help="override options.start ('lmi' is the paper's start)"
@@ -164,8 +228,27 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     simulate_cmd.add_argument("--xhat0", help="x̂_i(0) as a JSON list (one vector, or one per node)")
     simulate_cmd.add_argument("--input", help="u as a JSON list (constant) or list of lists (per step)")
     simulate_cmd.add_argument("--trajectories", action="store_true", help="also return x(t) and x̂_i(t)")
+    _add_monte_carlo_flags(simulate_cmd)
     simulate_cmd.add_argument("--output", "-o", help="write the JSON here instead of stdout")
     simulate_cmd.set_defaults(run=cmd_simulate)
+
+    compare_cmd = commands.add_parser(
+        "compare", help="the design against the centralised, local and consensus Kalman filters, same noise draws"
+    )
+    compare_cmd.add_argument("problem", help="problem document (JSON)")
+    compare_cmd.add_argument("result", help="RESULT.json of the design")
+    compare_cmd.add_argument("also", nargs="*", help="more RESULT.json files of the same problem, as design:<name>")
+    compare_cmd.add_argument("--steps", type=int, default=1000, help="steps of every run (default 1000)")
+    compare_cmd.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    compare_cmd.add_argument(
+        "--estimators",
+        help="comma-separated: design, centralized_kalman, local_kalman, kalman_consensus, design:<name>",
+    )
+    compare_cmd.add_argument("--consensus-gain", type=float, help="ε of the Kalman consensus filter")
+    _add_monte_carlo_flags(compare_cmd)
+    compare_cmd.add_argument("--plot", help="also draw RMSE against time here (.png or .svg)")
+    compare_cmd.add_argument("--output", "-o", help="write the JSON here instead of stdout")
+    compare_cmd.set_defaults(run=cmd_compare)
 
     example_cmd = commands.add_parser("example", help="the paper's simulation example")
     example_cmd.add_argument("name", choices=["paper"], help="which example")

@@ -9,7 +9,7 @@ from functools import lru_cache
 from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from dse_engine import Limits
+from dse_engine import Limits, StochasticLimits
 
 _ENGINE_LIMITS = Limits()
 
@@ -50,6 +50,10 @@ class Settings(BaseSettings):
     max_outputs_per_node: int = Field(_ENGINE_LIMITS.max_outputs_per_node, ge=0)
     max_edges: int = Field(_ENGINE_LIMITS.max_edges, ge=0)
     max_simulation_steps: int = Field(10_000, ge=1, description="Largest T accepted by a simulation request.")
+    max_simulation_runs: int = Field(1_000, ge=1, description="Most Monte Carlo runs of a simulation or comparison.")
+    max_simulation_work: int = Field(
+        200_000_000, ge=1, description="Largest runs × steps × N·n_x of one simulation or comparison."
+    )
     max_body_bytes: int = Field(4 * 1024 * 1024, ge=1, description="Largest request body; 413 beyond it.")
     max_queued_per_client: int = Field(
         100,
@@ -80,6 +84,12 @@ class Settings(BaseSettings):
         if self.api_keys is None:
             return ()
         return tuple(key.strip() for key in self.api_keys.get_secret_value().split(",") if key.strip())
+
+    @property
+    def stochastic_limits(self) -> StochasticLimits:
+        return StochasticLimits(
+            max_steps=self.max_simulation_steps, max_runs=self.max_simulation_runs, max_work=self.max_simulation_work
+        )
 
     @property
     def limits(self) -> Limits:

@@ -6,9 +6,21 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from dse_engine import DesignResult, GainsDocument, IterationRecord, Outcome, StopReason, Verification
+from dse_engine import (
+    ComparisonOptions,
+    ComparisonResult,
+    DesignResult,
+    GainsDocument,
+    IterationRecord,
+    Outcome,
+    Problem,
+    StochasticOptions,
+    StochasticResult,
+    StopReason,
+    Verification,
+)
 from dse_engine.quality import Certificate, Performance
-from dse_engine.simulation import SimulationDocument
+from dse_engine.simulation import SimulationDocument, Trajectories
 from service.db.models import DesignStatus
 
 Matrix = list[list[float]]
@@ -112,20 +124,44 @@ class DesignResultDocument(DesignResult):
     """RESULT.json of a design: exactly what ``dse design`` writes for the same problem."""
 
 
-class SimulationRequest(BaseModel):
+class SimulationRequest(StochasticOptions):
+    """The noise-free simulation's fields and, for Monte Carlo runs, ``noise``, ``link_loss`` and ``runs``."""
+
     model_config = ConfigDict(extra="forbid")
 
     steps: int = Field(ge=0, description="T: the simulation covers t = 0..T.")
-    seed: int | None = Field(0, description="Seed for x(0) and x̂_i(0) when they are not given.")
+    seed: int = Field(0, ge=0, description="Seed of x(0), x̂_i(0) (when not given) and of every noise draw.")
     x0: list[float] | None = Field(None, description="x(0), n numbers.")
     xhat0: list[float] | Matrix | None = Field(
         None, description="x̂_i(0): one vector for every node, or one row per node."
     )
     input: list[float] | Matrix | None = Field(None, description="u: one vector held constant, or one row per step.")
-    trajectories: bool = Field(False, description="Also return x(t) and x̂_i(t).")
+    trajectories: bool = Field(False, description="Also return x(t) and x̂_i(t) (of run 0).")
+
+    def is_stochastic(self, problem: Problem) -> bool:
+        """Noise (given, or the design's own), lost messages or several runs ask for Monte Carlo."""
+        noisy = self.noise is not None or problem.noise is not None
+        lossy = self.link_loss != 0 if isinstance(self.link_loss, float | int) else any(self.link_loss.values())
+        return noisy or lossy or self.runs > 1
 
 
 class Simulation(SimulationDocument):
+    design_id: int
+
+
+class StochasticSimulation(StochasticResult):
+    design_id: int
+    trajectories: Trajectories | None = None
+
+
+class ComparisonRequest(ComparisonOptions):
+    """Estimators run on identical noise draws: ``design``, ``centralized_kalman``, ``local_kalman``,
+    ``kalman_consensus`` and ``design:<id>`` for another stored design of the same problem."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class Comparison(ComparisonResult):
     design_id: int
 
 

@@ -204,3 +204,32 @@ def test_every_ending_without_gains_has_a_hint(status, outcome, expected):
     first, hint = lines.splitlines()
     assert code == 1 and hint.startswith("hint:") and expected in hint
     assert first.startswith(f"{outcome or status}:")
+
+
+def test_simulate_with_noise_and_lost_messages_adds_the_monte_carlo_statistics(gb_files, tmp_path):
+    output = tmp_path / "noisy.json"
+    noise = json.dumps({"process": 0.01, "measurement": 0.1})
+    arguments = ["simulate", *map(str, gb_files), "--steps", "40", "--runs", "8", "--seed", "5"]
+    assert main([*arguments, "--noise", noise, "--link-loss", "0.01", "-o", str(output)]) == EXIT_OK
+    data = json.loads(output.read_text(encoding="utf-8"))
+    assert set(data["rmse"]) == {"1", "2", "3", "4", "5"} and len(data["rmse"]["1"]) == 41
+    assert data["realised_loss_rate"] is not None and 0 <= data["realised_loss_rate"] < 0.1
+    again = tmp_path / "again.json"
+    assert main([*arguments, "--noise", noise, "--link-loss", "0.01", "-o", str(again)]) == EXIT_OK
+    assert json.loads(again.read_text(encoding="utf-8")) == data  # the same seed gives the same numbers
+
+
+def test_compare_names_the_centralised_floor_and_draws_the_comparison(gb_files, tmp_path, capsys):
+    output, picture = tmp_path / "comparison.json", tmp_path / "comparison.png"
+    noise = json.dumps({"process": 0.01, "measurement": 0.1})
+    arguments = ["compare", *map(str, gb_files), "--steps", "200", "--runs", "10", "--noise", noise]
+    assert main([*arguments, "-o", str(output), "--plot", str(picture)]) == EXIT_OK
+    data = json.loads(output.read_text(encoding="utf-8"))
+    assert set(data["estimators"]) == {"design", "centralized_kalman", "local_kalman", "kalman_consensus"}
+    assert data["estimators"]["local_kalman"]["status"] == "not_applicable"  # no node of G_b sees everything alone
+    floor = next(row for row in data["summary"] if row["estimator"] == "centralized_kalman")
+    assert floor["ratio_to_centralized"] == 1.0
+    assert picture.read_bytes().startswith(b"\x89PNG")
+    assert "centralized_kalman" in capsys.readouterr().err
+    assert main([*arguments, "--estimators", "design,oracle"]) == EXIT_INVALID
+    assert "estimators[1]" in capsys.readouterr().err

@@ -6,7 +6,17 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Response
 
-from dse_engine import FieldError, Outcome, ProblemDocument, ProblemError, Verification, simulate
+from dse_engine import (
+    FieldError,
+    Outcome,
+    ProblemDocument,
+    ProblemError,
+    StochasticOptions,
+    Verification,
+    simulate,
+    simulate_stochastic,
+)
+from dse_engine.noisy_trajectories import stochastic_trajectories
 from service.api import views
 from service.api.deps import CallerDep, DatabaseDep, ReadSession, SettingsDep
 from service.api.routes import exports
@@ -22,6 +32,7 @@ from service.schemas import (
     Iteration,
     Simulation,
     SimulationRequest,
+    StochasticSimulation,
 )
 from service.store import designs
 
@@ -189,32 +200,37 @@ def cancel_design(
 
 @router.post(
     "/{design_id}/simulations",
-    summary="Simulate the plant and the observers with the design's gains",
+    summary="Simulate the observers with the design's gains, noise-free or as Monte Carlo runs",
+    description="Without `noise` (here or in the design's `options.noise`), `link_loss` and with one run, the"
+    " exact noise-free error norms. Otherwise `runs` Monte Carlo runs with process and measurement noise and"
+    " messages lost with probability `link_loss`: a lost message makes the receiver use its own estimate in place"
+    " of the neighbour's in every term of eq. (observer) for that step. The answer then adds, per node, the RMSE"
+    " over runs and its 5th/95th percentiles for t = 0..T, the empirical steady-state MSE (mean over the last half"
+    " of the horizon), the exact steady-state MSE without loss and the realised loss rate.",
+    response_model=Simulation | StochasticSimulation,
     responses=problem_responses(404, 409),
 )
 def simulate_design(
     design_id: int, request: SimulationRequest, session: ReadSession, settings: SettingsDep
-) -> Simulation:
+) -> Simulation | StochasticSimulation:
     design = views.find(session, design_id)
     problem, gains = views.stored_gains(session, design)
-    if request.steps > settings.max_simulation_steps:
-        raise ApiError(
-            422,
-            f"steps is {request.steps}; at most {settings.max_simulation_steps} are allowed.",
-            title="Invalid simulation request",
-            errors=[FieldError("steps", f"steps must be at most {settings.max_simulation_steps}")],
-        )
+    given = {"x0": request.x0, "xhat0": request.xhat0, "inputs": request.input}
+    options = StochasticOptions.model_validate(request.model_dump(include=set(StochasticOptions.model_fields)))
     try:
-        result = simulate(
-            problem,
-            gains,
-            request.steps,
-            x0=request.x0,
-            xhat0=request.xhat0,
-            inputs=request.input,
-            seed=request.seed,
-            trajectories=request.trajectories,
-        )
+        if not request.is_stochastic(problem):
+            if request.steps > settings.max_simulation_steps:
+                limit = settings.max_simulation_steps
+                raise ProblemError([FieldError("steps", f"steps is {request.steps}; at most {limit} are allowed")])
+            result = simulate(
+                problem, gains, request.steps, seed=request.seed, trajectories=request.trajectories, **given
+            )
+            return Simulation(design_id=design.id, **result.to_document().model_dump())
+        limits = settings.stochastic_limits
+        statistics = simulate_stochastic(problem, gains, request.steps, options, limits=limits, **given)
+        trajectories = None
+        if request.trajectories:
+            trajectories = stochastic_trajectories(problem, gains, request.steps, options, limits=limits, **given)
     except ProblemError as error:
         raise ApiError(
             422,
@@ -222,4 +238,8 @@ def simulate_design(
             title="Invalid simulation request",
             errors=error.errors,
         ) from None
-    return Simulation(design_id=design.id, **result.to_document().model_dump())
+    answer = StochasticSimulation(design_id=design.id, **dict(statistics))
+    if trajectories is not None:
+        note = answer.precision_note or trajectories.precision_note
+        answer = answer.model_copy(update={"trajectories": trajectories.to_dict(), "precision_note": note})
+    return answer

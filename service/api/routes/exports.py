@@ -48,7 +48,7 @@ GAINS_FILE_RESPONSE: dict[str, Any] = {
     "description": "The gains: JSON, or with `format=npz` / `format=mat` a file download.",
     "content": {media_type: _BINARY for media_type in GAINS_MEDIA_TYPES.values()},
 }
-_IMAGE_RESPONSE: dict[int | str, dict[str, Any]] = {
+IMAGE_RESPONSE: dict[int | str, dict[str, Any]] = {
     200: {
         "description": "The picture, `width`×`height` pixels (PNG) or an SVG of that size.",
         "content": {"image/png": _BINARY, "image/svg+xml": {"schema": {"type": "string"}}},
@@ -89,7 +89,7 @@ router = APIRouter(prefix="/designs", tags=["plots"], responses=problem_response
     description="From the recorded history of the current attempt, so also while the design runs and for a"
     " design that ended without gains. 409 while no iteration is recorded.",
     response_class=Response,
-    responses=_IMAGE_RESPONSE,
+    responses=IMAGE_RESPONSE,
 )
 def convergence_plot(
     design_id: int,
@@ -121,7 +121,7 @@ def convergence_plot(
     " `POST /designs/{id}/simulations` with the same `steps` and `seed` does (that route also takes given"
     " initial states and inputs, and returns the numbers). 409 until the design has succeeded as feasible.",
     response_class=Response,
-    responses=_IMAGE_RESPONSE,
+    responses=IMAGE_RESPONSE,
 )
 def error_plot(
     design_id: int,
