@@ -232,3 +232,73 @@ def error_plot(
     """:func:`error_figure` rendered as PNG or SVG bytes."""
     _check_format(format)
     return render(error_figure(simulation, width=width, height=height, dpi=dpi, title=title), format)
+
+
+MAX_RANKING_BARS = 40  # more candidates than this: the best ones are shown, a note gives the count
+
+
+def ranking_figure(
+    study: object,
+    *,
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
+    dpi: float = DEFAULT_DPI,
+) -> Figure:
+    """A bar per candidate of a study, best at the top: ρ(S), or the total MSE for objective min_variance.
+
+    ``study`` is a :class:`dse_engine.study.StudyDocument` or its JSON form (a dict),
+    with ``results`` ranked. Candidates with verified gains are green; the others
+    grey, with their outcome written when they have no figure. The base problem's
+    figure is a dashed line.
+    """
+    from dse_engine.changes import CHANGE, label
+
+    document = study.model_dump(mode="json") if hasattr(study, "model_dump") else dict(study)  # type: ignore[attr-defined]
+    key = "mse" if document.get("objective") == "min_variance" else "spectral_radius"
+    name = "total steady-state MSE" if key == "mse" else r"$\rho(S)$"
+    results = list(document.get("results") or [])
+    shown = results[:MAX_RANKING_BARS]
+    figure = _figure(width, height, dpi)
+    axes = figure.subplots()
+    if not shown:
+        _note(axes, "no candidate has finished yet")
+        axes.set_title("Study ranking")
+        return figure
+    values = [r.get(key) for r in shown]
+    positions = np.arange(len(shown))[::-1]  # the best at the top
+    colors = ["C2" if r["outcome"] == "feasible" else "0.6" for r in shown]
+    axes.barh(positions, [0.0 if v is None else v for v in values], color=colors)
+    finite = [v for v in values if v is not None]
+    base = document.get("base") or {}
+    reference = [*finite, *([base[key]] if base.get(key) is not None else [])]
+    right = max(reference, default=1.0) * 1.15 or 1.0
+    for y, r, v in zip(positions, shown, values, strict=True):
+        if v is None:
+            axes.text(right * 0.01, y, r["outcome"], va="center", fontsize="x-small", color="0.3")
+    if base.get(key) is not None:
+        axes.axvline(base[key], color="C0", linestyle="--", label=f"base ({base['outcome']})")
+        axes.legend(fontsize="small", loc="lower right")
+    if key == "spectral_radius" and right > 1:
+        axes.axvline(1.0, color="C3", linewidth=0.8)
+    axes.set_xlim(0, right)
+    size = "small" if len(shown) <= 15 else "x-small" if len(shown) <= 30 else 5
+    axes.set_yticks(positions, [label(CHANGE.validate_python(r["change"])) for r in shown], fontsize=size)
+    axes.set_xlabel(name)
+    axes.grid(True, axis="x", alpha=0.3)
+    axes.set_title(f"Study ranking, objective {document.get('objective', 'feasible')}")
+    if len(results) > len(shown):
+        _note(axes, f"the best {len(shown)} of {len(results)} candidates shown")
+    return figure
+
+
+def ranking_plot(
+    study: object,
+    *,
+    format: PlotFormat = "png",
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
+    dpi: float = DEFAULT_DPI,
+) -> bytes:
+    """:func:`ranking_figure` rendered as PNG or SVG bytes."""
+    _check_format(format)
+    return render(ranking_figure(study, width=width, height=height, dpi=dpi), format)
