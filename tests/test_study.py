@@ -1,0 +1,247 @@
+"""Studies: candidate changes, their validation, screening, ranking and the paper's story.
+
+The paper's example (section "Simulation Examples") has every eigenvalue of A outside
+the unit circle and one sensor per state, so removing a sensor, or an edge of the
+ring, leaves some mode unseen by a source component: the analysis alone decides those
+candidates. Only removing 2→4 from G_b (which gives G_a) needs a design.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import dse_engine.study as study_module
+from dse_engine import DesignOptions, Problem, ProblemError, paper_problem, verify
+from dse_engine.changes import EdgeChange, SensorChange, apply_change, candidate_changes, describe
+from dse_engine.gains import Gains
+from dse_engine.plots import ranking_plot
+from dse_engine.result import Outcome
+from dse_engine.study import CandidateResult, Figures, rank, study, summarise
+
+EDGE_24 = EdgeChange(kind="add_edge", source="2", target="4")
+C4_PRIME = SensorChange(kind="add_sensor", node="4", row=[0, 1, 0, 0, 0])  # node 4 also measures x_2
+
+
+def verified(problem: Problem, change, result: CandidateResult) -> bool:
+    """Re-verify a candidate's gains from its RESULT.json against its own problem."""
+    candidate = apply_change(problem, change)
+    gains = Gains.from_document(result.result["gains"], candidate)
+    return verify(candidate, gains).passed
+
+
+# --- changes -------------------------------------------------------------------------
+
+
+def test_kind_names_expand_to_every_candidate_of_the_paper_ring():
+    problem = paper_problem("ga")
+    added = candidate_changes(problem, ["add_edge"])
+    assert len(added) == 5 * 4 - 5  # ordered pairs without the ring's own edges
+    assert EDGE_24 in added
+    assert EdgeChange(kind="add_edge", source="1", target="2") not in added
+    sensors = candidate_changes(problem, ["add_sensor"])
+    assert len(sensors) == 5 * 5 - 5  # node i already measures x_i
+    assert C4_PRIME in sensors
+    assert len(candidate_changes(problem, ["remove_edge", "remove_sensor"])) == 10
+
+
+def test_change_json_is_exactly_the_documented_shape():
+    assert json.loads(EDGE_24.model_dump_json()) == {"kind": "add_edge", "source": "2", "target": "4"}
+    assert C4_PRIME.model_dump() == {"kind": "add_sensor", "node": "4", "row": [0, 1, 0, 0, 0]}
+    parsed = candidate_changes(paper_problem("ga"), [{"kind": "add_sensor", "node": "4", "row": [0, 1, 0, 0, 0]}])
+    assert parsed == [C4_PRIME]
+
+
+def test_invalid_changes_are_all_reported_with_their_fields():
+    request = [
+        {"kind": "add_edge", "source": "9", "target": "1"},
+        {"kind": "add_edge", "source": "1", "target": "2"},
+        {"kind": "remove_edge", "source": "2", "target": "4"},
+        {"kind": "add_sensor", "node": "1", "row": [1, 0]},
+        "add_link",
+        {"kind": "remove_sensor", "node": "1", "row": [0, 1, 0, 0, 0]},
+        {"kind": "add_sensor", "node": "1", "row": [2, 0, 0, 0, 0]},
+        {"kind": "add_edge", "source": "1"},
+    ]
+    with pytest.raises(ProblemError) as caught:
+        candidate_changes(paper_problem("ga"), request)
+    fields = [error.field for error in caught.value.errors]
+    assert fields == [
+        "changes[0].source",
+        "changes[1]",
+        "changes[2]",
+        "changes[3].row",
+        "changes[4]",
+        "changes[5].row",
+        "changes[6].row",  # a multiple of node 1's own row measures nothing new
+        "changes[7].target",
+    ]
+    assert "already in the graph" in caught.value.errors[1].message
+
+
+def test_applied_changes_give_the_papers_other_cases():
+    ga = paper_problem("ga")
+    assert set(apply_change(ga, EDGE_24).edges) == set(paper_problem("gb").edges)
+    c4 = apply_change(ga, C4_PRIME)
+    for mine, paper in zip(c4.C, paper_problem("ga_c4prime").C, strict=True):
+        np.testing.assert_array_equal(mine, paper)
+    back = apply_change(paper_problem("gb"), EdgeChange(kind="remove_edge", source="2", target="4"))
+    assert back.edges == ga.edges
+
+
+def test_a_measurement_covariance_matrix_follows_the_sensor_rows():
+    noise = {"process": 0.01, "measurement": {"4": [[0.3]], "1": 0.1}}
+    problem = paper_problem("ga").with_options(DesignOptions(noise=noise))
+    grown = apply_change(problem, C4_PRIME)
+    np.testing.assert_array_equal(grown.noise.measurement[3], np.diag([0.3, 0.3]))
+    shrunk = apply_change(grown, SensorChange(kind="remove_sensor", node="4", row=[0, 0, 0, 1, 0]))
+    np.testing.assert_array_equal(shrunk.C[3], [[0, 1, 0, 0, 0]])
+    np.testing.assert_array_equal(shrunk.noise.measurement[3], [[0.3]])
+
+
+# --- ranking and the sentence --------------------------------------------------------
+
+
+def answer(outcome: str, rho: float | None = None, mse: float | None = None, target: str = "4") -> CandidateResult:
+    change = EdgeChange(kind="add_edge", source="2", target=target)
+    return CandidateResult(change=change, outcome=Outcome(outcome), spectral_radius=rho, mse=mse, message="")
+
+
+def test_rank_puts_verified_gains_first_then_the_figure_and_keeps_ties_in_order():
+    results = [
+        answer("not_found", 0.5, target="1"),
+        answer("feasible", 0.9, target="3"),
+        answer("not_detectable", target="4"),
+        answer("feasible", 0.7, target="5"),
+        answer("feasible", 0.9, target="6"),
+    ]
+    ranked = [r.change.target for r in rank(results, "feasible")]
+    assert ranked == ["5", "3", "6", "1", "4"]
+    by_mse = [answer("feasible", 0.9, 2.0, "1"), answer("feasible", 0.1, None, "3"), answer("feasible", 0.5, 1.0, "5")]
+    assert [r.change.target for r in rank(by_mse, "min_variance")] == ["5", "1", "3"]
+
+
+def test_the_sentence_names_the_change_and_what_it_buys():
+    base = Figures(outcome=Outcome.NOT_FOUND, spectral_radius=1.2)
+    sentence = summarise(base, [answer("feasible", 0.6712), answer("not_found", 1.1)], "feasible")
+    assert sentence.startswith("Adding edge 2→4 makes the design feasible: ρ(S) = 0.671")
+    feasible_base = Figures(outcome=Outcome.FEASIBLE, spectral_radius=0.8)
+    assert "improves ρ(S) from 0.8 to 0.5" in summarise(feasible_base, [answer("feasible", 0.5)], "fastest")
+    assert summarise(base, [answer("not_detectable")], "feasible").startswith("No single change")
+
+
+def test_candidate_json_carries_design_id_or_result_only_when_set():
+    plain = answer("feasible", 0.5).model_dump(mode="json")
+    assert set(plain) == {"change", "outcome", "spectral_radius", "mse", "message"}
+    linked = answer("feasible", 0.5).model_copy(update={"design_id": "d-1"}).model_dump(mode="json")
+    assert linked["design_id"] == "d-1"
+
+
+# --- whole studies -------------------------------------------------------------------
+
+
+def test_removing_edges_of_gb_shows_2_to_4_as_the_only_one_not_essential():
+    problem = paper_problem("gb")
+    document = study(problem, ["remove_edge"])
+    assert document.status == "done" and document.progress.total == document.progress.done == 6
+    assert document.base.outcome is Outcome.FEASIBLE
+    spare = [r.change for r in document.results if r.outcome is Outcome.FEASIBLE]
+    assert spare == [EdgeChange(kind="remove_edge", source="2", target="4")]
+    assert all(r.outcome is Outcome.NOT_DETECTABLE for r in document.results[1:])
+    assert document.best.change == spare[0]
+    assert verified(problem, spare[0], document.best)
+    assert "Not essential: edge 2→4." in document.summary
+    assert "Essential (removing it loses the design): edge 1→2; edge 2→3; edge 3→4" in document.summary
+
+
+def test_every_sensor_of_the_example_is_essential_and_no_sdp_is_run(monkeypatch):
+    designs = []
+    real_design = study_module.design
+
+    def counted(problem, **kwargs):
+        designs.append(problem)
+        return real_design(problem, **kwargs)
+
+    monkeypatch.setattr(study_module, "design", counted)
+    document = study(paper_problem("gb"), ["remove_sensor"])
+    assert len(designs) == 1  # the base only: each candidate is answered by the analysis
+    assert [r.outcome for r in document.results] == [Outcome.NOT_DETECTABLE] * 5
+    assert document.best is None
+    assert "not detectable" in document.results[0].message
+    assert "Not essential: none." in document.summary
+    for node in "12345":
+        assert f"node {node}'s sensor of x_{node}" in document.summary
+
+
+def test_a_network_that_is_not_jointly_detectable_is_told_which_sensor_to_add():
+    # G_a without node 2's sensor: nobody sees x_2 (λ = 10).
+    ga = paper_problem("ga")
+    blind = apply_change(ga, SensorChange(kind="remove_sensor", node="2", row=[0, 1, 0, 0, 0]))
+    document = study(blind, ["add_sensor"])
+    assert document.base.outcome is Outcome.NOT_DETECTABLE
+    assert document.best is not None and document.best.change.row == [0, 1, 0, 0, 0]
+    assert document.summary.startswith(describe(document.best.change).capitalize())
+    assert verified(blind, document.best.change, document.best)
+    working = {r.change.node for r in document.results if r.outcome is Outcome.FEASIBLE}
+    assert "2" in working  # giving node 2 its sensor back is G_a, feasible with the default start
+    others = [r for r in document.results if r.change.row != [0, 1, 0, 0, 0]]
+    assert all(r.outcome is Outcome.NOT_DETECTABLE for r in others)
+
+
+def test_a_pool_of_two_gives_the_same_ranking_as_one_process():
+    problem = paper_problem("gb")
+    alone = study(problem, ["remove_edge"])
+    progress = []
+    pooled = study(problem, ["remove_edge"], workers=2, on_result=lambda r, p: progress.append(p.done))
+    assert progress == list(range(1, 7))
+    assert [r.change for r in pooled.results] == [r.change for r in alone.results]
+    assert [r.outcome for r in pooled.results] == [r.outcome for r in alone.results]
+    assert pooled.base == alone.base
+    assert pooled.summary == alone.summary
+
+
+def test_a_study_stops_when_asked():
+    finished = []
+    document = study(
+        paper_problem("gb"),
+        ["remove_edge"],
+        on_result=lambda r, p: finished.append(r),
+        should_stop=lambda: bool(finished),
+    )
+    assert document.status == "cancelled"
+    assert document.progress.done == 1 and document.progress.total == 6
+
+
+def test_min_variance_needs_noise_before_anything_runs():
+    with pytest.raises(ProblemError) as caught:
+        study(paper_problem("ga"), ["add_edge"], "min_variance")
+    assert caught.value.errors[0].field == "options.noise"
+
+
+def test_the_ranking_chart_renders_from_the_json_document():
+    document = study(paper_problem("gb"), ["remove_edge"])
+    png = ranking_plot(document.model_dump(mode="json"))
+    assert png.startswith(b"\x89PNG")
+    assert b"<svg" in ranking_plot(document, format="svg")
+
+
+# --- the paper's story ---------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_with_the_papers_start_the_papers_two_changes_make_algorithm_1_succeed():
+    # Algorithm 1 from the LMI start finds no gains on G_a; the paper recovers feasibility
+    # with edge 2→4 (G_b) or with C4′. Two other changes are studied alongside.
+    problem = paper_problem("ga").with_options(DesignOptions(start="lmi"))
+    others = [
+        EdgeChange(kind="add_edge", source="1", target="3"),
+        SensorChange(kind="add_sensor", node="1", row=[0, 0, 0, 0, 1]),
+    ]
+    document = study(problem, [EDGE_24, C4_PRIME, *others])
+    assert document.base.outcome is not Outcome.FEASIBLE
+    working = [r.change for r in document.results if r.outcome is Outcome.FEASIBLE]
+    assert EDGE_24 in working and C4_PRIME in working
+    assert "makes the design feasible" in document.summary
+    assert verified(problem, document.best.change, document.best)
