@@ -10,25 +10,30 @@ framework and no database. Typical use::
     simulation = simulate(problem, result.gains, steps=60)
     png = error_plot(simulation)              # like the paper's Fig. 3
     mat = gains_to_mat(problem, result.gains) # for MATLAB's load
+    advice = study(problem, ["remove_edge"])  # which edges are essential
 """
 
 from dse_engine.algorithm import design
 from dse_engine.analysis import Analysis, analyze
+from dse_engine.changes import EdgeChange, SensorChange, apply_change, candidate_changes
 from dse_engine.document import ProblemDocument, load_problem, parse_problem, problem_to_document
 from dse_engine.errors import FieldError, GainsError, ProblemError
 from dse_engine.examples import paper_document, paper_problem
 from dse_engine.exports import gains_to_mat, gains_to_npz
 from dse_engine.gains import Gains, error_matrix
-from dse_engine.plots import convergence_plot, error_plot
+from dse_engine.plots import convergence_plot, error_plot, ranking_plot
 from dse_engine.problem import DesignOptions, Limits, Problem
 from dse_engine.result import DesignResult, IterationRecord, Outcome, StopReason
 from dse_engine.simulation import SimulationResult, simulate
+from dse_engine.studies import CandidateResult, StudyDocument, study
 from dse_engine.verification import Verification, verify
 
 __all__ = [
     "Analysis",
+    "CandidateResult",
     "DesignOptions",
     "DesignResult",
+    "EdgeChange",
     "FieldError",
     "Gains",
     "GainsError",
@@ -38,10 +43,14 @@ __all__ = [
     "Problem",
     "ProblemDocument",
     "ProblemError",
+    "SensorChange",
     "SimulationResult",
     "StopReason",
+    "StudyDocument",
     "Verification",
     "analyze",
+    "apply_change",
+    "candidate_changes",
     "convergence_plot",
     "design",
     "error_matrix",
@@ -53,6 +62,8 @@ __all__ = [
     "paper_problem",
     "parse_problem",
     "problem_to_document",
+    "ranking_plot",
     "simulate",
+    "study",
     "verify",
 ]

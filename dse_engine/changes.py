@@ -1,6 +1,6 @@
 """Single changes to a design problem: one edge or one sensor row added or removed.
 
-A change is what a study tries (:mod:`dse_engine.study`). Its JSON form::
+A change is what a study tries (:mod:`dse_engine.studies`). Its JSON form::
 
     {"kind": "add_edge" | "remove_edge", "source": "2", "target": "4"}
     {"kind": "add_sensor" | "remove_sensor", "node": "4", "row": [0, 1, 0, 0, 0]}

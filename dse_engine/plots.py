@@ -246,7 +246,7 @@ def ranking_figure(
 ) -> Figure:
     """A bar per candidate of a study, best at the top: ρ(S), or the total MSE for objective min_variance.
 
-    ``study`` is a :class:`dse_engine.study.StudyDocument` or its JSON form (a dict),
+    ``study`` is a :class:`dse_engine.studies.StudyDocument` or its JSON form (a dict),
     with ``results`` ranked. Candidates with verified gains are green; the others
     grey, with their outcome written when they have no figure. The base problem's
     figure is a dashed line.

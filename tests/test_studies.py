@@ -13,13 +13,13 @@ import json
 import numpy as np
 import pytest
 
-import dse_engine.study as study_module
+import dse_engine.studies as study_module
 from dse_engine import DesignOptions, Problem, ProblemError, paper_problem, verify
 from dse_engine.changes import EdgeChange, SensorChange, apply_change, candidate_changes, describe
 from dse_engine.gains import Gains
 from dse_engine.plots import ranking_plot
 from dse_engine.result import Outcome
-from dse_engine.study import CandidateResult, Figures, rank, study, summarise
+from dse_engine.studies import CandidateResult, Figures, Progress, progress_line, rank, study, summarise
 
 EDGE_24 = EdgeChange(kind="add_edge", source="2", target="4")
 C4_PRIME = SensorChange(kind="add_sensor", node="4", row=[0, 1, 0, 0, 0])  # node 4 also measures x_2
@@ -212,6 +212,17 @@ def test_a_study_stops_when_asked():
     )
     assert document.status == "cancelled"
     assert document.progress.done == 1 and document.progress.total == 6
+
+
+def test_the_progress_line_names_the_change_and_its_figure():
+    line = progress_line(answer("feasible", 0.6712), Progress(done=3, total=35))
+    assert line == "[3/35] adding edge 2→4: feasible, ρ(S) = 0.671"
+
+
+def test_an_unknown_objective_is_refused():
+    with pytest.raises(ProblemError) as caught:
+        study(paper_problem("ga"), ["add_edge"], "quickest")
+    assert caught.value.errors[0].field == "objective"
 
 
 def test_min_variance_needs_noise_before_anything_runs():

@@ -29,7 +29,7 @@ import math
 import multiprocessing
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, model_serializer
 
@@ -37,11 +37,12 @@ from dse_engine.algorithm import design
 from dse_engine.analysis import analyze
 from dse_engine.changes import CHANGE, Change, ChangeRequest, apply_change, candidate_changes, describe
 from dse_engine.document import parse_problem, problem_to_document
-from dse_engine.errors import ProblemError
+from dse_engine.errors import FieldError, ProblemError
 from dse_engine.problem import Limits, Problem
 from dse_engine.result import Outcome
 
 Objective = Literal["feasible", "fastest", "min_variance"]
+OBJECTIVES: tuple[str, ...] = get_args(Objective)
 Status = Literal["queued", "running", "done", "cancelled", "failed"]
 # Verified gains first; then the runs that got furthest. not_detectable last: nothing can be designed.
 OUTCOME_ORDER = {
@@ -193,6 +194,15 @@ def _essential_sentence(removals: list[CandidateResult]) -> str:
     return f" Essential (removing it loses the design): {names(essential)}. Not essential: {names(spare)}."
 
 
+def progress_line(result: CandidateResult, progress: Progress) -> str:
+    """One line per finished candidate, for a terminal: '[3/35] adding edge 2→4: feasible, ρ(S) = 0.67'."""
+    figures_text = [f"ρ(S) = {result.spectral_radius:.3g}"] if result.spectral_radius is not None else []
+    if result.mse is not None:
+        figures_text.append(f"MSE = {result.mse:.3g}")
+    tail = ", ".join([result.outcome.value, *figures_text])
+    return f"[{progress.done}/{progress.total}] {describe(result.change)}: {tail}"
+
+
 def summarise(base: Figures | None, results: list[CandidateResult], objective: Objective) -> str:
     """The best single change and what it buys against the base, then, for removals, what is essential.
 
@@ -258,7 +268,15 @@ def study_document(
 
 
 def prepare(problem: Problem, objective: Objective, limits: Limits | None = None) -> Problem:
-    """The base problem with the study's objective, checked as a design would check it."""
+    """The base problem with the study's objective, checked as a design would check it.
+
+    Raises
+    ------
+    ProblemError
+        For an unknown objective (field ``objective``) or options a design refuses.
+    """
+    if objective not in OBJECTIVES:
+        raise ProblemError([FieldError("objective", f"objective '{objective}' is not one of {', '.join(OBJECTIVES)}")])
     prepared = problem.with_options(problem.options.model_copy(update={"objective": objective}))
     if errors := prepared.design_errors(limits or Limits()):
         raise ProblemError(errors)
