@@ -161,15 +161,20 @@ def result_document(result: Any, problem: Problem) -> dict[str, Any]:
 
 
 def run_candidate(
-    problem: Problem, change: Change, *, should_stop: Callable[[], bool] | None = None, limits: Limits | None = None
+    problem: Problem,
+    change: Change,
+    *,
+    should_stop: Callable[[], bool] | None = None,
+    limits: Limits | None = None,
+    keep: bool = True,
 ) -> CandidateResult:
-    """Screen and design one candidate in this process; the answer keeps its RESULT.json."""
+    """Screen and design one candidate in this process; with ``keep`` the answer holds its RESULT.json."""
     candidate = apply_change(problem, change, limits)
     screened = screen(candidate, change)
     if screened is not None:
         return screened
     result = design(candidate, should_stop=should_stop, limits=limits)
-    return CandidateResult.from_document(change, result_document(result, candidate), keep=True)
+    return CandidateResult.from_document(change, result_document(result, candidate), keep=keep)
 
 
 def design_base(problem: Problem, *, limits: Limits | None = None) -> Figures:
@@ -296,9 +301,9 @@ def _start_worker(document: dict[str, Any], limits: Limits | None) -> None:
     _worker_problem, _worker_limits = parse_problem(document, limits), limits
 
 
-def _worker_candidate(change: dict[str, Any]) -> CandidateResult:
+def _worker_candidate(change: dict[str, Any], keep: bool) -> CandidateResult:
     assert _worker_problem is not None
-    return run_candidate(_worker_problem, CHANGE.validate_python(change), limits=_worker_limits)
+    return run_candidate(_worker_problem, CHANGE.validate_python(change), limits=_worker_limits, keep=keep)
 
 
 def _worker_base() -> Figures:
@@ -307,7 +312,12 @@ def _worker_base() -> Figures:
 
 
 def _pooled(
-    problem: Problem, changes: list[Change], workers: int, limits: Limits | None, should_stop: Callable[[], bool]
+    problem: Problem,
+    changes: list[Change],
+    workers: int,
+    limits: Limits | None,
+    should_stop: Callable[[], bool],
+    keep: bool,
 ) -> Iterator[tuple[int, Figures | CandidateResult]]:
     """Yield (index into ``changes``, answer) as candidates finish; the base's figures come with BASE.
 
@@ -329,7 +339,7 @@ def _pooled(
                 if item is None:
                     exhausted = True
                 else:
-                    future = pool.submit(_worker_candidate, item[1].model_dump())
+                    future = pool.submit(_worker_candidate, item[1].model_dump(), keep)
                     position[future] = item[0]
                     pending.add(future)
             if should_stop():
@@ -344,13 +354,13 @@ def _pooled(
 
 
 def _in_process(
-    problem: Problem, changes: list[Change], limits: Limits | None, should_stop: Callable[[], bool]
+    problem: Problem, changes: list[Change], limits: Limits | None, should_stop: Callable[[], bool], keep: bool
 ) -> Iterator[tuple[int, Figures | CandidateResult]]:
     yield BASE, design_base(problem, limits=limits)
     for index, change in enumerate(changes):
         if should_stop():
             return
-        yield index, run_candidate(problem, change, should_stop=should_stop, limits=limits)
+        yield index, run_candidate(problem, change, should_stop=should_stop, limits=limits, keep=keep)
 
 
 def study(
@@ -362,6 +372,7 @@ def study(
     on_result: Callable[[CandidateResult, Progress], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     limits: Limits | None = None,
+    keep_results: bool = True,
 ) -> StudyDocument:
     """Design ``problem`` and one candidate per change; rank them and say which change is best.
 
@@ -382,6 +393,9 @@ def study(
     should_stop : callable, optional
         Polled between candidates (and by the designs run in this process); True
         ends the study as ``cancelled`` with the results so far.
+    keep_results : bool
+        Keep each candidate's RESULT.json (gains included) in its ``result``; False
+        keeps only the figures and messages.
 
     Raises
     ------
@@ -392,9 +406,9 @@ def study(
     chosen = candidate_changes(base_problem, changes)
     stop = should_stop or (lambda: False)
     answers = (
-        _pooled(base_problem, chosen, workers, limits, stop)
+        _pooled(base_problem, chosen, workers, limits, stop, keep_results)
         if workers > 1
-        else _in_process(base_problem, chosen, limits, stop)
+        else _in_process(base_problem, chosen, limits, stop, keep_results)
     )
     base: Figures | None = None
     finished: dict[int, CandidateResult] = {}

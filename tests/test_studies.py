@@ -202,16 +202,19 @@ def test_a_pool_of_two_gives_the_same_ranking_as_one_process():
     assert pooled.summary == alone.summary
 
 
-def test_a_study_stops_when_asked():
+def test_a_study_stops_when_asked_and_can_keep_figures_only():
     finished = []
+    removal = [{"kind": "remove_edge", "source": "2", "target": "4"}, "remove_edge"]  # 2→4 first, then the rest
     document = study(
         paper_problem("gb"),
-        ["remove_edge"],
+        removal,
         on_result=lambda r, p: finished.append(r),
         should_stop=lambda: bool(finished),
+        keep_results=False,
     )
     assert document.status == "cancelled"
-    assert document.progress.done == 1 and document.progress.total == 6
+    assert document.progress.done == 1 and document.progress.total == 6  # the repeat of 2→4 is dropped
+    assert document.best.outcome is Outcome.FEASIBLE and document.best.result is None
 
 
 def test_the_progress_line_names_the_change_and_its_figure():
