@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -33,6 +34,7 @@ def measure(nodes: int, states: int, workers: int) -> dict:
     ids = ring.node_ids
     edges = [(ids[i], ids[(i + 1) % nodes]) for i in range(nodes)]
     problem = Problem.build(ring.A, ring.C, edges, node_ids=ids)
+    load_before = os.getloadavg()[0]
     started = time.perf_counter()
     document = study(problem, ["add_edge"], workers=workers)
     seconds = time.perf_counter() - started
@@ -49,6 +51,8 @@ def measure(nodes: int, states: int, workers: int) -> dict:
         "best_rho": document.best.spectral_radius if document.best else None,
         "peak_mb_parent": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "peak_mb_worker": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
+        # The machine may be shared: the 1-minute load average before and after the run.
+        "load": [load_before, os.getloadavg()[0]],
     }
 
 
@@ -70,11 +74,12 @@ def main() -> None:
         print(json.dumps(rows[-1]), flush=True)
     first = rows[0]["seconds"]
     print(f"\nring of {args.nodes} nodes, {args.states} states, {rows[0]['candidates']} candidate edges")
-    print(f"{'workers':>7} {'seconds':>8} {'speed-up':>8} {'parent MB':>9} {'worker MB':>9}  outcomes")
+    print(f"{'workers':>7} {'seconds':>8} {'speed-up':>8} {'parent MB':>9} {'worker MB':>9} {'load':>9}  outcomes")
     for row in rows:
         print(
             f"{row['workers']:>7} {row['seconds']:>8.1f} {first / row['seconds']:>8.2f}"
-            f" {row['peak_mb_parent']:>9.0f} {row['peak_mb_worker']:>9.0f}  {row['outcomes']}"
+            f" {row['peak_mb_parent']:>9.0f} {row['peak_mb_worker']:>9.0f}"
+            f" {row['load'][0]:>4.1f}-{row['load'][1]:<4.1f}  {row['outcomes']}"
         )
 
 

@@ -44,6 +44,7 @@ from dse_engine.result import Outcome
 Objective = Literal["feasible", "fastest", "min_variance"]
 OBJECTIVES: tuple[str, ...] = get_args(Objective)
 Status = Literal["queued", "running", "done", "cancelled", "failed"]
+NOTABLE = 1e-3  # a figure this much (relatively) below the base's is an improvement; less is solver accuracy
 # Verified gains first; then the runs that got furthest. not_detectable last: nothing can be designed.
 OUTCOME_ORDER = {
     Outcome.FEASIBLE: 0,
@@ -231,13 +232,13 @@ def summarise(base: Figures | None, results: list[CandidateResult], objective: O
         elif not base_feasible:
             base_text = f"the base: {base.outcome.value}"
             sentence = f"{what} makes the design feasible: {_number(objective, figure)} ({base_text}). {of}"
-        elif figure is not None and base_figure is not None and figure < base_figure:
+        elif figure is not None and base_figure is not None and figure < base_figure * (1 - NOTABLE):
             before = _number(objective, base_figure).replace(" = ", " from ")
             sentence = f"{what} improves {before} to {figure:.3g}. {of}"
         elif top.change.kind.startswith("remove"):
             sentence = f"{what} keeps the design feasible: {_number(objective, figure)}. {of}"
         else:
-            sentence = f"No single change improves on the base ({_number(objective, base_figure)}). {of}"
+            sentence = f"No single change improves notably on the base ({_number(objective, base_figure)}). {of}"
     removals = [r for r in results if r.change.kind.startswith("remove")]
     if removals:
         if base_feasible:

@@ -130,6 +130,8 @@ def test_the_sentence_names_the_change_and_what_it_buys():
     feasible_base = Figures(outcome=Outcome.FEASIBLE, spectral_radius=0.8)
     assert "improves ρ(S) from 0.8 to 0.5" in summarise(feasible_base, [answer("feasible", 0.5)], "fastest")
     assert summarise(base, [answer("not_detectable")], "feasible").startswith("No single change")
+    same = summarise(feasible_base, [answer("feasible", 0.79999)], "feasible")
+    assert same.startswith("No single change improves notably on the base (ρ(S) = 0.8)")
 
 
 def test_candidate_json_carries_design_id_or_result_only_when_set():
