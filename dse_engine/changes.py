@@ -207,7 +207,7 @@ def _noise_after(spec: NoiseSpec | None, problem: Problem, node: int, change: Se
 
     Only a covariance given as a matrix must change. A removed row drops its row and
     column; an added row is assumed independent of the others with the node's largest
-    variance (a cautious guess: the document says nothing about a sensor it lacks).
+    variance (a cautious guess: the document says nothing about a sensor it lacks; 0 if it had none).
     """
     if spec is None or not isinstance(spec.measurement, dict | list):
         return spec
@@ -219,7 +219,8 @@ def _noise_after(spec: NoiseSpec | None, problem: Problem, node: int, change: Se
     value = measurement.get(ids[node])
     if not isinstance(value, list):
         return spec.model_copy(update={"measurement": measurement})
-    sigma = np.array(value, dtype=np.float64).reshape(problem.C[node].shape[0], -1)
+    p = problem.C[node].shape[0]
+    sigma = np.array(value, dtype=np.float64).reshape(p, p)
     if change.kind == "add_sensor":
         variance = float(np.max(np.diag(sigma))) if sigma.size else 0.0
         grown = np.zeros((sigma.shape[0] + 1,) * 2)
