@@ -4,9 +4,11 @@
     python benchmarks/study_benchmark.py --workers 1 2 4 --states 3
 
 The ring i → i+1 (no chord) watches the plant of problems.ring_problem, so it has
-N·(N − 1) − N absent edges. Each worker count runs in a fresh process, so its peak
-memory (max RSS of the parent, which holds the answer, and of the largest worker)
-is its own. The speed-up is relative to the first worker count given.
+N·(N − 1) − N absent edges. Each worker count runs in a fresh process, so the peak
+memory (max RSS) of the process that holds the answer is its own; the pool's workers
+are children of the forkserver, not of that process, and are not measured. The
+speed-up is relative to the first worker count given; the machine's load average is
+printed with each run because a shared machine changes the figures.
 """
 
 from __future__ import annotations
@@ -50,7 +52,6 @@ def measure(nodes: int, states: int, workers: int) -> dict:
         "best": document.best.change.model_dump() if document.best else None,
         "best_rho": document.best.spectral_radius if document.best else None,
         "peak_mb_parent": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "peak_mb_worker": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
         # The machine may be shared: the 1-minute load average before and after the run.
         "load": [load_before, os.getloadavg()[0]],
     }
@@ -74,11 +75,11 @@ def main() -> None:
         print(json.dumps(rows[-1]), flush=True)
     first = rows[0]["seconds"]
     print(f"\nring of {args.nodes} nodes, {args.states} states, {rows[0]['candidates']} candidate edges")
-    print(f"{'workers':>7} {'seconds':>8} {'speed-up':>8} {'parent MB':>9} {'worker MB':>9} {'load':>9}  outcomes")
+    print(f"{'workers':>7} {'seconds':>8} {'speed-up':>8} {'parent MB':>9} {'load':>9}  outcomes")
     for row in rows:
         print(
             f"{row['workers']:>7} {row['seconds']:>8.1f} {first / row['seconds']:>8.2f}"
-            f" {row['peak_mb_parent']:>9.0f} {row['peak_mb_worker']:>9.0f}"
+            f" {row['peak_mb_parent']:>9.0f}"
             f" {row['load'][0]:>4.1f}-{row['load'][1]:<4.1f}  {row['outcomes']}"
         )
 
