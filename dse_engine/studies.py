@@ -388,7 +388,8 @@ def study(
     objective : "feasible", "fastest" or "min_variance"
         Also what candidates are ranked by: ρ(S), or the total steady-state MSE.
     workers : int
-        1 designs in this process; more use a process pool of that size.
+        1 designs in this process; more use a process pool of that size (forkserver:
+        as with spawn, a calling script needs its ``if __name__ == "__main__":`` guard).
     on_result : callable, optional
         Called with each candidate's answer and the progress as soon as it is known.
     should_stop : callable, optional
