@@ -178,8 +178,11 @@ def run_candidate(
     return CandidateResult.from_document(change, result_document(result, candidate), keep=keep)
 
 
-def design_base(problem: Problem, *, limits: Limits | None = None) -> Figures:
-    result = design(problem, limits=limits)
+def design_base(
+    problem: Problem, *, should_stop: Callable[[], bool] | None = None, limits: Limits | None = None
+) -> Figures:
+    """The base problem's figures, from a design like any candidate's."""
+    result = design(problem, should_stop=should_stop, limits=limits)
     rho, mse = figures(result_document(result, problem))
     return Figures(outcome=result.outcome, spectral_radius=rho, mse=mse)
 
@@ -357,7 +360,7 @@ def _pooled(
 def _in_process(
     problem: Problem, changes: list[Change], limits: Limits | None, should_stop: Callable[[], bool], keep: bool
 ) -> Iterator[tuple[int, Figures | CandidateResult]]:
-    yield BASE, design_base(problem, limits=limits)
+    yield BASE, design_base(problem, should_stop=should_stop, limits=limits)
     for index, change in enumerate(changes):
         if should_stop():
             return
