@@ -8,7 +8,7 @@ import sys
 
 import httpx
 
-from dse_cli import files, local, remote, service_commands
+from dse_cli import advise, files, local, remote, service_commands
 from dse_cli.output import EXIT_INVALID, EXIT_UNAVAILABLE, fail
 from dse_engine import DseError
 from service.client import DseError as ServiceError
@@ -19,7 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="dse", description="Design, verify and simulate distributed state observers, locally or on a service."
     )
     commands = parser.add_subparsers(dest="command", required=True)
-    for module in (local, files, service_commands, remote):
+    for module in (local, files, advise, service_commands, remote):
         module.add_commands(commands)
     return parser
 

@@ -43,7 +43,7 @@ from dse_engine.result import Outcome
 
 Objective = Literal["feasible", "fastest", "min_variance"]
 OBJECTIVES: tuple[str, ...] = get_args(Objective)
-Status = Literal["queued", "running", "done", "cancelled", "failed"]
+Status = Literal["queued", "running", "succeeded", "cancelled", "failed"]  # as a design's
 NOTABLE = 1e-3  # a figure this much (relatively) below the base's is an improvement; less is solver accuracy
 # Verified gains first; then the runs that got furthest. not_detectable last: nothing can be designed.
 OUTCOME_ORDER = {
@@ -88,7 +88,7 @@ class CandidateResult(BaseModel):
     spectral_radius: float | None = None
     mse: float | None = None
     message: str
-    design_id: str | None = None
+    design_id: int | None = None
     result: dict[str, Any] | None = None
 
     @model_serializer(mode="wrap")
@@ -101,7 +101,7 @@ class CandidateResult(BaseModel):
 
     @classmethod
     def from_document(
-        cls, change: Change, document: dict[str, Any], *, design_id: str | None = None, keep: bool = False
+        cls, change: Change, document: dict[str, Any], *, design_id: int | None = None, keep: bool = False
     ) -> CandidateResult:
         """The answer read from the candidate's RESULT.json; ``keep`` stores that document in ``result``."""
         rho, mse = figures(document)
@@ -426,4 +426,4 @@ def study(
             on_result(answer, Progress(done=len(finished), total=len(chosen)))
     results = [finished[index] for index in sorted(finished)]  # input order, which breaks ties in rank
     stopped = len(results) < len(chosen) or any(r.outcome is Outcome.CANCELLED for r in results)
-    return study_document(objective, base, results, total=len(chosen), status="cancelled" if stopped else "done")
+    return study_document(objective, base, results, total=len(chosen), status="cancelled" if stopped else "succeeded")

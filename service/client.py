@@ -194,6 +194,20 @@ class DseClient:
         """RESULT.json of the design: what ``dse design`` writes (outcome, history, verification, gains, …)."""
         return self._json("GET", f"/designs/{design_id}/result")
 
+    # Studies
+
+    def submit_study(self, body: Mapping[str, Any], idempotency_key: str | None = None) -> dict[str, Any]:
+        """Queue a study (``{"problem", "changes", "objective"}``): one design per candidate change."""
+        headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
+        return self._json("POST", "/studies", json=dict(body), headers=headers)
+
+    def study(self, study_id: int) -> dict[str, Any]:
+        """The study document: status, progress, ranked results so far, best, summary."""
+        return self._json("GET", f"/studies/{study_id}")
+
+    def cancel_study(self, study_id: int) -> dict[str, Any]:
+        return self._json("POST", f"/studies/{study_id}/cancel")
+
     # Results
 
     @overload

@@ -54,6 +54,7 @@ class Settings(BaseSettings):
     max_simulation_work: int = Field(
         200_000_000, ge=1, description="Largest runs × steps × N·n_x of one simulation or comparison."
     )
+    max_study_candidates: int = Field(200, ge=1, description="Most candidate changes of one study; 422 beyond.")
     max_body_bytes: int = Field(4 * 1024 * 1024, ge=1, description="Largest request body; 413 beyond it.")
     max_queued_per_client: int = Field(
         100,

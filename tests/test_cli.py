@@ -13,7 +13,7 @@ from numpy.testing import assert_allclose
 
 from dse_cli.main import main
 from dse_cli.output import EXIT_INVALID, EXIT_OK, ending
-from dse_engine import Gains, paper_problem, parse_problem, simulate, verify
+from dse_engine import Gains, paper_document, paper_problem, parse_problem, simulate, verify
 from dse_engine.examples import PAPER_CASES
 
 ANALYSIS_KEYS = {
@@ -233,3 +233,30 @@ def test_compare_names_the_centralised_floor_and_draws_the_comparison(gb_files, 
     assert "centralized_kalman" in capsys.readouterr().err
     assert main([*arguments, "--estimators", "design,oracle"]) == EXIT_INVALID
     assert "estimators[1]" in capsys.readouterr().err
+
+
+def test_advise_names_the_sensor_that_makes_a_blind_network_work(tmp_path, capsys):
+    blind = paper_document("gb")
+    blind["nodes"][1]["C"] = [[0, 0, 0, 0, 0]]  # nobody measures x_2, the mode λ = 10
+    problem = write_json(tmp_path / "blind.json", blind)
+    changes = json.dumps(
+        [
+            {"kind": "add_sensor", "node": "3", "row": [0, 0, 1, 1, 0]},
+            {"kind": "add_sensor", "node": "4", "row": [0, 1, 0, 0, 0]},
+        ]
+    )
+    output = tmp_path / "study.json"
+    assert main(["advise", str(problem), "--changes", changes, "--workers", "1", "-o", str(output)]) == EXIT_OK
+    study = json.loads(output.read_text(encoding="utf-8"))
+    assert study["base"]["outcome"] == "not_detectable"
+    assert study["best"]["change"] == {"kind": "add_sensor", "node": "4", "row": [0.0, 1.0, 0.0, 0.0, 0.0]}
+    gains = study["best"]["result"]["gains"]
+    better = parse_problem(
+        {
+            **blind,
+            "nodes": [*blind["nodes"][:3], {"id": "4", "C": [[0, 0, 0, 1, 0], [0, 1, 0, 0, 0]]}, blind["nodes"][4]],
+        }
+    )
+    assert verify(better, Gains.from_document(gains, better)).passed  # the top result's design verifies
+    err = capsys.readouterr().err
+    assert "[2/2]" in err and "node 4" in study["summary"]

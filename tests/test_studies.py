@@ -147,7 +147,7 @@ def test_candidate_json_carries_design_id_or_result_only_when_set():
 def test_removing_edges_of_gb_shows_2_to_4_as_the_only_one_not_essential():
     problem = paper_problem("gb")
     document = study(problem, ["remove_edge"])
-    assert document.status == "done" and document.progress.total == document.progress.done == 6
+    assert document.status == "succeeded" and document.progress.total == document.progress.done == 6
     assert document.base.outcome is Outcome.FEASIBLE
     spare = [r.change for r in document.results if r.outcome is Outcome.FEASIBLE]
     assert spare == [EdgeChange(kind="remove_edge", source="2", target="4")]

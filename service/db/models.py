@@ -31,6 +31,26 @@ class Base(DeclarativeBase):
     pass
 
 
+class Study(Base):
+    """A trilemma study: one design per candidate change of a problem, plus one of the problem itself.
+
+    Its status is not stored: it follows from its designs (:mod:`service.store.studies`).
+    """
+
+    __tablename__ = "studies"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    problem: Mapped[dict[str, Any]] = mapped_column(JSON)  # the base problem document, whole
+    changes: Mapped[list[Any]] = mapped_column(JSON)  # the request's changes, as sent
+    objective: Mapped[str] = mapped_column(String(16))
+    total: Mapped[int] = mapped_column(Integer)  # candidates, the base design not counted
+    request_hash: Mapped[str] = mapped_column(String(64))
+    idempotency_key: Mapped[str | None] = mapped_column(String(255), unique=True)
+    owner: Mapped[str | None] = mapped_column(String(64), index=True)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime)
+
+
 class Design(Base):
     __tablename__ = "designs"
     __table_args__ = (Index("ix_designs_owner_status", "owner", "status"),)
@@ -64,6 +84,9 @@ class Design(Base):
     certificate: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     performance: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     error: Mapped[str | None] = mapped_column(Text)
+    # A study's designs: the candidate's change (the engine's Change), or NULL for the study's base problem.
+    study_id: Mapped[int | None] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    study_change: Mapped[dict[str, Any] | None] = mapped_column(JSON)
 
 
 class DesignIteration(Base):

@@ -281,3 +281,37 @@ def test_dse_client_commands_name_what_went_wrong(server: Server) -> None:
     assert missing.returncode == 2 and "Design 987654 does not exist" in missing.stderr
     unreachable = run_dse("status", "1", "--server", f"http://127.0.0.1:{free_port()}")
     assert unreachable.returncode == 3 and "cannot reach the dse service" in unreachable.stderr
+
+
+def test_dse_advise_on_the_service_waits_and_ranks_the_candidates(server: Server, tmp_path: Path) -> None:
+    blind = paper_document("gb")
+    blind["nodes"][1]["C"] = [[0, 0, 0, 0, 0]]
+    problem = tmp_path / "blind.json"
+    problem.write_text(json.dumps(blind))
+    changes = json.dumps(
+        [
+            {"kind": "add_sensor", "node": "4", "row": [0, 1, 0, 0, 0]},
+            {"kind": "add_edge", "source": "1", "target": "3"},
+        ]
+    )
+    output = tmp_path / "study.json"
+    advised = run_dse(
+        "advise",
+        str(problem),
+        "--changes",
+        changes,
+        "--server",
+        server.base_url,
+        "--wait",
+        "--poll",
+        "0.2",
+        "-o",
+        str(output),
+    )
+    assert advised.returncode == 0, advised.stderr
+    study = json.loads(output.read_text())
+    assert study["status"] == "succeeded" and study["best"]["change"]["node"] == "4"
+    design = study["best"]["design_id"]
+    with DseClient(server.base_url) as client:
+        assert client.gains(design)["verification"]["passed"]  # each candidate is an ordinary design
+    assert "[2/2]" in advised.stderr

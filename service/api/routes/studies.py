@@ -1,0 +1,200 @@
+"""/studies: which edge or sensor to add, and which may go — one queued design per candidate change."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Header, Query, Response
+from pydantic import BaseModel, ConfigDict, Field
+from sqlalchemy.orm import Session
+
+from dse_engine import FieldError, ProblemDocument, StudyDocument, plots
+from service.api.deps import OWNER, CallerDep, DatabaseDep, ReadSession, SettingsDep
+from service.api.routes.exports import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
+from service.db.models import DesignStatus, Study
+from service.db.types import utc_now
+from service.errors import ApiError, problem_responses
+from service.store import designs, studies
+
+router = APIRouter(prefix="/studies", tags=["studies"], responses=problem_responses(422))
+
+
+class StudyRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    problem: ProblemDocument
+    changes: list[str | dict[str, Any]] = Field(
+        description='Kinds ("add_edge", "add_sensor", "remove_edge", "remove_sensor": every candidate of that'
+        ' kind) or explicit changes ({"kind": "add_edge", "source": "2", "target": "4"}, {"kind": "add_sensor",'
+        ' "node": "4", "row": [0, 1, 0, 0, 0]}).',
+        min_length=1,
+    )
+    objective: Literal["feasible", "fastest", "min_variance"] = "feasible"
+
+
+class StudyLinks(BaseModel):
+    self: str
+    cancel: str
+    ranking: str
+
+
+class StudyDetail(StudyDocument):
+    """The study document: ranked results so far, the best, and what it buys in a sentence."""
+
+    id: int
+    created_at: datetime
+    failed_designs: list[int] = Field(description="Candidate designs whose run failed; they are not ranked.")
+    links: StudyLinks
+
+
+class StudySummary(BaseModel):
+    id: int
+    status: DesignStatus
+    objective: str
+    total: int
+    created_at: datetime
+    links: StudyLinks
+
+
+class StudyPage(BaseModel):
+    items: list[StudySummary]
+    total: int
+    limit: int
+    offset: int
+
+
+def _links(study_id: int) -> StudyLinks:
+    base = f"/studies/{study_id}"
+    return StudyLinks(self=base, cancel=f"{base}/cancel", ranking=f"{base}/plots/ranking.png")
+
+
+def _detail(session: Session, study: Study) -> StudyDetail:
+    document, _, failed = studies.answer(session, study)
+    return StudyDetail(
+        **dict(document), id=study.id, created_at=study.created_at, failed_designs=failed, links=_links(study.id)
+    )
+
+
+def _find(session: Session, study_id: int) -> Study:
+    study = studies.get(session, study_id, session.info.get(OWNER))
+    if study is None:
+        raise ApiError(404, f"Study {study_id} does not exist; GET /studies lists the studies.")
+    return study
+
+
+@router.post(
+    "",
+    status_code=202,
+    summary="Queue a study: one design of the problem and one per candidate change",
+    response_description="Accepted; `Location` names the study to poll.",
+    responses=problem_responses(429),
+)
+def submit_study(
+    request: StudyRequest,
+    response: Response,
+    database: DatabaseDep,
+    settings: SettingsDep,
+    caller: CallerDep,
+    idempotency_key: Annotated[
+        str | None,
+        Header(min_length=1, max_length=255, description="The same key with the same body returns the same study."),
+    ] = None,
+) -> StudyDetail:
+    problem = request.problem.to_problem(settings.limits)
+    try:
+        submission = studies.submit_study(
+            database,
+            request.problem,
+            problem,
+            request.changes,
+            request.objective,
+            idempotency_key,
+            utc_now(),
+            owner=caller.owner,
+            max_unfinished=settings.max_queued_per_client,
+            max_candidates=settings.max_study_candidates,
+        )
+    except studies.TooManyCandidates as many:
+        raise ApiError(
+            422,
+            f"The changes name {many.count} candidates; a study takes at most {many.limit}"
+            " (DSE_MAX_STUDY_CANDIDATES): list explicit changes instead of a whole kind.",
+            title="Too many candidates",
+            errors=[FieldError("changes", f"changes name {many.count} candidates, more than {many.limit}")],
+        ) from None
+    except designs.IdempotencyConflict as conflict:
+        raise ApiError(
+            422, f"Idempotency-Key '{conflict.key}' was used with another body.", title="Idempotency-Key reused"
+        ) from None
+    except designs.QueueFull as full:
+        raise ApiError(
+            429,
+            f"You have {full.unfinished} designs queued or running; this study would pass the limit of"
+            f" {full.limit} (DSE_MAX_QUEUED_PER_CLIENT), its candidates counted.",
+            title="Too many unfinished designs",
+            headers={"Retry-After": str(max(1, round(settings.heartbeat_seconds)))},
+        ) from None
+    study = submission.study
+    response.headers["Location"] = f"/studies/{study.id}"
+    if not submission.created:
+        response.headers["Idempotent-Replayed"] = "true"
+    with database.reading() as session:
+        return _detail(session, session.get(Study, study.id))
+
+
+@router.get("", summary="List studies, newest first")
+def list_studies(
+    session: ReadSession,
+    caller: CallerDep,
+    limit: Annotated[int, Query(ge=1, le=100)] = 20,
+    offset: Annotated[int, Query(ge=0, le=designs.MAX_DESIGN_ID)] = 0,
+) -> StudyPage:
+    rows, total = studies.page(session, limit, offset, caller.only_own)
+    items = [
+        StudySummary(
+            id=row.id,
+            status=studies.status(row, studies.study_designs(session, row)),
+            objective=row.objective,
+            total=row.total,
+            created_at=row.created_at,
+            links=_links(row.id),
+        )
+        for row in rows
+    ]
+    return StudyPage(items=items, total=total, limit=limit, offset=offset)
+
+
+@router.get("/{study_id}", summary="Status, progress and the ranked results so far", responses=problem_responses(404))
+def get_study(study_id: int, session: ReadSession) -> StudyDetail:
+    return _detail(session, _find(session, study_id))
+
+
+@router.post(
+    "/{study_id}/cancel",
+    summary="Cancel what has not run; running candidates stop at their next iteration",
+    responses=problem_responses(404),
+)
+def cancel_study(study_id: int, database: DatabaseDep, session: ReadSession) -> StudyDetail:
+    study = _find(session, study_id)
+    studies.request_cancel_study(database, study, utc_now())
+    with database.reading() as fresh:
+        return _detail(fresh, fresh.get(Study, study.id))
+
+
+@router.get(
+    "/{study_id}/plots/ranking.{format}",
+    summary="A bar per candidate: ρ(S) (or the total MSE for min_variance), the base problem as a line",
+    response_class=Response,
+    responses={**IMAGE_RESPONSE, **problem_responses(404)},
+)
+def ranking_plot(
+    study_id: int,
+    format: Format,
+    session: ReadSession,
+    width: Width = plots.DEFAULT_WIDTH,
+    height: Height = plots.DEFAULT_HEIGHT,
+) -> Response:
+    document, _, _ = studies.answer(session, _find(session, study_id))
+    image = plots.ranking_plot(document, format=format.value, width=width, height=height)
+    return Response(image, media_type=IMAGE_MEDIA_TYPES[format])

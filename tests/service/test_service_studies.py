@@ -1,0 +1,76 @@
+"""Studies over HTTP: candidates are ordinary queued designs, survive a restart, and are ranked."""
+
+from __future__ import annotations
+
+from service_support import PATIENCE, wait_for
+from test_service_api import assert_problem
+
+from dse_engine import paper_document
+
+
+def finished_study(client, study_id: int) -> dict:
+    def done() -> dict | None:
+        study = client.get(f"/studies/{study_id}").json()
+        return study if study["status"] in ("succeeded", "failed", "cancelled") else None
+
+    return wait_for(done, f"study {study_id} to finish", timeout=PATIENCE * 4)
+
+
+def test_a_study_survives_a_restart_loses_no_candidate_and_runs_none_twice(start_server) -> None:
+    server = start_server(workers=1)
+    body = {"problem": paper_document("gb"), "changes": ["remove_edge"]}
+    submitted = server.client.post("/studies", json=body, headers={"Idempotency-Key": "gb-removals"})
+    assert submitted.status_code == 202 and submitted.headers["location"] == f"/studies/{submitted.json()['id']}"
+    study_id = submitted.json()["id"]
+    assert submitted.json()["progress"] == {"done": 0, "total": 6} and submitted.json()["status"] == "queued"
+    wait_for(lambda: server.client.get(f"/studies/{study_id}").json()["progress"]["done"] >= 2, "two candidates")
+    before = {r["design_id"]: r for r in server.client.get(f"/studies/{study_id}").json()["results"]}
+    first = {i: server.client.get(f"/designs/{i}").json() for i in before}
+    server.stop()  # a graceful restart in the middle of the study
+
+    server = start_server(workers=2)
+    again = server.client.post("/studies", json=body, headers={"Idempotency-Key": "gb-removals"})
+    assert again.json()["id"] == study_id and again.headers["idempotent-replayed"] == "true"
+    study = finished_study(server.client, study_id)
+    assert study["status"] == "succeeded" and study["progress"] == {"done": 6, "total": 6}
+    ids = [result["design_id"] for result in study["results"]]
+    assert len(set(ids)) == 6
+    for design_id in ids:
+        design = server.client.get(f"/designs/{design_id}").json()
+        assert design["status"] == "succeeded"
+        if design_id in first:  # finished before the restart: not run again
+            assert design["attempt"] == 1 and design["finished_at"] == first[design_id]["finished_at"]
+        else:
+            assert design["attempt"] <= 2
+    # The paper's story: with every eigenvalue of A outside the unit circle, only 2→4 may go.
+    assert study["best"]["change"] == {"kind": "remove_edge", "source": "2", "target": "4"}
+    assert "Not essential: edge 2→4" in study["summary"]
+    assert server.client.get(f"/studies/{study_id}/plots/ranking.svg").status_code == 200
+    listing = server.client.get("/studies").json()
+    assert [item["id"] for item in listing["items"]] == [study_id]
+
+
+def test_a_cancelled_study_stops_what_has_not_run(make_client) -> None:
+    client = make_client()
+    body = {"problem": paper_document("gb"), "changes": ["remove_edge", "add_sensor"]}
+    study = client.post("/studies", json=body).json()
+    cancelled = client.post(f"/studies/{study['id']}/cancel").json()
+    assert cancelled["progress"]["total"] == study["progress"]["total"]
+    ended = finished_study(client, study["id"])
+    assert ended["status"] == "cancelled"
+    assert any(result["outcome"] == "cancelled" for result in ended["results"])
+
+
+def test_bad_studies_name_the_field(make_client) -> None:
+    client = make_client(max_study_candidates=3)
+    problem = paper_document("gb")
+    many = assert_problem(client.post("/studies", json={"problem": problem, "changes": ["add_edge"]}), 422)
+    assert many["errors"][0]["field"] == "changes" and "more than 3" in many["errors"][0]["message"]
+    wrong = {"problem": problem, "changes": ["add_wing", {"kind": "add_edge", "source": "1", "target": "9"}]}
+    fields = {error["field"] for error in assert_problem(client.post("/studies", json=wrong), 422)["errors"]}
+    assert fields == {"changes[0]", "changes[1].target"}
+    objective = assert_problem(
+        client.post("/studies", json={"problem": problem, "changes": ["remove_edge"], "objective": "cheapest"}), 422
+    )
+    assert objective["errors"][0]["field"] == "objective"
+    assert_problem(client.get("/studies/99"), 404)
