@@ -21,11 +21,24 @@ document's own paths (``graph.links[1].target``, ``adjacency[2][3]``).
 from __future__ import annotations
 
 import json
+import re
+import sys
+from dataclasses import fields
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema
-from pydantic_core import PydanticCustomError
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+    ValidatorFunctionWrapHandler,
+    WithJsonSchema,
+    model_validator,
+)
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.matrices import count
@@ -34,6 +47,9 @@ from dse_engine.problem import DesignOptions, Limits, Problem
 MatrixRows = list[list[float]]
 GRAPH_FORMS = ("edges", "graph", "adjacency")
 MAX_ENTRY_ERRORS = 10  # adjacency entries that are not 0 or 1 reported one by one
+# Shape checks alone, for the errors reported beside pydantic's: the size limits are the service's
+# and come with to_problem.
+UNLIMITED = Limits(**{limit.name: sys.maxsize for limit in fields(Limits)})
 
 
 class SystemSpec(BaseModel):
@@ -42,20 +58,8 @@ class SystemSpec(BaseModel):
     B: MatrixRows | None = Field(None, description="Input matrix, n×m; omit for a plant without input.")
 
 
-class NodeSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    id: str = Field(min_length=1, max_length=64, description="Node identifier, unique.")
-    C: MatrixRows = Field(description="Output matrix C_i, p_i×n; [] for a relay node with no sensor.")
-
-
-class EdgeSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    source: str = Field(description="Node whose estimate is sent.")
-    target: str = Field(description="Node that receives it every step.")
-
-
 def _node_link_id(value: Any) -> str:
-    """A node-link id as text: networkx writes the ids of a graph as they are, often integers."""
+    """A node id as text: JSON writers (networkx among them) often write ids as integers."""
     if isinstance(value, bool) or not isinstance(value, str | int):
         raise PydanticCustomError("node_link_id", "Input should be a string or an integer")
     return str(value)
@@ -71,6 +75,30 @@ NodeLinkId = Annotated[
         }
     ),
 ]
+MAX_ID_LENGTH = 64
+NodeId = Annotated[
+    str,
+    BeforeValidator(_node_link_id),
+    Field(min_length=1, max_length=MAX_ID_LENGTH),
+    WithJsonSchema(
+        {
+            "anyOf": [{"type": "string", "minLength": 1, "maxLength": MAX_ID_LENGTH}, {"type": "integer"}],
+            "description": 'Node identifier, unique; a number is taken as its text, so 1 is the node "1".',
+        }
+    ),
+]
+
+
+class NodeSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    id: NodeId
+    C: MatrixRows = Field(description="Output matrix C_i, p_i×n; [] for a relay node with no sensor.")
+
+
+class EdgeSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    source: NodeLinkId = Field(description="Node whose estimate is sent.")
+    target: NodeLinkId = Field(description="Node that receives it every step.")
 
 
 class NodeLinkNode(BaseModel):
@@ -135,6 +163,21 @@ class ProblemDocument(BaseModel):
     )
     options: DesignOptions = Field(default_factory=DesignOptions)
 
+    @model_validator(mode="wrap")
+    @classmethod
+    def _with_shape_errors(cls, data: Any, handler: ValidatorFunctionWrapHandler) -> ProblemDocument:
+        """A type or option error must not hide the shape errors of the same document: when
+        pydantic refuses it, the matrices are checked as well and their errors join pydantic's."""
+        try:
+            return handler(data)
+        except ValidationError as error:
+            shapes = [item for item in _shape_errors(data) if item.field not in _error_fields(error)]
+            if not shapes:
+                raise
+            details = [_detail(tuple(item["loc"]), item["msg"], item["input"], item["type"]) for item in error.errors()]
+            details += [_detail(_location(item.field), item.message, None, "problem_shape") for item in shapes]
+            raise ValidationError.from_exception_data(error.title, details) from None
+
     def given_graph_forms(self) -> list[str]:
         """Which of edges, graph and adjacency the document uses (an empty edge list counts as absent)."""
         present = {"edges": bool(self.edges), "graph": self.graph is not None, "adjacency": self.adjacency is not None}
@@ -174,6 +217,58 @@ class ProblemDocument(BaseModel):
         if errors:
             raise ProblemError(errors)
         return problem
+
+
+def _detail(loc: tuple[str | int, ...], message: str, value: Any, kind: str) -> InitErrorDetails:
+    return {"type": PydanticCustomError(kind, message), "loc": loc, "input": value}
+
+
+def _error_fields(error: ValidationError) -> set[str]:
+    return {field_path(tuple(item["loc"])) for item in error.errors()}
+
+
+_NUMBER = TypeAdapter(float)
+
+
+def _numbers_or_zero(value: Any) -> list[list[float]] | None:
+    """A list of rows with every entry pydantic refuses as a number set to 0 (pydantic names those
+    entries); None when ``value`` is not a list of rows at all."""
+    if not isinstance(value, list) or not all(isinstance(row, list) for row in value):
+        return None
+    rows = []
+    for row in value:
+        entries = []
+        for entry in row:
+            try:
+                entries.append(_NUMBER.validate_python(entry))
+            except ValidationError:
+                entries.append(0.0)
+        rows.append(entries)
+    return rows
+
+
+def _shape_errors(data: Any) -> list[FieldError]:
+    """The shape errors of the raw document's matrices (A, B, each C): those Problem.build finds
+    once its entries are numbers. Without a usable A or node list there is nothing to compare."""
+    system = data.get("system") if isinstance(data, dict) else None
+    nodes = data.get("nodes") if isinstance(data, dict) else None
+    if not isinstance(system, dict) or not isinstance(nodes, list):
+        return []
+    a = _numbers_or_zero(system.get("A"))
+    if a is None:
+        return []
+    b = _numbers_or_zero(system.get("B")) if system.get("B") is not None else None
+    cs = [(_numbers_or_zero(node.get("C")) if isinstance(node, dict) else None) or [] for node in nodes]
+    try:
+        Problem.build(a, cs, B=b, limits=UNLIMITED)
+    except ProblemError as error:
+        return error.errors
+    return []
+
+
+def _location(field: str) -> tuple[str | int, ...]:
+    """``nodes[3].C`` → ``("nodes", 3, "C")``, the inverse of :func:`field_path`."""
+    return tuple(int(part) if part.isdigit() else part for part in re.findall(r"[^.\[\]]+", field))
 
 
 def _graph_edges(
@@ -302,7 +397,8 @@ def errors_from_validation(error: ValidationError) -> list[FieldError]:
     result = []
     for item in error.errors(include_url=False):
         path = field_path(tuple(item["loc"]))
-        result.append(FieldError(path, f"{path}: {item['msg']}"))
+        message = item["msg"]
+        result.append(FieldError(path, message if message.startswith(path) else f"{path}: {message}"))
     return result
 
 

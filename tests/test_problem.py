@@ -14,6 +14,7 @@ from dse_engine import (
     DesignOptions,
     Limits,
     Problem,
+    ProblemDocument,
     ProblemError,
     design,
     load_problem,
@@ -377,3 +378,52 @@ def test_min_variance_without_noise_is_refused_by_design():
     problem = Problem.build(np.eye(2) * 0.5, [np.eye(2)], options=DesignOptions(objective="min_variance"))
     (error,) = problem.design_errors()
     assert error.field == "options.noise"
+
+
+def test_option_and_type_errors_do_not_hide_the_shape_errors_of_the_same_document():
+    document = valid_document()
+    document["options"] = {"max_iterations": 0}
+    document["system"]["A"][0][1] = "x"
+    document["nodes"][1]["C"] = [[1.0, 0.0, 0.0]]
+    errors = problem_errors(document)
+    assert set(errors) == {"options.max_iterations", "system.A[0][1]", "nodes[1].C"}
+    assert errors["nodes[1].C"] == "nodes[1].C has 3 columns but A is 2×2"
+
+
+def test_a_shape_error_already_named_by_pydantic_is_not_repeated():
+    document = valid_document()
+    document["options"] = {"tolerance": 0}
+    document["system"]["A"] = [[1.0, 2.0], [3.0]]  # ragged: Problem.build names it, pydantic does not
+    errors = problem_errors(document)
+    assert set(errors) == {"options.tolerance", "system.A"}
+    assert "ragged" in errors["system.A"]
+
+
+@pytest.mark.parametrize("as_number", [True, False])
+def test_node_ids_may_be_numbers_and_are_compared_as_text(as_number):
+    document = valid_document()
+    for k, node in enumerate(document["nodes"]):
+        node["id"] = k + 1 if as_number else str(k + 1)
+    document["edges"] = [{"source": 1, "target": "2"}, {"source": "2", "target": 3}, {"source": 3, "target": 1}]
+    problem = parse_problem(document)
+    assert problem.node_ids == ("1", "2", "3")
+    assert problem.edges == ((0, 1), (1, 2), (2, 0))
+
+
+@pytest.mark.parametrize("node_id", [True, 1.5, None, [1]])
+def test_a_node_id_that_is_neither_text_nor_an_integer_is_named(node_id):
+    document = valid_document()
+    document["nodes"][0]["id"] = node_id
+    document["edges"][0]["target"] = node_id
+    errors = problem_errors(document)
+    assert errors == {
+        "nodes[0].id": "nodes[0].id: Input should be a string or an integer",
+        "edges[0].target": "edges[0].target: Input should be a string or an integer",
+    }
+
+
+def test_the_schema_says_node_ids_may_be_numbers():
+    schema = ProblemDocument.model_json_schema()["$defs"]
+    node_id, source = schema["NodeSpec"]["properties"]["id"], schema["EdgeSpec"]["properties"]["source"]
+    for where in (node_id, source):
+        assert {option["type"] for option in where["anyOf"]} == {"string", "integer"}
