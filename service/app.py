@@ -10,8 +10,10 @@ from importlib.metadata import version
 
 from fastapi import FastAPI
 
-from service.api.body_limit import BodySizeLimit
+from service.api import docs
+from service.api.body_limit import BodySizeLimit, document_body_limit
 from service.api.main import api_router
+from service.api.methods import HeadAsGet
 from service.api.routes import health
 from service.config import Settings, get_settings
 from service.db import migrate
@@ -53,10 +55,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             pool.stop()
             database.dispose()
 
-    app = FastAPI(title="dse", version=version("dse"), description=DESCRIPTION, lifespan=lifespan)
+    app = FastAPI(
+        title="dse",
+        version=version("dse"),
+        description=DESCRIPTION,
+        lifespan=lifespan,
+        docs_url=None,  # served by service.api.docs with local assets instead of a CDN's
+        redoc_url=None,
+    )
     app.state.settings = settings
     install_error_handlers(app)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(HeadAsGet)
     app.include_router(health.router)
+    app.include_router(docs.router)
     app.include_router(api_router)
+    document_body_limit(app)
     return app

@@ -16,10 +16,10 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
-from starlette.routing import Match
 
 from dse_engine import FieldError, ProblemError
 from dse_engine.document import field_path
+from service.api.methods import allowed_methods
 from service.schemas import FieldProblem, ProblemDetail
 
 logger = logging.getLogger(__name__)
@@ -88,16 +88,45 @@ def _location(loc: Sequence[str | int]) -> str:
     return f"{where}.{field_path(rest)}" if rest else where
 
 
-def validation_errors(error: RequestValidationError) -> list[FieldError]:
+def validation_errors(error: RequestValidationError, request: Request | None = None) -> list[FieldError]:
     result = []
     for item in error.errors():
         field = _location(item.get("loc", ()))
+        message = item.get("msg", "invalid")
         if item.get("type") == "json_invalid":
-            reason = item.get("ctx", {}).get("error", "")
-            result.append(FieldError("body", f"body is not valid JSON: {reason}".rstrip(": ")))
+            result.append(FieldError("body", _not_json(error.body, item)))
+        elif field == "body" and request is not None and (plainly := _unread_body(request, error.body)):
+            result.append(plainly)
         else:
-            result.append(FieldError(field, f"{field}: {item.get('msg', 'invalid')}"))
+            result.append(FieldError(field, message if message.startswith(field) else f"{field}: {message}"))
     return result
+
+
+def _not_json(text: Any, item: dict[str, Any]) -> str:
+    """Where the JSON breaks, as line and column (1-based), like json.JSONDecodeError counts them."""
+    reason = item.get("ctx", {}).get("error", "")
+    position = item["loc"][-1] if isinstance(item["loc"][-1], int) else None
+    if isinstance(text, bytes):
+        text = text.decode("utf-8", "replace")
+    if not isinstance(text, str) or position is None:
+        return f"the body is not valid JSON: {reason}".rstrip(": ")
+    line = text.count("\n", 0, position) + 1
+    column = position - text.rfind("\n", 0, position)
+    return f"the body is not valid JSON: line {line}, column {column}: {reason}".rstrip(": ")
+
+
+def _unread_body(request: Request, body: Any) -> FieldError | None:
+    """Why a body route got no JSON at all: no body, or a Content-Type that is not JSON
+    (FastAPI then passes the bytes on unparsed, and the error would say only "not an object")."""
+    send = "send the body as JSON with the header `Content-Type: application/json`"
+    if body is None or body == b"":
+        return FieldError("body", f"the request has no body; {send}")
+    if not isinstance(body, bytes):
+        return None
+    given = request.headers.get("content-type")
+    if not given:
+        return FieldError("header.content-type", f"the request has no Content-Type header; {send}")
+    return FieldError("header.content-type", f"Content-Type is '{given}', not JSON; {send}")
 
 
 async def _api_error(request: Request, error: Exception) -> JSONResponse:
@@ -113,7 +142,7 @@ async def _problem_error(request: Request, error: Exception) -> JSONResponse:
 
 async def _validation_error(request: Request, error: Exception) -> JSONResponse:
     assert isinstance(error, RequestValidationError)
-    errors = validation_errors(error)
+    errors = validation_errors(error, request)
     return problem_response(request, 422, "Invalid request", f"The request is invalid: {summary(errors)}.", errors)
 
 
@@ -125,7 +154,7 @@ async def _http_error(request: Request, error: Exception) -> JSONResponse:
         return problem_response(request, 422, "Invalid request", f"The request is invalid: {summary(errors)}.", errors)
     headers = dict(error.headers or {})
     if error.status_code == 405:
-        headers["Allow"] = ", ".join(_allowed_methods(request))
+        headers["Allow"] = ", ".join(allowed_methods(request.scope))
     phrase = HTTPStatus(error.status_code).phrase
     detail = str(error.detail) if error.detail and error.detail != phrase else ""
     if not detail and error.status_code == 404:
@@ -133,16 +162,6 @@ async def _http_error(request: Request, error: Exception) -> JSONResponse:
     elif not detail and error.status_code == 405:
         detail = f"{request.method} is not allowed on {request.url.path}; see /docs for the API."
     return problem_response(request, error.status_code, phrase, detail or phrase, headers=headers or None)
-
-
-def _allowed_methods(request: Request) -> list[str]:
-    """Every method some route serves at the request's path (Starlette names only the first route's)."""
-    methods: set[str] = set()
-    for route in request.app.router.routes:
-        match, _ = route.matches(request.scope)
-        if match is not Match.NONE:
-            methods.update(getattr(route, "methods", None) or ())
-    return sorted(methods)
 
 
 async def _unexpected(request: Request, error: Exception) -> JSONResponse:

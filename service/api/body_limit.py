@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+from fastapi import FastAPI
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.errors import PROBLEM_JSON
 
 
 def _too_large(limit: int) -> HTTPException:
@@ -46,3 +51,24 @@ class BodySizeLimit:
             return message
 
         await self.app(scope, counting, send)
+
+
+def document_body_limit(app: FastAPI) -> None:
+    """List 413 in the OpenAPI document of every operation with a request body: those are the
+    routes that read a body, so the ones where :class:`BodySizeLimit` refuses one."""
+    build = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = build()
+            too_large = {
+                "description": "The request body is larger than DSE_MAX_BODY_BYTES.",
+                "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/ProblemDetail"}}},
+            }
+            for operations in schema["paths"].values():
+                for operation in operations.values():
+                    if "requestBody" in operation:
+                        operation["responses"].setdefault("413", too_large)
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]

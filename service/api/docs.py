@@ -1,0 +1,61 @@
+"""The interactive API docs (/docs, Swagger UI; /redoc), served with the assets that the
+``fastapi-offline`` package ships, so that they work on a machine without internet access."""
+
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+
+from fastapi import APIRouter, Request
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html, get_swagger_ui_oauth2_redirect_html
+from fastapi.responses import FileResponse, HTMLResponse
+
+from service.errors import ApiError
+
+ASSETS = Path(str(files("fastapi_offline") / "static"))
+ASSET_PREFIX = "/docs/assets"
+OAUTH2_REDIRECT = "/docs/oauth2-redirect"
+
+router = APIRouter(include_in_schema=False)
+
+
+def _asset(request: Request, name: str) -> str:
+    return f"{request.scope.get('root_path', '')}{ASSET_PREFIX}/{name}"
+
+
+@router.get("/docs")
+def swagger_ui(request: Request) -> HTMLResponse:
+    root = request.scope.get("root_path", "")
+    return get_swagger_ui_html(
+        openapi_url=f"{root}{request.app.openapi_url}",
+        title=f"{request.app.title} - Swagger UI",
+        swagger_js_url=_asset(request, "swagger-ui-bundle.js"),
+        swagger_css_url=_asset(request, "swagger-ui.css"),
+        swagger_favicon_url=_asset(request, "favicon.png"),
+        oauth2_redirect_url=f"{root}{OAUTH2_REDIRECT}",
+    )
+
+
+@router.get(OAUTH2_REDIRECT)
+def swagger_ui_redirect() -> HTMLResponse:
+    return get_swagger_ui_oauth2_redirect_html()
+
+
+@router.get("/redoc")
+def redoc(request: Request) -> HTMLResponse:
+    return get_redoc_html(
+        openapi_url=f"{request.scope.get('root_path', '')}{request.app.openapi_url}",
+        title=f"{request.app.title} - ReDoc",
+        redoc_js_url=_asset(request, "redoc.standalone.js"),
+        redoc_favicon_url=_asset(request, "favicon.png"),
+        with_google_fonts=False,
+    )
+
+
+@router.get(ASSET_PREFIX + "/{name}")
+def asset(name: str) -> FileResponse:
+    # Only the files shipped in the package's folder, by plain name: no path from the request is opened.
+    shipped = {path.name: path for path in ASSETS.iterdir() if path.is_file()}
+    if name not in shipped:
+        raise ApiError(404, f"There is no docs asset {name}; /docs loads the ones it needs.")
+    return FileResponse(shipped[name])
