@@ -36,6 +36,19 @@ def _format_modes(modes: list[complex]) -> str:
     return ", ".join(f"λ = {one(m)}" for m in modes)
 
 
+def _named(items: list[str], singular: str, plural: str | None = None) -> str:
+    """``node 2``; ``nodes 2 and 3``; ``nodes 1, 2 and 3``."""
+    if len(items) == 1:
+        return f"{singular} {items[0]}"
+    listed = f"{', '.join(items[:-1])} and {items[-1]}"
+    return f"{plural or singular + 's'} {listed}"
+
+
+def _unstable_modes(modes: list[complex]) -> str:
+    """``the unstable mode λ = 10`` or ``the unstable modes λ = 1+1j, λ = 1-1j``."""
+    return f"the unstable mode{'s' if len(modes) > 1 else ''} {_format_modes(modes)}"
+
+
 @dataclass(frozen=True)
 class SourceComponent:
     nodes: tuple[str, ...]
@@ -147,38 +160,47 @@ def _findings(
     findings = []
     if not jointly:
         findings.append(
-            f"(C, A) is not detectable: no node measures the unstable mode(s) {_format_modes(missing)}."
-            " No distributed observer can exist; add a sensor that sees them."
+            f"(C, A) is not detectable: no node measures {_unstable_modes(missing)}."
+            f" No distributed observer can exist; add a sensor that sees {'it' if len(missing) == 1 else 'them'}."
         )
     for c in components:
         if jointly and not c.jointly_detectable:
             names = ", ".join(c.nodes)
+            modes = list(c.undetectable_modes)
             findings.append(
                 f"Source component {{{names}}} receives no estimate from outside and cannot see"
-                f" {_format_modes(list(c.undetectable_modes))}: no gains can make its error converge."
-                " Add an edge into it from a node that sees those modes, or a sensor inside it."
+                f" {_unstable_modes(modes)}: no gains can make its error converge."
+                f" Add an edge into it from a node that sees {'that mode' if len(modes) == 1 else 'those modes'},"
+                " or a sensor inside it."
             )
     if jointly and not marginal:
         spare = [node_id for node_id, needed in essential.items() if not needed]
+        without = _named(spare, "node") if len(spare) == 1 else f"any one of {_named(spare, 'node')}"
         findings.append(
-            "Joint detectability holds with margin (not marginal, Assumption 1): (C, A) stays"
-            f" detectable without node(s) {', '.join(spare)}."
+            "Assumption 1 (marginal joint detectability: (C, A) detectable, but not without any one node)"
+            f" does not hold because there is sensing to spare: (C, A) stays detectable without {without}."
+            " This is no obstacle: sensing beyond the paper's minimum makes a design easier."
         )
     if jointly and marginal:
-        findings.append("(C, A) is marginally jointly detectable (Assumption 1): every node's sensor is needed.")
+        findings.append(
+            "Assumption 1 (marginal joint detectability) holds: (C, A) is detectable, but not without any"
+            " one node, so every node's sensor is needed."
+        )
     alone = [node_id for node_id, ok in node_detectable.items() if ok]
     if alone:
-        findings.append(f"Node(s) {', '.join(alone)} can estimate the state alone ((C_i, A) detectable).")
+        findings.append(f"{_named(alone, 'Node')} can estimate the state alone ((C_i, A) detectable).")
     if not strongly:
+        sources = [("{" + ", ".join(c.nodes) + "}") for c in components]
         findings.append(
             "The graph is not strongly connected: estimates flow only downstream of the source"
-            f" component(s) {', '.join('{' + ', '.join(c.nodes) + '}' for c in components)}."
+            f" {_named(sources, 'component')}."
         )
     elif redundant:
+        edges = [f"{ids[s]}→{ids[t]}" for s, t in redundant]
+        removable = "can be removed" if len(edges) == 1 else "can each be removed (one at a time)"
         findings.append(
-            "The graph is strongly connected but not minimal (Assumption 3 is exceeded): edges"
-            f" {', '.join(f'{ids[s]}→{ids[t]}' for s, t in redundant)} can each be removed"
-            " without losing strong connectivity."
+            "The graph is strongly connected but not minimal (Assumption 3, a minimal strong digraph, is"
+            f" exceeded): {_named(edges, 'edge')} {removable} without losing strong connectivity."
         )
     else:
         findings.append("The graph is a minimal strong digraph (Assumption 3).")

@@ -105,7 +105,8 @@ def test_not_jointly_detectable_finding_names_the_hidden_modes():
     assert not analysis.necessary_conditions_hold
     assert_allclose(sorted(m.imag for m in analysis.undetectable_modes), [-1.0, 1.0], atol=1e-12)
     assert "λ = 1+1j" in analysis.findings[0] and "λ = 1-1j" in analysis.findings[0]
-    assert analysis.findings[0].startswith("(C, A) is not detectable")
+    assert analysis.findings[0].startswith("(C, A) is not detectable: no node measures the unstable modes λ = ")
+    assert analysis.findings[0].endswith("add a sensor that sees them.")
 
 
 # --- Assumption 1: marginal joint detectability on the paper's example ----------------
@@ -120,7 +121,7 @@ def test_paper_sensors_are_marginally_jointly_detectable():
     assert analysis.marginally_jointly_detectable
     assert all(analysis.node_essential.values())
     assert not any(analysis.node_detectable.values())
-    assert "marginally jointly detectable" in " ".join(analysis.findings)
+    assert "Assumption 1 (marginal joint detectability) holds" in " ".join(analysis.findings)
 
 
 def test_strengthened_node_4_makes_node_2_redundant():
@@ -130,7 +131,9 @@ def test_strengthened_node_4_makes_node_2_redundant():
     assert analysis.jointly_detectable
     assert not analysis.marginally_jointly_detectable
     assert analysis.node_essential == {"1": True, "2": False, "3": True, "4": True, "5": True}
-    assert any("without node(s) 2." in finding for finding in analysis.findings)
+    (finding,) = [finding for finding in analysis.findings if finding.startswith("Assumption 1")]
+    assert "does not hold because there is sensing to spare" in finding
+    assert "stays detectable without node 2." in finding
 
 
 # --- Assumption 3: strong connectivity and minimality --------------------------------
@@ -153,7 +156,7 @@ def test_paper_ring_plus_chord_has_exactly_that_chord_redundant():
     assert analysis.strongly_connected
     assert not analysis.minimal_strong_digraph
     assert analysis.redundant_edges == (("2", "4"),)
-    assert "edges 2→4 can each be removed" in analysis.findings[-1]
+    assert "exceeded): edge 2→4 can be removed without losing strong connectivity." in analysis.findings[-1]
 
 
 def test_single_node_without_edges_is_minimal():
@@ -215,7 +218,8 @@ def test_blind_source_component_defeats_a_jointly_detectable_network():
     assert component.undetectable_modes == (2.0,)
     assert analysis.findings[0].startswith("Source component {blind}")
     assert "λ = 2" in analysis.findings[0]
-    assert any("Node(s) sensor can estimate the state alone" in f for f in analysis.findings)
+    assert "Node sensor can estimate the state alone ((C_i, A) detectable)." in analysis.findings
+    assert "the unstable mode λ = 2:" in analysis.findings[0] and "sees that mode" in analysis.findings[0]
     assert any("not strongly connected" in f and "{blind}" in f for f in analysis.findings)
 
 
@@ -249,3 +253,19 @@ def test_analysis_dictionary_is_JSON_with_modes_split_into_parts():
     assert_allclose(parts, [[1, -1, 2**0.5], [1, 1, 2**0.5]], atol=1e-12)
     assert data["nodes"] == {"1": {"detectable": False, "essential": False}}
     assert data["necessary_conditions_hold"] is False
+
+
+def test_findings_name_one_thing_in_the_singular_and_several_in_the_plural():
+    # Every node sees x (λ = 2) alone. The ring 1→2→3→1 with 1→3 and 2→1 added: without 2→3
+    # (1→3 remains), without 1→3 or without 2→1 (the ring remains) it stays strongly connected.
+    edges = [("1", "2"), ("2", "3"), ("3", "1"), ("1", "3"), ("2", "1")]
+    problem = Problem.build([[2.0]], [[[1.0]], [[1.0]], [[1.0]]], edges)
+    findings = analyze(problem).findings
+    assert "stays detectable without any one of nodes 1, 2 and 3." in findings[0]
+    assert findings[1] == "Nodes 1, 2 and 3 can estimate the state alone ((C_i, A) detectable)."
+    assert "exceeded): edges 2→3, 1→3 and 2→1 can each be removed (one at a time) without" in findings[-1]
+    single = analyze(Problem.build([[2.0]], [[[1.0]], [[0.0]]], [("1", "2"), ("2", "1")])).findings
+    assert "stays detectable without node 2." in single[0]
+    assert single[1] == "Node 1 can estimate the state alone ((C_i, A) detectable)."
+    downstream = analyze(Problem.build([[0.5]], [[[1.0]], [[1.0]], [[1.0]]], [("1", "3"), ("2", "3")])).findings
+    assert downstream[-1].endswith("downstream of the source components {1} and {2}.")
