@@ -24,6 +24,7 @@ from dse_engine.problem import DesignOptions, Limits, Problem
 from dse_engine.result import DesignResult, IterationRecord, Outcome, StopReason
 from dse_engine.simulation import SimulationResult, simulate
 from dse_engine.verification import Verification, verify
+from dse_engine.weights import consensus_weights, reweight
 
 __all__ = [
     "Analysis",
@@ -42,6 +43,7 @@ __all__ = [
     "StopReason",
     "Verification",
     "analyze",
+    "consensus_weights",
     "convergence_plot",
     "design",
     "error_matrix",
@@ -53,6 +55,7 @@ __all__ = [
     "paper_problem",
     "parse_problem",
     "problem_to_document",
+    "reweight",
     "simulate",
     "verify",
 ]

@@ -22,6 +22,9 @@ from dse_engine.errors import FieldError, ProblemError
 from dse_engine.matrices import Matrix, as_matrix, count
 from dse_engine.noise import Noise, NoiseSpec, build_noise
 
+# The consensus weights W of a design (dse_engine.weights).
+WeightKind = Literal["identity", "uniform", "metropolis"]
+
 
 class DesignOptions(BaseModel):
     """Settings of Algorithm 1; the ``options`` object of the problem document."""
@@ -72,6 +75,16 @@ class DesignOptions(BaseModel):
         ),
     )
     detectability_tolerance: float = Field(1e-9, gt=0, le=1e-2, description="Relative tolerance of the PBH rank tests.")
+    weights: WeightKind = Field(
+        "identity",
+        description=(
+            "The consensus weights ϖ_ij of the returned W (rows sum to 1, zero off the graph); M is adjusted"
+            " so that S, and so ρ(S) and the verification, are the same for every choice. identity (the"
+            " default, W = I, all coupling in M): the gains exactly as the SDP yields them. uniform:"
+            " ϖ_ij = 1/(1 + |𝒩_i|) for j ∈ 𝒩_i ∪ {i}. metropolis: ϖ_ij = 1/(1 + max(|𝒩_i|, |𝒩_j|)) for"
+            " j ∈ 𝒩_i and ϖ_ii = 1 − Σ_j ϖ_ij (𝒩_i: the nodes that node i receives from)."
+        ),
+    )
 
 
 @dataclass(frozen=True)
