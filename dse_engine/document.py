@@ -21,9 +21,6 @@ document's own paths (``graph.links[1].target``, ``adjacency[2][3]``).
 from __future__ import annotations
 
 import json
-import re
-import sys
-from dataclasses import fields
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -32,14 +29,14 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Field,
-    TypeAdapter,
     ValidationError,
     ValidatorFunctionWrapHandler,
     WithJsonSchema,
     model_validator,
 )
-from pydantic_core import InitErrorDetails, PydanticCustomError
+from pydantic_core import PydanticCustomError
 
+from dse_engine.document_checks import field_path, with_raw_errors
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.matrices import count
 from dse_engine.problem import DesignOptions, Limits, Problem
@@ -47,9 +44,6 @@ from dse_engine.problem import DesignOptions, Limits, Problem
 MatrixRows = list[list[float]]
 GRAPH_FORMS = ("edges", "graph", "adjacency")
 MAX_ENTRY_ERRORS = 10  # adjacency entries that are not 0 or 1 reported one by one
-# Shape checks alone, for the errors reported beside pydantic's: the size limits are the service's
-# and come with to_problem.
-UNLIMITED = Limits(**{limit.name: sys.maxsize for limit in fields(Limits)})
 
 
 class SystemSpec(BaseModel):
@@ -171,12 +165,7 @@ class ProblemDocument(BaseModel):
         try:
             return handler(data)
         except ValidationError as error:
-            shapes = [item for item in _shape_errors(data) if item.field not in _error_fields(error)]
-            if not shapes:
-                raise
-            details = [_detail(tuple(item["loc"]), item["msg"], item["input"], item["type"]) for item in error.errors()]
-            details += [_detail(_location(item.field), item.message, None, "problem_shape") for item in shapes]
-            raise ValidationError.from_exception_data(error.title, details) from None
+            raise with_raw_errors(error, data) from None
 
     def given_graph_forms(self) -> list[str]:
         """Which of edges, graph and adjacency the document uses (an empty edge list counts as absent)."""
@@ -217,58 +206,6 @@ class ProblemDocument(BaseModel):
         if errors:
             raise ProblemError(errors)
         return problem
-
-
-def _detail(loc: tuple[str | int, ...], message: str, value: Any, kind: str) -> InitErrorDetails:
-    return {"type": PydanticCustomError(kind, message), "loc": loc, "input": value}
-
-
-def _error_fields(error: ValidationError) -> set[str]:
-    return {field_path(tuple(item["loc"])) for item in error.errors()}
-
-
-_NUMBER = TypeAdapter(float)
-
-
-def _numbers_or_zero(value: Any) -> list[list[float]] | None:
-    """A list of rows with every entry pydantic refuses as a number set to 0 (pydantic names those
-    entries); None when ``value`` is not a list of rows at all."""
-    if not isinstance(value, list) or not all(isinstance(row, list) for row in value):
-        return None
-    rows = []
-    for row in value:
-        entries = []
-        for entry in row:
-            try:
-                entries.append(_NUMBER.validate_python(entry))
-            except ValidationError:
-                entries.append(0.0)
-        rows.append(entries)
-    return rows
-
-
-def _shape_errors(data: Any) -> list[FieldError]:
-    """The shape errors of the raw document's matrices (A, B, each C): those Problem.build finds
-    once its entries are numbers. Without a usable A or node list there is nothing to compare."""
-    system = data.get("system") if isinstance(data, dict) else None
-    nodes = data.get("nodes") if isinstance(data, dict) else None
-    if not isinstance(system, dict) or not isinstance(nodes, list):
-        return []
-    a = _numbers_or_zero(system.get("A"))
-    if a is None:
-        return []
-    b = _numbers_or_zero(system.get("B")) if system.get("B") is not None else None
-    cs = [(_numbers_or_zero(node.get("C")) if isinstance(node, dict) else None) or [] for node in nodes]
-    try:
-        Problem.build(a, cs, B=b, limits=UNLIMITED)
-    except ProblemError as error:
-        return error.errors
-    return []
-
-
-def _location(field: str) -> tuple[str | int, ...]:
-    """``nodes[3].C`` → ``("nodes", 3, "C")``, the inverse of :func:`field_path`."""
-    return tuple(int(part) if part.isdigit() else part for part in re.findall(r"[^.\[\]]+", field))
 
 
 def _graph_edges(
@@ -380,17 +317,6 @@ def _adjacency_edges(
         )
         return []
     return edges
-
-
-def field_path(location: tuple[str | int, ...]) -> str:
-    """Render a pydantic error location as ``nodes[3].C[0][1]``."""
-    path = ""
-    for part in location:
-        if isinstance(part, int):
-            path += f"[{part}]"
-        else:
-            path += f".{part}" if path else str(part)
-    return path or "body"
 
 
 def errors_from_validation(error: ValidationError) -> list[FieldError]:

@@ -427,3 +427,13 @@ def test_the_schema_says_node_ids_may_be_numbers():
     node_id, source = schema["NodeSpec"]["properties"]["id"], schema["EdgeSpec"]["properties"]["source"]
     for where in (node_id, source):
         assert {option["type"] for option in where["anyOf"]} == {"string", "integer"}
+
+
+def test_an_option_error_does_not_hide_the_edge_errors_either():
+    document = valid_document()
+    document["options"] = {"margin": 2}
+    document["edges"].append({"source": 3, "target": "9"})
+    document["edges"].append({"source": "2", "target": 3})  # repeats edges[1]
+    errors = problem_errors(document)
+    assert set(errors) == {"options.margin", "edges[3].target", "edges[4]"}
+    assert errors["edges[3].target"] == "edges[3].target '9' is not a node"
