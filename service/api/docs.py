@@ -33,6 +33,8 @@ def swagger_ui(request: Request) -> HTMLResponse:
         swagger_css_url=_asset(request, "swagger-ui.css"),
         swagger_favicon_url=_asset(request, "favicon.png"),
         oauth2_redirect_url=f"{root}{OAUTH2_REDIRECT}",
+        # Swagger UI would fetch a validity badge from validator.swagger.io otherwise.
+        swagger_ui_parameters={**(request.app.swagger_ui_parameters or {}), "validatorUrl": None},
     )
 
 

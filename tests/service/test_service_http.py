@@ -111,12 +111,13 @@ def test_docs_load_only_assets_that_the_app_serves(client: TestClient) -> None:
         urls = re.findall(r'(?:href|src)="([^"]+)"', html.text)
         assert urls, f"{page} references no assets"
         assert not [url for url in urls if not url.startswith("/")], f"{page} loads from outside: {urls}"
-        assert "//" not in html.text.replace("://", "")  # no protocol-relative URL either
+        assert not re.search(r"(https?:)?//\w", html.text), f"{page} names another host"
         for url in urls:
             asset = client.get(url)
             assert asset.status_code == 200, url
             assert asset.headers["content-type"].startswith(expected[url[url.rindex(".") :]]), url
             assert len(asset.content) > 1000
+    assert '"validatorUrl": null' in client.get("/docs").text  # no badge fetched from validator.swagger.io
     assert client.get("/docs/oauth2-redirect").status_code == 200
     problem(client.get("/docs/assets/no-such-file.js"), 404)
 
