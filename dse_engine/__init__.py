@@ -34,6 +34,7 @@ from dse_engine.simulation import SimulationDocument, SimulationResult, simulate
 from dse_engine.stochastic import StochasticLimits, StochasticOptions, StochasticResult, simulate_stochastic
 from dse_engine.studies import CandidateResult, StudyDocument, study
 from dse_engine.verification import Verification, verify
+from dse_engine.weights import consensus_weights, reweight
 
 __all__ = [
     "Analysis",
@@ -75,6 +76,7 @@ __all__ = [
     "candidate_changes",
     "compare",
     "comparison_plot",
+    "consensus_weights",
     "convergence_plot",
     "design",
     "error_matrix",
@@ -87,6 +89,7 @@ __all__ = [
     "parse_problem",
     "problem_to_document",
     "ranking_plot",
+    "reweight",
     "simulate",
     "simulate_stochastic",
     "study",

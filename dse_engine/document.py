@@ -24,9 +24,19 @@ import json
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidatorFunctionWrapHandler,
+    WithJsonSchema,
+    model_validator,
+)
 from pydantic_core import PydanticCustomError
 
+from dse_engine.document_checks import with_raw_errors
 from dse_engine.errors import FieldError, ProblemError, field_path
 from dse_engine.matrices import count
 from dse_engine.problem import DesignOptions, Limits, Problem
@@ -42,20 +52,8 @@ class SystemSpec(BaseModel):
     B: MatrixRows | None = Field(None, description="Input matrix, n×m; omit for a plant without input.")
 
 
-class NodeSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    id: str = Field(min_length=1, max_length=64, description="Node identifier, unique.")
-    C: MatrixRows = Field(description="Output matrix C_i, p_i×n; [] for a relay node with no sensor.")
-
-
-class EdgeSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    source: str = Field(description="Node whose estimate is sent.")
-    target: str = Field(description="Node that receives it every step.")
-
-
 def _node_link_id(value: Any) -> str:
-    """A node-link id as text: networkx writes the ids of a graph as they are, often integers."""
+    """A node id as text: JSON writers (networkx among them) often write ids as integers."""
     if isinstance(value, bool) or not isinstance(value, str | int):
         raise PydanticCustomError("node_link_id", "Input should be a string or an integer")
     return str(value)
@@ -71,6 +69,30 @@ NodeLinkId = Annotated[
         }
     ),
 ]
+MAX_ID_LENGTH = 64
+NodeId = Annotated[
+    str,
+    BeforeValidator(_node_link_id),
+    Field(min_length=1, max_length=MAX_ID_LENGTH),
+    WithJsonSchema(
+        {
+            "anyOf": [{"type": "string", "minLength": 1, "maxLength": MAX_ID_LENGTH}, {"type": "integer"}],
+            "description": 'Node identifier, unique; a number is taken as its text, so 1 is the node "1".',
+        }
+    ),
+]
+
+
+class NodeSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    id: NodeId
+    C: MatrixRows = Field(description="Output matrix C_i, p_i×n; [] for a relay node with no sensor.")
+
+
+class EdgeSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    source: NodeLinkId = Field(description="Node whose estimate is sent.")
+    target: NodeLinkId = Field(description="Node that receives it every step.")
 
 
 class NodeLinkNode(BaseModel):
@@ -134,6 +156,16 @@ class ProblemDocument(BaseModel):
         ),
     )
     options: DesignOptions = Field(default_factory=DesignOptions)
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _with_shape_errors(cls, data: Any, handler: ValidatorFunctionWrapHandler) -> ProblemDocument:
+        """A type or option error must not hide the shape errors of the same document: when
+        pydantic refuses it, the matrices are checked as well and their errors join pydantic's."""
+        try:
+            return handler(data)
+        except ValidationError as error:
+            raise with_raw_errors(error, data) from None
 
     def given_graph_forms(self) -> list[str]:
         """Which of edges, graph and adjacency the document uses (an empty edge list counts as absent)."""
@@ -291,7 +323,8 @@ def errors_from_validation(error: ValidationError) -> list[FieldError]:
     result = []
     for item in error.errors(include_url=False):
         path = field_path(tuple(item["loc"]))
-        result.append(FieldError(path, f"{path}: {item['msg']}"))
+        message = item["msg"]
+        result.append(FieldError(path, message if message.startswith(path) else f"{path}: {message}"))
     return result
 
 
