@@ -16,7 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from dse_engine import DesignOptions, Problem
+from dse_engine import DesignOptions, Limits, Problem
+
+# Benchmarks go past the service's size settings on purpose.
+LIMITS = Limits(max_nodes=1_000, max_stacked_states=10_000)
 
 
 def _plant(n_states: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -34,7 +37,7 @@ def ring_problem(n_nodes: int, n_states: int, seed: int = 0, options: DesignOpti
     edges = [(ids[i], ids[(i + 1) % n_nodes]) for i in range(n_nodes)] if n_nodes > 1 else []
     if n_nodes > 3:
         edges.append((ids[1], ids[3]))
-    return Problem.build(A, C, edges, node_ids=ids, options=options)
+    return Problem.build(A, C, edges, node_ids=ids, options=options, limits=LIMITS)
 
 
 def random_problem(
@@ -50,4 +53,6 @@ def random_problem(
     while n_nodes > 2 and len(edges) < min(wanted, n_nodes * (n_nodes - 1)):
         source, target = (int(v) for v in rng.choice(n_nodes, 2, replace=False))
         edges.add((source, target))
-    return Problem.build(A, C, [(ids[s], ids[t]) for s, t in sorted(edges)], node_ids=ids, options=options)
+    return Problem.build(
+        A, C, [(ids[s], ids[t]) for s, t in sorted(edges)], node_ids=ids, options=options, limits=LIMITS
+    )

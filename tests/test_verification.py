@@ -409,3 +409,39 @@ def test_empty_gain_for_a_node_with_outputs_is_rejected(missing):
         document["L"]["1"] = []
     with pytest.raises(GainsError):
         Gains.from_document(document, problem)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_blocked_stein_solver_agrees_with_scipy(monkeypatch, seed):
+    """Random S with complex pairs, small blocks so that the recursion cuts between 2×2 Schur blocks."""
+    from scipy.linalg import solve_discrete_lyapunov
+
+    from dse_engine import stein
+
+    monkeypatch.setattr(stein, "BLOCK", 7)
+    rng = np.random.default_rng(seed)
+    S = rng.standard_normal((90, 90))
+    S *= 0.95 / np.max(np.abs(np.linalg.eigvals(S)))
+    Q = np.eye(90) + 0.1 * (lambda R: R @ R.T)(rng.standard_normal((90, 90)))
+    X = stein.solve_stein(S, Q)
+    assert np.abs(S.T @ X @ S - X + Q).max() < 1e-10 * np.abs(X).max()
+    assert_allclose(X, solve_discrete_lyapunov(S.T, Q), rtol=0, atol=1e-10 * np.abs(X).max())
+
+
+def test_the_blocked_stein_solver_declines_an_eigenvalue_at_minus_one():
+    from dse_engine.stein import solve_stein
+
+    S = np.diag([-1.0, 0.5, 0.2])
+    assert solve_stein(S, np.eye(3)) is None
+
+
+def test_verify_gives_the_same_verdict_with_the_blocked_stein_solver(monkeypatch, paper_designs):
+    from dse_engine import verification
+
+    problem, result = paper_designs("gb")
+    reference = verify(problem, result.gains)
+    monkeypatch.setattr(verification, "BLOCKED_STEIN_SIZE", 1)
+    blocked = verify(problem, result.gains)
+    assert blocked.passed == reference.passed
+    assert_allclose(blocked.lyapunov_decrease, reference.lyapunov_decrease, rtol=1e-6)
+    assert_allclose(blocked.lyapunov_rounding_bound, reference.lyapunov_rounding_bound, rtol=1e-9)

@@ -1,0 +1,151 @@
+"""Large networks: the block-diagonal SDP against the block factor-width-two SDP; prints a table.
+
+    python benchmarks/scalable_benchmark.py                    # rings and random graphs, N = 10, 20, 40, 100
+    python benchmarks/scalable_benchmark.py --nodes 10 20 --graphs ring --seeds 0 1 2
+    python benchmarks/scalable_benchmark.py --fastest          # also bisect on the rate (factor-width path)
+
+Problems: benchmarks/problems.py, n = 10 states, node i measures modal coordinate i mod n;
+"ring" is the ring plus one chord, "random" a random Hamiltonian cycle plus N/2 random edges.
+
+Paths (each one SDP, then the independent verification of its gains):
+- block-diagonal: dse_engine.block_diagonal.BlockDiagonalProgram, the full LMI (Clarabel's chordal decomposition)
+- factor-width: dse_engine.factor_width.FactorWidthProgram, the LMI as a sum of 2n×2n PSD pieces
+- factor-width-fastest: bisection on the rate λ with the factor-width program (tolerance 0.02)
+
+Every measurement runs in a fresh process, with a wall-clock timeout and an address-space
+limit, so that its peak memory (max RSS) is its own. Ratios compare runs of one invocation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def measure(spec: dict) -> dict:
+    """Run one design described by ``spec`` in this process and report it."""
+    sys.path.insert(0, str(HERE))
+    from problems import random_problem, ring_problem
+
+    from dse_engine.block_diagonal import BlockDiagonalProgram
+    from dse_engine.factor_width import FactorWidthProgram, fastest_factor_width
+    from dse_engine.verification import verify
+
+    maker = ring_problem if spec["graph"] == "ring" else random_problem
+    problem = maker(spec["nodes"], spec["states"], seed=spec["seed"])
+    row: dict = {"stacked_states": problem.n_nodes * problem.n_states, "edges": len(problem.edges)}
+    started = time.perf_counter()
+    if spec["path"] == "factor-width-fastest":
+        search = fastest_factor_width(problem, tolerance=0.02)
+        row["design_seconds"] = time.perf_counter() - started
+        row["solves"] = len(search.tried)
+        row["outcome"] = "verified" if search.best else f"not certified ({search.tried[-1].report.status})"
+        if search.best:
+            row["certified_rate"] = search.rate
+            row["spectral_radius"] = search.best.verification.spectral_radius
+        row["verify_seconds"] = None  # inside the bisection, once per usable solve
+    else:
+        program = (BlockDiagonalProgram if spec["path"] == "block-diagonal" else FactorWidthProgram)(problem)
+        report = program.solve()
+        row["design_seconds"] = time.perf_counter() - started
+        row["solver_iterations"] = getattr(program._program.solver_stats, "num_iters", None)
+        if report.usable:
+            point = program.iterate()
+            verify_started = time.perf_counter()
+            verification = verify(problem, point.gains)
+            row["verify_seconds"] = time.perf_counter() - verify_started
+            row["outcome"] = "verified" if verification.passed else "not verified: " + verification.reasons[0]
+            row["certified_rate"] = 1.0 if verification.passed else None
+            row["spectral_radius"] = verification.spectral_radius
+        else:
+            row["outcome"] = report.status
+    row["seconds"] = time.perf_counter() - started
+    row["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return row
+
+
+def run(spec: dict, timeout: float, memory_gb: float) -> dict:
+    limit = int(memory_gb * 2**30)
+
+    def cap_memory() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    try:
+        completed = subprocess.run(
+            [sys.executable, __file__, "--one", json.dumps(spec)],
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=timeout,
+            preexec_fn=cap_memory,
+        )
+    except subprocess.TimeoutExpired:
+        return {"outcome": f"timeout > {timeout:.0f} s"}
+    if completed.returncode != 0:
+        lines = completed.stderr.strip().splitlines() or [f"exit code {completed.returncode}"]
+        return {"outcome": "crashed: " + lines[-1][:80]}
+    return json.loads(completed.stdout.strip().splitlines()[-1])
+
+
+def cell(value, fmt: str) -> str:
+    return "" if value is None else format(value, fmt)
+
+
+HEADER = (
+    "| graph | N | N·n_x | edges | path | outcome | design s | verify s | total s | peak MB |"
+    " certified rate | ρ(S) | speed-up |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--nodes", type=int, nargs="+", default=[10, 20, 40, 100])
+    parser.add_argument("--states", type=int, default=10)
+    parser.add_argument("--graphs", nargs="+", default=["ring", "random"], choices=["ring", "random"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--paths", nargs="+", default=["block-diagonal", "factor-width"])
+    parser.add_argument("--fastest", action="store_true", help="also run factor-width-fastest")
+    parser.add_argument("--full-max", type=int, default=400, help="largest N·n_x for the block-diagonal path")
+    parser.add_argument("--timeout", type=float, default=900.0, help="seconds per measurement")
+    parser.add_argument("--memory-gb", type=float, default=8.0, help="address-space limit per measurement")
+    parser.add_argument("--one", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.one:
+        print(json.dumps(measure(json.loads(args.one))))
+        return
+
+    paths = args.paths + (["factor-width-fastest"] if args.fastest else [])
+    print(HEADER, flush=True)
+    for graph in args.graphs:
+        for nodes in args.nodes:
+            for seed in args.seeds:
+                full_seconds = None
+                for path in paths:
+                    spec = {"graph": graph, "nodes": nodes, "states": args.states, "seed": seed, "path": path}
+                    if path == "block-diagonal" and nodes * args.states > args.full_max:
+                        row = {"outcome": f"not run (N·n_x > {args.full_max})"}
+                    else:
+                        row = run(spec, args.timeout, args.memory_gb)
+                    if path == "block-diagonal":
+                        full_seconds = row.get("seconds")
+                    speed_up = full_seconds / row["seconds"] if full_seconds and row.get("seconds") else None
+                    label = graph if len(args.seeds) == 1 else f"{graph} (seed {seed})"
+                    print(
+                        f"| {label} | {nodes} | {nodes * args.states} | {row.get('edges', '')} | {path} |"
+                        f" {row['outcome']} | {cell(row.get('design_seconds'), '.1f')} |"
+                        f" {cell(row.get('verify_seconds'), '.2f')} | {cell(row.get('seconds'), '.1f')} |"
+                        f" {cell(row.get('peak_mb'), '.0f')} | {cell(row.get('certified_rate'), '.3f')} |"
+                        f" {cell(row.get('spectral_radius'), '.4f')} | {cell(speed_up, '.1f')} |",
+                        flush=True,
+                    )
+
+
+if __name__ == "__main__":
+    main()
