@@ -14,12 +14,15 @@ Paths (each one SDP, then the independent verification of its gains):
 
 Every measurement runs in a fresh process, with a wall-clock timeout and an address-space
 limit, so that its peak memory (max RSS) is its own. Ratios compare runs of one invocation.
+On a host with more runnable processes than cores, OpenBLAS's own threads make dense
+linear algebra (the verification above all) many times slower: --blas-threads 1 avoids that.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -71,8 +74,11 @@ def measure(spec: dict) -> dict:
     return row
 
 
-def run(spec: dict, timeout: float, memory_gb: float) -> dict:
+def run(spec: dict, timeout: float, memory_gb: float, blas_threads: int | None = None) -> dict:
     limit = int(memory_gb * 2**30)
+    env = dict(os.environ)
+    if blas_threads:
+        env.update(OPENBLAS_NUM_THREADS=str(blas_threads), OMP_NUM_THREADS=str(blas_threads))
 
     def cap_memory() -> None:
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
@@ -85,6 +91,7 @@ def run(spec: dict, timeout: float, memory_gb: float) -> dict:
             check=False,
             timeout=timeout,
             preexec_fn=cap_memory,
+            env=env,
         )
     except subprocess.TimeoutExpired:
         return {"outcome": f"timeout > {timeout:.0f} s"}
@@ -115,6 +122,9 @@ def main() -> None:
     parser.add_argument("--full-max", type=int, default=400, help="largest N·n_x for the block-diagonal path")
     parser.add_argument("--timeout", type=float, default=900.0, help="seconds per measurement")
     parser.add_argument("--memory-gb", type=float, default=8.0, help="address-space limit per measurement")
+    parser.add_argument(
+        "--blas-threads", type=int, help="OPENBLAS_NUM_THREADS of each measurement (1 helps on an oversubscribed host)"
+    )
     parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
@@ -132,7 +142,7 @@ def main() -> None:
                     if path == "block-diagonal" and nodes * args.states > args.full_max:
                         row = {"outcome": f"not run (N·n_x > {args.full_max})"}
                     else:
-                        row = run(spec, args.timeout, args.memory_gb)
+                        row = run(spec, args.timeout, args.memory_gb, args.blas_threads)
                     if path == "block-diagonal":
                         full_seconds = row.get("seconds")
                     speed_up = full_seconds / row["seconds"] if full_seconds and row.get("seconds") else None
