@@ -104,3 +104,13 @@ def test_the_recovered_lyapunov_matrix_is_block_diagonal():
     n = problem.n_states
     blocks = [point.Q[i * n : (i + 1) * n, i * n : (i + 1) * n] for i in range(problem.n_nodes)]
     assert np.array_equal(point.Q, block_diag(*blocks))
+
+
+def test_a_single_node_and_a_relay_node():
+    alone = design_factor_width(Problem.build(np.array([[1.5]]), [[[1.0]]]))
+    assert alone.verified and alone.verification.spectral_radius < 1
+    A = np.array([[1.1, 0.2], [0.0, 0.7]])
+    C = [[[1.0, 0.0]], np.zeros((0, 2)), [[0.0, 1.0]]]  # b measures nothing and only relays
+    relay = Problem.build(A, C, [("a", "b"), ("b", "c"), ("c", "a")], node_ids=["a", "b", "c"])
+    outcome = design_factor_width(relay)
+    assert outcome.verified and outcome.iterate.gains.L[1].shape == (2, 0)
