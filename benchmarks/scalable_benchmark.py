@@ -1,6 +1,7 @@
 """Large networks: the block-diagonal SDP against the block factor-width-two SDP; prints a table.
 
     python benchmarks/scalable_benchmark.py                    # rings and random graphs, N = 10, 20, 40, 100
+                                                               # (about 40 minutes on 2 busy cores)
     python benchmarks/scalable_benchmark.py --nodes 10 20 --graphs ring --seeds 0 1 2
     python benchmarks/scalable_benchmark.py --fastest          # also bisect on the rate (factor-width path)
 
