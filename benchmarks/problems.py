@@ -26,3 +26,22 @@ def ring_problem(n_nodes: int, n_states: int, seed: int = 0, options: DesignOpti
     if n_nodes > 3:
         edges.append((ids[1], ids[3]))
     return Problem.build(A, C, edges, node_ids=ids, options=options)
+
+
+def hard_ring_problem(seed: int, options: DesignOptions | None = None) -> Problem:
+    """A ring of 4–5 nodes where node 1 alone sees a fast unstable mode (6 ≤ |λ| ≤ 12), as in the paper's G_a.
+
+    A is diagonal; node i measures mode i only, so every node is needed and the
+    fast mode's information reaches the others only around the ring. Solvable by
+    construction: the block-diagonal design succeeds for the paper's numbers.
+    """
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4, 6))
+    eigenvalues = rng.uniform(-3.0, 3.0, n)
+    eigenvalues[0] = rng.choice([-1.0, 1.0]) * rng.uniform(6.0, 12.0)
+    order = rng.permutation(n)  # where the fast mode sits on the ring
+    A = np.diag(eigenvalues[order])
+    C = [np.eye(n)[[i]] for i in range(n)]
+    ids = [str(i + 1) for i in range(n)]
+    edges = [(ids[i], ids[(i + 1) % n]) for i in range(n)]
+    return Problem.build(A, C, edges, node_ids=ids, options=options)

@@ -262,6 +262,14 @@ class Problem:
                     " 'auto' (the default) or 'block_diagonal', which scale further",
                 )
             )
+        if self.options.lyapunov == "full" and (self.options.objective != "feasible" or self.options.rate is not None):
+            errors.append(
+                FieldError(
+                    "options.lyapunov",
+                    "options.objective 'fastest' and 'min_variance' and options.rate are designed with the"
+                    " block-diagonal programs; use options.lyapunov 'auto' or 'block_diagonal'",
+                )
+            )
         if self.options.objective == "min_variance" and self.noise is None:
             errors.append(
                 FieldError(

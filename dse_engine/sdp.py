@@ -29,6 +29,8 @@ from dse_engine.problem import Problem
 
 USABLE_STATUSES = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 INFEASIBLE_STATUSES = (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
+# SCS is a first-order method: tighter than its defaults, bounded in iterations; its answers are verified anyway.
+SOLVER_SETTINGS = {"SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 20_000}}
 
 
 @dataclass(frozen=True)
@@ -49,14 +51,14 @@ class SolveReport:
         return self.status in INFEASIBLE_STATUSES
 
 
-def solve(program: cp.Problem) -> SolveReport:
-    """Solve with Clarabel; solver trouble becomes a status, never an exception."""
+def solve(program: cp.Problem, solver: str = "CLARABEL") -> SolveReport:
+    """Solve with Clarabel (or ``solver``); solver trouble becomes a status, never an exception."""
     started = time.perf_counter()
     try:
         with warnings.catch_warnings():
             # "Solution may be inaccurate" is kept as the status optimal_inaccurate.
             warnings.simplefilter("ignore", UserWarning)
-            program.solve(solver=cp.CLARABEL)
+            program.solve(solver=solver, **SOLVER_SETTINGS.get(solver, {}))
     except cp.error.SolverError as error:
         return SolveReport("error", None, time.perf_counter() - started, str(error))
     seconds = time.perf_counter() - started

@@ -1,0 +1,147 @@
+"""Certificate and performance figures of a design, computed from the gains and Q alone.
+
+Noise: e(t+1) = S e(t) + F ξ(t) with F ξ = (1⊗I) w + blkdiag(L_i) v, so the
+noise enters with covariance V = (1⊗I) Σ_w (1⊗I)ᵀ + blkdiag(L_i Σ_i L_iᵀ) and
+the steady-state error covariance Σ_e solves Σ_e = S Σ_e Sᵀ + V.
+
+MSE bound: if Q − SᵀQS ⪰ δI with δ > 0, then X = Σ_t (Sᵗ)ᵀSᵗ (the solution of
+X − SᵀXS = I) satisfies X ⪯ Q/δ, because Q/δ − X = Σ_t (Sᵗ)ᵀ(Q/δ − SᵀQS/δ − I)Sᵗ ⪰ 0.
+Hence tr Σ_e = Σ_t tr(Sᵗ V (Sᵗ)ᵀ) = tr(V X) ≤ tr(V Q)/δ: the bound the
+min-variance SDP minimises (there δ = 1), re-checked here for any Q.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
+
+from dse_engine.detectability import unobservable_subspace
+from dse_engine.gains import Gains, error_matrix
+from dse_engine.kalman import KalmanError, steady_state_predictor
+from dse_engine.matrices import Matrix
+from dse_engine.problem import Problem
+from dse_engine.quality import Certificate, Performance
+from dse_engine.rate import certified_rate
+from dse_engine.verification import lyapunov_decrease, spectral_radius
+
+SETTLING_LEVEL = 0.01  # settling_steps: first t with ‖Sᵗ‖₂ ≤ this
+HORIZON = 1000  # steps examined for settling_steps and peak_gain
+
+
+def rate_floor(problem: Problem) -> float:
+    """Largest |λ| of A on the jointly unobservable subspace of (col C_i, A); 0 when observable."""
+    basis = unobservable_subspace(problem.A, problem.stacked_C(), problem.options.detectability_tolerance)
+    if basis.shape[1] == 0:
+        return 0.0
+    return spectral_radius(basis.T @ problem.A @ basis)
+
+
+def transient(S: Matrix, horizon: int = HORIZON) -> tuple[int | None, float]:
+    """(settling_steps, peak_gain) of Sᵗ over t ≤ horizon.
+
+    ‖·‖_F/√n ≤ ‖·‖₂ ≤ ‖·‖_F screens the steps: the exact 2-norm is computed only
+    where it could set a new peak or reach the settling level. Once ‖Sᵗ‖₂ ≤ 0.01,
+    ‖S^{t+k}‖₂ ≤ 0.01·‖S^k‖₂, so no later step exceeds the peak found so far.
+    """
+    size = S.shape[0]
+    power = np.eye(size)
+    peak = 1.0
+    for t in range(1, horizon + 1):
+        power = S @ power
+        frobenius = float(np.linalg.norm(power))
+        if frobenius <= peak and frobenius > SETTLING_LEVEL * np.sqrt(size):
+            continue
+        norm = float(np.linalg.norm(power, 2))
+        peak = max(peak, norm)
+        if norm <= SETTLING_LEVEL:
+            return t, peak
+        if not np.isfinite(norm):
+            break
+    return None, peak
+
+
+def noise_covariance(problem: Problem, gains: Gains) -> Matrix:
+    """V = (1⊗I) Σ_w (1⊗I)ᵀ + blkdiag(L_i Σ_i L_iᵀ), the covariance of the noise driving e."""
+    noise = problem.noise
+    N, n = problem.n_nodes, problem.n_states
+    V = np.kron(np.ones((N, N)), noise.process)
+    for i, (gain, sigma) in enumerate(zip(gains.L, noise.measurement, strict=True)):
+        V[i * n : (i + 1) * n, i * n : (i + 1) * n] += gain @ sigma @ gain.T
+    return V
+
+
+def steady_state_covariance(S: Matrix, V: Matrix) -> Matrix | None:
+    """Σ_e with Σ_e = S Σ_e Sᵀ + V (requires ρ(S) < 1); None when it cannot be computed."""
+    if not spectral_radius(S) < 1:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LinAlgWarning)
+        covariance = solve_discrete_lyapunov(S, V)
+    covariance = (covariance + covariance.T) / 2
+    return covariance if np.all(np.isfinite(covariance)) else None
+
+
+def node_mse(problem: Problem, covariance: Matrix) -> dict[str, float]:
+    n = problem.n_states
+    return {
+        node_id: float(np.trace(covariance[i * n : (i + 1) * n, i * n : (i + 1) * n]))
+        for i, node_id in enumerate(problem.node_ids)
+    }
+
+
+def mse_bound(problem: Problem, gains: Gains, Q: Matrix) -> float | None:
+    """tr(V Q)/δ with δ = λ_min(Q − SᵀQS) less its rounding bound; None if δ ≤ 0 (no bound) or no noise."""
+    if problem.noise is None:
+        return None
+    S = error_matrix(problem, gains)
+    Q = (Q + Q.T) / 2
+    decrease, rounding = lyapunov_decrease(S, Q)
+    if not decrease - rounding > 0 or np.linalg.eigvalsh(Q)[0] <= 0:
+        return None
+    return float(np.trace(noise_covariance(problem, gains) @ Q)) / (decrease - rounding)
+
+
+def certificate(problem: Problem, gains: Gains, Q: Matrix, lyapunov: str) -> tuple[Certificate, list[str]]:
+    """The bounds ``Q`` proves for these gains, each recomputed; notes say which re-check failed."""
+    notes = []
+    S = error_matrix(problem, gains)
+    rate = certified_rate(S, Q)
+    if rate is None or not rate < 1:
+        detail = "Q is not positive definite" if rate is None else f"it only gives λ = {rate:.6g}"
+        notes.append(f"the Lyapunov matrix does not certify a decay rate below 1 ({detail}); rate_bound is null")
+        rate = None
+    bound = mse_bound(problem, gains, Q)
+    if problem.noise is not None and bound is None:
+        notes.append("Q − SᵀQS is not positive definite in floating point; mse_bound is null")
+    return Certificate(lyapunov=lyapunov, rate_bound=rate, mse_bound=bound), notes
+
+
+def centralized_kalman_mse(problem: Problem) -> dict[str, float] | None:
+    """Per node, tr P of the centralised steady-state predictor with every sensor; None if it does not exist."""
+    noise = problem.noise
+    if noise is None:
+        return None
+    try:
+        predictor = steady_state_predictor(problem.A, problem.stacked_C(), noise.process, noise.stacked_measurement())
+    except KalmanError:
+        return None
+    return dict.fromkeys(problem.node_ids, predictor.mse)
+
+
+def performance(problem: Problem, gains: Gains) -> Performance:
+    S = error_matrix(problem, gains)
+    settling, peak = transient(S)
+    mse = None
+    if problem.noise is not None:
+        covariance = steady_state_covariance(S, noise_covariance(problem, gains))
+        mse = node_mse(problem, covariance) if covariance is not None else None
+    return Performance(
+        spectral_radius=spectral_radius(S),
+        settling_steps=settling,
+        peak_gain=peak,
+        rate_floor=rate_floor(problem),
+        steady_state_mse=mse,
+        centralized_kalman_mse=centralized_kalman_mse(problem),
+    )

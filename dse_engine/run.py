@@ -1,0 +1,121 @@
+"""Bookkeeping of one design run: the result being filled in, the clock, the callbacks, the history rows."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from dse_engine.gains import Gains, error_matrix
+from dse_engine.matrices import Matrix
+from dse_engine.performance import certificate, performance
+from dse_engine.problem import Problem
+from dse_engine.rate import RateStep
+from dse_engine.result import DesignResult, IterationRecord, Outcome
+from dse_engine.sdp import Iterate, SolveReport
+from dse_engine.verification import spectral_radius, verify
+
+IterationCallback = Callable[[IterationRecord], None]
+StopRequest = Callable[[], bool]
+
+
+def complementarity_gap(Q: Matrix, P: Matrix) -> float:
+    """‖Q P − I‖ in the spectral norm; zero exactly when P = Q⁻¹."""
+    return float(np.linalg.norm(Q @ P - np.eye(Q.shape[0]), 2))
+
+
+def nmi_max_eigenvalue(S: Matrix, Q: Matrix) -> float:
+    """λ_max(SᵀQS − Q); by a Schur complement the NMI holds iff Q ≻ 0 and this is < 0."""
+    difference = S.T @ Q @ S - Q
+    return float(np.linalg.eigvalsh((difference + difference.T) / 2)[-1])
+
+
+def nmi_holds(S: Matrix, Q: Matrix) -> bool:
+    return bool(np.linalg.eigvalsh((Q + Q.T) / 2)[0] > 0) and nmi_max_eigenvalue(S, Q) < 0
+
+
+class DesignRun:
+    """Bookkeeping of one design: the result being filled in, the clock, the callbacks."""
+
+    def __init__(self, problem: Problem, on_iteration: IterationCallback | None, should_stop: StopRequest | None):
+        self.problem = problem
+        self.on_iteration = on_iteration
+        self.should_stop = should_stop
+        self.started = time.perf_counter()
+        self.result = DesignResult(
+            Outcome.NOT_FOUND, "", objective_lower_bound=2.0 * problem.n_nodes * problem.n_states
+        )
+
+    def stop_requested(self) -> bool:
+        return self.should_stop is not None and self.should_stop()
+
+    def record(
+        self, index: int, report: SolveReport, point: Iterate | None, iteration_started: float, program: str
+    ) -> Matrix | None:
+        """Append one history row for ``point`` (None for a failed solve: NaN figures) and return its S."""
+        objective = None if program == "lmi_start" else report.objective
+        return self._append(index, program, objective, report, point, iteration_started)
+
+    def record_rate(self, program: str, step: RateStep, started: float) -> None:
+        """A row for one solve of a rate program; its ``objective`` is the rate λ asked for.
+
+        A failed solve returns no point: its gap, ρ and NMI figures are NaN.
+        """
+        self._append(len(self.result.history), program, step.attempt.rate, step.report, step.point, started)
+
+    def record_gains(self, program: str, gains: Gains, Q: Matrix | None, objective: float, started: float) -> None:
+        """A row for gains found without an SDP (the polish); ``Q`` is their certificate, if any."""
+        point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=gains) if Q is not None else None
+        report = SolveReport("optimal" if Q is not None else "uncertified", objective, time.perf_counter() - started)
+        self._append(len(self.result.history), program, objective, report, point, started, gains=gains)
+
+    def _append(self, index, program, objective, report, point, started, gains: Gains | None = None) -> Matrix | None:
+        S = error_matrix(self.problem, point.gains if point is not None else gains) if (point or gains) else None
+        nan = float("nan")
+        entry = IterationRecord(
+            index=index,
+            program=program,
+            objective=objective,
+            complementarity_gap=complementarity_gap(point.Q, point.P) if point is not None else nan,
+            spectral_radius=spectral_radius(S) if S is not None else nan,
+            nmi_max_eigenvalue=nmi_max_eigenvalue(S, point.Q) if point is not None else nan,
+            solver_status=report.status,
+            seconds=time.perf_counter() - started,
+        )
+        self.result.history.append(entry)
+        if self.on_iteration is not None:
+            self.on_iteration(entry)
+        return S
+
+    def end(self, outcome: Outcome, message: str) -> DesignResult:
+        self.result.outcome = outcome
+        self.result.message = message
+        self.result.seconds = time.perf_counter() - self.started
+        return self.result
+
+    def cancelled(self) -> DesignResult:
+        return self.end(Outcome.CANCELLED, f"Cancelled after {self.result.iterations} iteration(s).")
+
+    def conclude(self, point: Iterate, how: str, lyapunov: str = "block_diagonal") -> DesignResult:
+        """Verify the final gains independently and set the outcome from that alone.
+
+        A verified design also gets its certificate (the bounds ``point.Q`` proves,
+        recomputed) and its performance figures.
+        """
+        verification = verify(self.problem, point.gains)
+        self.result.verification = verification
+        if not verification.passed:
+            return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {'; '.join(verification.reasons)}.")
+        self.result.gains = point.gains
+        proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov)
+        self.result.certificate = proof
+        self.result.performance = performance(self.problem, point.gains)
+        message = f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g}"
+        if proof.rate_bound is not None:
+            message += f", certified rate λ = {proof.rate_bound:.8g}"
+        if proof.mse_bound is not None:
+            message += f", certified MSE ≤ {proof.mse_bound:.6g}"
+        if notes:
+            message += " (" + "; ".join(notes) + ")"
+        return self.end(Outcome.FEASIBLE, message + ".")

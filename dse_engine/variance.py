@@ -1,0 +1,62 @@
+"""The min-variance program: the smallest certified steady-state MSE with a block-diagonal Q.
+
+With noise covariance V = (1⊗I)Σ_w(1⊗I)ᵀ + blkdiag(L_iΣ_iL_iᵀ) and Q − SᵀQS ⪰ I,
+tr Σ_e ≤ tr(VQ) = Σ_i tr(Σ_w Q_i) + Σ_i tr(Σ_i L_iᵀQ_iL_i) (derivation in
+:mod:`dse_engine.performance`). With G_i = Q_iL_i the last terms are
+tr(Σ_i^{1/2} G_iᵀQ_i⁻¹G_i Σ_i^{1/2}), bounded by tr Y_i through the Schur complement
+[[Y_i, Σ_i^{1/2}G_iᵀ], [G_iΣ_i^{1/2}, Q_i]] ⪰ 0, so the program is an SDP:
+
+    minimise Σ_i tr(Σ_w Q_i) + tr Y_i
+    s.t. [[Q − I, (QS)ᵀ], [QS, Q]] ⪰ 0,  the Schur blocks above,
+         and [[r²Q, (QS)ᵀ], [QS, Q]] ⪰ 0 when options.rate = r is required.
+
+It is posed in the scaled coordinates of :class:`dse_engine.rate.ScaledBlocks`
+(Q = TᵀQ̃T, S = sT⁻¹S̃T, L_i = sT_i⁻¹L̃_i), where the constraints read
+Q̃ − s²S̃ᵀQ̃S̃ ⪰ T⁻ᵀT⁻¹, tr(Σ_wQ_i) = tr(T_iΣ_wT_iᵀQ̃_i) and L_iᵀQ_iL_i = s²G̃_iᵀQ̃_i⁻¹G̃_i.
+"""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+from scipy.linalg import block_diag, sqrtm
+
+from dse_engine.matrices import Matrix
+from dse_engine.problem import Problem
+from dse_engine.rate import ScaledBlocks
+from dse_engine.sdp import Iterate, SolveReport, solve
+
+
+def _root(sigma: Matrix) -> Matrix:
+    root = np.real(sqrtm((sigma + sigma.T) / 2)) if sigma.size else sigma
+    return (root + root.T) / 2
+
+
+class VarianceProgram:
+    def __init__(self, problem: Problem, scalings: list[Matrix] | None = None, rate: float | None = None):
+        self.problem = problem
+        blocks = self.blocks = ScaledBlocks(problem, scalings)
+        n, N, s = problem.n_states, problem.n_nodes, blocks.scale
+        noise = problem.noise
+        Q, QS = blocks.Q(), blocks.QS()
+        T_inv = block_diag(*blocks.T_inv)
+        constraints = [cp.bmat([[Q - T_inv.T @ T_inv, s * QS.T], [s * QS, Q]]) >> 0]
+        if rate is not None:
+            constraints.append(cp.bmat([[(rate / s) ** 2 * Q, QS.T], [QS, Q]]) >> 0)
+        cost = sum(cp.trace((T @ noise.process @ T.T) @ q) for T, q in zip(blocks.T, blocks.Q_blocks, strict=True))
+        for i in range(N):
+            if blocks.G[i] is None or not np.any(noise.measurement[i]):
+                continue
+            root = _root(noise.measurement[i])
+            Y = cp.Variable(root.shape, symmetric=True, name=f"Y_{i}")
+            coupling = s * blocks.G[i] @ root
+            constraints.append(cp.bmat([[Y, coupling.T], [coupling, blocks.Q_blocks[i]]]) >> 0)
+            cost = cost + cp.trace(Y)
+        del n
+        self._program = cp.Problem(cp.Minimize(cost), constraints)
+
+    def solve(self, solver: str = "CLARABEL") -> SolveReport:
+        return solve(self._program, solver)
+
+    def iterate(self) -> Iterate:
+        return self.blocks.iterate()
