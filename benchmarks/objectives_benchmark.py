@@ -149,7 +149,7 @@ def main() -> None:
     paper = [(case, {"kind": "paper", "case": case, "stacked": 25}) for case in ("gb", "ga_c4prime", "ga")]
     table(paper, designs)
     print("\n## Hard rings: one node alone sees a fast unstable mode (6 ≤ |λ| ≤ 12)\n")
-    hard_rings(range(8 if args.quick else 32), ["default", "fastest", "min_variance"])
+    hard_rings(range(8 if args.quick else 24), ["default", "fastest", "min_variance"])
     if args.quick:
         return
     print("\n## Larger rings (ring plus one chord, benchmarks/problems.py: ring_problem)\n")
