@@ -1,0 +1,313 @@
+"""Design objectives (fastest, min_variance, options.rate), certificates and performance figures.
+
+Certificates are checked against the mathematics they claim: a rate bound λ
+must satisfy SᵀQS ⪯ λ²Q and ρ(S) ≤ λ; an MSE bound must never be below the
+exact steady-state MSE of the same gains (discrete Lyapunov equation).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+from scipy.linalg import block_diag, solve_discrete_lyapunov
+
+from dse_engine import DesignOptions, Gains, Outcome, Problem, ProblemError, design, error_matrix, verify
+from dse_engine.kalman import steady_state_predictor
+from dse_engine.performance import (
+    certificate,
+    mse_bound,
+    noise_covariance,
+    performance,
+    rate_floor,
+    steady_state_covariance,
+    transient,
+)
+from dse_engine.polish import full_certificate, polish
+from dse_engine.rate import Attempt, RateProgram, certified_rate
+from dse_engine.verification import spectral_radius
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from problems import hard_ring_problem
+
+NOISE = {"process": 0.01, "measurement": 0.1}
+PROGRAMS = {
+    "block_diagonal",
+    "lmi_start",
+    "ccl",
+    "rate_retry",
+    "continuation",
+    "margin_retry",
+    "scs_retry",
+    "bisection",
+    "bisection retry",
+    "polish",
+    "min_variance",
+    "min_variance_rescaled",
+    "min_variance_scs",
+}
+
+
+@pytest.fixture(scope="session")
+def objective_designs(paper_designs):
+    """Designs of a paper case under an objective, with the default design next to it, keyed by (case, objective)."""
+    cache = {}
+
+    def get(case: str, objective: str):
+        if (case, objective) not in cache:
+            problem, _ = paper_designs(case)
+            options = DesignOptions(objective=objective, noise=NOISE)
+            problem = problem.with_options(options)
+            cache[(case, objective)] = (problem, design(problem))
+        return cache[(case, objective)]
+
+    return get
+
+
+def assert_certified(problem: Problem, result) -> None:
+    """Feasible, verified, and its certificate consistent with the gains."""
+    assert result.outcome is Outcome.FEASIBLE
+    assert verify(problem, result.gains).passed
+    S = error_matrix(problem, result.gains)
+    rho = spectral_radius(S)
+    assert_allclose(result.performance.spectral_radius, rho, rtol=1e-9)
+    assert result.certificate.rate_bound is not None
+    assert rho <= result.certificate.rate_bound < 1
+    assert {row.program for row in result.history} <= PROGRAMS
+
+
+# --- re-checked certificates -----------------------------------------------------------
+
+
+def test_certified_rate_is_the_generalised_eigenvalue_bound():
+    S = np.array([[0.5, 2.0], [0.0, 0.3]])
+    # With Q = I the bound is ‖S‖₂; with Q from the Stein equation of S/μ it is at most μ.
+    assert_allclose(certified_rate(S, np.eye(2)), np.linalg.norm(S, 2), rtol=1e-9)
+    X = solve_discrete_lyapunov((S / 0.6).T, np.eye(2))
+    rate = certified_rate(S, X)
+    assert 0.5 <= rate <= 0.6 * (1 + 1e-9)
+    lhs = S.T @ X @ S
+    assert np.linalg.eigvalsh(rate**2 * X - lhs)[0] >= -1e-9 * np.linalg.norm(X)
+    assert certified_rate(S, -np.eye(2)) is None
+
+
+def two_node_problem(a: float = 1.2, noise=NOISE) -> Problem:
+    options = DesignOptions(noise=noise) if noise is not None else None
+    return Problem.build([[a]], [[[1.0]], [[0.5]]], [("1", "2"), ("2", "1")], options=options)
+
+
+def test_a_lyapunov_matrix_that_proves_nothing_gives_null_bounds():
+    problem = two_node_problem()
+    # S = [[0.2, 0], [−3, 0.2]]: stable, and far from normal.
+    gains = Gains(W=np.eye(2), L=(np.array([[-1.0]]), np.array([[-8.0]])), M=(np.array([[-3.0]]), np.zeros((1, 1))))
+    S = error_matrix(problem, gains)
+    assert_allclose(S, [[0.2, 0.0], [-3.0, 0.2]], atol=1e-12)
+    bad_Q = np.diag([1e-6, 1.0])  # weighs the second error so that SᵀQS ⪯ λ²Q needs λ ≈ 3000
+    proof, notes = certificate(problem, gains, bad_Q, "block_diagonal")
+    assert certified_rate(S, bad_Q) >= 1
+    assert proof.rate_bound is None and proof.mse_bound is None
+    assert len(notes) == 2
+
+
+@st.composite
+def stable_designs(draw: st.DrawFn):
+    """A random problem with noise and random gains whose S is stable, plus a random Q ≻ 0."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    n, N = draw(st.integers(1, 3)), draw(st.integers(1, 3))
+    A = rng.standard_normal((n, n))
+    C = [rng.standard_normal((draw(st.integers(0, 2)), n)) for _ in range(N)]
+    edges = [(str(i + 1), str((i + 1) % N + 1)) for i in range(N)] if N > 1 else []
+    sigma_w = rng.standard_normal((n, n))
+    noise = {
+        "process": (sigma_w @ sigma_w.T).tolist(),
+        "measurement": {str(i + 1): float(rng.uniform(0, 1)) for i in range(N)},
+    }
+    problem = Problem.build(A, C, edges, options=DesignOptions(noise=noise))
+    L = tuple(rng.standard_normal((n, c.shape[0])) for c in problem.C)
+    M = tuple(rng.standard_normal((n, n)) for _ in problem.edges)
+    gains = Gains(W=np.eye(N), L=L, M=M)
+    S = error_matrix(problem, gains)
+    shrink = 0.95 / max(spectral_radius(S), 1e-3)
+    if shrink < 1:  # scale every gain so that S = (I⊗A + LC − M̄) has ρ < 1: scale A as well
+        problem = Problem.build(A * shrink, C, edges, options=DesignOptions(noise=noise))
+        gains = Gains(W=gains.W, L=tuple(g * shrink for g in L), M=tuple(g * shrink for g in M))
+    S = error_matrix(problem, gains)
+    X = solve_discrete_lyapunov(S.T, np.eye(S.shape[0]))
+    R = rng.standard_normal(S.shape)
+    Q = draw(st.sampled_from([0.5, 1.0, 3.0])) * X + draw(st.sampled_from([0.0, 0.1, 10.0])) * R @ R.T
+    return problem, gains, Q
+
+
+@settings(max_examples=60, deadline=None)
+@given(stable_designs())
+def test_mse_bound_of_any_q_is_never_below_the_exact_mse(design_case):
+    problem, gains, Q = design_case
+    S = error_matrix(problem, gains)
+    covariance = steady_state_covariance(S, noise_covariance(problem, gains))
+    exact = float(np.trace(covariance))
+    bound = mse_bound(problem, gains, Q)
+    if bound is not None:
+        assert bound >= exact * (1 - 1e-9)
+    # Q = X (the Stein solution) makes the bound exact: the derivation loses nothing there.
+    X = solve_discrete_lyapunov(S.T, np.eye(S.shape[0]))
+    tight = mse_bound(problem, gains, X)
+    if tight is not None:
+        assert_allclose(tight, exact, rtol=1e-6)
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_min_variance_bound_is_above_the_exact_mse_on_random_problems(seed):
+    rng = np.random.default_rng(seed)
+    n, N = 2, 3
+    A = rng.uniform(-1.5, 1.5) * np.eye(n) + 0.5 * rng.standard_normal((n, n))
+    C = [rng.standard_normal((1, n)) for _ in range(N)]
+    edges = [(str(i + 1), str((i + 1) % N + 1)) for i in range(N)]
+    problem = Problem.build(A, C, edges, options=DesignOptions(objective="min_variance", noise=NOISE))
+    result = design(problem)
+    if result.outcome is not Outcome.FEASIBLE:
+        assert result.outcome in (Outcome.LMI_INFEASIBLE, Outcome.NOT_DETECTABLE)
+        return
+    exact = sum(result.performance.steady_state_mse.values())
+    S = error_matrix(problem, result.gains)
+    assert_allclose(exact, np.trace(steady_state_covariance(S, noise_covariance(problem, result.gains))))
+    if result.certificate.mse_bound is not None:
+        assert result.certificate.mse_bound >= exact * (1 - 1e-9)
+
+
+# --- performance figures -----------------------------------------------------------------
+
+
+def test_settling_steps_and_peak_gain_by_brute_force():
+    S = np.array([[0.5, 10.0], [0.0, 0.5]])
+    norms = [np.linalg.norm(np.linalg.matrix_power(S, t), 2) for t in range(200)]
+    settling = next(t for t, value in enumerate(norms) if value <= 0.01)
+    assert transient(S) == (settling, pytest.approx(max(norms)))
+    assert transient(np.array([[0.999]]), horizon=50)[0] is None
+
+
+def test_rate_floor_is_the_fastest_unobservable_mode():
+    A = np.diag([1.5, 0.7, -0.2])
+    observed = Problem.build(A, [[[1.0, 0, 0]], [[0, 0, 1.0]]])
+    assert rate_floor(observed) == pytest.approx(0.7)
+    assert rate_floor(Problem.build(A, [np.eye(3)])) == 0.0
+
+
+def test_centralized_kalman_mse_is_the_predictor_of_all_sensors():
+    problem = two_node_problem()
+    gains = Gains(W=np.eye(2), L=(np.array([[-1.0]]), np.array([[-0.5]])), M=(np.zeros((1, 1)), np.zeros((1, 1))))
+    figures = performance(problem, gains)
+    predictor = steady_state_predictor(problem.A, problem.stacked_C(), problem.noise.process, 0.1 * np.eye(2))
+    assert figures.centralized_kalman_mse == {"1": pytest.approx(predictor.mse), "2": pytest.approx(predictor.mse)}
+    # A distributed observer never beats the centralised predictor.
+    assert all(value >= predictor.mse * (1 - 1e-9) for value in figures.steady_state_mse.values())
+
+
+# --- the paper's cases --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", ["gb", "ga_c4prime", pytest.param("ga", marks=pytest.mark.slow)])
+def test_fastest_certifies_a_much_faster_observer(paper_designs, objective_designs, case):
+    _, default = paper_designs(case)
+    problem, result = objective_designs(case, "fastest")
+    assert_certified(problem, result)
+    assert result.certificate.rate_bound < 0.4
+    assert result.performance.spectral_radius < 0.5 * default.verification.spectral_radius
+    assert any(row.program == "bisection" for row in result.history)
+
+
+def test_default_design_reports_its_certificate(paper_designs):
+    problem, result = paper_designs("gb")
+    assert_certified(problem, result)
+    assert result.certificate.lyapunov == "block_diagonal"
+    assert result.performance.rate_floor == 0.0
+    assert result.performance.steady_state_mse is None
+
+
+@pytest.mark.parametrize("case", ["gb", "ga_c4prime"])
+def test_min_variance_is_no_worse_than_the_default_design_and_its_bound_holds(paper_designs, objective_designs, case):
+    problem, result = objective_designs(case, "min_variance")
+    assert_certified(problem, result)
+    _, default = paper_designs(case)
+    default_mse = performance(problem, default.gains).steady_state_mse
+    mse = result.performance.steady_state_mse
+    assert sum(mse.values()) <= sum(default_mse.values()) * (1 + 1e-9)
+    if result.certificate.mse_bound is not None:
+        assert result.certificate.mse_bound >= sum(mse.values()) * (1 - 1e-9)
+
+
+def test_required_rate_is_certified(paper_designs):
+    problem, _ = paper_designs("gb")
+    result = design(problem, DesignOptions(rate=0.5))
+    assert_certified(problem, result)
+    assert result.certificate.rate_bound <= 0.5
+
+
+def test_an_unreachable_rate_ends_not_found_with_the_best_certified_rate():
+    problem = two_node_problem(noise=None)
+    result = design(problem, DesignOptions(rate=0.3))
+    # Two scalar nodes that both see x: deadbeat gains exist, so 0.3 is reachable.
+    assert_certified(problem, result)
+    # A plant mode no node sees bounds every observer's rate from below.
+    hidden = Problem.build(np.diag([1.2, 0.8]), [[[1.0, 0.0]], [[1.0, 0.0]]], [("1", "2"), ("2", "1")])
+    result = design(hidden, DesignOptions(rate=0.5))
+    assert result.outcome in (Outcome.NOT_FOUND, Outcome.LMI_INFEASIBLE)
+    assert result.gains is None
+    if result.outcome is Outcome.NOT_FOUND:
+        assert "best rate certified is λ = " in result.message
+        best = float(result.message.split("λ = ")[1].rstrip("."))
+        assert best >= 0.8
+
+
+def test_objectives_need_the_block_diagonal_programs():
+    problem = two_node_problem(noise=None)
+    with pytest.raises(ProblemError) as raised:
+        design(problem, DesignOptions(objective="fastest", lyapunov="full"))
+    assert raised.value.errors[0].field == "options.lyapunov"
+
+
+# --- robustness: problems solvable by construction --------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [5, 13])
+def test_hard_rings_that_the_plain_sdp_fails_are_solved(seed):
+    problem = hard_ring_problem(seed)
+    result = design(problem)
+    assert result.history[0].program == "block_diagonal"
+    assert result.history[0].solver_status == "error"  # the plain SDP's numerical failure
+    assert_certified(problem, result)
+    assert len(result.history) > 1
+
+
+@pytest.mark.slow
+def test_the_hard_ring_family_is_solved():
+    failed = [seed for seed in range(24) if not design(hard_ring_problem(seed)).feasible]
+    assert failed == []
+
+
+def test_rate_program_in_rescaled_coordinates_keeps_its_certificate(paper_designs):
+    problem, _ = paper_designs("ga_c4prime")
+    rng = np.random.default_rng(1)
+    scalings = [np.diag(rng.uniform(0.5, 2.0, 5)) for _ in range(5)]  # a different T_i at every node
+    program = RateProgram(problem, scalings)
+    report = program.solve(Attempt(rate=0.6))
+    assert report.usable
+    point = program.iterate()
+    S = error_matrix(problem, point.gains)
+    assert certified_rate(S, point.Q) <= 0.6 * 1.01  # to the solver's accuracy
+    assert_allclose(point.Q, block_diag(*[point.Q[5 * i : 5 * i + 5, 5 * i : 5 * i + 5] for i in range(5)]))
+
+
+def test_polish_never_returns_worse_gains_and_its_certificate_holds(objective_designs):
+    problem, result = objective_designs("ga_c4prime", "fastest")
+    before = spectral_radius(error_matrix(problem, result.gains))
+    polished = polish(problem, result.gains, rounds=2)
+    S = error_matrix(problem, polished)
+    assert spectral_radius(S) <= before
+    Q = full_certificate(S)
+    assert Q is not None and spectral_radius(S) <= certified_rate(S, Q) < 1
