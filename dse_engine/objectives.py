@@ -35,6 +35,7 @@ from dse_engine.verification import spectral_radius, verify
 
 BELOW_TARGET = 1 - 1e-3
 BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
+LARGE_TOLERANCE = 0.1  # the same above POLISH_MAX_STACKED
 POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs eigenvectors of S per step)
 
 
@@ -141,7 +142,9 @@ def design_fastest(run: DesignRun) -> DesignResult:
     if start.point is None:
         return _failed(run, start)
     large = problem.n_nodes * problem.n_states > POLISH_MAX_STACKED
-    search.bisect(rate_floor(problem), BISECTION_TOLERANCE * (2 if large else 1), 5 if large else 8)
+    # Clarabel has no warm start and a solve costs the same at every λ (about 80 s at N·n_x = 400), so
+    # large problems get a coarser bracket: at most 4 bisection steps after the start.
+    search.bisect(rate_floor(problem), LARGE_TOLERANCE if large else BISECTION_TOLERANCE, 4 if large else 8)
     if run.stop_requested():
         return run.cancelled()
     best = verified_steps(problem, search.steps)
@@ -203,7 +206,7 @@ def design_min_variance(run: DesignRun) -> DesignResult:
         report = program.solve(solver)
         point = program.iterate() if report.usable else None
         run.record(len(run.result.history), report, point, started, label)
-        if point is not None and verify(problem, point.gains).passed:
+        if point is not None and verify(problem, point.gains).passed and _meets_rate(problem, point):
             candidates.append((point, "from the min-variance SDP"))
             break
     point, how = min(candidates, key=lambda c: _exact_mse(run, c[0].gains))
@@ -213,3 +216,11 @@ def design_min_variance(run: DesignRun) -> DesignResult:
 def _exact_mse(run: DesignRun, gains: Gains) -> float:
     covariance = steady_state_covariance(error_matrix(run.problem, gains), noise_covariance(run.problem, gains))
     return float(np.trace(covariance)) if covariance is not None else np.inf
+
+
+def _meets_rate(problem, point: Iterate) -> bool:
+    """Whether the point's own Q certifies options.rate (always true without one)."""
+    if problem.options.rate is None:
+        return True
+    rate = certified_rate(error_matrix(problem, point.gains), point.Q)
+    return rate is not None and rate <= problem.options.rate

@@ -30,7 +30,7 @@ from dse_engine.problem import Problem
 USABLE_STATUSES = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 INFEASIBLE_STATUSES = (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
 # SCS is a first-order method: tighter than its defaults, bounded in iterations; its answers are verified anyway.
-SOLVER_SETTINGS = {"SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 20_000}}
+SOLVER_SETTINGS = {"SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 5_000}}
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,10 @@ tr(Σ_i^{1/2} G_iᵀQ_i⁻¹G_i Σ_i^{1/2}), bounded by tr Y_i through the Schur
 [[Y_i, Σ_i^{1/2}G_iᵀ], [G_iΣ_i^{1/2}, Q_i]] ⪰ 0, so the program is an SDP:
 
     minimise Σ_i tr(Σ_w Q_i) + tr Y_i
-    s.t. [[Q − I, (QS)ᵀ], [QS, Q]] ⪰ 0,  the Schur blocks above,
-         and [[r²Q, (QS)ᵀ], [QS, Q]] ⪰ 0 when options.rate = r is required.
+    s.t. [[Q − I, (QS)ᵀ/r], [QS/r, Q]] ⪰ 0 and the Schur blocks above,
+
+where r = options.rate when a rate is required (then SᵀQS ⪯ r²(Q − I) ⪯ r²Q
+and Q − SᵀQS ⪰ (1 − r²)Q + r²I ⪰ I), else r = 1.
 
 It is posed in the scaled coordinates of :class:`dse_engine.rate.ScaledBlocks`
 (Q = TᵀQ̃T, S = sT⁻¹S̃T, L_i = sT_i⁻¹L̃_i), where the constraints read
@@ -36,13 +38,14 @@ class VarianceProgram:
     def __init__(self, problem: Problem, scalings: list[Matrix] | None = None, rate: float | None = None):
         self.problem = problem
         blocks = self.blocks = ScaledBlocks(problem, scalings)
-        n, N, s = problem.n_states, problem.n_nodes, blocks.scale
+        N, s = problem.n_nodes, blocks.scale
         noise = problem.noise
         Q, QS = blocks.Q(), blocks.QS()
         T_inv = block_diag(*blocks.T_inv)
-        constraints = [cp.bmat([[Q - T_inv.T @ T_inv, s * QS.T], [s * QS, Q]]) >> 0]
-        if rate is not None:
-            constraints.append(cp.bmat([[(rate / s) ** 2 * Q, QS.T], [QS, Q]]) >> 0)
+        # With a required rate r, (S/r)ᵀQ(S/r) ⪯ Q − I gives both SᵀQS ⪯ r²Q and Q − SᵀQS ⪰ I (as Q ⪰ I):
+        # one LMI where two sharing Q left Clarabel without an interior to follow.
+        factor = s / (rate if rate is not None else 1.0)
+        constraints = [cp.bmat([[Q - T_inv.T @ T_inv, factor * QS.T], [factor * QS, Q]]) >> 0]
         cost = sum(cp.trace((T @ noise.process @ T.T) @ q) for T, q in zip(blocks.T, blocks.Q_blocks, strict=True))
         for i in range(N):
             if blocks.G[i] is None or not np.any(noise.measurement[i]):
@@ -52,7 +55,6 @@ class VarianceProgram:
             coupling = s * blocks.G[i] @ root
             constraints.append(cp.bmat([[Y, coupling.T], [coupling, blocks.Q_blocks[i]]]) >> 0)
             cost = cost + cp.trace(Y)
-        del n
         self._program = cp.Problem(cp.Minimize(cost), constraints)
 
     def solve(self, solver: str = "CLARABEL") -> SolveReport:

@@ -311,3 +311,12 @@ def test_polish_never_returns_worse_gains_and_its_certificate_holds(objective_de
     assert spectral_radius(S) <= before
     Q = full_certificate(S)
     assert Q is not None and spectral_radius(S) <= certified_rate(S, Q) < 1
+
+
+def test_min_variance_with_a_required_rate_certifies_both(paper_designs):
+    problem, _ = paper_designs("ga_c4prime")
+    problem = problem.with_options(DesignOptions(objective="min_variance", noise=NOISE, rate=0.5))
+    result = design(problem)
+    assert_certified(problem, result)
+    assert result.certificate.rate_bound <= 0.5
+    assert result.performance.steady_state_mse is not None
