@@ -11,6 +11,13 @@ Lemma 1(3) it is a point the iteration converges to, and the loop ends at once.
 
 Whatever stops the loop, the outcome is ``feasible`` only if the final gains
 pass :func:`dse_engine.verification.verify`, which looks at the gains alone.
+
+:func:`design` dispatches on ``options.objective``: ``fastest`` and
+``min_variance`` (and any required ``options.rate``) use the block-diagonal
+programs of :mod:`dse_engine.objectives`; ``feasible`` runs Algorithm 1 where
+the full Q is affordable and the block-diagonal design otherwise. Every
+feasible result carries a certificate (re-checked from its Q and gains) and
+performance figures (:mod:`dse_engine.performance`).
 """
 
 from __future__ import annotations

@@ -320,3 +320,13 @@ def test_min_variance_with_a_required_rate_certifies_both(paper_designs):
     assert_certified(problem, result)
     assert result.certificate.rate_bound <= 0.5
     assert result.performance.steady_state_mse is not None
+
+
+@pytest.mark.slow
+def test_a_ring_of_ten_nodes_with_ten_states_designs_with_default_options():
+    from problems import ring_problem
+
+    problem = ring_problem(10, 10)
+    result = design(problem)
+    assert_certified(problem, result)
+    assert result.certificate.lyapunov == "block_diagonal"
