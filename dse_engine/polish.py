@@ -83,6 +83,7 @@ def polish(
     parametrisation = _Parametrisation(problem, gains)
     theta = parametrisation.pack(gains)
     best_theta, best = theta, parametrisation.radius_and_gradient(theta)[0]
+    previous = best
     for k in range(rounds):
         if stop is not None and stop():
             break
@@ -100,8 +101,9 @@ def polish(
             best_theta, best = theta, radius
         if on_round is not None:
             on_round(k, parametrisation.unpack(best_theta), best)
-        if outcome.nit < iterations_per_round:  # converged or the line search gave up: more rounds won't move
+        if not radius < previous * (1 - 1e-3):  # a fresh BFGS round (reset Hessian) no longer helps
             break
+        previous = radius
     return parametrisation.unpack(best_theta)
 
 

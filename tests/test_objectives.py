@@ -33,7 +33,7 @@ from dse_engine.rate import Attempt, RateProgram, certified_rate
 from dse_engine.verification import spectral_radius
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from problems import hard_ring_problem
+from problems import hard_ring_problem, ring_problem
 
 NOISE = {"process": 0.01, "measurement": 0.1}
 PROGRAMS = {
@@ -324,8 +324,6 @@ def test_min_variance_with_a_required_rate_certifies_both(paper_designs):
 
 @pytest.mark.slow
 def test_a_ring_of_ten_nodes_with_ten_states_designs_with_default_options():
-    from problems import ring_problem
-
     problem = ring_problem(10, 10)
     result = design(problem)
     assert_certified(problem, result)
