@@ -26,7 +26,7 @@ from dse_engine.block_diagonal import BlockDiagonalProgram
 from dse_engine.gains import Gains, error_matrix
 from dse_engine.performance import noise_covariance, rate_floor, steady_state_covariance
 from dse_engine.polish import full_certificate, polish
-from dse_engine.rate import Attempt, RateSearch, certified_rate, node_scalings, verified_steps
+from dse_engine.rate import Attempt, RateSearch, best_verified, certified_rate, node_scalings
 from dse_engine.result import DesignResult, Outcome
 from dse_engine.run import DesignRun
 from dse_engine.sdp import Iterate
@@ -60,9 +60,7 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
         point = program.iterate() if report.usable else None
         run.record(len(run.result.history), report, point, started, "block_diagonal")
         if point is not None and verify(problem, point.gains).passed:
-            rate = certified_rate(error_matrix(problem, point.gains), point.Q)
-            if accept_plain or (rate is not None and rate < 1):
-                return Start(point, "from the block-diagonal SDP")
+            return Start(point, "from the block-diagonal SDP")
         if report.infeasible:
             return Start(
                 None,
@@ -74,10 +72,8 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
     goal = target * BELOW_TARGET
 
     def accepted() -> Start | None:
-        for step in verified_steps(problem, search.steps):
-            if step.certified <= target:
-                return Start(step.point, f"from the rate program (λ = {step.attempt.rate:.6g})")
-        return None
+        step = best_verified(problem, search.steps, at_most=target)
+        return Start(step.point, f"from the rate program (λ = {step.attempt.rate:.6g})") if step else None
 
     for label, action in (
         ("rate_retry", lambda: search.try_rate(Attempt(rate=goal), "rate_retry")),
@@ -91,13 +87,13 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
         if (start := accepted()) is not None:
             start.how += f" after {label.replace('_', ' ')}"
             return start
-    best = verified_steps(problem, search.steps)
+    best = best_verified(problem, search.steps)
     if best:
         return Start(
             None,
             "",
             Outcome.NOT_FOUND,
-            f"No design certifies ρ(S) ≤ {target:g}: the best rate certified is λ = {best[0].certified:.6g}.",
+            f"No design certifies ρ(S) ≤ {target:g}: the best rate certified is λ = {best.certified:.6g}.",
         )
     infeasible = [step.attempt.rate for step in search.steps if step.report.infeasible]
     if infeasible:
@@ -147,9 +143,9 @@ def design_fastest(run: DesignRun) -> DesignResult:
     search.bisect(rate_floor(problem), LARGE_TOLERANCE if large else BISECTION_TOLERANCE, 4 if large else 8)
     if run.stop_requested():
         return run.cancelled()
-    best = verified_steps(problem, search.steps)
-    point, how = (best[0].point, "from the bisection on λ") if best else (start.point, start.how)
-    rate = best[0].certified if best else certified_rate(error_matrix(problem, point.gains), point.Q)
+    best = best_verified(problem, search.steps)
+    point, how = (best.point, "from the bisection on λ") if best else (start.point, start.how)
+    rate = best.certified if best else certified_rate(error_matrix(problem, point.gains), point.Q)
     if options.rate is not None and (rate is None or rate > options.rate):
         return run.end(
             Outcome.NOT_FOUND,

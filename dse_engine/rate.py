@@ -272,7 +272,12 @@ class RateSearch:
                 return
 
 
-def verified_steps(problem: Problem, steps: list[RateStep]) -> list[RateStep]:
-    """The certified steps whose gains pass verify(), best certified rate first."""
-    certified = sorted((s for s in steps if s.certified is not None), key=lambda s: s.certified)
-    return [s for s in certified if verify(problem, s.point.gains).passed]
+def best_verified(problem: Problem, steps: list[RateStep], at_most: float = np.inf) -> RateStep | None:
+    """The step with the smallest certified rate ≤ ``at_most`` whose gains pass verify(), or None.
+
+    Steps are verified lazily, best first: verify() solves a Stein equation of size N·n_x.
+    """
+    certified = sorted(
+        (s for s in steps if s.certified is not None and s.certified <= at_most), key=lambda s: s.certified
+    )
+    return next((s for s in certified if verify(problem, s.point.gains).passed), None)
