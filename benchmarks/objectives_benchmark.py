@@ -140,25 +140,26 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="paper cases and 8 hard rings only")
     parser.add_argument("--only", choices=["paper", "hard_rings", "rings"], help="one section only")
+    parser.add_argument("--designs", nargs="+", choices=list(DESIGNS), default=list(DESIGNS), help="a subset")
     parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
         print(json.dumps(measure(json.loads(args.one))))
         return
-    designs = list(DESIGNS)
+    designs = args.designs
     if args.only in (None, "paper"):
         print("## The paper's cases\n")
         paper = [(case, {"kind": "paper", "case": case, "stacked": 25}) for case in ("gb", "ga_c4prime", "ga")]
         table(paper, designs)
     if args.only in (None, "hard_rings"):
         print("\n## Hard rings: one node alone sees a fast unstable mode (6 ≤ |λ| ≤ 12)\n")
-        hard_rings(range(8 if args.quick else 24), ["default", "fastest", "min_variance"])
+        hard_rings(range(8 if args.quick else 24), [d for d in designs if d != "algorithm_1"])
     if args.quick or args.only not in (None, "rings"):
         return
     print("\n## Larger rings (ring plus one chord, benchmarks/problems.py: ring_problem)\n")
     sizes = [(10, 10), (20, 5), (40, 5), (80, 5)]
     rings = [(f"ring N={N} n={n}", {"kind": "ring", "nodes": N, "states": n, "stacked": N * n}) for N, n in sizes]
-    table(rings, ["default", "fastest", "min_variance"])
+    table(rings, [d for d in designs if d != "algorithm_1"])
 
 
 if __name__ == "__main__":

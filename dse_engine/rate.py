@@ -250,7 +250,7 @@ class RateSearch:
     def bisect(self, floor: float, tolerance: float, max_steps: int) -> None:
         """Lower the best certified λ by bisection on [floor, best] until the bracket is within ``tolerance``·best.
 
-        An infeasible midpoint raises the floor. A numerical failure is retried
+        A midpoint whose solve does not improve the certificate raises the floor. A numerical failure is retried
         once in the best Q's coordinates and then also counts as the floor;
         two failing midpoints in a row end the search (near the boundary of
         the feasible set the wanted Q̃ degenerates, and more solves rarely help).
@@ -259,11 +259,14 @@ class RateSearch:
         for _ in range(max_steps):
             if self.best is None or self.best.certified - low <= tolerance * self.best.certified or self.stop():
                 return
-            rate = (low + self.best.certified) / 2
+            incumbent = self.best.certified
+            rate = (low + incumbent) / 2
             step = self.try_rate(Attempt(rate=rate), "bisection")
             if not step.report.usable and not step.report.infeasible and not self.stop():
                 step = self.try_rate(Attempt(rate=rate), "bisection retry")
-            if step.certified is not None and step.certified <= rate * (1 + 1e-6):
+            # Success is a better certificate, even one a little above λ (an inaccurate solve): raising the
+            # floor to λ then would close the bracket on a rate that is in fact feasible.
+            if step.certified is not None and step.certified < incumbent * (1 - 1e-3):
                 failures = 0
                 continue
             low = rate
