@@ -28,6 +28,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from dse_engine.baselines import ComparisonResult
+from dse_engine.errors import PlotError
 from dse_engine.result import DesignResult, IterationRecord
 from dse_engine.simulation import SimulationResult
 
@@ -43,14 +45,14 @@ def _check_size(width: int, height: int, dpi: float) -> None:
     low, high = PIXEL_RANGE
     for name, value in (("width", width), ("height", height)):
         if not low <= value <= high:
-            raise ValueError(f"{name} must be between {low} and {high} pixels, got {value}")
+            raise PlotError(f"{name} must be between {low} and {high} pixels, got {value}")
     if not DPI_RANGE[0] <= dpi <= DPI_RANGE[1]:
-        raise ValueError(f"dpi must be between {DPI_RANGE[0]} and {DPI_RANGE[1]}, got {dpi}")
+        raise PlotError(f"dpi must be between {DPI_RANGE[0]} and {DPI_RANGE[1]}, got {dpi}")
 
 
 def _check_format(format: str) -> None:
     if format not in FORMATS:
-        raise ValueError(f"format must be one of {', '.join(FORMATS)}, got '{format}'")
+        raise PlotError(f"format must be one of {', '.join(FORMATS)}, got '{format}'")
 
 
 def _figure(width: int, height: int, dpi: float) -> Figure:
@@ -93,7 +95,7 @@ def convergence_figure(
 
     Raises
     ------
-    ValueError
+    PlotError
         For an empty history, a missing ``lower_bound`` when there are objectives, or a
         size out of range.
     """
@@ -104,11 +106,11 @@ def convergence_figure(
     else:
         history = list(result_or_history)
     if not history:
-        raise ValueError("the history is empty: the design ended before Algorithm 1 produced a start point")
+        raise PlotError("the history is empty: the design ended before Algorithm 1 produced a start point")
     objectives = [record.objective if record.program == "ccl" else None for record in history]
     has_objectives = any(objective is not None for objective in objectives)
     if has_objectives and lower_bound is None:
-        raise ValueError("lower_bound (2N·n_x) is needed to plot J_k − 2N·n_x")
+        raise PlotError("lower_bound (2N·n_x) is needed to plot J_k − 2N·n_x")
 
     figure = _figure(width, height, dpi)
     objective_axes, gap_axes = figure.subplots(2, 1, sharex=True)
@@ -128,10 +130,14 @@ def convergence_figure(
     gap_axes.set_ylabel(r"$\|Q_k P_k - I\|$")
     gap_axes.set_xlabel("iteration k")
     if left_out:
-        _note(gap_axes, f"{left_out} value(s) ≤ 0 not shown")
+        _note(gap_axes, f"{left_out} value(s) ≤ 0 not shown (0: P = Q⁻¹ exactly)")
 
     for axes in (objective_axes, gap_axes):
-        axes.set_yscale("log")
+        # A log axis needs a positive value to place its ticks; a panel without one stays blank with its note.
+        if any(np.any(np.isfinite(line.get_ydata())) for line in axes.get_lines()):
+            axes.set_yscale("log")
+        else:
+            axes.set_yticks([])
         axes.grid(True, which="major", alpha=0.3)
     gap_axes.xaxis.set_major_locator(MaxNLocator(integer=True))
     if len(history) == 1:  # otherwise the axis spans ±0.05 around the one point, in fractional ticks
@@ -232,3 +238,131 @@ def error_plot(
     """:func:`error_figure` rendered as PNG or SVG bytes."""
     _check_format(format)
     return render(error_figure(simulation, width=width, height=height, dpi=dpi, title=title), format)
+
+
+def comparison_figure(
+    comparison: ComparisonResult,
+    *,
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
+    dpi: float = DEFAULT_DPI,
+    title: str | None = None,
+) -> Figure:
+    """RMSE over t of every estimator on a log scale: its worst node, shaded between the 5th and 95th percentiles.
+
+    The worst node is the one with the largest steady-state MSE. Estimators that
+    diverged or do not apply have no line; a note on the axes names them.
+    """
+    figure = _figure(width, height, dpi)
+    axes = figure.subplots()
+    absent = []
+    drawn = 0
+    for name, result in comparison.estimators.items():
+        if result.status != "ok":
+            absent.append(f"{name}: {result.status.replace('_', ' ')}")
+            continue
+        node = max(result.steady_state_mse, key=lambda key: result.steady_state_mse[key])
+        color = f"C{drawn % 10}"
+        drawn += 1
+        rmse, _ = _positive(result.rmse[node])
+        steps = np.arange(rmse.size)
+        axes.plot(steps, rmse, color=color, label=f"{name} (node {node})")
+        if result.rmse_p05 is not None and result.rmse_p95 is not None:
+            low, _ = _positive(result.rmse_p05[node])
+            high, _ = _positive(result.rmse_p95[node])
+            axes.fill_between(steps, low, high, color=color, alpha=0.2, linewidth=0)
+    axes.set_yscale("log")
+    axes.set_xlabel("step t")
+    axes.set_ylabel(r"RMSE of $x(t) - \hat{x}_i(t)$, worst node")
+    axes.xaxis.set_major_locator(MaxNLocator(integer=True))
+    axes.grid(True, which="major", alpha=0.3)
+    if drawn:
+        axes.legend(fontsize="small")
+    axes.set_title(title or "Estimators on the same noise: RMSE (band: 5th–95th percentile over runs)")
+    if absent:
+        _note(axes, "; ".join(absent))
+    return figure
+
+
+def comparison_plot(
+    comparison: ComparisonResult,
+    *,
+    format: PlotFormat = "png",
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
+    dpi: float = DEFAULT_DPI,
+    title: str | None = None,
+) -> bytes:
+    """:func:`comparison_figure` rendered as PNG or SVG bytes."""
+    _check_format(format)
+    return render(comparison_figure(comparison, width=width, height=height, dpi=dpi, title=title), format)
+
+
+MAX_RANKING_BARS = 40  # more candidates than this: the best ones are shown, a note gives the count
+
+
+def ranking_figure(
+    study: object,
+    *,
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
+    dpi: float = DEFAULT_DPI,
+) -> Figure:
+    """A bar per candidate of a study, best at the top: ρ(S), or the total MSE for objective min_variance.
+
+    ``study`` is a :class:`dse_engine.studies.StudyDocument` or its JSON form (a dict),
+    with ``results`` ranked. Candidates with verified gains are green; the others
+    grey, with their outcome written when they have no figure. The base problem's
+    figure is a dashed line.
+    """
+    from dse_engine.changes import CHANGE, label
+
+    document = study.model_dump(mode="json") if hasattr(study, "model_dump") else dict(study)  # type: ignore[attr-defined]
+    key = "mse" if document.get("objective") == "min_variance" else "spectral_radius"
+    name = "total steady-state MSE" if key == "mse" else r"$\rho(S)$"
+    results = list(document.get("results") or [])
+    shown = results[:MAX_RANKING_BARS]
+    figure = _figure(width, height, dpi)
+    axes = figure.subplots()
+    if not shown:
+        _note(axes, "no candidate has finished yet")
+        axes.set_title("Study ranking")
+        return figure
+    values = [r.get(key) for r in shown]
+    positions = np.arange(len(shown))[::-1]  # the best at the top
+    colors = ["C2" if r["outcome"] == "feasible" else "0.6" for r in shown]
+    axes.barh(positions, [0.0 if v is None else v for v in values], color=colors)
+    finite = [v for v in values if v is not None]
+    base = document.get("base") or {}
+    reference = [*finite, *([base[key]] if base.get(key) is not None else [])]
+    right = max(reference, default=1.0) * 1.15 or 1.0
+    for y, r, v in zip(positions, shown, values, strict=True):
+        if v is None:
+            axes.text(right * 0.01, y, r["outcome"], va="center", fontsize="x-small", color="0.3")
+    if base.get(key) is not None:
+        axes.axvline(base[key], color="C0", linestyle="--", label=f"base ({base['outcome']})")
+        axes.legend(fontsize="small", loc="lower right")
+    if key == "spectral_radius" and right > 1:
+        axes.axvline(1.0, color="C3", linewidth=0.8)
+    axes.set_xlim(0, right)
+    size = "small" if len(shown) <= 15 else "x-small" if len(shown) <= 30 else 5
+    axes.set_yticks(positions, [label(CHANGE.validate_python(r["change"])) for r in shown], fontsize=size)
+    axes.set_xlabel(name)
+    axes.grid(True, axis="x", alpha=0.3)
+    axes.set_title(f"Study ranking, objective {document.get('objective', 'feasible')}")
+    if len(results) > len(shown):
+        _note(axes, f"the best {len(shown)} of {len(results)} candidates shown")
+    return figure
+
+
+def ranking_plot(
+    study: object,
+    *,
+    format: PlotFormat = "png",
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
+    dpi: float = DEFAULT_DPI,
+) -> bytes:
+    """:func:`ranking_figure` rendered as PNG or SVG bytes."""
+    _check_format(format)
+    return render(ranking_figure(study, width=width, height=height, dpi=dpi), format)

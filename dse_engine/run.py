@@ -44,7 +44,7 @@ class DesignRun:
         self.should_stop = should_stop
         self.started = time.perf_counter()
         self.result = DesignResult(
-            Outcome.NOT_FOUND, "", objective_lower_bound=2.0 * problem.n_nodes * problem.n_states
+            outcome=Outcome.NOT_FOUND, message="", objective_lower_bound=2.0 * problem.n_nodes * problem.n_states
         )
 
     def stop_requested(self) -> bool:
@@ -53,14 +53,14 @@ class DesignRun:
     def record(
         self, index: int, report: SolveReport, point: Iterate | None, iteration_started: float, program: str
     ) -> Matrix | None:
-        """Append one history row for ``point`` (None for a failed solve: NaN figures) and return its S."""
+        """Append one history row for ``point`` (None for a failed solve: null figures) and return its S."""
         objective = None if program == "lmi_start" else report.objective
         return self._append(index, program, objective, report, point, iteration_started)
 
     def record_rate(self, program: str, step: RateStep, started: float) -> None:
         """A row for one solve of a rate program; its ``objective`` is the rate λ asked for.
 
-        A failed solve returns no point: its gap, ρ and NMI figures are NaN.
+        A failed solve returns no point: its gap, ρ and NMI figures are null.
         """
         self._append(len(self.result.history), program, step.attempt.rate, step.report, step.point, started)
 
@@ -72,14 +72,13 @@ class DesignRun:
 
     def _append(self, index, program, objective, report, point, started, gains: Gains | None = None) -> Matrix | None:
         S = error_matrix(self.problem, point.gains if point is not None else gains) if (point or gains) else None
-        nan = float("nan")
         entry = IterationRecord(
             index=index,
             program=program,
             objective=objective,
-            complementarity_gap=complementarity_gap(point.Q, point.P) if point is not None else nan,
-            spectral_radius=spectral_radius(S) if S is not None else nan,
-            nmi_max_eigenvalue=nmi_max_eigenvalue(S, point.Q) if point is not None else nan,
+            complementarity_gap=complementarity_gap(point.Q, point.P) if point is not None else None,
+            spectral_radius=spectral_radius(S) if S is not None else None,
+            nmi_max_eigenvalue=nmi_max_eigenvalue(S, point.Q) if point is not None else None,
             solver_status=report.status,
             seconds=time.perf_counter() - started,
         )
@@ -107,7 +106,7 @@ class DesignRun:
         self.result.verification = verification
         if not verification.passed:
             return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {'; '.join(verification.reasons)}.")
-        self.result.gains = point.gains
+        self.result.gains = point.gains.to_document(self.problem)
         proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov)
         self.result.certificate = proof
         self.result.performance = performance(self.problem, point.gains)

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from dse_engine import Gains, paper_problem, parse_problem, simulate, verify
-from dse_engine.cli import EXIT_INVALID, EXIT_OK, main
+from dse_cli.main import main
+from dse_cli.output import EXIT_INVALID, EXIT_OK, ending
+from dse_engine import Gains, paper_document, paper_problem, parse_problem, simulate, verify
 from dse_engine.examples import PAPER_CASES
 
 ANALYSIS_KEYS = {
@@ -45,7 +46,7 @@ def scalar_result() -> dict[str, Any]:
         L=(np.array([[-0.7]]), np.array([[-1.45]])),
         M=(np.zeros((1, 1)), np.zeros((1, 1))),
     )
-    return {"outcome": "feasible", "gains": gains.to_document(problem)}
+    return {"outcome": "feasible", "gains": gains.to_document(problem).model_dump()}
 
 
 def test_analyze_prints_the_analysis_of_a_shipped_example(capsys):
@@ -187,3 +188,75 @@ def test_design_then_simulate_a_scalar_problem(tmp_path, capsys):
     norms = json.loads(capsys.readouterr().out)["error_norms"]
     expected = simulate(problem, Gains.from_document(document["gains"], problem), 30, seed=0)
     assert_allclose(norms["1"], expected.error_norms[:, 0], rtol=0)
+
+
+@pytest.mark.parametrize(
+    ("status", "outcome", "expected"),
+    [
+        ("succeeded", "not_detectable", "add a sensor"),
+        ("succeeded", "solver_failed", "dse tried"),
+        ("failed", None, "submit again"),
+        ("cancelled", None, "submit again"),
+    ],
+)
+def test_every_ending_without_gains_has_a_hint(status, outcome, expected):
+    code, lines = ending(status, outcome, "how it ended", "what raised")
+    first, hint = lines.splitlines()
+    assert code == 1 and hint.startswith("hint:") and expected in hint
+    assert first.startswith(f"{outcome or status}:")
+
+
+def test_simulate_with_noise_and_lost_messages_adds_the_monte_carlo_statistics(gb_files, tmp_path):
+    output = tmp_path / "noisy.json"
+    noise = json.dumps({"process": 0.01, "measurement": 0.1})
+    arguments = ["simulate", *map(str, gb_files), "--steps", "40", "--runs", "8", "--seed", "5"]
+    assert main([*arguments, "--noise", noise, "--link-loss", "0.01", "-o", str(output)]) == EXIT_OK
+    data = json.loads(output.read_text(encoding="utf-8"))
+    assert set(data["rmse"]) == {"1", "2", "3", "4", "5"} and len(data["rmse"]["1"]) == 41
+    assert data["realised_loss_rate"] is not None and 0 <= data["realised_loss_rate"] < 0.1
+    again = tmp_path / "again.json"
+    assert main([*arguments, "--noise", noise, "--link-loss", "0.01", "-o", str(again)]) == EXIT_OK
+    assert json.loads(again.read_text(encoding="utf-8")) == data  # the same seed gives the same numbers
+
+
+def test_compare_names_the_centralised_floor_and_draws_the_comparison(gb_files, tmp_path, capsys):
+    output, picture = tmp_path / "comparison.json", tmp_path / "comparison.png"
+    noise = json.dumps({"process": 0.01, "measurement": 0.1})
+    arguments = ["compare", *map(str, gb_files), "--steps", "200", "--runs", "10", "--noise", noise]
+    assert main([*arguments, "-o", str(output), "--plot", str(picture)]) == EXIT_OK
+    data = json.loads(output.read_text(encoding="utf-8"))
+    assert set(data["estimators"]) == {"design", "centralized_kalman", "local_kalman", "kalman_consensus"}
+    assert data["estimators"]["local_kalman"]["status"] == "not_applicable"  # no node of G_b sees everything alone
+    floor = next(row for row in data["summary"] if row["estimator"] == "centralized_kalman")
+    assert floor["ratio_to_centralized"] == 1.0
+    assert picture.read_bytes().startswith(b"\x89PNG")
+    assert "centralized_kalman" in capsys.readouterr().err
+    assert main([*arguments, "--estimators", "design,oracle"]) == EXIT_INVALID
+    assert "estimators[1]" in capsys.readouterr().err
+
+
+def test_advise_names_the_sensor_that_makes_a_blind_network_work(tmp_path, capsys):
+    blind = paper_document("gb")
+    blind["nodes"][1]["C"] = [[0, 0, 0, 0, 0]]  # nobody measures x_2, the mode λ = 10
+    problem = write_json(tmp_path / "blind.json", blind)
+    changes = json.dumps(
+        [
+            {"kind": "add_sensor", "node": "3", "row": [0, 0, 1, 1, 0]},
+            {"kind": "add_sensor", "node": "4", "row": [0, 1, 0, 0, 0]},
+        ]
+    )
+    output = tmp_path / "study.json"
+    assert main(["advise", str(problem), "--changes", changes, "--workers", "1", "-o", str(output)]) == EXIT_OK
+    study = json.loads(output.read_text(encoding="utf-8"))
+    assert study["base"]["outcome"] == "not_detectable"
+    assert study["best"]["change"] == {"kind": "add_sensor", "node": "4", "row": [0.0, 1.0, 0.0, 0.0, 0.0]}
+    gains = study["best"]["result"]["gains"]
+    better = parse_problem(
+        {
+            **blind,
+            "nodes": [*blind["nodes"][:3], {"id": "4", "C": [[0, 0, 0, 1, 0], [0, 1, 0, 0, 0]]}, blind["nodes"][4]],
+        }
+    )
+    assert verify(better, Gains.from_document(gains, better)).passed  # the top result's design verifies
+    err = capsys.readouterr().err
+    assert "[2/2]" in err and "node 4" in study["summary"]

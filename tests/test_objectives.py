@@ -72,8 +72,8 @@ def objective_designs(paper_designs):
 def assert_certified(problem: Problem, result) -> None:
     """Feasible, verified, and its certificate consistent with the gains."""
     assert result.outcome is Outcome.FEASIBLE
-    assert verify(problem, result.gains).passed
-    S = error_matrix(problem, result.gains)
+    assert verify(problem, result.numeric_gains(problem)).passed
+    S = error_matrix(problem, result.numeric_gains(problem))
     rho = spectral_radius(S)
     assert_allclose(result.performance.spectral_radius, rho, rtol=1e-9)
     assert result.certificate.rate_bound is not None
@@ -174,8 +174,9 @@ def test_min_variance_bound_is_above_the_exact_mse_on_random_problems(seed):
         assert result.outcome in (Outcome.LMI_INFEASIBLE, Outcome.NOT_DETECTABLE)
         return
     exact = sum(result.performance.steady_state_mse.values())
-    S = error_matrix(problem, result.gains)
-    assert_allclose(exact, np.trace(steady_state_covariance(S, noise_covariance(problem, result.gains))))
+    gains = result.numeric_gains(problem)
+    S = error_matrix(problem, gains)
+    assert_allclose(exact, np.trace(steady_state_covariance(S, noise_covariance(problem, gains))))
     if result.certificate.mse_bound is not None:
         assert result.certificate.mse_bound >= exact * (1 - 1e-9)
 
@@ -234,7 +235,7 @@ def test_min_variance_is_no_worse_than_the_default_design_and_its_bound_holds(pa
     problem, result = objective_designs(case, "min_variance")
     assert_certified(problem, result)
     _, default = paper_designs(case)
-    default_mse = performance(problem, default.gains).steady_state_mse
+    default_mse = performance(problem, default.numeric_gains(problem)).steady_state_mse
     mse = result.performance.steady_state_mse
     assert sum(mse.values()) <= sum(default_mse.values()) * (1 + 1e-9)
     if result.certificate.mse_bound is not None:
@@ -305,8 +306,8 @@ def test_rate_program_in_rescaled_coordinates_keeps_its_certificate(paper_design
 
 def test_polish_never_returns_worse_gains_and_its_certificate_holds(objective_designs):
     problem, result = objective_designs("ga_c4prime", "fastest")
-    before = spectral_radius(error_matrix(problem, result.gains))
-    polished = polish(problem, result.gains, rounds=2)
+    before = spectral_radius(error_matrix(problem, result.numeric_gains(problem)))
+    polished = polish(problem, result.numeric_gains(problem), rounds=2)
     S = error_matrix(problem, polished)
     assert spectral_radius(S) <= before
     Q = full_certificate(S)

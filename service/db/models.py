@@ -31,14 +31,34 @@ class Base(DeclarativeBase):
     pass
 
 
+class Study(Base):
+    """A trilemma study: one design per candidate change of a problem, plus one of the problem itself.
+
+    Its status is not stored: it follows from its designs (:mod:`service.store.studies`).
+    """
+
+    __tablename__ = "studies"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    problem: Mapped[dict[str, Any]] = mapped_column(JSON)  # the base problem document, whole
+    changes: Mapped[list[Any]] = mapped_column(JSON)  # the request's changes, as sent
+    objective: Mapped[str] = mapped_column(String(16))
+    total: Mapped[int] = mapped_column(Integer)  # candidates, the base design not counted
+    request_hash: Mapped[str] = mapped_column(String(64))
+    idempotency_key: Mapped[str | None] = mapped_column(String(255), unique=True)
+    owner: Mapped[str | None] = mapped_column(String(64), index=True)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime)
+
+
 class Design(Base):
     __tablename__ = "designs"
     __table_args__ = (Index("ix_designs_owner_status", "owner", "status"),)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     status: Mapped[str] = mapped_column(String(16), index=True)
-    problem: Mapped[dict[str, Any]] = mapped_column(JSON)  # system, nodes, edges
-    options: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # The validated problem document, whole (options included), as the engine's ProblemDocument dumps it.
+    problem: Mapped[dict[str, Any]] = mapped_column(JSON)
     request_hash: Mapped[str] = mapped_column(String(64))
     idempotency_key: Mapped[str | None] = mapped_column(String(255), unique=True)
     # Who submitted it: the SHA-256 (hex) of the caller's API key, never the key, or
@@ -58,8 +78,15 @@ class Design(Base):
     message: Mapped[str | None] = mapped_column(Text)
     seconds: Mapped[float | None] = mapped_column(Float)
     objective_lower_bound: Mapped[float | None] = mapped_column(Float)
+    start: Mapped[str | None] = mapped_column(String(32))
+    # The engine's Verification, Certificate and Performance, as their models dump them.
     verification: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    certificate: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    performance: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     error: Mapped[str | None] = mapped_column(Text)
+    # A study's designs: the candidate's change (the engine's Change), or NULL for the study's base problem.
+    study_id: Mapped[int | None] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    study_change: Mapped[dict[str, Any] | None] = mapped_column(JSON)
 
 
 class DesignIteration(Base):
@@ -74,6 +101,7 @@ class DesignIteration(Base):
     design_id: Mapped[int] = mapped_column(ForeignKey("designs.id", ondelete="CASCADE"), primary_key=True)
     attempt: Mapped[int] = mapped_column(Integer, primary_key=True)
     index: Mapped[int] = mapped_column(Integer, primary_key=True)
+    program: Mapped[str] = mapped_column(String(32), server_default="ccl")
     objective: Mapped[float | None] = mapped_column(Float)
     complementarity_gap: Mapped[float | None] = mapped_column(Float)
     spectral_radius: Mapped[float | None] = mapped_column(Float)

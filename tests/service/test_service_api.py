@@ -12,6 +12,8 @@ from service.db.database import Database
 from service.store import designs
 from service.store.gains import load_gains
 
+pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
+
 PROBLEM_JSON = "application/problem+json"
 
 
@@ -39,7 +41,7 @@ def test_a_design_is_accepted_solved_and_simulated(client: TestClient, database:
     done = wait_status(client, design["id"], "succeeded", "failed")
     assert done["status"] == "succeeded" and done["outcome"] == "feasible"
     assert done["attempt"] == 1 and done["finished_at"] >= done["started_at"] >= done["created_at"]
-    assert done["progress"]["iteration"] == done["iterations"]
+    assert done["progress"]["index"] == done["iterations"]
     assert done["verification"]["passed"] and done["verification"]["spectral_radius"] < 1
 
     history = client.get(f"/designs/{design['id']}/history").json()
@@ -187,14 +189,47 @@ def test_health_ready_and_openapi(client: TestClient) -> None:
     } <= set(spec["paths"])
 
 
+def test_a_poll_is_small_and_says_whether_there_are_gains(client: TestClient) -> None:
+    feasible = client.post("/designs", json=quick()).json()
+    blind = quick()
+    blind["nodes"] = [{"id": "1", "C": [[0.0]]}, {"id": "2", "C": [[0.0]]}]  # nobody sees the unstable mode
+    hopeless = client.post("/designs", json=blind).json()
+    assert "problem" not in feasible and feasible["has_gains"] is False
+    done = wait_status(client, feasible["id"], "succeeded")
+    ended = wait_status(client, hopeless["id"], "succeeded")
+    assert (done["has_gains"], ended["has_gains"], ended["outcome"]) == (True, False, "not_detectable")
+    problem = client.get(feasible["links"]["problem"]).json()
+    assert problem["system"]["A"] == quick()["system"]["A"] and problem["options"]["lyapunov"] == "auto"
+    result = client.get(done["links"]["result"]).json()
+    assert result["outcome"] == "feasible" and result["gains"]["node_ids"] == ["1", "2"]
+    assert result["history"][0]["program"] == "block_diagonal" and result["history"][0]["objective"] > 0
+    assert client.get(ended["links"]["result"]).json()["gains"] is None
+    only = client.get("/designs", params={"outcome": "not_detectable"}).json()
+    assert [item["id"] for item in only["items"]] == [hopeless["id"]]
+    assert_problem(client.get("/designs", params={"outcome": "great"}), 422)
+
+
+def test_the_result_of_an_unfinished_design_is_a_409(client: TestClient) -> None:
+    design = client.post("/designs", json=ENDLESS).json()
+    body = assert_problem(client.get(f"/designs/{design['id']}/result"), 409)
+    assert "has no result" in body["detail"]
+    client.post(f"/designs/{design['id']}/cancel")
+    wait_status(client, design["id"], "cancelled")
+    assert client.get(f"/designs/{design['id']}/result").json()["outcome"] == "cancelled"
+
+
 def test_full_mode_is_refused_where_it_could_not_finish(make_client) -> None:
-    # N·n_x = 9·5 = 45 exceeds the full-Q limit (40); the scalable mode takes the same network.
+    # N·n_x = 9·5 = 45 exceeds the full-Q limit (40); the default (auto) and the scalable mode take it,
+    # and the analysis never looks at the option.
     client = make_client()
     nodes = [{"id": str(i), "C": [np.eye(5)[i % 5].tolist()]} for i in range(9)]
     ring = [{"source": str(i), "target": str((i + 1) % 9)} for i in range(9)]
     document = {"system": {"A": (0.5 * np.eye(5)).tolist()}, "nodes": nodes, "edges": ring}
+    document["options"] = {"lyapunov": "full"}
     body = assert_problem(client.post("/designs", json=document), 422)
     assert body["errors"][0]["field"] == "options.lyapunov"
     assert "block_diagonal" in body["errors"][0]["message"]
-    document["options"] = {"lyapunov": "block_diagonal"}
-    assert client.post("/designs", json=document).status_code == 202
+    assert client.post("/analyses", json=document).status_code == 200
+    for lyapunov in ("auto", "block_diagonal"):
+        document["options"] = {"lyapunov": lyapunov}
+        assert client.post("/designs", json=document).status_code == 202

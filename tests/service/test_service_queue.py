@@ -11,11 +11,13 @@ from sqlalchemy import select
 
 from dse_engine import DesignResult, Gains, IterationRecord, Outcome, ProblemDocument
 from service.db.database import Database
-from service.db.models import Design, DesignStatus, GainMatrix
+from service.db.models import FINISHED, Design, DesignStatus, GainMatrix
 from service.db.types import utc_now
 from service.jobs import queue
-from service.jobs.transitions import TransitionError, compare_and_set
+from service.jobs.transitions import ALLOWED, TransitionError, compare_and_set
 from service.store import designs
+
+pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
 
 LEASE = timedelta(seconds=30)
 
@@ -73,7 +75,15 @@ def test_a_stale_design_is_requeued_then_failed_after_max_attempts(database: Dat
     assert "Attempt 1 stopped (its heartbeat stopped)" in again.error
 
     # The first worker comes back late: its writes no longer match (status, attempt).
-    record = IterationRecord(0, None, 7.3, 0.5, -2.3, "optimal", 0.01)
+    record = IterationRecord(
+        index=0,
+        objective=None,
+        complementarity_gap=7.3,
+        spectral_radius=0.5,
+        nmi_max_eigenvalue=-2.3,
+        solver_status="optimal",
+        seconds=0.01,
+    )
     with pytest.raises(TransitionError):
         queue.record_iteration(database, claim, record, later)
     with pytest.raises(TransitionError):
@@ -103,7 +113,7 @@ def test_a_late_result_is_dropped_whole(database: Database) -> None:
     claim = queue.claim_next_design(database, "w1", now)
     problem = designs.accepted_problem(claim.document)
     gains = Gains(W=np.full((2, 2), 0.5), L=(np.ones((1, 1)), np.ones((1, 1))), M=(np.eye(1), np.eye(1)))
-    result = DesignResult(Outcome.FEASIBLE, "found", gains=gains)
+    result = DesignResult(outcome=Outcome.FEASIBLE, message="found", gains=gains.to_document(problem))
     queue.requeue_abandoned(database, now, "worker died", worker_ids=["w1"])
     with pytest.raises(TransitionError):
         queue.finish(database, claim, problem, result, now)
@@ -117,3 +127,14 @@ def test_cancel_of_a_queued_design_is_immediate(database: Database) -> None:
     cancelled = designs.request_cancel(database, design_id, utc_now())
     assert cancelled.status == DesignStatus.CANCELLED and cancelled.started_at is None
     assert queue.claim_next_design(database, "w1", utc_now()) is None
+
+
+def test_the_transition_table_covers_every_status_and_refuses_what_it_does_not_list(database: Database) -> None:
+    assert set(ALLOWED) == set(DesignStatus)
+    assert all(not ALLOWED[status] for status in FINISHED)  # a finished design never changes again
+    design_id = submit(database)
+    with database.writing() as session, pytest.raises(ValueError, match="queued cannot become succeeded"):
+        compare_and_set(
+            session, design_id, expected_status=DesignStatus.QUEUED, expected_attempt=1, to=DesignStatus.SUCCEEDED
+        )
+    assert row(database, design_id).status == DesignStatus.QUEUED

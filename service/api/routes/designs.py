@@ -6,7 +6,17 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Response
 
-from dse_engine import FieldError, ProblemDocument, ProblemError, simulate
+from dse_engine import (
+    FieldError,
+    Outcome,
+    ProblemDocument,
+    ProblemError,
+    StochasticOptions,
+    Verification,
+    simulate,
+    simulate_stochastic,
+)
+from dse_engine.noisy_trajectories import stochastic_trajectories
 from service.api import views
 from service.api.deps import CallerDep, DatabaseDep, ReadSession, SettingsDep
 from service.api.routes import exports
@@ -15,13 +25,14 @@ from service.db.types import utc_now
 from service.errors import ApiError, problem_responses
 from service.schemas import (
     DesignDetail,
+    DesignGains,
     DesignPage,
-    GainsDocument,
+    DesignResultDocument,
     History,
     Iteration,
     Simulation,
     SimulationRequest,
-    Verification,
+    StochasticSimulation,
 )
 from service.store import designs
 
@@ -51,7 +62,9 @@ def submit_design(
         ),
     ] = None,
 ) -> DesignDetail:
-    document.to_problem(settings.limits)  # shapes, graph and limits: 422 now, not a failed job later
+    problem = document.to_problem(settings.limits)  # shapes, graph and limits: 422 now, not a failed job later
+    if errors := problem.design_errors(settings.limits):
+        raise ProblemError(errors)
     try:
         submission = designs.submit(
             database,
@@ -91,10 +104,12 @@ def list_designs(
     session: ReadSession,
     caller: CallerDep,
     status: DesignStatus | None = None,
+    outcome: Annotated[Outcome | None, Query(description="Only designs that succeeded with this outcome.")] = None,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
     offset: Annotated[int, Query(ge=0, le=designs.MAX_DESIGN_ID)] = 0,
 ) -> DesignPage:
-    rows, total = designs.page(session, status, limit, offset, caller.only_own)
+    outcome_value = outcome.value if outcome is not None else None
+    rows, total = designs.page(session, status, limit, offset, caller.only_own, outcome_value)
     return DesignPage(items=[views.summary(row) for row in rows], total=total, limit=limit, offset=offset)
 
 
@@ -104,21 +119,42 @@ def get_design(design_id: int, session: ReadSession, settings: SettingsDep) -> D
 
 
 @router.get(
+    "/{design_id}/problem",
+    summary="The problem document the design was submitted with, options included",
+    responses=problem_responses(404),
+)
+def get_problem(design_id: int, session: ReadSession) -> ProblemDocument:
+    return ProblemDocument.model_validate(views.find(session, design_id).problem)
+
+
+@router.get(
+    "/{design_id}/result",
+    summary="RESULT.json: outcome, history, verification, certificate, performance and gains",
+    description="Exactly what `dse design` writes for the same problem. 409 while the design is queued or"
+    " running, and when it failed.",
+    responses=problem_responses(404, 409),
+)
+def get_result(design_id: int, session: ReadSession) -> DesignResultDocument:
+    stored = views.result(session, views.find(session, design_id))
+    return DesignResultDocument.model_validate(stored.model_dump())
+
+
+@router.get(
     "/{design_id}/gains",
     summary="The verified gains, as JSON or as a NumPy .npz or MATLAB .mat file",
-    response_model=GainsDocument,
+    response_model=DesignGains,
     responses={**problem_responses(404, 409), 200: exports.GAINS_FILE_RESPONSE},
 )
 def get_gains(
     design_id: int, session: ReadSession, format: exports.GainsFormatQuery = exports.GainsFormat.JSON
-) -> GainsDocument | Response:
+) -> DesignGains | Response:
     design = views.find(session, design_id)
     problem, gains = views.stored_gains(session, design)
     if format is not exports.GainsFormat.JSON:
         return exports.gains_file(design, problem, gains, format)
-    return GainsDocument(
+    return DesignGains(
         design_id=design.id,
-        **gains.to_document(problem),
+        **gains.to_document(problem).model_dump(),
         verification=Verification.model_validate(design.verification),
     )
 
@@ -164,32 +200,37 @@ def cancel_design(
 
 @router.post(
     "/{design_id}/simulations",
-    summary="Simulate the plant and the observers with the design's gains",
+    summary="Simulate the observers with the design's gains, noise-free or as Monte Carlo runs",
+    description="Without `noise` (here or in the design's `options.noise`), `link_loss` and with one run, the"
+    " exact noise-free error norms. Otherwise `runs` Monte Carlo runs with process and measurement noise and"
+    " messages lost with probability `link_loss`: a lost message makes the receiver use its own estimate in place"
+    " of the neighbour's in every term of eq. (observer) for that step. The answer then adds, per node, the RMSE"
+    " over runs and its 5th/95th percentiles for t = 0..T, the empirical steady-state MSE (mean over the last half"
+    " of the horizon), the exact steady-state MSE without loss and the realised loss rate.",
+    response_model=Simulation | StochasticSimulation,
     responses=problem_responses(404, 409),
 )
 def simulate_design(
     design_id: int, request: SimulationRequest, session: ReadSession, settings: SettingsDep
-) -> Simulation:
+) -> Simulation | StochasticSimulation:
     design = views.find(session, design_id)
     problem, gains = views.stored_gains(session, design)
-    if request.steps > settings.max_simulation_steps:
-        raise ApiError(
-            422,
-            f"steps is {request.steps}; at most {settings.max_simulation_steps} are allowed.",
-            title="Invalid simulation request",
-            errors=[FieldError("steps", f"steps must be at most {settings.max_simulation_steps}")],
-        )
+    given = {"x0": request.x0, "xhat0": request.xhat0, "inputs": request.input}
+    options = StochasticOptions.model_validate(request.model_dump(include=set(StochasticOptions.model_fields)))
     try:
-        result = simulate(
-            problem,
-            gains,
-            request.steps,
-            x0=request.x0,
-            xhat0=request.xhat0,
-            inputs=request.input,
-            seed=request.seed,
-            trajectories=request.trajectories,
-        )
+        if not request.is_stochastic(problem):
+            if request.steps > settings.max_simulation_steps:
+                limit = settings.max_simulation_steps
+                raise ProblemError([FieldError("steps", f"steps is {request.steps}; at most {limit} are allowed")])
+            result = simulate(
+                problem, gains, request.steps, seed=request.seed, trajectories=request.trajectories, **given
+            )
+            return Simulation(design_id=design.id, **result.to_document().model_dump())
+        limits = settings.stochastic_limits
+        statistics = simulate_stochastic(problem, gains, request.steps, options, limits=limits, **given)
+        trajectories = None
+        if request.trajectories:
+            trajectories = stochastic_trajectories(problem, gains, request.steps, options, limits=limits, **given)
     except ProblemError as error:
         raise ApiError(
             422,
@@ -197,4 +238,8 @@ def simulate_design(
             title="Invalid simulation request",
             errors=error.errors,
         ) from None
-    return Simulation(design_id=design.id, **result.to_dict())
+    answer = StochasticSimulation(design_id=design.id, **dict(statistics))
+    if trajectories is not None:
+        note = answer.precision_note or trajectories.precision_note
+        answer = answer.model_copy(update={"trajectories": trajectories.to_dict(), "precision_note": note})
+    return answer

@@ -11,12 +11,12 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Query, Response
 
-from dse_engine import FieldError, Gains, IterationRecord, Problem, gains_to_mat, gains_to_npz, plots, simulate
+from dse_engine import ExportError, FieldError, Gains, Problem, gains_to_mat, gains_to_npz, plots, simulate
 from service.api import views
 from service.api.deps import ReadSession, SettingsDep
 from service.db.models import Design
 from service.errors import ApiError, problem_responses
-from service.store import designs
+from service.store import designs, results
 
 
 class GainsFormat(StrEnum):
@@ -48,7 +48,7 @@ GAINS_FILE_RESPONSE: dict[str, Any] = {
     "description": "The gains: JSON, or with `format=npz` / `format=mat` a file download.",
     "content": {media_type: _BINARY for media_type in GAINS_MEDIA_TYPES.values()},
 }
-_IMAGE_RESPONSE: dict[int | str, dict[str, Any]] = {
+IMAGE_RESPONSE: dict[int | str, dict[str, Any]] = {
     200: {
         "description": "The picture, `width`×`height` pixels (PNG) or an SVG of that size.",
         "content": {"image/png": _BINARY, "image/svg+xml": {"schema": {"type": "string"}}},
@@ -69,7 +69,7 @@ def gains_file(design: Design, problem: Problem, gains: Gains, format: GainsForm
     """The verified gains as a ``.npz`` or ``.mat`` download."""
     try:
         data = _WRITERS[format](problem, gains)
-    except ValueError as error:  # node ids that collide as variable names
+    except ExportError as error:  # node ids that collide as variable names
         raise ApiError(
             422,
             f"Design {design.id} cannot be exported as {format}: {error}; format=json has the gains under"
@@ -89,7 +89,7 @@ router = APIRouter(prefix="/designs", tags=["plots"], responses=problem_response
     description="From the recorded history of the current attempt, so also while the design runs and for a"
     " design that ended without gains. 409 while no iteration is recorded.",
     response_class=Response,
-    responses=_IMAGE_RESPONSE,
+    responses=IMAGE_RESPONSE,
 )
 def convergence_plot(
     design_id: int,
@@ -99,25 +99,13 @@ def convergence_plot(
     height: Height = plots.DEFAULT_HEIGHT,
 ) -> Response:
     design = views.find(session, design_id)
-    rows = designs.history(session, design)
-    if not rows:
+    history = results.history(session, design)
+    if not history:
         raise ApiError(
             409,
             f"Design {design.id} is {design.status} and has no recorded iterations to plot"
             + (f": {design.message}" if design.message else "; poll GET /designs/{design.id} until it runs."),
         )
-    history = [
-        IterationRecord(
-            index=row.index,
-            objective=row.objective,
-            complementarity_gap=row.complementarity_gap,
-            spectral_radius=row.spectral_radius,
-            nmi_max_eigenvalue=row.nmi_max_eigenvalue,
-            solver_status=row.solver_status,
-            seconds=row.seconds,
-        )
-        for row in rows
-    ]
     lower_bound = design.objective_lower_bound
     if lower_bound is None:  # recorded when the run ends; while it runs, Lemma 1's bound 2N·n_x
         problem = designs.stored_problem(design)
@@ -133,7 +121,7 @@ def convergence_plot(
     " `POST /designs/{id}/simulations` with the same `steps` and `seed` does (that route also takes given"
     " initial states and inputs, and returns the numbers). 409 until the design has succeeded as feasible.",
     response_class=Response,
-    responses=_IMAGE_RESPONSE,
+    responses=IMAGE_RESPONSE,
 )
 def error_plot(
     design_id: int,
