@@ -35,7 +35,8 @@ from dse_engine.verification import spectral_radius, verify
 
 BELOW_TARGET = 1 - 1e-3
 BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
-LARGE_TOLERANCE = 0.1  # the same above POLISH_MAX_STACKED
+LARGE_TOLERANCE = 0.1  # the same from COARSE_FROM on
+COARSE_FROM = 100  # N·n_x from which one SDP takes tens of seconds (80 s on the 10×10 ring): at most 4 steps
 POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs eigenvectors of S per step)
 
 
@@ -137,7 +138,8 @@ def design_fastest(run: DesignRun) -> DesignResult:
     start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
     if start.point is None:
         return _failed(run, start)
-    large = problem.n_nodes * problem.n_states > POLISH_MAX_STACKED
+    stacked = problem.n_nodes * problem.n_states
+    large = stacked >= COARSE_FROM
     # Clarabel has no warm start and a solve costs the same at every λ (about 80 s at N·n_x = 400), so
     # large problems get a coarser bracket: at most 4 bisection steps after the start.
     search.bisect(rate_floor(problem), LARGE_TOLERANCE if large else BISECTION_TOLERANCE, 4 if large else 8)
@@ -152,7 +154,7 @@ def design_fastest(run: DesignRun) -> DesignResult:
             f"No design certifies ρ(S) ≤ {options.rate:g}: the best rate certified is λ = {rate:.6g}.",
         )
     lyapunov = "block_diagonal"
-    if not large:
+    if stacked <= POLISH_MAX_STACKED:
         polished = _polish(run, point.gains, rate)
         if polished is not None:
             point, lyapunov, how = polished, "full", how + ", then polished (BFGS on ρ(S))"
