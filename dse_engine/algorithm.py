@@ -36,6 +36,7 @@ from dse_engine.run import (
     complementarity_gap,
     nmi_holds,
 )
+from dse_engine.scalable import design_scalable, takes_the_scalable_rung
 from dse_engine.sdp import CCLProgram, Iterate, SolveReport
 from dse_engine.verification import verify
 
@@ -84,6 +85,8 @@ def design(
     if run.stop_requested():
         return run.cancelled()
     options = problem.options
+    if takes_the_scalable_rung(problem, limits) and (answer := design_scalable(run, limits)) is not None:
+        return answer
     if options.objective == "fastest":
         return design_fastest(run)
     if options.objective == "min_variance":

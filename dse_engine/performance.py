@@ -15,6 +15,8 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
 from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
 from dse_engine.detectability import unobservable_subspace
@@ -26,6 +28,7 @@ from dse_engine.quality import Certificate, Performance
 from dse_engine.rate import certified_rate
 from dse_engine.verification import lyapunov_decrease, spectral_radius
 
+LARGE = 300  # N·n_x from which transient() uses sparse products and Lanczos norms
 SETTLING_LEVEL = 0.01  # settling_steps: first t with ‖Sᵗ‖₂ ≤ this
 HORIZON = 1000  # steps examined for settling_steps and peak_gain
 
@@ -46,20 +49,32 @@ def transient(S: Matrix, horizon: int = HORIZON) -> tuple[int | None, float]:
     ‖S^{t+k}‖₂ ≤ 0.01·‖S^k‖₂, so no later step exceeds the peak found so far.
     """
     size = S.shape[0]
+    # S has the graph's block sparsity: on a large network a sparse product and a Lanczos
+    # estimate of the largest singular value (to machine precision) replace dense ones.
+    large = size > LARGE
+    step = scipy.sparse.csr_array(S) if large else S
     power = np.eye(size)
     peak = 1.0
     for t in range(1, horizon + 1):
-        power = S @ power
+        power = step @ power
         frobenius = float(np.linalg.norm(power))
         if frobenius <= peak and frobenius > SETTLING_LEVEL * np.sqrt(size):
             continue
-        norm = float(np.linalg.norm(power, 2))
+        norm = _two_norm(power) if large else float(np.linalg.norm(power, 2))
         peak = max(peak, norm)
         if norm <= SETTLING_LEVEL:
             return t, peak
         if not np.isfinite(norm):
             break
     return None, peak
+
+
+def _two_norm(matrix: Matrix) -> float:
+    """‖matrix‖₂ by Lanczos (ARPACK to machine precision), falling back to the SVD."""
+    try:
+        return float(scipy.sparse.linalg.svds(matrix, k=1, return_singular_vectors=False)[0])
+    except (scipy.sparse.linalg.ArpackNoConvergence, ValueError):
+        return float(np.linalg.norm(matrix, 2))
 
 
 def noise_covariance(problem: Problem, gains: Gains) -> Matrix:

@@ -41,12 +41,14 @@ class DesignOptions(BaseModel):
         le=1,
         description="Strict inequalities X ≺ 0 are imposed as X ⪯ −margin·I (and Q ⪰ margin·I).",
     )
-    lyapunov: Literal["auto", "full", "block_diagonal"] = Field(
+    lyapunov: Literal["auto", "full", "block_diagonal", "factor_width"] = Field(
         "auto",
         description=(
             "full: Algorithm 1 with a full Lyapunov matrix Q (the paper). block_diagonal: one SDP with"
-            " Q = diag(Q_1..Q_N), which scales to large networks but is more conservative. auto: the"
-            " block-diagonal programs first, the full-Q iteration only where it is affordable and needed."
+            " Q = diag(Q_1..Q_N), which scales to large networks but is more conservative. factor_width: the"
+            " block-diagonal LMI as a sum of 2n×2n pieces on the graph's pairs, cheapest and most conservative."
+            " auto: from N·n_x = 100 the factor-width certificate first, then the block-diagonal programs where"
+            " affordable, the full-Q iteration only where it is affordable and needed."
         ),
     )
     objective: Literal["feasible", "fastest", "min_variance"] = Field(
@@ -93,7 +95,10 @@ class Limits:
 
     max_states: int = 100
     max_nodes: int = 100
-    max_stacked_states: int = 400  # N·n_x, the side of Q and P
+    # N·n_x, the side of Q: the factor-width path designs and verifies N·n_x = 1000 in minutes and about 1 GB.
+    max_stacked_states: int = 1000
+    # Largest N·n_x for the full block-diagonal SDP (5–8 min and 1.2–2.5 GB at 400; out of memory at 1000).
+    max_block_diagonal_stacked_states: int = 400
     # Largest N·n_x for lyapunov = "full": one CCL iteration there takes about 30 s and
     # 1.9 GB on 2 cores, and the cost grows like (N·n_x)^6 (benchmarks/design_benchmark.py).
     max_full_stacked_states: int = 40
@@ -185,7 +190,8 @@ class Problem:
                 FieldError(
                     "nodes",
                     f"N·n_x = {len(C)}·{n} = {len(C) * n} exceeds the limit of {limits.max_stacked_states}"
-                    " stacked states",
+                    " stacked states, the most any mode designs (options.lyapunov 'auto' or 'factor_width');"
+                    " split the network, or reduce the plant's order",
                 )
             )
 
@@ -281,6 +287,31 @@ class Problem:
                     "options.lyapunov",
                     "options.objective 'fastest' and 'min_variance' and options.rate are designed with the"
                     " block-diagonal programs; use options.lyapunov 'auto' or 'block_diagonal'",
+                )
+            )
+        block_diagonal_limit = limits.max_block_diagonal_stacked_states
+        if self.options.lyapunov == "block_diagonal" and stacked > block_diagonal_limit:
+            errors.append(
+                FieldError(
+                    "options.lyapunov",
+                    f"N·n_x = {stacked} is above {block_diagonal_limit}, the largest size the full block-diagonal"
+                    " SDP solves in reasonable time and memory; use options.lyapunov 'auto' (the default) or"
+                    " 'factor_width', which take networks up to N·n_x = " + str(limits.max_stacked_states),
+                )
+            )
+        if self.options.objective == "min_variance" and stacked > block_diagonal_limit:
+            errors.append(
+                FieldError(
+                    "options.objective",
+                    f"objective 'min_variance' is designed with the block-diagonal programs, up to N·n_x ="
+                    f" {block_diagonal_limit}; this problem has {stacked}: use 'feasible' or 'fastest'",
+                )
+            )
+        if self.options.lyapunov == "factor_width" and self.options.objective == "min_variance":
+            errors.append(
+                FieldError(
+                    "options.lyapunov",
+                    "the factor-width certificate has no min_variance program; use options.lyapunov 'auto'",
                 )
             )
         if self.options.objective == "min_variance" and self.noise is None:

@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field
 class Certificate(BaseModel):
     model_config = ConfigDict(frozen=True)
 
-    lyapunov: Literal["block_diagonal", "factor_width_two", "full"] = Field(
+    lyapunov: Literal["block_diagonal", "factor_width", "full"] = Field(
         description="The structure of the Lyapunov matrix Q that proves the bounds."
     )
     rate_bound: float | None = Field(

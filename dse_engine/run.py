@@ -15,6 +15,7 @@ from dse_engine.rate import RateStep
 from dse_engine.result import DesignResult, IterationRecord, Outcome
 from dse_engine.sdp import Iterate, SolveReport
 from dse_engine.verification import spectral_radius, verify
+from dse_engine.weights import reweight
 
 IterationCallback = Callable[[IterationRecord], None]
 StopRequest = Callable[[], bool]
@@ -102,6 +103,8 @@ class DesignRun:
         A verified design also gets its certificate (the bounds ``point.Q`` proves,
         recomputed) and its performance figures.
         """
+        # The consensus weights asked for; S, and so every check below, is the same for each choice.
+        point = Iterate(point.Q, point.P, reweight(self.problem, point.gains, self.problem.options.weights))
         verification = verify(self.problem, point.gains)
         self.result.verification = verification
         if not verification.passed:

@@ -43,6 +43,11 @@ class Settings(BaseSettings):
     max_stacked_states: int = Field(
         _ENGINE_LIMITS.max_stacked_states, ge=1, description="Largest N·n_x, the side of Q and P."
     )
+    max_block_diagonal_stacked_states: int = Field(
+        _ENGINE_LIMITS.max_block_diagonal_stacked_states,
+        ge=1,
+        description="Largest N·n_x for the full block-diagonal SDP; the factor-width path takes larger ones.",
+    )
     max_full_stacked_states: int = Field(
         _ENGINE_LIMITS.max_full_stacked_states, ge=1, description='Largest N·n_x with options.lyapunov = "full".'
     )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from datetime import datetime
 from typing import Any
 
@@ -28,12 +28,20 @@ MAX_DESIGN_ID = 2**31 - 1
 
 
 def run_limits(problem: Problem) -> Limits:
-    """The limits a stored design runs under: an explicit ``lyapunov: full`` was accepted at
-    submission, so it runs whatever its size; ``auto`` keeps the engine's own threshold for
-    when the full-Q iteration is affordable."""
-    if problem.options.lyapunov == "full":
-        return ACCEPTED
-    return Limits()
+    """The limits a stored design runs under. An explicit choice (``lyapunov`` full or block_diagonal,
+    objective min_variance) was accepted at submission under the limits then in force, so it runs
+    whatever its size; ``auto`` keeps the engine's own thresholds for which rung is affordable."""
+    options, default = problem.options, Limits()
+    explicit_block_diagonal = options.lyapunov == "block_diagonal" or options.objective == "min_variance"
+    return replace(
+        default,
+        max_full_stacked_states=ACCEPTED.max_full_stacked_states
+        if options.lyapunov == "full"
+        else default.max_full_stacked_states,
+        max_block_diagonal_stacked_states=ACCEPTED.max_block_diagonal_stacked_states
+        if explicit_block_diagonal
+        else default.max_block_diagonal_stacked_states,
+    )
 
 
 def accepted_problem(document: dict[str, Any]) -> Problem:
