@@ -249,13 +249,10 @@ def test_the_ranking_chart_renders_from_the_json_document():
 @pytest.mark.slow
 def test_with_the_papers_start_the_papers_two_changes_make_algorithm_1_succeed():
     # Algorithm 1 from the LMI start finds no gains on G_a; the paper recovers feasibility
-    # with edge 2→4 (G_b) or with C4′. Two other changes are studied alongside.
+    # with edge 2→4 (G_b) or with C4′. Each run is minutes of CCL iterations, so the study
+    # is restricted to those two (the fast tests above cover larger candidate lists).
     problem = paper_problem("ga").with_options(DesignOptions(start="lmi"))
-    others = [
-        EdgeChange(kind="add_edge", source="1", target="3"),
-        SensorChange(kind="add_sensor", node="1", row=[0, 0, 0, 0, 1]),
-    ]
-    document = study(problem, [EDGE_24, C4_PRIME, *others])
+    document = study(problem, [EDGE_24, C4_PRIME], workers=2)
     assert document.base.outcome is not Outcome.FEASIBLE
     working = [r.change for r in document.results if r.outcome is Outcome.FEASIBLE]
     assert EDGE_24 in working and C4_PRIME in working
