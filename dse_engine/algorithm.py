@@ -169,5 +169,10 @@ def _algorithm_1(run: DesignRun) -> DesignResult:
 
 
 def _failure(what: str, report: SolveReport) -> str:
-    detail = f": {report.error}" if report.error else ""
-    return f"The solver failed on {what} with status '{report.status}'{detail}"
+    """What failed, the solver's reason, and what the user can change (the history lists what dse tried)."""
+    detail = f" ({report.error})" if report.error else ""
+    return (
+        f"The solver (Clarabel) failed on {what} with status '{report.status}'{detail}. dse tried the formulations"
+        " listed in the history; you can try the other options.start, scale A and C to moderate magnitudes, or"
+        " strengthen sensing or connectivity so that the problem is better conditioned"
+    )

@@ -60,10 +60,19 @@ def solve(program: cp.Problem, solver: str = "CLARABEL") -> SolveReport:
             warnings.simplefilter("ignore", UserWarning)
             program.solve(solver=solver, **SOLVER_SETTINGS.get(solver, {}))
     except cp.error.SolverError as error:
-        return SolveReport("error", None, time.perf_counter() - started, str(error))
+        return SolveReport("error", None, time.perf_counter() - started, solver_reason(error))
     seconds = time.perf_counter() - started
     objective = float(program.value) if program.status in USABLE_STATUSES else None
     return SolveReport(program.status, objective, seconds)
+
+
+def solver_reason(error: Exception) -> str:
+    """The solver's own reason, without cvxpy's advice to its programmer ("Try another solver, or solve
+    with verbose=True"), which a user of dse cannot follow; dse says itself what it tried."""
+    text = str(error)
+    for advice in ("Try another solver", "try another solver", "Solve with verbose=True", "solve with verbose=True"):
+        text = text.split(advice)[0]
+    return text.strip().rstrip(".,;") or type(error).__name__
 
 
 @dataclass(frozen=True)

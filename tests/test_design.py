@@ -210,3 +210,17 @@ def test_error_matrix_of_designed_gains_matches_verification(paper_designs):
     S = error_matrix(problem, result.gains)
     assert_allclose(np.max(np.abs(np.linalg.eigvals(S))), result.verification.spectral_radius, rtol=1e-12)
     assert_allclose(result.history[-1].spectral_radius, result.verification.spectral_radius, rtol=1e-12)
+
+
+def test_a_solver_failure_says_what_dse_tried_not_what_cvxpy_advises():
+    import cvxpy as cp
+
+    from dse_engine.sdp import solver_reason
+
+    reason = solver_reason(
+        cp.error.SolverError(
+            "Solver 'CLARABEL' failed. Try another solver, or solve with verbose=True for more information."
+        )
+    )
+    assert reason == "Solver 'CLARABEL' failed"
+    assert "verbose" not in reason
