@@ -260,3 +260,12 @@ def test_advise_names_the_sensor_that_makes_a_blind_network_work(tmp_path, capsy
     assert verify(better, Gains.from_document(gains, better)).passed  # the top result's design verifies
     err = capsys.readouterr().err
     assert "[2/2]" in err and "node 4" in study["summary"]
+
+
+def test_design_with_objective_fastest_writes_its_certificate(tmp_path, capsys):
+    problem = write_json(tmp_path / "gb.json", paper_document("gb"))
+    output = tmp_path / "fast.json"
+    assert main(["design", str(problem), "--objective", "fastest", "-q", "-o", str(output)]) == EXIT_OK
+    result = json.loads(output.read_text(encoding="utf-8"))
+    assert result["certificate"]["rate_bound"] < 0.4 and result["performance"]["spectral_radius"] < 0.4
+    assert "certified rate λ" in capsys.readouterr().err
