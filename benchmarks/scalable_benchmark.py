@@ -12,6 +12,7 @@ Paths (each one SDP, then the independent verification of its gains):
 - block-diagonal: dse_engine.block_diagonal.BlockDiagonalProgram, the full LMI (Clarabel's chordal decomposition)
 - factor-width: dse_engine.factor_width.FactorWidthProgram, the LMI as a sum of 2n×2n PSD pieces
 - factor-width-fastest: bisection on the rate λ with the factor-width program (tolerance 0.02)
+- auto: dse_engine.design with default options (the ladder by size), as a user or the service runs it
 
 Every measurement runs in a fresh process, with a wall-clock timeout and an address-space
 limit, so that its peak memory (max RSS) is its own. Ratios compare runs of one invocation.
@@ -46,7 +47,16 @@ def measure(spec: dict) -> dict:
     problem = maker(spec["nodes"], spec["states"], seed=spec["seed"])
     row: dict = {"stacked_states": problem.n_nodes * problem.n_states, "edges": len(problem.edges)}
     started = time.perf_counter()
-    if spec["path"] == "factor-width-fastest":
+    if spec["path"] == "auto":  # design() with default options, everything a result reports included
+        from dse_engine import design
+
+        result = design(problem)
+        row["design_seconds"] = row["verify_seconds"] = None  # one call: design, verification and figures
+        row["outcome"] = "verified" if result.feasible else result.outcome.value
+        row["certified_rate"] = result.certificate.rate_bound if result.certificate else None
+        row["spectral_radius"] = result.verification.spectral_radius if result.verification else None
+        row["certificate"] = result.start
+    elif spec["path"] == "factor-width-fastest":
         search = fastest_factor_width(problem, tolerance=0.02)
         row["design_seconds"] = time.perf_counter() - started
         row["solves"] = len(search.tried)
