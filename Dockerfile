@@ -16,6 +16,7 @@ WORKDIR /app
 # Dependencies first, so that a change to the code does not reinstall them.
 COPY pyproject.toml README.md* ./
 COPY dse_engine dse_engine
+COPY dse_cli dse_cli
 COPY service service
 COPY migrations migrations
 COPY alembic.ini ./

@@ -1,4 +1,4 @@
-"""The ``dse_engine.cli`` command line, run in-process on temporary files."""
+"""The ``dse`` command line (:mod:`dse_cli`), run in-process on temporary files."""
 
 from __future__ import annotations
 
