@@ -109,3 +109,23 @@ def stored_gains(session: Session, design: Design) -> tuple[Problem, Gains]:
     if gains is None:
         raise ApiError(500, f"Design {design.id} is feasible but its gains are missing from the database.")
     return problem, gains
+
+
+def refusal(error: designs.IdempotencyConflict | designs.QueueFull, retry_after: float, what: str) -> ApiError:
+    """The problem+json answer to a submission (of a ``what``: design or study) that the store refused."""
+    if isinstance(error, designs.QueueFull):
+        return ApiError(
+            429,
+            f"You have {error.unfinished} designs queued or running; the limit is {error.limit}"
+            f" (DSE_MAX_QUEUED_PER_CLIENT, a study's candidates counted); submit more once some have finished.",
+            title="Too many unfinished designs",
+            headers={"Retry-After": str(max(1, round(retry_after)))},
+        )
+    if error.design_id is None:
+        detail = f"Idempotency-Key '{error.key}' is in use by another client; use a key of your own."
+    else:
+        detail = (
+            f"Idempotency-Key '{error.key}' was used for {what} {error.design_id} with a different body; send that"
+            f" body again, or use a new key for a new {what}."
+        )
+    return ApiError(422, detail, title="Idempotency-Key reused")

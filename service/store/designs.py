@@ -109,13 +109,7 @@ def submit(
                 existing = _by_key(session, idempotency_key)
                 if existing is not None:
                     return _replay(existing, idempotency_key, digest, owner)
-            if max_unfinished is not None:
-                database.serialise(session, f"dse-submit-{owner}")
-                unfinished = session.scalar(
-                    select(func.count()).select_from(Design).where(Design.owner == owner, Design.status.in_(UNFINISHED))
-                )
-                if (unfinished or 0) >= max_unfinished:
-                    raise QueueFull(unfinished or 0, max_unfinished)
+            reserve_queue(database, session, owner, 1, max_unfinished)
             design = Design(
                 status=DesignStatus.QUEUED.value,
                 problem=document.model_dump(mode="json"),
@@ -143,12 +137,29 @@ def _by_key(session: Session, key: str) -> Design | None:
 
 
 def _replay(existing: Design, key: str, digest: str, owner: str | None) -> Submission:
+    check_replay(existing, key, digest, owner)
+    return Submission(existing, created=False)
+
+
+def check_replay(existing: Design | Any, key: str, digest: str, owner: str | None) -> None:
+    """An Idempotency-Key used before: only the same owner with the same body may replay it."""
     if existing.owner != owner:
         # Another client's key: refuse it without naming that client's design.
         raise IdempotencyConflict(key, None)
     if existing.request_hash != digest:
         raise IdempotencyConflict(key, existing.id)
-    return Submission(existing, created=False)
+
+
+def reserve_queue(database: Database, session: Session, owner: str | None, adding: int, limit: int | None) -> None:
+    """Raise :class:`QueueFull` unless ``owner`` may queue ``adding`` more designs (serialised per owner)."""
+    if limit is None:
+        return
+    database.serialise(session, f"dse-submit-{owner}")
+    unfinished = session.scalar(
+        select(func.count()).select_from(Design).where(Design.owner == owner, Design.status.in_(UNFINISHED))
+    )
+    if (unfinished or 0) + adding > limit:
+        raise QueueFull(unfinished or 0, limit)
 
 
 def get(session: Session, design_id: int, owner: str | None = None) -> Design | None:

@@ -27,12 +27,11 @@ from service.db.database import Database
 from service.db.models import FINISHED, Design, DesignStatus, Study
 from service.store.designs import (
     MAX_DESIGN_ID,
-    UNFINISHED,
-    IdempotencyConflict,
-    QueueFull,
     accepted_problem,
+    check_replay,
     request_cancel,
     request_hash,
+    reserve_queue,
 )
 
 
@@ -87,13 +86,7 @@ def submit_study(
                 existing = session.scalars(select(Study).where(Study.idempotency_key == idempotency_key)).first()
                 if existing is not None:
                     return _replay(existing, idempotency_key, digest, owner)
-            if max_unfinished is not None:
-                database.serialise(session, f"dse-submit-{owner}")
-                unfinished = session.scalar(
-                    select(func.count()).select_from(Design).where(Design.owner == owner, Design.status.in_(UNFINISHED))
-                )
-                if (unfinished or 0) + len(candidates) + 1 > max_unfinished:
-                    raise QueueFull(unfinished or 0, max_unfinished)
+            reserve_queue(database, session, owner, len(candidates) + 1, max_unfinished)  # the base design too
             study = Study(
                 problem=document.model_dump(mode="json"),
                 changes=changes,
@@ -136,10 +129,7 @@ def submit_study(
 
 
 def _replay(existing: Study, key: str, digest: str, owner: str | None) -> StudySubmission:
-    if existing.owner != owner:
-        raise IdempotencyConflict(key, None)
-    if existing.request_hash != digest:
-        raise IdempotencyConflict(key, existing.id)
+    check_replay(existing, key, digest, owner)
     return StudySubmission(existing, created=False)
 
 

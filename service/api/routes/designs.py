@@ -74,23 +74,8 @@ def submit_design(
             owner=caller.owner,
             max_unfinished=settings.max_queued_per_client,
         )
-    except designs.IdempotencyConflict as conflict:
-        if conflict.design_id is None:
-            detail = f"Idempotency-Key '{conflict.key}' is in use by another client; use a key of your own."
-        else:
-            detail = (
-                f"Idempotency-Key '{conflict.key}' was used for design {conflict.design_id} with a"
-                " different body; send that body again, or use a new key for a new problem."
-            )
-        raise ApiError(422, detail, title="Idempotency-Key reused") from None
-    except designs.QueueFull as full:
-        raise ApiError(
-            429,
-            f"You have {full.unfinished} designs queued or running, the most allowed"
-            f" (DSE_MAX_QUEUED_PER_CLIENT = {full.limit}); submit more once some have finished.",
-            title="Too many unfinished designs",
-            headers={"Retry-After": str(max(1, round(settings.heartbeat_seconds)))},
-        ) from None
+    except (designs.IdempotencyConflict, designs.QueueFull) as refused:
+        raise views.refusal(refused, settings.heartbeat_seconds, "design") from None
     design = submission.design
     response.headers["Location"] = f"/designs/{design.id}"
     if not submission.created:

@@ -10,6 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy.orm import Session
 
 from dse_engine import FieldError, ProblemDocument, StudyDocument, plots
+from service.api import views
 from service.api.deps import OWNER, CallerDep, DatabaseDep, ReadSession, SettingsDep
 from service.api.routes.exports import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
 from service.db.models import DesignStatus, Study
@@ -123,18 +124,8 @@ def submit_study(
             title="Too many candidates",
             errors=[FieldError("changes", f"changes name {many.count} candidates, more than {many.limit}")],
         ) from None
-    except designs.IdempotencyConflict as conflict:
-        raise ApiError(
-            422, f"Idempotency-Key '{conflict.key}' was used with another body.", title="Idempotency-Key reused"
-        ) from None
-    except designs.QueueFull as full:
-        raise ApiError(
-            429,
-            f"You have {full.unfinished} designs queued or running; this study would pass the limit of"
-            f" {full.limit} (DSE_MAX_QUEUED_PER_CLIENT), its candidates counted.",
-            title="Too many unfinished designs",
-            headers={"Retry-After": str(max(1, round(settings.heartbeat_seconds)))},
-        ) from None
+    except (designs.IdempotencyConflict, designs.QueueFull) as refused:
+        raise views.refusal(refused, settings.heartbeat_seconds, "study") from None
     study = submission.study
     response.headers["Location"] = f"/studies/{study.id}"
     if not submission.created:
