@@ -38,6 +38,7 @@ from problems import hard_ring_problem, ring_problem
 NOISE = {"process": 0.01, "measurement": 0.1}
 PROGRAMS = {
     "block_diagonal",
+    "factor_width",
     "lmi_start",
     "ccl",
     "rate_retry",
@@ -328,4 +329,4 @@ def test_a_ring_of_ten_nodes_with_ten_states_designs_with_default_options():
     problem = ring_problem(10, 10)
     result = design(problem)
     assert_certified(problem, result)
-    assert result.certificate.lyapunov == "block_diagonal"
+    assert result.certificate.lyapunov == "factor_width"  # N·n_x = 100: the scalable rung comes first
