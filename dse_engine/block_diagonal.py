@@ -69,14 +69,19 @@ class BlockDiagonalProgram:
 
     def iterate(self) -> Iterate:
         """Q = diag(Q_i), P = Q⁻¹ and the recovered gains of the last usable solve."""
-        problem = self.problem
-        n = problem.n_states
-        blocks = [(block.value + block.value.T) / 2 for block in self.Q_blocks]
-        L = tuple(
-            np.linalg.solve(blocks[i], self.G[i].value) if self.G[i] is not None else np.zeros((n, 0))
-            for i in range(problem.n_nodes)
-        )
-        M = tuple(np.linalg.solve(blocks[t], gain.value) for (_, t), gain in zip(problem.edges, self.H, strict=True))
-        Q = block_diag(*blocks)
-        P = block_diag(*(np.linalg.inv(block) for block in blocks))
-        return Iterate(Q=Q, P=P, gains=Gains(W=np.eye(problem.n_nodes), L=L, M=M))
+        return recover_iterate(self.problem, self.Q_blocks, self.G, self.H)
+
+
+def recover_iterate(
+    problem: Problem, Q_blocks: list[cp.Variable], G: list[cp.Variable | None], H: list[cp.Variable]
+) -> Iterate:
+    """Q = diag(Q_i), P = Q⁻¹ and L_i = Q_i⁻¹G_i, M_ij = Q_i⁻¹H_ij with W = I, from solved variables."""
+    n = problem.n_states
+    blocks = [(block.value + block.value.T) / 2 for block in Q_blocks]
+    L = tuple(
+        np.linalg.solve(blocks[i], G[i].value) if G[i] is not None else np.zeros((n, 0)) for i in range(problem.n_nodes)
+    )
+    M = tuple(np.linalg.solve(blocks[t], gain.value) for (_, t), gain in zip(problem.edges, H, strict=True))
+    Q = block_diag(*blocks)
+    P = block_diag(*(np.linalg.inv(block) for block in blocks))
+    return Iterate(Q=Q, P=P, gains=Gains(W=np.eye(problem.n_nodes), L=L, M=M))

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
-from scipy.linalg import block_diag
 
+from dse_engine.block_diagonal import recover_iterate
 from dse_engine.gains import Gains, error_matrix
 from dse_engine.problem import Problem
 from dse_engine.sdp import Iterate, SolveReport, solve
@@ -107,17 +107,7 @@ class FactorWidthProgram:
 
     def iterate(self) -> Iterate:
         """Q = diag(Q_i), P = Q⁻¹ and the recovered gains of the last usable solve."""
-        problem = self.problem
-        n = problem.n_states
-        blocks = [(block.value + block.value.T) / 2 for block in self.Q_blocks]
-        L = tuple(
-            np.linalg.solve(blocks[i], self.G[i].value) if self.G[i] is not None else np.zeros((n, 0))
-            for i in range(problem.n_nodes)
-        )
-        M = tuple(np.linalg.solve(blocks[t], gain.value) for (_, t), gain in zip(problem.edges, self.H, strict=True))
-        Q = block_diag(*blocks)
-        P = block_diag(*(np.linalg.inv(block) for block in blocks))
-        return Iterate(Q=Q, P=P, gains=Gains(W=np.eye(problem.n_nodes), L=L, M=M))
+        return recover_iterate(self.problem, self.Q_blocks, self.G, self.H)
 
 
 @dataclass(frozen=True)
