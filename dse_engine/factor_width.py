@@ -38,18 +38,9 @@ import cvxpy as cp
 import numpy as np
 
 from dse_engine.block_diagonal import recover_iterate
-from dse_engine.gains import Gains, error_matrix
 from dse_engine.problem import Problem
 from dse_engine.sdp import Iterate, SolveReport, solve
-from dse_engine.verification import (
-    MIN_DECREASE,
-    Verification,
-    check_structure,
-    lyapunov_certificate,
-    lyapunov_decrease,
-    spectral_radius,
-    verify,
-)
+from dse_engine.verification import Verification, verify
 
 CERTIFICATE = "factor_width"  # the name of this program in a history row
 
@@ -146,54 +137,15 @@ class FactorWidthDesign:
 def design_factor_width(problem: Problem, rate: float | None = None) -> FactorWidthDesign:
     """Solve the factor-width-two SDP once and verify the gains it gives, from the gains alone.
 
-    With ``rate``, the gains must also pass :func:`rate_verification` at that rate.
+    With ``rate``, the gains must pass :func:`verify` at that rate.
     """
     program = FactorWidthProgram(problem, rate)
     report = program.solve()
     if not report.usable:
         return FactorWidthDesign(report, None, None, rate)
     point = program.iterate()
-    check = verify(problem, point.gains) if rate is None else rate_verification(problem, point.gains, rate)
+    check = verify(problem, point.gains, rate)
     return FactorWidthDesign(report, point, check, rate)
-
-
-def rate_verification(problem: Problem, gains: Gains, rate: float) -> Verification:
-    """:func:`verify`, with its Stein certificate computed for S/rate instead of S.
-
-    Passes only if the gains have W's structure and X − (S/rate)ᵀX(S/rate) ⪰ I/2
-    holds in floating point (beyond the same rounding bound) for the Stein
-    solution X of S/rate: a Lyapunov function decaying at least as fast as
-    rate², found from the gains alone, so the claimed rate is re-checked rather
-    than taken from the solver. ``spectral_radius`` is ρ(S) itself.
-    """
-    structure_ok, row_error, reasons = check_structure(problem, gains.W)
-    S = error_matrix(problem, gains)
-    rho = spectral_radius(S)
-    if not rho < rate:
-        reasons.append(f"ρ(S) = {rho:.9g} ≥ {rate:.9g}: the claimed rate is not reached")
-    scaled = S / rate
-    X = lyapunov_certificate(scaled)
-    min_eigenvalue = decrease = rounding = None
-    if X is None:
-        reasons.append("the Stein equation for S/rate has no usable solution")
-    else:
-        min_eigenvalue = float(np.linalg.eigvalsh(X)[0])
-        decrease, rounding = lyapunov_decrease(scaled, X)
-        if not (min_eigenvalue > 0 and decrease >= MIN_DECREASE and rounding < decrease):
-            reasons.append(
-                f"no certified Lyapunov decrease at rate {rate:.6g}: λ_min(X) = {min_eigenvalue:.3g},"
-                f" λ_min(X − (S/rate)ᵀX(S/rate)) = {decrease:.3g}, rounding bound {rounding:.3g}"
-            )
-    return Verification(
-        passed=not reasons,
-        spectral_radius=rho,
-        lyapunov_min_eigenvalue=min_eigenvalue,
-        lyapunov_decrease=decrease,
-        lyapunov_rounding_bound=rounding,
-        max_row_sum_error=row_error,
-        structure_ok=structure_ok,
-        reasons=tuple(reasons),
-    )
 
 
 @dataclass(frozen=True)
@@ -214,7 +166,7 @@ def fastest_factor_width(
     """Bisect on λ in (low, high] for the smallest rate the factor-width program certifies.
 
     A rate counts as reached only when the solve is usable *and* the recovered
-    gains pass :func:`rate_verification` at it. The program is built once (λ²
+    gains pass :func:`verify` at it. The program is built once (λ²
     is a parameter). Bisection stops once high − low < tolerance or after
     ``max_solves`` solves; a failure at ``high`` ends it at once.
     """
@@ -226,7 +178,7 @@ def fastest_factor_width(
         program.set_rate(rate)
         report = program.solve()
         point = program.iterate() if report.usable else None
-        check = rate_verification(problem, point.gains, rate) if point is not None else None
+        check = verify(problem, point.gains, rate) if point is not None else None
         tried.append(FactorWidthDesign(report, point, check, rate))
         if tried[-1].verified:
             best, high = tried[-1], rate

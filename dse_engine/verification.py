@@ -106,28 +106,43 @@ def check_structure(problem: Problem, W: Matrix) -> tuple[bool, float, list[str]
     return not reasons, row_error, reasons
 
 
-def verify(problem: Problem, gains: GainsLike) -> Verification:
-    """Check the gains independently of how they were found."""
+def verify(problem: Problem, gains: GainsLike, rate: float | None = None) -> Verification:
+    """Check the gains independently of how they were found.
+
+    With ``rate`` the claim checked is a decay rate: ρ(S) < rate, and the Stein
+    certificate is computed for S/rate, so X − (S/rate)ᵀX(S/rate) ⪰ I/2 is a
+    Lyapunov function decaying at least as fast as rate², found from the gains
+    alone. ``spectral_radius`` is ρ(S) itself either way.
+    """
     gains = as_gains(problem, gains)
     structure_ok, row_error, reasons = check_structure(problem, gains.W)
     S = error_matrix(problem, gains)
     rho = spectral_radius(S)
-    if not rho < 1:
-        reasons.append(f"ρ(S) = {rho:.9g} ≥ 1: the estimation error does not converge")
-    X = lyapunov_certificate(S)
+    if rate is None:
+        scaled, named = S, "S"
+        if not rho < 1:
+            reasons.append(f"ρ(S) = {rho:.9g} ≥ 1: the estimation error does not converge")
+    else:
+        scaled, named = S / rate, "(S/rate)"
+        if not rho < rate:
+            reasons.append(f"ρ(S) = {rho:.9g} ≥ {rate:.9g}: the claimed rate is not reached")
+    X = lyapunov_certificate(scaled)
     min_eigenvalue = decrease = rounding = None
     if X is None:
-        reasons.append("the Stein equation SᵀXS − X = −I has no usable solution")
+        reasons.append(f"the Stein equation {named}ᵀX{named} − X = −I has no usable solution")
     else:
         min_eigenvalue = float(np.linalg.eigvalsh(X)[0])
-        decrease, rounding = lyapunov_decrease(S, X)
+        decrease, rounding = lyapunov_decrease(scaled, X)
         if not min_eigenvalue > 0:
             reasons.append(f"the Lyapunov matrix X is not positive definite (λ_min = {min_eigenvalue:.3g})")
         if not decrease >= MIN_DECREASE:
-            reasons.append(f"X − SᵀXS has λ_min = {decrease:.3g}, below {MIN_DECREASE}: no Lyapunov decrease")
+            reasons.append(
+                f"X − {named}ᵀX{named} has λ_min = {decrease:.3g}, below {MIN_DECREASE}: no Lyapunov decrease"
+            )
         elif not rounding < decrease:
             reasons.append(
-                f"X − SᵀXS ≥ {decrease:.3g}·I is not resolved in floating point (rounding bound {rounding:.3g})"
+                f"X − {named}ᵀX{named} ≥ {decrease:.3g}·I is not resolved in floating point"
+                f" (rounding bound {rounding:.3g})"
             )
     return Verification(
         passed=not reasons,

@@ -11,7 +11,6 @@ from dse_engine.factor_width import (
     FactorWidthProgram,
     design_factor_width,
     fastest_factor_width,
-    rate_verification,
 )
 
 
@@ -69,7 +68,7 @@ def test_a_certified_rate_is_rechecked_from_the_gains():
     Q = outcome.iterate.Q
     assert np.linalg.eigvalsh(0.36 * Q - S.T @ Q @ S)[0] > 0  # SᵀQS ⪯ λ²Q
     # the same gains are not certified at a rate below their ρ(S)
-    below = rate_verification(problem, outcome.iterate.gains, 0.9 * outcome.verification.spectral_radius)
+    below = verify(problem, outcome.iterate.gains, 0.9 * outcome.verification.spectral_radius)
     assert not below.passed and "claimed rate" in below.reasons[0]
 
 
@@ -92,7 +91,7 @@ def test_bisection_finds_a_smaller_rate_and_keeps_only_verified_ones():
     search = fastest_factor_width(problem, tolerance=0.05)
     assert search.rate is not None and search.rate < 1
     assert search.best.verified
-    assert rate_verification(problem, search.best.iterate.gains, search.rate).passed
+    assert verify(problem, search.best.iterate.gains, search.rate).passed
     failed = [tried.rate for tried in search.tried if not tried.verified]
     assert failed and max(failed) < search.rate  # it did find the edge, from below
     assert search.rate - max(failed) < 0.05
