@@ -299,21 +299,6 @@ class Problem:
                     " 'factor_width', which take networks up to N·n_x = " + str(limits.max_stacked_states),
                 )
             )
-        if self.options.objective == "min_variance" and stacked > block_diagonal_limit:
-            errors.append(
-                FieldError(
-                    "options.objective",
-                    f"objective 'min_variance' is designed with the block-diagonal programs, up to N·n_x ="
-                    f" {block_diagonal_limit}; this problem has {stacked}: use 'feasible' or 'fastest'",
-                )
-            )
-        if self.options.lyapunov == "factor_width" and self.options.objective == "min_variance":
-            errors.append(
-                FieldError(
-                    "options.lyapunov",
-                    "the factor-width certificate has no min_variance program; use options.lyapunov 'auto'",
-                )
-            )
         if self.options.objective == "min_variance" and self.noise is None:
             errors.append(
                 FieldError(

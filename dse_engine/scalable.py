@@ -6,6 +6,10 @@ costs a fraction of the full block-diagonal SDP (2.6× less at N·n_x = 100, 3.7
 conservative, so where it finds no verified gains and the block-diagonal programs are still
 affordable (N·n_x ≤ ``limits.max_block_diagonal_stacked_states``) the ladder goes on to them; beyond
 that its answer is final, and the outcome says which certificate was tried.
+
+Every objective has its factor-width program: ``feasible`` one SDP, ``fastest`` a bisection
+on λ, ``min_variance`` the MSE-bound SDP (with the feasibility SDP after it when no
+block-diagonal program comes next, so a verified design is still returned, and said to be).
 """
 
 from __future__ import annotations
@@ -26,11 +30,13 @@ def takes_the_scalable_rung(problem: Problem, limits: Limits) -> bool:
     options = problem.options
     if options.lyapunov == "factor_width":
         return True
-    stacked = problem.n_nodes * problem.n_states
-    if options.lyapunov != "auto" or stacked < FACTOR_WIDTH_FROM or options.objective == "min_variance":
+    if options.lyapunov != "auto":
         return False
-    # fastest runs its bisection on the less conservative block-diagonal program wherever that is affordable.
-    return options.objective == "feasible" or stacked > limits.max_block_diagonal_stacked_states
+    stacked = problem.n_nodes * problem.n_states
+    if stacked > limits.max_block_diagonal_stacked_states:
+        return True  # no other program is affordable
+    # fastest and min_variance run on the less conservative block-diagonal programs wherever those are affordable.
+    return options.objective == "feasible" and stacked >= FACTOR_WIDTH_FROM
 
 
 def final(problem: Problem, limits: Limits) -> bool:
@@ -41,19 +47,33 @@ def final(problem: Problem, limits: Limits) -> bool:
 
 def design_scalable(run: DesignRun, limits: Limits) -> DesignResult | None:
     """The factor-width design, or None when the ladder should go on to the block-diagonal programs."""
-    problem = run.problem
-    started = time.perf_counter()
-    if problem.options.objective == "fastest":
-        search = fastest_factor_width(problem, tolerance=FASTEST_TOLERANCE)
-        for attempt in search.tried:
-            _record(run, attempt, started)
+    problem, options = run.problem, run.problem.options
+    run.result.start = CERTIFICATE
+    clock = [time.perf_counter()]  # when the solve being recorded started
+
+    def record(attempt: FactorWidthDesign) -> None:
+        run.record(len(run.result.history), attempt.report, attempt.iterate, clock[0], attempt.program)
+        clock[0] = time.perf_counter()
+
+    note = ""
+    if options.objective == "fastest":
+        search = fastest_factor_width(
+            problem, tolerance=FASTEST_TOLERANCE, on_solve=record, should_stop=run.stop_requested
+        )
         chosen = search.best or (search.tried[-1] if search.tried else None)
     else:
-        chosen = design_factor_width(problem, problem.options.rate)
-        _record(run, chosen, started)
-    run.result.start = CERTIFICATE
+        chosen = design_factor_width(problem, options.rate, options.objective)
+        record(chosen)
+        if options.objective == "min_variance" and not chosen.verified and final(problem, limits):
+            # No block-diagonal program comes after: the feasibility certificate still gives a verified design.
+            note = f" (the min-variance program gave none: {chosen.message})"
+            if not run.stop_requested():
+                chosen = design_factor_width(problem, options.rate)
+                record(chosen)
+    if run.stop_requested():
+        return run.cancelled()
     if chosen is not None and chosen.verified:
-        how = "from the block factor-width-two certificate" + (f" at λ = {chosen.rate:.6g}" if chosen.rate else "")
+        how = f"from the {chosen.sdp}" + (f" at λ = {chosen.rate:.6g}" if chosen.rate else "") + note
         return run.conclude(chosen.iterate, how, lyapunov=CERTIFICATE)
     if not final(problem, limits):
         return None
@@ -73,8 +93,4 @@ def design_scalable(run: DesignRun, limits: Limits) -> DesignResult | None:
         if problem.options.lyapunov == "auto"
         else ""
     )
-    return run.end(outcome, chosen.message + beyond)
-
-
-def _record(run: DesignRun, attempt: FactorWidthDesign, started: float) -> None:
-    run.record(len(run.result.history), attempt.report, attempt.iterate, started, CERTIFICATE)
+    return run.end(outcome, chosen.message + note + beyond)

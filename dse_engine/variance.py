@@ -34,28 +34,46 @@ def _root(sigma: Matrix) -> Matrix:
     return (root + root.T) / 2
 
 
+def variance_cost(
+    problem: Problem,
+    Q_blocks: list[cp.Variable],
+    G: list[cp.Variable | None],
+    T: list[Matrix] | None = None,
+    scale: float = 1.0,
+) -> tuple[cp.Expression, list[cp.Constraint]]:
+    """Σ_i tr(Σ_w Q_i) + tr Y_i and the Schur blocks that make tr Y_i ≥ tr(Σ_i^{1/2}L_iᵀQ_iL_iΣ_i^{1/2}).
+
+    ``Q_blocks`` and ``G`` are the variables Q̃_i and G̃_i of the coordinates Q_i = T_iᵀQ̃_iT_i,
+    L_i = scale·T_i⁻¹Q̃_i⁻¹G̃_i (T_i = I and scale 1: the variables themselves).
+    """
+    noise = problem.noise
+    T = T or [np.eye(problem.n_states)] * problem.n_nodes
+    cost = sum(cp.trace((T_i @ noise.process @ T_i.T) @ q) for T_i, q in zip(T, Q_blocks, strict=True))
+    schur = []
+    for i, (q, g) in enumerate(zip(Q_blocks, G, strict=True)):
+        if g is None or not np.any(noise.measurement[i]):
+            continue
+        root = _root(noise.measurement[i])
+        Y = cp.Variable(root.shape, symmetric=True, name=f"Y_{i}")
+        coupling = scale * g @ root
+        schur.append(cp.bmat([[Y, coupling.T], [coupling, q]]) >> 0)
+        cost = cost + cp.trace(Y)
+    return cost, schur
+
+
 class VarianceProgram:
     def __init__(self, problem: Problem, scalings: list[Matrix] | None = None, rate: float | None = None):
         self.problem = problem
         blocks = self.blocks = ScaledBlocks(problem, scalings)
-        N, s = problem.n_nodes, blocks.scale
-        noise = problem.noise
+        s = blocks.scale
         Q, QS = blocks.Q(), blocks.QS()
         T_inv = block_diag(*blocks.T_inv)
         # With a required rate r, (S/r)ᵀQ(S/r) ⪯ Q − I gives both SᵀQS ⪯ r²Q and Q − SᵀQS ⪰ I (as Q ⪰ I):
         # one LMI where two sharing Q left Clarabel without an interior to follow.
         factor = s / (rate if rate is not None else 1.0)
         constraints = [cp.bmat([[Q - T_inv.T @ T_inv, factor * QS.T], [factor * QS, Q]]) >> 0]
-        cost = sum(cp.trace((T @ noise.process @ T.T) @ q) for T, q in zip(blocks.T, blocks.Q_blocks, strict=True))
-        for i in range(N):
-            if blocks.G[i] is None or not np.any(noise.measurement[i]):
-                continue
-            root = _root(noise.measurement[i])
-            Y = cp.Variable(root.shape, symmetric=True, name=f"Y_{i}")
-            coupling = s * blocks.G[i] @ root
-            constraints.append(cp.bmat([[Y, coupling.T], [coupling, blocks.Q_blocks[i]]]) >> 0)
-            cost = cost + cp.trace(Y)
-        self._program = cp.Problem(cp.Minimize(cost), constraints)
+        cost, schur = variance_cost(problem, blocks.Q_blocks, blocks.G, blocks.T, s)
+        self._program = cp.Problem(cp.Minimize(cost), constraints + schur)
 
     def solve(self, solver: str = "CLARABEL") -> SolveReport:
         return solve(self._program, solver)

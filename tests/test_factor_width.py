@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 from scipy.linalg import block_diag
 
-from dse_engine import Problem, error_matrix, paper_problem, verify
+from dse_engine import DesignOptions, Limits, Problem, design, error_matrix, paper_problem, verify
 from dse_engine.factor_width import (
     FactorWidthProgram,
     design_factor_width,
     fastest_factor_width,
 )
+from dse_engine.performance import noise_covariance, steady_state_covariance
 
 
 def certificate_matrix(problem: Problem, Q: np.ndarray, S: np.ndarray, rate: float) -> np.ndarray:
@@ -113,3 +114,80 @@ def test_a_single_node_and_a_relay_node():
     relay = Problem.build(A, C, [("a", "b"), ("b", "c"), ("c", "a")], node_ids=["a", "b", "c"])
     outcome = design_factor_width(relay)
     assert outcome.verified and outcome.iterate.gains.L[1].shape == (2, 0)
+
+
+NOISY = DesignOptions(noise={"process": 0.1, "measurement": 0.1})
+
+
+def exact_mse(problem: Problem, gains) -> float:
+    covariance = steady_state_covariance(error_matrix(problem, gains), noise_covariance(problem, gains))
+    return float(np.trace(covariance))
+
+
+@pytest.mark.parametrize("rate", [None, 0.8])
+def test_the_min_variance_program_certifies_an_mse_bound_that_the_gains_meet(rate):
+    """Its pieces prove Q − SᵀQS ⪰ I (and SᵀQS ⪯ rate²Q), so tr(VQ) bounds the exact MSE of its own gains."""
+    problem = paper_problem("gb").with_options(NOISY)
+    program = FactorWidthProgram(problem, rate, "min_variance")
+    report = program.solve()
+    assert report.usable
+    point = program.iterate()
+    S, Q = error_matrix(problem, point.gains), point.Q
+    assert np.linalg.eigvalsh(Q - S.T @ Q @ S)[0] > 1 - 1e-3  # Q − SᵀQS ⪰ I, up to the solver's accuracy
+    if rate is not None:
+        assert np.linalg.eigvalsh(rate**2 * Q - S.T @ Q @ S)[0] > -1e-6 * np.abs(Q).max()
+    decrease = np.linalg.eigvalsh(Q - S.T @ Q @ S)[0]
+    bound = float(np.trace(noise_covariance(problem, point.gains) @ Q)) / decrease
+    assert bound == pytest.approx(report.objective, rel=1e-3)  # the solver's value is the bound, recomputed
+    assert exact_mse(problem, point.gains) <= bound
+
+
+def test_min_variance_on_the_factor_width_path_lowers_the_exact_mse():
+    problem = paper_problem("gb").with_options(NOISY)
+    plain = design_factor_width(problem)
+    quiet = design_factor_width(problem, objective="min_variance")
+    assert plain.verified and quiet.verified and quiet.program == "factor_width_min_variance"
+    assert exact_mse(problem, quiet.iterate.gains) < exact_mse(problem, plain.iterate.gains)
+
+
+def test_design_with_factor_width_and_min_variance_reports_a_rechecked_bound():
+    problem = paper_problem("gb").with_options(
+        DesignOptions(lyapunov="factor_width", objective="min_variance", noise=NOISY.noise)
+    )
+    result = design(problem)
+    assert result.feasible and result.start == "factor_width" and result.certificate.lyapunov == "factor_width"
+    assert [row.program for row in result.history] == ["factor_width_min_variance"]
+    assert "min-variance SDP" in result.message
+    total = sum(result.performance.steady_state_mse.values())
+    assert total <= result.certificate.mse_bound
+    assert result.certificate.mse_bound == pytest.approx(result.history[0].objective, rel=1e-3)
+
+
+def test_without_a_min_variance_solution_the_factor_width_path_returns_the_feasibility_design_and_says_so():
+    # On G_a, Q spans 1 to 10⁸ and Clarabel fails on the min-variance program; nothing comes after it.
+    options = DesignOptions(lyapunov="factor_width", objective="min_variance", noise=NOISY.noise)
+    result = design(paper_problem("ga").with_options(options))
+    assert [row.program for row in result.history] == ["factor_width_min_variance", "factor_width"]
+    assert result.history[0].solver_status == "error"
+    assert result.feasible and "the min-variance program gave none" in result.message
+    # its Q decreases by margin·I only, below the rounding of Q − SᵀQS: no bound is claimed, the exact MSE is given
+    assert result.certificate.mse_bound is None and "mse_bound is null" in result.message
+    assert all(value > 0 for value in result.performance.steady_state_mse.values())
+
+
+def test_auto_takes_the_factor_width_path_for_every_objective_above_the_block_diagonal_limit():
+    limits = Limits(max_block_diagonal_stacked_states=20)  # G_b has N·n_x = 25
+    for objective in ("feasible", "fastest", "min_variance"):
+        problem = paper_problem("gb").with_options(DesignOptions(objective=objective, noise=NOISY.noise))
+        result = design(problem, limits=limits)
+        assert result.feasible and result.certificate.lyapunov == "factor_width", objective
+        assert {row.program for row in result.history} <= {"factor_width", "factor_width_min_variance"}
+
+
+def test_the_bisection_reports_each_solve_as_it_ends_and_stops_when_asked():
+    problem = paper_problem("gb")
+    seen = []
+    search = fastest_factor_width(problem, tolerance=0.05, on_solve=seen.append)
+    assert seen == list(search.tried)
+    stopped = fastest_factor_width(problem, on_solve=seen.append, should_stop=lambda: len(seen) > len(search.tried))
+    assert len(stopped.tried) == 1

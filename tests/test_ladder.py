@@ -40,7 +40,7 @@ def test_each_size_limit_says_which_mode_takes_the_problem():
     (error,) = big.design_errors()
     assert error.field == "options.lyapunov" and "'factor_width'" in error.message
     noisy = DesignOptions(objective="min_variance", noise={"process": 0.1, "measurement": 0.1})
-    assert [e.field for e in scalar_ring(50, noisy, states=10).design_errors()] == ["options.objective"]
+    assert scalar_ring(50, noisy, states=10).design_errors() == []  # the factor-width path takes it
     with pytest.raises(ProblemError) as refused:
         Problem.build(np.eye(11), [np.eye(11)] * 100, limits=Limits())
     assert "N·n_x = 100·11 = 1100 exceeds the limit of 1000" in str(refused.value) and "factor_width" in str(
