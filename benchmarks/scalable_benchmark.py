@@ -4,6 +4,8 @@
                                                                # (about 40 minutes on 2 busy cores)
     python benchmarks/scalable_benchmark.py --nodes 10 20 --graphs ring --seeds 0 1 2
     python benchmarks/scalable_benchmark.py --fastest          # also bisect on the rate (factor-width path)
+    python benchmarks/scalable_benchmark.py --nodes 40 100 --graphs ring --full-max 400 \
+        --paths block-diagonal factor-width auto factor-width-min-variance --blas-threads 1
 
 Problems: benchmarks/problems.py, n = 10 states, node i measures modal coordinate i mod n;
 "ring" is the ring plus one chord, "random" a random Hamiltonian cycle plus N/2 random edges.
@@ -13,6 +15,9 @@ Paths (each one SDP, then the independent verification of its gains):
 - factor-width: dse_engine.factor_width.FactorWidthProgram, the LMI as a sum of 2n×2n PSD pieces
 - factor-width-fastest: bisection on the rate λ with the factor-width program (tolerance 0.02)
 - auto: dse_engine.design with default options (the ladder by size), as a user or the service runs it
+- auto-fastest, auto-min-variance: dse_engine.design with objective fastest / min_variance (noise Σ_w = 0.01 I,
+  Σ_i = 0.1), the ladder by size: above N·n_x = 400 the factor-width programs
+- factor-width-min-variance: the same min_variance design with lyapunov factor_width at any size
 
 Every measurement runs in a fresh process, with a wall-clock timeout and an address-space
 limit, so that its peak memory (max RSS) is its own. Ratios compare runs of one invocation.
@@ -32,6 +37,13 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+NOISE = {"process": 0.01, "measurement": 0.1}
+DESIGN_OPTIONS = {  # the paths that call dse_engine.design, and their options
+    "auto": {},
+    "auto-fastest": {"objective": "fastest"},
+    "auto-min-variance": {"objective": "min_variance", "noise": NOISE},
+    "factor-width-min-variance": {"objective": "min_variance", "noise": NOISE, "lyapunov": "factor_width"},
+}
 
 
 def measure(spec: dict) -> dict:
@@ -47,19 +59,23 @@ def measure(spec: dict) -> dict:
     problem = maker(spec["nodes"], spec["states"], seed=spec["seed"])
     row: dict = {"stacked_states": problem.n_nodes * problem.n_states, "edges": len(problem.edges)}
     started = time.perf_counter()
-    if spec["path"] == "auto":  # design() with default options, everything a result reports included
-        from dse_engine import design
+    if spec["path"] in DESIGN_OPTIONS:  # design() itself, everything a result reports included
+        from dse_engine import DesignOptions, design
 
-        result = design(problem)
+        result = design(problem.with_options(DesignOptions(**DESIGN_OPTIONS[spec["path"]])))
         row["design_seconds"] = row["verify_seconds"] = None  # one call: design, verification and figures
         row["outcome"] = "verified" if result.feasible else result.outcome.value
         row["certified_rate"] = result.certificate.rate_bound if result.certificate else None
         row["spectral_radius"] = result.verification.spectral_radius if result.verification else None
-        row["certificate"] = result.start
+        row["certificate"] = result.certificate.lyapunov if result.certificate else result.start
+        row["solves"] = len(result.history)
+        if result.certificate and result.certificate.mse_bound is not None:
+            row["mse_bound"] = result.certificate.mse_bound
+            row["mse"] = sum(result.performance.steady_state_mse.values())
     elif spec["path"] == "factor-width-fastest":
         search = fastest_factor_width(problem, tolerance=0.02)
         row["design_seconds"] = time.perf_counter() - started
-        row["solves"] = len(search.tried)
+        row["certificate"], row["solves"] = "factor_width", len(search.tried)
         row["outcome"] = "verified" if search.best else f"not certified ({search.tried[-1].report.status})"
         if search.best:
             row["certified_rate"] = search.rate
@@ -69,6 +85,7 @@ def measure(spec: dict) -> dict:
         program = (BlockDiagonalProgram if spec["path"] == "block-diagonal" else FactorWidthProgram)(problem)
         report = program.solve()
         row["design_seconds"] = time.perf_counter() - started
+        row["certificate"], row["solves"] = spec["path"].replace("-", "_"), 1
         row["solver_iterations"] = getattr(program._program.solver_stats, "num_iters", None)
         if report.usable:
             point = program.iterate()
@@ -117,8 +134,8 @@ def cell(value, fmt: str) -> str:
 
 
 HEADER = (
-    "| graph | N | N·n_x | edges | path | outcome | design s | verify s | total s | peak MB |"
-    " certified rate | ρ(S) | speed-up |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    "| graph | N | N·n_x | edges | path | outcome | certificate | solves | design s | verify s | total s | peak MB |"
+    " certified rate | ρ(S) | MSE bound / exact | speed-up |\n" + "|---" * 16 + "|"
 )
 
 
@@ -158,12 +175,14 @@ def main() -> None:
                         full_seconds = row.get("seconds")
                     speed_up = full_seconds / row["seconds"] if full_seconds and row.get("seconds") else None
                     label = graph if len(args.seeds) == 1 else f"{graph} (seed {seed})"
+                    mse = f"{row['mse_bound']:.4g} / {row['mse']:.4g}" if "mse" in row else ""
                     print(
                         f"| {label} | {nodes} | {nodes * args.states} | {row.get('edges', '')} | {path} |"
-                        f" {row['outcome']} | {cell(row.get('design_seconds'), '.1f')} |"
+                        f" {row['outcome']} | {row.get('certificate', '')} | {row.get('solves', '')} |"
+                        f" {cell(row.get('design_seconds'), '.1f')} |"
                         f" {cell(row.get('verify_seconds'), '.2f')} | {cell(row.get('seconds'), '.1f')} |"
                         f" {cell(row.get('peak_mb'), '.0f')} | {cell(row.get('certified_rate'), '.3f')} |"
-                        f" {cell(row.get('spectral_radius'), '.4f')} | {cell(speed_up, '.1f')} |",
+                        f" {cell(row.get('spectral_radius'), '.4f')} | {mse} | {cell(speed_up, '.1f')} |",
                         flush=True,
                     )
 

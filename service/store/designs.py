@@ -28,11 +28,11 @@ MAX_DESIGN_ID = 2**31 - 1
 
 
 def run_limits(problem: Problem) -> Limits:
-    """The limits a stored design runs under. An explicit choice (``lyapunov`` full or block_diagonal,
-    objective min_variance) was accepted at submission under the limits then in force, so it runs
-    whatever its size; ``auto`` keeps the engine's own thresholds for which rung is affordable."""
+    """The limits a stored design runs under. An explicit choice (``lyapunov`` full or block_diagonal)
+    was accepted at submission under the limits then in force, so it runs whatever its size; ``auto``
+    keeps the engine's own thresholds for which rung is affordable."""
     options, default = problem.options, Limits()
-    explicit_block_diagonal = options.lyapunov == "block_diagonal" or options.objective == "min_variance"
+    explicit_block_diagonal = options.lyapunov == "block_diagonal"
     return replace(
         default,
         max_full_stacked_states=ACCEPTED.max_full_stacked_states
