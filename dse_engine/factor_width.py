@@ -115,8 +115,8 @@ class FactorWidthProgram:
         self.rate = 1.0 if rate is None else float(rate)
         self.rate_squared.value = self.rate**2
 
-    def solve(self, solver: str = "CLARABEL") -> SolveReport:
-        return solve(self._program, solver)
+    def solve(self) -> SolveReport:
+        return solve(self._program)
 
     def iterate(self) -> Iterate:
         """Q = diag(Q_i), P = Q⁻¹ and the recovered gains of the last usable solve."""
