@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.io
 
-from dse_engine.errors import ExportError, GainsError
+from dse_engine.errors import ExportError, FieldError, GainsError
 from dse_engine.gains import Gains, GainsDocument, GainsLike, as_gains, error_matrix
 from dse_engine.problem import Problem
 
@@ -194,21 +194,23 @@ def gains_from_npz(data: bytes, problem: Problem) -> Gains:
     except (ValueError, OSError, zipfile.BadZipFile) as error:
         raise GainsError(f"the data is not an .npz archive of gains: {error}") from None
 
-    def take(name: str, what: str) -> np.ndarray:
-        if name not in stored:
-            raise GainsError(f"the archive has no array '{name}' ({what})")
-        return stored[name]
-
     ids = problem.node_ids
-    stored_ids = take("node_ids", "the node ids").tolist()
-    if stored_ids != list(ids):
+    if "node_ids" in stored and stored["node_ids"].tolist() != list(ids):
+        stored_ids = stored["node_ids"].tolist()
         raise GainsError(f"the archive's node_ids {stored_ids} differ from the problem's nodes {list(ids)}")
+    wanted = {"node_ids": "the node ids", "W": "the weights ϖ_ij"}
+    wanted.update({name: f"L of node '{node_id}'" for node_id, name in zip(ids, names.L, strict=True)})
+    wanted.update(
+        {name: f"M of edge '{ids[s]}' → '{ids[t]}'" for (s, t), name in zip(problem.edges, names.M, strict=True)}
+    )
+    if missing := [name for name in wanted if name not in stored]:
+        raise GainsError([FieldError(name, f"no such array in the archive ({wanted[name]})") for name in missing])
     document = GainsDocument(
-        node_ids=stored_ids,
-        W=take("W", "the weights ϖ_ij").tolist(),
-        L={node_id: take(name, f"L of node '{node_id}'").tolist() for node_id, name in zip(ids, names.L, strict=True)},
+        node_ids=list(ids),
+        W=stored["W"].tolist(),
+        L={node_id: stored[name].tolist() for node_id, name in zip(ids, names.L, strict=True)},
         M=[
-            {"source": ids[s], "target": ids[t], "M": take(name, f"M of edge '{ids[s]}' → '{ids[t]}'").tolist()}
+            {"source": ids[s], "target": ids[t], "M": stored[name].tolist()}
             for (s, t), name in zip(problem.edges, names.M, strict=True)
         ],
     )

@@ -179,6 +179,20 @@ def test_npz_of_other_nodes_or_no_archive_is_a_gains_error():
         gains_from_npz(b"not a zip file", problem)
 
 
+def test_every_array_an_npz_lacks_is_listed():
+    problem = awkward_problem()
+    with np.load(io.BytesIO(gains_to_npz(problem, random_gains(problem)))) as archive:
+        kept = {name: archive[name] for name in archive.files}
+    names = variable_names(problem)
+    del kept["W"], kept[names.M[0]]
+    buffer = io.BytesIO()
+    np.savez(buffer, **kept)
+    with pytest.raises(GainsError) as refused:
+        gains_from_npz(buffer.getvalue(), problem)
+    assert [error.field for error in refused.value.errors] == ["W", names.M[0]]
+    assert "no such array in the archive (the weights ϖ_ij)" in str(refused.value)
+
+
 def test_gains_for_another_graph_are_refused():
     problem = awkward_problem()
     gains = random_gains(problem)
