@@ -66,7 +66,8 @@ def design_scalable(run: DesignRun, limits: Limits) -> DesignResult | None:
         record(chosen)
         if options.objective == "min_variance" and not chosen.verified and final(problem, limits):
             # No block-diagonal program comes after: the feasibility certificate still gives a verified design.
-            note = f" (the min-variance program gave none: {chosen.message})"
+            failure = chosen.message.rstrip(".")
+            note = f", as the min-variance program gave none ({failure[0].lower()}{failure[1:]})"
             if not run.stop_requested():
                 chosen = design_factor_width(problem, options.rate)
                 record(chosen)

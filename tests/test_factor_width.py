@@ -169,7 +169,7 @@ def test_without_a_min_variance_solution_the_factor_width_path_returns_the_feasi
     result = design(paper_problem("ga").with_options(options))
     assert [row.program for row in result.history] == ["factor_width_min_variance", "factor_width"]
     assert result.history[0].solver_status == "error"
-    assert result.feasible and "the min-variance program gave none" in result.message
+    assert result.feasible and "as the min-variance program gave none (the solver failed" in result.message
     # its Q decreases by margin·I only, below the rounding of Q − SᵀQS: no bound is claimed, the exact MSE is given
     assert result.certificate.mse_bound is None and "mse_bound is null" in result.message
     assert all(value > 0 for value in result.performance.steady_state_mse.values())
