@@ -8,7 +8,8 @@
         --paths block-diagonal factor-width auto factor-width-min-variance --blas-threads 1
 
 Problems: benchmarks/problems.py, n = 10 states, node i measures modal coordinate i mod n;
-"ring" is the ring plus one chord, "random" a random Hamiltonian cycle plus N/2 random edges.
+"ring" is the ring plus one chord, "random" a random Hamiltonian cycle plus N/2 random edges,
+"hard-ring" the 4–5-node rings of hard_ring_problem (one node alone sees a fast unstable mode; --nodes ignored).
 
 Paths (each one SDP, then the independent verification of its gains):
 - block-diagonal: dse_engine.block_diagonal.BlockDiagonalProgram, the full LMI (Clarabel's chordal decomposition)
@@ -49,15 +50,19 @@ DESIGN_OPTIONS = {  # the paths that call dse_engine.design, and their options
 def measure(spec: dict) -> dict:
     """Run one design described by ``spec`` in this process and report it."""
     sys.path.insert(0, str(HERE))
-    from problems import random_problem, ring_problem
+    from problems import hard_ring_problem, random_problem, ring_problem
 
     from dse_engine.block_diagonal import BlockDiagonalProgram
     from dse_engine.factor_width import FactorWidthProgram, fastest_factor_width
     from dse_engine.verification import verify
 
-    maker = ring_problem if spec["graph"] == "ring" else random_problem
-    problem = maker(spec["nodes"], spec["states"], seed=spec["seed"])
-    row: dict = {"stacked_states": problem.n_nodes * problem.n_states, "edges": len(problem.edges)}
+    if spec["graph"] == "hard-ring":  # its own size: n = 4–5 nodes and as many states
+        problem = hard_ring_problem(spec["seed"])
+    else:
+        maker = ring_problem if spec["graph"] == "ring" else random_problem
+        problem = maker(spec["nodes"], spec["states"], seed=spec["seed"])
+    row: dict = {"nodes": problem.n_nodes, "stacked_states": problem.n_nodes * problem.n_states}
+    row["edges"] = len(problem.edges)
     started = time.perf_counter()
     if spec["path"] in DESIGN_OPTIONS:  # design() itself, everything a result reports included
         from dse_engine import DesignOptions, design
@@ -143,7 +148,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--nodes", type=int, nargs="+", default=[10, 20, 40, 100])
     parser.add_argument("--states", type=int, default=10)
-    parser.add_argument("--graphs", nargs="+", default=["ring", "random"], choices=["ring", "random"])
+    parser.add_argument("--graphs", nargs="+", default=["ring", "random"], choices=["ring", "random", "hard-ring"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--paths", nargs="+", default=["block-diagonal", "factor-width"])
     parser.add_argument("--fastest", action="store_true", help="also run factor-width-fastest")
@@ -177,7 +182,8 @@ def main() -> None:
                     label = graph if len(args.seeds) == 1 else f"{graph} (seed {seed})"
                     mse = f"{row['mse_bound']:.4g} / {row['mse']:.4g}" if "mse" in row else ""
                     print(
-                        f"| {label} | {nodes} | {nodes * args.states} | {row.get('edges', '')} | {path} |"
+                        f"| {label} | {row.get('nodes', nodes)} | {row.get('stacked_states', nodes * args.states)} |"
+                        f" {row.get('edges', '')} | {path} |"
                         f" {row['outcome']} | {row.get('certificate', '')} | {row.get('solves', '')} |"
                         f" {cell(row.get('design_seconds'), '.1f')} |"
                         f" {cell(row.get('verify_seconds'), '.2f')} | {cell(row.get('seconds'), '.1f')} |"
