@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
-from dse_engine import DesignOptions, design, paper_problem, problem_to_document
+from dse_engine import DesignOptions, Problem, design, paper_problem, problem_to_document
+from dse_engine.changes import Change, EdgeChange, SensorChange, apply_change
+from dse_engine.result import DesignResult
+from dse_engine.studies import StudyDocument, study
+
+EDGE_24 = EdgeChange(kind="add_edge", source="2", target="4")  # G_a with it is G_b
+C4_PRIME = SensorChange(kind="add_sensor", node="4", row=[0, 1, 0, 0, 0])  # node 4 also measures x_2
 
 
 @pytest.fixture(scope="session")
@@ -38,6 +45,37 @@ def paper_algorithm_1():
         return cache[key]
 
     return get
+
+
+@dataclass(frozen=True)
+class PaperStory:
+    """The study of the paper's story: G_a from the paper's start (the LMI), with its two changes."""
+
+    problem: Problem
+    document: StudyDocument
+    changes = (EDGE_24, C4_PRIME)
+
+    def design_of(self, change: Change) -> tuple[Problem, DesignResult]:
+        """A candidate's own problem and its design, read back from the RESULT.json the study kept."""
+        (candidate,) = [r for r in self.document.results if r.change == change]
+        assert candidate.result is not None, "the study keeps every candidate's RESULT.json"
+        return apply_change(self.problem, change), DesignResult.model_validate(candidate.result)
+
+    def gb(self) -> tuple[Problem, DesignResult]:
+        """G_b (G_a with edge 2→4, appended last to its edge list) and its design from the LMI start."""
+        return self.design_of(EDGE_24)
+
+
+@pytest.fixture(scope="session")
+def paper_story() -> PaperStory:
+    """Algorithm 1 from the LMI start on G_a, G_b (edge 2→4) and G_a with C4′, as one study on two workers.
+
+    Each of the three designs is minutes of CCL iterations, so they run once per session:
+    the study test (tests/test_studies.py) asserts on the study, and the G_b test of
+    tests/test_design.py on the design of its 2→4 candidate, which is Algorithm 1 on G_b.
+    """
+    problem = paper_problem("ga").with_options(DesignOptions(start="lmi"))
+    return PaperStory(problem, study(problem, list(PaperStory.changes), workers=2))
 
 
 @pytest.fixture

@@ -247,12 +247,15 @@ def test_the_ranking_chart_renders_from_the_json_document():
 
 
 @pytest.mark.slow
-def test_with_the_papers_start_the_papers_two_changes_make_algorithm_1_succeed():
+def test_with_the_papers_start_the_papers_two_changes_make_algorithm_1_succeed(paper_story):
     # Algorithm 1 from the LMI start finds no gains on G_a; the paper recovers feasibility
     # with edge 2→4 (G_b) or with C4′. Each run is minutes of CCL iterations, so the study
-    # is restricted to those two (the fast tests above cover larger candidate lists).
-    problem = paper_problem("ga").with_options(DesignOptions(start="lmi"))
-    document = study(problem, [EDGE_24, C4_PRIME], workers=2)
+    # is restricted to those two (the fast tests above cover larger candidate lists), and
+    # it runs once per session (conftest.paper_story): tests/test_design.py reads its G_b design.
+    problem, document = paper_story.problem, paper_story.document
+    assert problem.options == DesignOptions(start="lmi") and problem.edges == paper_problem("ga").edges
+    studied = [r.change for r in document.results]
+    assert document.status == "succeeded" and len(studied) == 2 and EDGE_24 in studied and C4_PRIME in studied
     assert document.base.outcome is not Outcome.FEASIBLE
     working = [r.change for r in document.results if r.outcome is Outcome.FEASIBLE]
     assert EDGE_24 in working and C4_PRIME in working
