@@ -2,6 +2,15 @@
 
 from __future__ import annotations
 
+import os
+
+# One OpenBLAS thread per process, as the README advises for a loaded machine: the suite
+# runs designs in two processes at once on two cores (a study's pool, a server and its
+# workers), and oversubscribed BLAS threads made each small SDP of the paper's example
+# about 1.5× slower. Set before numpy is imported, inherited by every process the tests
+# start; a value already in the environment is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import json
 from dataclasses import dataclass
 from pathlib import Path
