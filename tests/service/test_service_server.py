@@ -9,6 +9,10 @@ from pathlib import Path
 from service_problems import ENDLESS, quick, stubborn
 from service_support import wait_for, wait_iterating, wait_status
 
+# Iterations of the designs a test interrupts: a few seconds of work, so that each is surely
+# still running when it is interrupted; the test then waits for the whole run once more.
+INTERRUPTED_ITERATIONS = 100
+
 
 def test_queued_designs_survive_a_restart_and_then_finish(start_server) -> None:
     server = start_server(workers=1)
@@ -32,7 +36,7 @@ def test_queued_designs_survive_a_restart_and_then_finish(start_server) -> None:
 
 def test_a_design_running_when_the_server_is_killed_completes_after_restart(start_server) -> None:
     server = start_server(workers=1)
-    design_id = server.client.post("/designs", json=stubborn(400)).json()["id"]
+    design_id = server.client.post("/designs", json=stubborn(INTERRUPTED_ITERATIONS)).json()["id"]
     wait_iterating(server.client, design_id)
     workers = server.children()
     server.kill()  # SIGKILL: no shutdown code runs
@@ -46,12 +50,12 @@ def test_a_design_running_when_the_server_is_killed_completes_after_restart(star
     assert done["attempt"] == 2 and "heartbeat stopped" in done["error"]
     history = server.client.get(f"/designs/{design_id}/history").json()
     assert history["attempt"] == 2
-    assert [row["index"] for row in history["iterations"]] == list(range(401))
+    assert [row["index"] for row in history["iterations"]] == list(range(INTERRUPTED_ITERATIONS + 1))
 
 
 def test_a_worker_killed_mid_design_is_replaced_and_the_design_runs_again(start_server) -> None:
     server = start_server(workers=1)
-    design_id = server.client.post("/designs", json=stubborn(200)).json()["id"]
+    design_id = server.client.post("/designs", json=stubborn(INTERRUPTED_ITERATIONS)).json()["id"]
     wait_iterating(server.client, design_id)
     (worker,) = [
         pid for pid in server.children() if b"resource_tracker" not in Path(f"/proc/{pid}/cmdline").read_bytes()
