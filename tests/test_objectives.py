@@ -70,6 +70,23 @@ def objective_designs(paper_designs):
     return get
 
 
+@pytest.fixture(scope="module")
+def hard_ring_designs():
+    """Default designs of benchmarks/problems.hard_ring_problem, keyed by seed.
+
+    The family test designs seeds 0..23 and reuses those the per-seed test designed.
+    """
+    cache = {}
+
+    def get(seed: int):
+        if seed not in cache:
+            problem = hard_ring_problem(seed)
+            cache[seed] = (problem, design(problem))
+        return cache[seed]
+
+    return get
+
+
 def assert_certified(problem: Problem, result) -> None:
     """Feasible, verified, and its certificate consistent with the gains."""
     assert result.outcome is Outcome.FEASIBLE
@@ -277,9 +294,8 @@ def test_objectives_need_the_block_diagonal_programs():
 
 
 @pytest.mark.parametrize("seed", [5, 13])
-def test_hard_rings_that_the_plain_sdp_fails_are_solved(seed):
-    problem = hard_ring_problem(seed)
-    result = design(problem)
+def test_hard_rings_that_the_plain_sdp_fails_are_solved(hard_ring_designs, seed):
+    problem, result = hard_ring_designs(seed)
     assert result.history[0].program == "block_diagonal"
     assert result.history[0].solver_status == "error"  # the plain SDP's numerical failure
     assert_certified(problem, result)
@@ -287,8 +303,8 @@ def test_hard_rings_that_the_plain_sdp_fails_are_solved(seed):
 
 
 @pytest.mark.slow
-def test_the_hard_ring_family_is_solved():
-    failed = [seed for seed in range(24) if not design(hard_ring_problem(seed)).feasible]
+def test_the_hard_ring_family_is_solved(hard_ring_designs):
+    failed = [seed for seed in range(24) if not hard_ring_designs(seed)[1].feasible]
     assert failed == []
 
 

@@ -144,9 +144,15 @@ def test_candidate_json_carries_design_id_or_result_only_when_set():
 # --- whole studies -------------------------------------------------------------------
 
 
-def test_removing_edges_of_gb_shows_2_to_4_as_the_only_one_not_essential():
+@pytest.fixture(scope="module")
+def gb_removals():
+    """The study of every edge removal from G_b, in this process; three tests read it and none changes it."""
     problem = paper_problem("gb")
-    document = study(problem, ["remove_edge"])
+    return problem, study(problem, ["remove_edge"])
+
+
+def test_removing_edges_of_gb_shows_2_to_4_as_the_only_one_not_essential(gb_removals):
+    problem, document = gb_removals
     assert document.status == "succeeded" and document.progress.total == document.progress.done == 6
     assert document.base.outcome is Outcome.FEASIBLE
     spare = [r.change for r in document.results if r.outcome is Outcome.FEASIBLE]
@@ -192,9 +198,8 @@ def test_a_network_that_is_not_jointly_detectable_is_told_which_sensor_to_add():
     assert all(r.outcome is Outcome.NOT_DETECTABLE for r in others)
 
 
-def test_a_pool_of_two_gives_the_same_ranking_as_one_process():
-    problem = paper_problem("gb")
-    alone = study(problem, ["remove_edge"])
+def test_a_pool_of_two_gives_the_same_ranking_as_one_process(gb_removals):
+    problem, alone = gb_removals
     progress = []
     pooled = study(problem, ["remove_edge"], workers=2, on_result=lambda r, p: progress.append(p.done))
     assert progress == list(range(1, 7))
@@ -236,8 +241,8 @@ def test_min_variance_needs_noise_before_anything_runs():
     assert caught.value.errors[0].field == "options.noise"
 
 
-def test_the_ranking_chart_renders_from_the_json_document():
-    document = study(paper_problem("gb"), ["remove_edge"])
+def test_the_ranking_chart_renders_from_the_json_document(gb_removals):
+    _, document = gb_removals
     png = ranking_plot(document.model_dump(mode="json"))
     assert png.startswith(b"\x89PNG")
     assert b"<svg" in ranking_plot(document, format="svg")
