@@ -79,7 +79,7 @@ class PaperStory:
 def paper_story() -> PaperStory:
     """Algorithm 1 from the LMI start on G_a, G_b (edge 2→4) and G_a with C4′, as one study on two workers.
 
-    Each of the three designs is minutes of CCL iterations, so they run once per session:
+    Each of the three designs is one to two minutes of CCL iterations, so they run once per session:
     the study test (tests/test_studies.py) asserts on the study, and the G_b test of
     tests/test_design.py on the design of its 2→4 candidate, which is Algorithm 1 on G_b.
     """

@@ -113,7 +113,7 @@ def test_paper_algorithm_1_finds_gains_for_gb(paper_story):
     # the paper's study (tests/test_studies.py): minutes of CCL iterations, run once per session.
     problem, result = paper_story.gb()
     paper = paper_problem("gb")
-    assert_allclose(problem.A, paper.A, rtol=0, atol=0)
+    assert np.array_equal(problem.A, paper.A)
     assert all(np.array_equal(mine, theirs) for mine, theirs in zip(problem.C, paper.C, strict=True))
     assert problem.node_ids == paper.node_ids and set(problem.edges) == set(paper.edges)
     assert problem.options == DesignOptions(start="lmi")
