@@ -144,9 +144,15 @@ def test_candidate_json_carries_design_id_or_result_only_when_set():
 # --- whole studies -------------------------------------------------------------------
 
 
-def test_removing_edges_of_gb_shows_2_to_4_as_the_only_one_not_essential():
+@pytest.fixture(scope="module")
+def gb_removals():
+    """The study of every edge removal from G_b, in this process; three tests read it and none changes it."""
     problem = paper_problem("gb")
-    document = study(problem, ["remove_edge"])
+    return problem, study(problem, ["remove_edge"])
+
+
+def test_removing_edges_of_gb_shows_2_to_4_as_the_only_one_not_essential(gb_removals):
+    problem, document = gb_removals
     assert document.status == "succeeded" and document.progress.total == document.progress.done == 6
     assert document.base.outcome is Outcome.FEASIBLE
     spare = [r.change for r in document.results if r.outcome is Outcome.FEASIBLE]
@@ -192,9 +198,8 @@ def test_a_network_that_is_not_jointly_detectable_is_told_which_sensor_to_add():
     assert all(r.outcome is Outcome.NOT_DETECTABLE for r in others)
 
 
-def test_a_pool_of_two_gives_the_same_ranking_as_one_process():
-    problem = paper_problem("gb")
-    alone = study(problem, ["remove_edge"])
+def test_a_pool_of_two_gives_the_same_ranking_as_one_process(gb_removals):
+    problem, alone = gb_removals
     progress = []
     pooled = study(problem, ["remove_edge"], workers=2, on_result=lambda r, p: progress.append(p.done))
     assert progress == list(range(1, 7))
@@ -236,8 +241,8 @@ def test_min_variance_needs_noise_before_anything_runs():
     assert caught.value.errors[0].field == "options.noise"
 
 
-def test_the_ranking_chart_renders_from_the_json_document():
-    document = study(paper_problem("gb"), ["remove_edge"])
+def test_the_ranking_chart_renders_from_the_json_document(gb_removals):
+    _, document = gb_removals
     png = ranking_plot(document.model_dump(mode="json"))
     assert png.startswith(b"\x89PNG")
     assert b"<svg" in ranking_plot(document, format="svg")
@@ -247,12 +252,15 @@ def test_the_ranking_chart_renders_from_the_json_document():
 
 
 @pytest.mark.slow
-def test_with_the_papers_start_the_papers_two_changes_make_algorithm_1_succeed():
+def test_with_the_papers_start_the_papers_two_changes_make_algorithm_1_succeed(paper_story):
     # Algorithm 1 from the LMI start finds no gains on G_a; the paper recovers feasibility
     # with edge 2→4 (G_b) or with C4′. Each run is minutes of CCL iterations, so the study
-    # is restricted to those two (the fast tests above cover larger candidate lists).
-    problem = paper_problem("ga").with_options(DesignOptions(start="lmi"))
-    document = study(problem, [EDGE_24, C4_PRIME], workers=2)
+    # is restricted to those two (the fast tests above cover larger candidate lists), and
+    # it runs once per session (conftest.paper_story): tests/test_design.py reads its G_b design.
+    problem, document = paper_story.problem, paper_story.document
+    assert problem.options == DesignOptions(start="lmi") and problem.edges == paper_problem("ga").edges
+    studied = [r.change for r in document.results]
+    assert document.status == "succeeded" and len(studied) == 2 and EDGE_24 in studied and C4_PRIME in studied
     assert document.base.outcome is not Outcome.FEASIBLE
     working = [r.change for r in document.results if r.outcome is Outcome.FEASIBLE]
     assert EDGE_24 in working and C4_PRIME in working
