@@ -26,6 +26,13 @@ class Settings(BaseSettings):
         description="SQLAlchemy URL; the default is a SQLite file in the working directory.",
     )
     workers: int = Field(default_factory=_cores, ge=1, description="Designs solved at once, one process each.")
+    worker_blas_threads: int | None = Field(
+        None,
+        ge=1,
+        description="OPENBLAS_NUM_THREADS of each worker process. Default: the environment's value if set, else"
+        " CPU count // workers, so that the workers together do not oversubscribe the cores (oversubscribed,"
+        " verifying a design of N·n_x = 1000 took 73–132 s instead of 2–8 s).",
+    )
     dask_scheduler: str | None = Field(
         None,
         description="Address of a Dask scheduler (tcp://host:port): designs run on its workers instead of"

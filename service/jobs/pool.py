@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import threading
 import uuid
 from dataclasses import dataclass
@@ -26,6 +27,17 @@ from service.jobs.backend import Backend
 from service.jobs.worker import worker_main
 
 logger = logging.getLogger(__name__)
+
+BLAS_THREADS = "OPENBLAS_NUM_THREADS"
+
+
+def worker_blas_threads(settings: Settings, environment: dict[str, str], cores: int) -> int | None:
+    """The BLAS threads each worker gets; None keeps the environment's own setting."""
+    if settings.worker_blas_threads is not None:
+        return settings.worker_blas_threads
+    if BLAS_THREADS in environment:
+        return None
+    return max(1, cores // settings.workers)
 
 
 @dataclass
@@ -59,6 +71,11 @@ class WorkerPool(Backend):
 
     def start(self) -> None:
         self.reap()
+        # A spawned worker inherits the environment and loads numpy (OpenBLAS) afresh; the server's
+        # own numpy is loaded already, so only the workers see this.
+        threads = worker_blas_threads(self.settings, dict(os.environ), os.cpu_count() or 1)
+        if threads is not None:
+            os.environ[BLAS_THREADS] = str(threads)
         with self._lock:
             self._slots = [self._spawn(index) for index in range(self.size)]
         self._supervisor = threading.Thread(target=self._supervise, name="dse-supervisor", daemon=True)

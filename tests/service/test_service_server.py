@@ -9,9 +9,17 @@ from pathlib import Path
 from service_problems import ENDLESS, quick, stubborn
 from service_support import wait_for, wait_iterating, wait_status
 
+from service.config import Settings
+from service.jobs.pool import worker_blas_threads
+
 # Iterations of the designs a test interrupts: a few seconds of work, so that each is surely
 # still running when it is interrupted; the test then waits for the whole run once more.
 INTERRUPTED_ITERATIONS = 100
+
+
+def workers(server) -> list[int]:
+    """Pids of the server's worker processes (not multiprocessing's resource tracker)."""
+    return [pid for pid in server.children() if b"resource_tracker" not in Path(f"/proc/{pid}/cmdline").read_bytes()]
 
 
 def test_queued_designs_survive_a_restart_and_then_finish(start_server) -> None:
@@ -57,12 +65,25 @@ def test_a_worker_killed_mid_design_is_replaced_and_the_design_runs_again(start_
     server = start_server(workers=1)
     design_id = server.client.post("/designs", json=stubborn(INTERRUPTED_ITERATIONS)).json()["id"]
     wait_iterating(server.client, design_id)
-    (worker,) = [
-        pid for pid in server.children() if b"resource_tracker" not in Path(f"/proc/{pid}/cmdline").read_bytes()
-    ]
+    (worker,) = workers(server)
     os.kill(worker, signal.SIGKILL)
 
     done = wait_status(server.client, design_id, "succeeded", "failed")
     assert done["status"] == "succeeded" and done["attempt"] == 2
     assert f"exited with code {-signal.SIGKILL}" in done["error"]
     assert server.client.get("/ready").json()["workers_alive"] == 1
+
+
+def test_each_worker_gets_the_blas_threads_asked_for(start_server) -> None:
+    server = start_server(workers=2, worker_blas_threads=3)
+    wait_for(lambda: len(workers(server)) == 2, "two workers")
+    for pid in workers(server):
+        environment = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+        assert b"OPENBLAS_NUM_THREADS=3" in environment
+
+
+def test_by_default_the_workers_share_the_cores_unless_the_environment_decides() -> None:
+    assert worker_blas_threads(Settings(workers=2), {}, cores=8) == 4
+    assert worker_blas_threads(Settings(workers=4), {}, cores=2) == 1
+    assert worker_blas_threads(Settings(workers=2), {"OPENBLAS_NUM_THREADS": "6"}, cores=8) is None
+    assert worker_blas_threads(Settings(workers=2, worker_blas_threads=5), {"OPENBLAS_NUM_THREADS": "6"}, 8) == 5
