@@ -137,8 +137,8 @@ def test_the_sentence_names_the_change_and_what_it_buys():
 def test_candidate_json_carries_design_id_or_result_only_when_set():
     plain = answer("feasible", 0.5).model_dump(mode="json")
     assert set(plain) == {"change", "outcome", "spectral_radius", "mse", "message"}
-    linked = answer("feasible", 0.5).model_copy(update={"design_id": "d-1"}).model_dump(mode="json")
-    assert linked["design_id"] == "d-1"
+    linked = answer("feasible", 0.5).model_copy(update={"design_id": 17}).model_dump(mode="json")
+    assert linked["design_id"] == 17
 
 
 # --- whole studies -------------------------------------------------------------------
