@@ -133,10 +133,10 @@ def test_the_min_variance_program_certifies_an_mse_bound_that_the_gains_meet(rat
     assert report.usable
     point = program.iterate()
     S, Q = error_matrix(problem, point.gains), point.Q
-    assert np.linalg.eigvalsh(Q - S.T @ Q @ S)[0] > 1 - 1e-3  # Q − SᵀQS ⪰ I, up to the solver's accuracy
+    decrease = np.linalg.eigvalsh(Q - S.T @ Q @ S)[0]
+    assert decrease > 1 - 1e-3  # Q − SᵀQS ⪰ I, up to the solver's accuracy
     if rate is not None:
         assert np.linalg.eigvalsh(rate**2 * Q - S.T @ Q @ S)[0] > -1e-6 * np.abs(Q).max()
-    decrease = np.linalg.eigvalsh(Q - S.T @ Q @ S)[0]
     bound = float(np.trace(noise_covariance(problem, point.gains) @ Q)) / decrease
     assert bound == pytest.approx(report.objective, rel=1e-3)  # the solver's value is the bound, recomputed
     assert exact_mse(problem, point.gains) <= bound
@@ -177,11 +177,12 @@ def test_without_a_min_variance_solution_the_factor_width_path_returns_the_feasi
 
 def test_auto_takes_the_factor_width_path_for_every_objective_above_the_block_diagonal_limit():
     limits = Limits(max_block_diagonal_stacked_states=20)  # G_b has N·n_x = 25
-    for objective in ("feasible", "fastest", "min_variance"):
+    programs = {"feasible": "factor_width", "fastest": "factor_width", "min_variance": "factor_width_min_variance"}
+    for objective, program in programs.items():
         problem = paper_problem("gb").with_options(DesignOptions(objective=objective, noise=NOISY.noise))
         result = design(problem, limits=limits)
         assert result.feasible and result.certificate.lyapunov == "factor_width", objective
-        assert {row.program for row in result.history} <= {"factor_width", "factor_width_min_variance"}
+        assert {row.program for row in result.history} == {program}, objective
 
 
 def test_the_bisection_reports_each_solve_as_it_ends_and_stops_when_asked():
