@@ -92,6 +92,7 @@ def measure(spec: dict) -> dict:
         row["design_seconds"] = time.perf_counter() - started
         row["certificate"], row["solves"] = spec["path"].replace("-", "_"), 1
         row["solver_iterations"] = getattr(program._program.solver_stats, "num_iters", None)
+        row["compile_seconds"] = program._program.compilation_time
         if report.usable:
             point = program.iterate()
             verify_started = time.perf_counter()
@@ -139,8 +140,9 @@ def cell(value, fmt: str) -> str:
 
 
 HEADER = (
-    "| graph | N | N·n_x | edges | path | outcome | certificate | solves | design s | verify s | total s | peak MB |"
-    " certified rate | ρ(S) | MSE bound / exact | speed-up |\n" + "|---" * 16 + "|"
+    "| graph | N | N·n_x | edges | path | outcome | certificate | solves | IPM iterations | design s (compile) |"
+    " verify s | total s | peak MB |"
+    " certified rate | ρ(S) | MSE bound / exact | speed-up |\n" + "|---" * 17 + "|"
 )
 
 
@@ -181,11 +183,12 @@ def main() -> None:
                     speed_up = full_seconds / row["seconds"] if full_seconds and row.get("seconds") else None
                     label = graph if len(args.seeds) == 1 else f"{graph} (seed {seed})"
                     mse = f"{row['mse_bound']:.4g} / {row['mse']:.4g}" if "mse" in row else ""
+                    compile_s = f" ({row['compile_seconds']:.1f})" if row.get("compile_seconds") else ""
                     print(
                         f"| {label} | {row.get('nodes', nodes)} | {row.get('stacked_states', nodes * args.states)} |"
                         f" {row.get('edges', '')} | {path} |"
                         f" {row['outcome']} | {row.get('certificate', '')} | {row.get('solves', '')} |"
-                        f" {cell(row.get('design_seconds'), '.1f')} |"
+                        f" {row.get('solver_iterations') or ''} | {cell(row.get('design_seconds'), '.1f')}{compile_s} |"
                         f" {cell(row.get('verify_seconds'), '.2f')} | {cell(row.get('seconds'), '.1f')} |"
                         f" {cell(row.get('peak_mb'), '.0f')} | {cell(row.get('certified_rate'), '.3f')} |"
                         f" {cell(row.get('spectral_radius'), '.4f')} | {mse} | {cell(speed_up, '.1f')} |",

@@ -49,11 +49,12 @@ def design_scalable(run: DesignRun, limits: Limits) -> DesignResult | None:
     """The factor-width design, or None when the ladder should go on to the block-diagonal programs."""
     problem, options = run.problem, run.problem.options
     run.result.start = CERTIFICATE
-    clock = [time.perf_counter()]  # when the solve being recorded started
+    started = time.perf_counter()  # of the solve being recorded
 
     def record(attempt: FactorWidthDesign) -> None:
-        run.record(len(run.result.history), attempt.report, attempt.iterate, clock[0], attempt.program)
-        clock[0] = time.perf_counter()
+        nonlocal started
+        run.record(len(run.result.history), attempt.report, attempt.iterate, started, attempt.program)
+        started = time.perf_counter()
 
     note = ""
     if options.objective == "fastest":
