@@ -1,28 +1,32 @@
 # The dse service: `docker build -t dse .` then
 #   docker run -p 8000:8000 -v dse-data:/data dse
-# The install steps are the README's (a virtual environment and an editable install,
-# which keeps the Alembic revisions in migrations/ beside the package), without the
-# dev extras.
+# The install is the README's: exactly the versions locked in uv.lock, installed by the pinned uv into a
+# virtual environment, the project itself editable (which keeps the Alembic revisions in migrations/ beside
+# the package), without the dev extras.
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    UV_PYTHON_DOWNLOADS=never \
+    UV_PROJECT_ENVIRONMENT=/app/.venv \
+    UV_LINK_MODE=copy \
+    UV_NO_CACHE=1
 
-RUN useradd --create-home --uid 10001 dse
+RUN useradd --create-home --uid 10001 dse \
+    && pip install --quiet uv==0.13.15
 
 WORKDIR /app
 # Dependencies first, so that a change to the code does not reinstall them.
-COPY pyproject.toml README.md* ./
+COPY pyproject.toml uv.lock README.md* ./
+RUN uv sync --locked --no-install-project
 COPY dse_engine dse_engine
 COPY dse_cli dse_cli
 COPY service service
 COPY migrations migrations
 COPY alembic.ini ./
-RUN python -m venv .venv \
-    && .venv/bin/pip install --quiet --upgrade pip \
-    && .venv/bin/pip install --quiet -e .
+RUN uv sync --locked
 ENV PATH=/app/.venv/bin:$PATH
 
 # The SQLite database (DSE_DATABASE_URL defaults to dse.db in the working directory)

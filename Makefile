@@ -1,16 +1,28 @@
 # Two entry points for a fresh machine: `make run` and `make test`.
-# Each creates the virtual environment it needs on first use.
+# Each installs, on first use, exactly the versions locked in uv.lock into .venv; uv itself (pinned below)
+# lives in .tools, made with the machine's Python.
 PYTHON ?= python3
+UV_VERSION := 0.13.15
+TOOLS := .tools
+UV := $(TOOLS)/bin/uv
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LATEST := .venv-latest
 
-.PHONY: run test example bench clean
+# uv uses the machine's Python and never downloads one; .venv is the project's environment.
+export UV_PYTHON_DOWNLOADS := never
+export UV_PROJECT_ENVIRONMENT := $(VENV)
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+.PHONY: run test test-latest lock example bench clean
+
+$(UV):
+	$(PYTHON) -m venv $(TOOLS)
+	$(TOOLS)/bin/pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
+
+# --locked: refuse to install when uv.lock no longer matches pyproject.toml (run `make lock`).
+$(STAMP): uv.lock pyproject.toml | $(UV)
+	$(UV) sync --locked --extra dev --python $(PYTHON)
 	touch $(STAMP)
 
 # The service on its embedded default (SQLite file dse.db, worker processes), on port 8000.
@@ -21,6 +33,18 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/pytest
 
+# Re-resolve uv.lock to the newest releases that pyproject.toml's ranges allow; commit it with a suite run on it.
+lock: $(UV)
+	$(UV) lock --upgrade --python $(PYTHON)
+
+# The suite against the newest releases, in .venv-latest, without touching uv.lock or .venv.
+test-latest: $(UV)
+	$(UV) venv --quiet --python $(PYTHON) $(LATEST)
+	$(UV) pip install --quiet --python $(LATEST)/bin/python --upgrade --reinstall -e '.[dev]'
+	$(UV) pip list --python $(LATEST)/bin/python | grep -Ei '^(clarabel|cvxpy|numpy|scipy|fastapi|sqlalchemy) '
+	$(LATEST)/bin/ruff check .
+	DSE_TEST_LATEST=1 $(LATEST)/bin/pytest
+
 example: $(STAMP)
 	$(BIN)/dse example paper
 
@@ -28,4 +52,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/design_benchmark.py
 
 clean:
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(LATEST) $(TOOLS)
