@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dse_cli.local import with_overrides
+from dse_cli.local import option_choices, with_overrides
 from dse_cli.output import EXIT_OK, EXIT_UNAVAILABLE, fail, write_json
 from dse_cli.remote import client
 from dse_engine import load_problem, study
@@ -94,7 +94,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         help="kinds: add-edge, add-sensor, remove-edge, remove-sensor (comma-separated), or a JSON list of changes",
     )
     advise.add_argument("--objective", choices=OBJECTIVES, default="feasible", help="what ranks the candidates")
-    advise.add_argument("--start", choices=["block_diagonal", "lmi"], help="override options.start of every design")
+    advise.add_argument("--start", choices=option_choices("start"), help="override options.start of every design")
     advise.add_argument("--workers", type=int, help="local processes (default: the number of cores)")
     advise.add_argument("--output", "-o", help="write the study document (STUDY.json) here")
     advise.add_argument("--quiet", "-q", action="store_true", help="no progress line per candidate")

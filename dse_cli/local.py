@@ -6,13 +6,14 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 from pydantic import ValidationError
 
 from dse_cli.output import EXIT_OK, ending, print_iteration, write_bytes, write_json
 from dse_engine import (
     ComparisonOptions,
+    DesignOptions,
     DesignResult,
     FieldError,
     Gains,
@@ -193,14 +194,17 @@ def _add_monte_carlo_flags(command: argparse.ArgumentParser) -> None:
     command.add_argument("--link-loss", help='loss probability per message: 0.01, or JSON {"1->2": 0.05}')
 
 
+def option_choices(name: str) -> list[str]:
+    """The values DesignOptions accepts for option ``name``, so that the flags cannot drift from the engine."""
+    return list(get_args(DesignOptions.model_fields[name].annotation))
+
+
 def _add_method_flags(command: argparse.ArgumentParser) -> None:
     command.add_argument(
-        "--start", choices=["block_diagonal", "lmi"], help="override options.start ('lmi' is the paper's start)"
+        "--start", choices=option_choices("start"), help="override options.start ('lmi' is the paper's start)"
     )
-    command.add_argument("--lyapunov", choices=["auto", "full", "block_diagonal"], help="override options.lyapunov")
-    command.add_argument(
-        "--objective", choices=["feasible", "fastest", "min_variance"], help="override options.objective"
-    )
+    command.add_argument("--lyapunov", choices=option_choices("lyapunov"), help="override options.lyapunov")
+    command.add_argument("--objective", choices=option_choices("objective"), help="override options.objective")
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:

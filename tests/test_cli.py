@@ -269,3 +269,12 @@ def test_design_with_objective_fastest_writes_its_certificate(tmp_path, capsys):
     result = json.loads(output.read_text(encoding="utf-8"))
     assert result["certificate"]["rate_bound"] < 0.4 and result["performance"]["spectral_radius"] < 0.4
     assert "certified rate λ" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("lyapunov", ["auto", "full", "block_diagonal", "factor_width"])
+def test_design_takes_every_lyapunov_mode_the_engine_has(tmp_path, lyapunov):
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    output = tmp_path / "result.json"
+    assert main(["design", str(problem), "--lyapunov", lyapunov, "-q", "-o", str(output)]) == EXIT_OK
+    result = json.loads(output.read_text(encoding="utf-8"))
+    assert result["outcome"] == "feasible" and result["verification"]["passed"]
