@@ -12,7 +12,12 @@ from dse_engine.factor_width import (
     design_factor_width,
     fastest_factor_width,
 )
-from dse_engine.performance import noise_covariance, steady_state_covariance
+from dse_engine.performance import mse_bound, noise_covariance, steady_state_covariance
+from dse_engine.rate import certified_rate
+from dse_engine.sdp import SolveReport
+from dse_engine.verification import lyapunov_decrease
+
+SOLVER_ACCURACY = 1e-6  # what a constraint on a solver's matrix may miss by, relative to the matrix's largest entry
 
 
 def certificate_matrix(problem: Problem, Q: np.ndarray, S: np.ndarray, rate: float) -> np.ndarray:
@@ -38,13 +43,13 @@ def test_the_pieces_are_psd_and_sum_to_the_block_diagonal_lmi(rate):
     total = np.zeros_like(M)
     for a, b, piece in program.pieces:
         X = piece.value
-        assert np.linalg.eigvalsh((X + X.T) / 2)[0] > -1e-6 * np.abs(X).max()
+        assert np.linalg.eigvalsh((X + X.T) / 2)[0] > -SOLVER_ACCURACY * np.abs(X).max()
         rows = np.r_[a * n : (a + 1) * n, b * n : (b + 1) * n]
         total[np.ix_(rows, rows)] += X
     scale = np.abs(M).max()
-    assert np.abs(total - (M - problem.options.margin * np.eye(2 * N * n))).max() < 1e-6 * scale
+    assert np.abs(total - (M - problem.options.margin * np.eye(2 * N * n))).max() < SOLVER_ACCURACY * scale
     # hence the block-diagonal LMI holds with the same Q and gains
-    assert np.linalg.eigvalsh((M + M.T) / 2)[0] > -1e-6 * scale
+    assert np.linalg.eigvalsh((M + M.T) / 2)[0] > -SOLVER_ACCURACY * scale
     assert all(np.linalg.eigvalsh(point.Q[i * n : (i + 1) * n, i * n : (i + 1) * n])[0] > 1 - 1e-6 for i in range(N))
 
 
@@ -61,13 +66,21 @@ def test_its_gains_verify(case):
 
 
 def test_a_certified_rate_is_rechecked_from_the_gains():
+    """Gains designed at rate 0.6 verify at it from the gains alone; what the solver's Q proves is recomputed."""
     problem = paper_problem("gb")
     outcome = design_factor_width(problem, rate=0.6)
     assert outcome.verified
-    S = error_matrix(problem, outcome.iterate.gains)
-    assert outcome.verification.spectral_radius < 0.6
-    Q = outcome.iterate.Q
-    assert np.linalg.eigvalsh(0.36 * Q - S.T @ Q @ S)[0] > 0  # SᵀQS ⪯ λ²Q
+    S, Q = error_matrix(problem, outcome.iterate.gains), outcome.iterate.Q
+    rho = outcome.verification.spectral_radius
+    assert rho < 0.6
+    # The rate Q proves, recomputed as the certificate's rate_bound is: it bounds ρ(S), and SᵀQS ⪯ rate²Q holds
+    # to within the engine's own bound on the rounding of Q − (S/rate)ᵀQ(S/rate).
+    rate = certified_rate(S, Q)
+    assert rate is not None and rho <= rate
+    decrease, rounding = lyapunov_decrease(S / rate, Q)
+    assert decrease >= -rounding
+    # SᵀQS ⪯ 0.36·Q, the constraint posed, holds to the solver's accuracy
+    assert np.linalg.eigvalsh(0.36 * Q - S.T @ Q @ S)[0] >= -SOLVER_ACCURACY * np.abs(Q).max()
     # the same gains are not certified at a rate below their ρ(S)
     below = verify(problem, outcome.iterate.gains, 0.9 * outcome.verification.spectral_radius)
     assert not below.passed and "claimed rate" in below.reasons[0]
@@ -136,10 +149,12 @@ def test_the_min_variance_program_certifies_an_mse_bound_that_the_gains_meet(rat
     decrease = np.linalg.eigvalsh(Q - S.T @ Q @ S)[0]
     assert decrease > 1 - 1e-3  # Q − SᵀQS ⪰ I, up to the solver's accuracy
     if rate is not None:
-        assert np.linalg.eigvalsh(rate**2 * Q - S.T @ Q @ S)[0] > -1e-6 * np.abs(Q).max()
+        assert np.linalg.eigvalsh(rate**2 * Q - S.T @ Q @ S)[0] > -SOLVER_ACCURACY * np.abs(Q).max()
     bound = float(np.trace(noise_covariance(problem, point.gains) @ Q)) / decrease
     assert bound == pytest.approx(report.objective, rel=1e-3)  # the solver's value is the bound, recomputed
-    assert exact_mse(problem, point.gains) <= bound
+    # the bound the engine claims divides by λ_min(Q − SᵀQS) less its rounding bound: the exact MSE never exceeds it
+    claimed = mse_bound(problem, point.gains, Q)
+    assert claimed is not None and exact_mse(problem, point.gains) <= claimed
 
 
 def test_min_variance_on_the_factor_width_path_lowers_the_exact_mse():
@@ -163,12 +178,24 @@ def test_design_with_factor_width_and_min_variance_reports_a_rechecked_bound():
     assert result.certificate.mse_bound == pytest.approx(result.history[0].objective, rel=1e-3)
 
 
-def test_without_a_min_variance_solution_the_factor_width_path_returns_the_feasibility_design_and_says_so():
-    # On G_a, Q spans 1 to 10⁸ and Clarabel fails on the min-variance program; nothing comes after it.
+def test_without_a_min_variance_solution_the_factor_width_path_returns_the_feasibility_design_and_says_so(
+    monkeypatch,
+):
+    """When the min-variance SDP gives nothing and no program comes after it, the feasibility design is returned."""
+    # On G_a, Q spans 1 to 10⁸ and Clarabel has failed on the min-variance program; whether it does depends on the
+    # release, so the failure is made certain here.
+    solve = FactorWidthProgram.solve
+
+    def min_variance_fails(program: FactorWidthProgram) -> SolveReport:
+        if program.objective == "min_variance":
+            return SolveReport("error", None, 0.0, "made to fail")
+        return solve(program)
+
+    monkeypatch.setattr(FactorWidthProgram, "solve", min_variance_fails)
     options = DesignOptions(lyapunov="factor_width", objective="min_variance", noise=NOISY.noise)
     result = design(paper_problem("ga").with_options(options))
     assert [row.program for row in result.history] == ["factor_width_min_variance", "factor_width"]
-    assert result.history[0].solver_status == "error"
+    assert result.history[0].solver_status == "error"  # the failure made above, recorded as it came
     assert result.feasible and "as the min-variance program gave none (the solver failed" in result.message
     # its Q decreases by margin·I only, below the rounding of Q − SᵀQS: no bound is claimed, the exact MSE is given
     assert result.certificate.mse_bound is None and "mse_bound is null" in result.message

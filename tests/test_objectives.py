@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from scipy.linalg import block_diag, solve_discrete_lyapunov
@@ -30,7 +30,8 @@ from dse_engine.performance import (
 )
 from dse_engine.polish import full_certificate, polish
 from dse_engine.rate import Attempt, RateProgram, certified_rate
-from dse_engine.verification import spectral_radius
+from dse_engine.sdp import USABLE_STATUSES
+from dse_engine.verification import MIN_DECREASE, spectral_radius
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from problems import hard_ring_problem, ring_problem
@@ -161,42 +162,61 @@ def stable_designs(draw: st.DrawFn):
     return problem, gains, Q
 
 
-@settings(max_examples=60, deadline=None)
-@given(stable_designs())
-def test_mse_bound_of_any_q_is_never_below_the_exact_mse(design_case):
-    problem, gains, Q = design_case
-    S = error_matrix(problem, gains)
-    covariance = steady_state_covariance(S, noise_covariance(problem, gains))
-    exact = float(np.trace(covariance))
-    bound = mse_bound(problem, gains, Q)
-    if bound is not None:
-        assert bound >= exact * (1 - 1e-9)
-    # Q = X (the Stein solution) makes the bound exact: the derivation loses nothing there.
-    X = solve_discrete_lyapunov(S.T, np.eye(S.shape[0]))
-    tight = mse_bound(problem, gains, X)
-    if tight is not None:
-        assert_allclose(tight, exact, rtol=1e-6)
+def test_mse_bound_of_any_q_is_never_below_the_exact_mse():
+    """A claimed MSE bound is never below the exact MSE of the same gains, and is exact for the Stein solution."""
+    checked = {"any Q": 0, "Stein Q": 0}  # examples whose bound existed and was compared with the exact MSE
+
+    @settings(max_examples=60, deadline=None)
+    @given(stable_designs())
+    def check(design_case):
+        problem, gains, Q = design_case
+        S = error_matrix(problem, gains)
+        covariance = steady_state_covariance(S, noise_covariance(problem, gains))
+        exact = float(np.trace(covariance))
+        bound = mse_bound(problem, gains, Q)
+        if bound is not None:  # None: this Q proves no bound (Q − SᵀQS is not positive definite), and none is claimed
+            assert bound >= exact * (1 - 1e-9)
+            checked["any Q"] += 1
+        # Q = X (the Stein solution) makes the bound exact: the derivation loses nothing there.
+        X = solve_discrete_lyapunov(S.T, np.eye(S.shape[0]))
+        tight = mse_bound(problem, gains, X)
+        if tight is not None:
+            assert_allclose(tight, exact, rtol=1e-6)
+            checked["Stein Q"] += 1
+
+    check()
+    assert checked["any Q"] > 0 and checked["Stein Q"] > 0, checked
 
 
-@settings(max_examples=8, deadline=None)
-@given(st.integers(0, 2**32 - 1))
-def test_min_variance_bound_is_above_the_exact_mse_on_random_problems(seed):
-    rng = np.random.default_rng(seed)
-    n, N = 2, 3
-    A = rng.uniform(-1.5, 1.5) * np.eye(n) + 0.5 * rng.standard_normal((n, n))
-    C = [rng.standard_normal((1, n)) for _ in range(N)]
-    edges = [(str(i + 1), str((i + 1) % N + 1)) for i in range(N)]
-    problem = Problem.build(A, C, edges, options=DesignOptions(objective="min_variance", noise=NOISE))
-    result = design(problem)
-    if result.outcome is not Outcome.FEASIBLE:
-        assert result.outcome in (Outcome.LMI_INFEASIBLE, Outcome.NOT_DETECTABLE)
-        return
-    exact = sum(result.performance.steady_state_mse.values())
-    gains = result.numeric_gains(problem)
-    S = error_matrix(problem, gains)
-    assert_allclose(exact, np.trace(steady_state_covariance(S, noise_covariance(problem, gains))))
-    if result.certificate.mse_bound is not None:
-        assert result.certificate.mse_bound >= exact * (1 - 1e-9)
+def test_min_variance_bound_is_above_the_exact_mse_on_random_problems():
+    """A min-variance design reports its exact MSE, and any MSE bound it certifies is above that MSE."""
+    checked = {"designs": 0, "bounds": 0}  # feasible designs whose MSE was recomputed; of them, those with a bound
+
+    @settings(max_examples=8, deadline=None)
+    @given(st.integers(0, 2**32 - 1))
+    @example(0)  # a seed that designs feasibly with a bound, so that both checks always run at least once
+    def check(seed):
+        rng = np.random.default_rng(seed)
+        n, N = 2, 3
+        A = rng.uniform(-1.5, 1.5) * np.eye(n) + 0.5 * rng.standard_normal((n, n))
+        C = [rng.standard_normal((1, n)) for _ in range(N)]
+        edges = [(str(i + 1), str((i + 1) % N + 1)) for i in range(N)]
+        problem = Problem.build(A, C, edges, options=DesignOptions(objective="min_variance", noise=NOISE))
+        result = design(problem)
+        if result.outcome is not Outcome.FEASIBLE:
+            assert result.outcome in (Outcome.LMI_INFEASIBLE, Outcome.NOT_DETECTABLE)
+            return
+        exact = sum(result.performance.steady_state_mse.values())
+        gains = result.numeric_gains(problem)
+        S = error_matrix(problem, gains)
+        assert_allclose(exact, np.trace(steady_state_covariance(S, noise_covariance(problem, gains))))
+        checked["designs"] += 1
+        if result.certificate.mse_bound is not None:
+            assert result.certificate.mse_bound >= exact * (1 - 1e-9)
+            checked["bounds"] += 1
+
+    check()
+    assert checked["designs"] > 0 and checked["bounds"] > 0, checked
 
 
 # --- performance figures -----------------------------------------------------------------
@@ -293,13 +313,33 @@ def test_objectives_need_the_block_diagonal_programs():
 # --- robustness: problems solvable by construction --------------------------------------------
 
 
-@pytest.mark.parametrize("seed", [5, 13])
-def test_hard_rings_that_the_plain_sdp_fails_are_solved(hard_ring_designs, seed):
+# The robust start's rungs in the order it tries them (dse_engine/objectives.py), then Algorithm 1's LMI start and
+# CCL steps (dse_engine/algorithm.py); a rung may run more than once (continuation steps, CCL iterations).
+LADDER = ("block_diagonal", "rate_retry", "continuation", "margin_retry", "scs_retry", "lmi_start", "ccl")
+ROBUST_START = LADDER[:5]
+
+
+@pytest.mark.parametrize("seed", [5, 13])  # rings on which the plain SDP has failed (status 'error') with Clarabel
+def test_hard_rings_end_feasible_with_verified_gains_whatever_the_plain_sdp_returns(hard_ring_designs, seed):
+    """The design ladder solves these hard rings with gains verified from scratch, its history naming each rung run."""
     problem, result = hard_ring_designs(seed)
-    assert result.history[0].program == "block_diagonal"
-    assert result.history[0].solver_status == "error"  # the plain SDP's numerical failure
     assert_certified(problem, result)
-    assert len(result.history) > 1
+    check = verify(problem, result.numeric_gains(problem))  # from the gains alone: ρ(S) < 1, a Stein certificate
+    assert check.passed and check.spectral_radius < 1
+    assert check.lyapunov_min_eigenvalue > 0
+    assert check.lyapunov_decrease >= MIN_DECREASE and check.lyapunov_decrease > check.lyapunov_rounding_bound
+    programs = [row.program for row in result.history]
+    assert programs[0] == "block_diagonal"  # the plain SDP is always the first rung, whatever it returns
+    assert set(programs) <= set(LADDER) and programs == sorted(programs, key=LADDER.index)  # the rungs, in order
+    robust = [program for program in programs if program in ROBUST_START]
+    if "lmi_start" in programs:  # no rung of the robust start verified: Algorithm 1 from the LMI took over
+        assert result.start == "lmi" and "no block-diagonal start" in result.message
+    elif robust == ["block_diagonal"]:  # the plain SDP's own gains verified
+        assert result.start == "block_diagonal" and "from the block-diagonal SDP" in result.message
+    else:  # the message names the rung after which verified gains were found
+        assert result.start == "block_diagonal" and f"after {robust[-1].replace('_', ' ')}" in result.message
+    if result.history[0].solver_status not in USABLE_STATUSES:  # a failed plain SDP is never the answer
+        assert robust != ["block_diagonal"]
 
 
 @pytest.mark.slow

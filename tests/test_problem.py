@@ -76,13 +76,16 @@ def test_B_with_the_wrong_number_of_rows_is_rejected():
     assert problem_errors(document)["system.B"] == "system.B has 3 rows, expected 2"
 
 
-def test_B_given_as_empty_list_is_either_rejected_or_has_one_row_per_state():
-    try:
-        problem = Problem.build([[0.5, 0.0], [0.0, 0.5]], [[[1.0, 0.0]]], B=[])
-    except ProblemError as error:
-        assert "system.B" in {e.field for e in error.errors}
-    else:
-        assert problem.B.shape == (2, 0)
+def test_B_given_as_empty_list_is_rejected_for_having_no_rows():
+    """`"B": []` is a matrix with no rows, not one row per state: dse rejects it at system.B (omit B for no input)."""
+    document = valid_document()
+    document["system"]["B"] = []
+    assert problem_errors(document) == {"system.B": "system.B has 0 rows, expected 2"}
+    with pytest.raises(ProblemError) as raised:
+        Problem.build([[0.5, 0.0], [0.0, 0.5]], [[[1.0, 0.0]]], B=[])
+    assert [(e.field, e.message) for e in raised.value.errors] == [("system.B", "system.B has 0 rows, expected 2")]
+    # a plant without input leaves B out: then it has one (empty) row per state
+    assert Problem.build([[0.5, 0.0], [0.0, 0.5]], [[[1.0, 0.0]]]).B.shape == (2, 0)
 
 
 def test_C_column_mismatch_names_the_node_and_the_plant_size():
