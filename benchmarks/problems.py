@@ -75,3 +75,15 @@ def hard_ring_problem(seed: int, options: DesignOptions | None = None) -> Proble
     ids = [str(i + 1) for i in range(n)]
     edges = [(ids[i], ids[(i + 1) % n]) for i in range(n)]
     return Problem.build(A, C, edges, node_ids=ids, options=options)
+
+
+if __name__ == "__main__":
+    # python benchmarks/problems.py hard-ring SEED > hard_ring.json: the problem document of one hard ring.
+    import json
+    import sys
+
+    from dse_engine.document import problem_to_document
+
+    if len(sys.argv) != 3 or sys.argv[1] != "hard-ring":
+        sys.exit("usage: python benchmarks/problems.py hard-ring SEED")
+    print(json.dumps(problem_to_document(hard_ring_problem(int(sys.argv[2])))))
