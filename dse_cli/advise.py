@@ -17,8 +17,6 @@ from typing import Any
 from dse_cli.local import option_choices, with_overrides
 from dse_cli.output import EXIT_OK, EXIT_UNAVAILABLE, fail, write_json
 from dse_cli.remote import client
-from dse_engine import load_problem, study
-from dse_engine.studies import OBJECTIVES, progress_line
 
 FINISHED = ("succeeded", "failed", "cancelled")
 
@@ -39,6 +37,9 @@ def cmd_advise(args: argparse.Namespace) -> int:
     changes = _changes(args.changes)
     if args.server is not None:
         return _remote(args, changes)
+    from dse_engine import load_problem, study
+    from dse_engine.studies import progress_line
+
     problem = with_overrides(args, load_problem(args.problem))
     progress = None if args.quiet else (lambda result, done: print(progress_line(result, done), file=sys.stderr))
     document = study(problem, changes, args.objective, workers=args.workers or os.cpu_count() or 1, on_result=progress)
@@ -93,7 +94,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         required=True,
         help="kinds: add-edge, add-sensor, remove-edge, remove-sensor (comma-separated), or a JSON list of changes",
     )
-    advise.add_argument("--objective", choices=OBJECTIVES, default="feasible", help="what ranks the candidates")
+    advise.add_argument(
+        "--objective", choices=option_choices("objective"), default="feasible", help="what ranks the candidates"
+    )
     advise.add_argument("--start", choices=option_choices("start"), help="override options.start of every design")
     advise.add_argument("--workers", type=int, help="local processes (default: the number of cores)")
     advise.add_argument("--output", "-o", help="write the study document (STUDY.json) here")

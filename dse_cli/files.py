@@ -10,22 +10,14 @@ import argparse
 from collections.abc import Callable
 from pathlib import Path
 
+import dse_engine
 from dse_cli.local import load_gains, read_result
 from dse_cli.output import fail, write_bytes
 from dse_cli.remote import add_server_flags, client
-from dse_engine import gains_to_mat, gains_to_npz, load_problem, simulate
-from dse_engine.plots import (
-    DEFAULT_DPI,
-    DEFAULT_HEIGHT,
-    DEFAULT_WIDTH,
-    DPI_RANGE,
-    FORMATS,
-    PIXEL_RANGE,
-    convergence_plot,
-    error_plot,
-)
+from dse_engine.plot_sizes import DEFAULT_DPI, DEFAULT_HEIGHT, DEFAULT_WIDTH, DPI_RANGE, FORMATS, PIXEL_RANGE
 
-EXPORT_FORMATS = {"mat": gains_to_mat, "npz": gains_to_npz}
+# Each format and the engine's function that writes it, by name: dse_engine imports it (and scipy) on first use.
+EXPORT_FORMATS = {"mat": "gains_to_mat", "npz": "gains_to_npz"}
 
 
 def _chosen_format(output: str, given: str | None, choices: tuple[str, ...]) -> str | None:
@@ -75,6 +67,8 @@ def cmd_plot_convergence(args: argparse.Namespace) -> int:
         with client(args) as dse:
             image = dse.convergence_plot(args.design, format=format, width=args.width, height=args.height)
         return write_bytes(args.output, image)
+    from dse_engine import convergence_plot
+
     result = read_result(args.result)
     if not result.history:
         return fail(f"{args.result} has no iteration history to plot (outcome: {result.outcome.value})")
@@ -94,6 +88,8 @@ def cmd_plot_errors(args: argparse.Namespace) -> int:
                 args.design, steps=args.steps, seed=args.seed, format=format, width=args.width, height=args.height
             )
         return write_bytes(args.output, image)
+    from dse_engine import error_plot, load_problem, simulate
+
     problem = load_problem(args.problem)
     simulation = simulate(problem, load_gains(problem, args.result), args.steps, seed=args.seed)
     image = error_plot(simulation, format=format, width=args.width, height=args.height, dpi=args.dpi)
@@ -104,8 +100,11 @@ def cmd_export(args: argparse.Namespace) -> int:
     format = _chosen_format(args.output, args.format, tuple(EXPORT_FORMATS))
     if format is None:
         return fail(f"--output {args.output} must end in .mat or .npz, or give --format")
+    from dse_engine import load_problem
+
     problem = load_problem(args.problem)
-    return write_bytes(args.output, EXPORT_FORMATS[format](problem, load_gains(problem, args.result)))
+    write = getattr(dse_engine, EXPORT_FORMATS[format])
+    return write_bytes(args.output, write(problem, load_gains(problem, args.result)))
 
 
 def _add_picture_flags(command: argparse.ArgumentParser) -> None:

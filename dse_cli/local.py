@@ -1,4 +1,8 @@
-"""The engine's commands, run in this process: analyze, design, simulate, example."""
+"""The engine's commands, run in this process: analyze, design, simulate, example.
+
+Each command imports the numerics it runs (cvxpy, scipy, matplotlib) when it runs, so that building
+the parser, and the remote commands, do not load them; at the top only light modules of the engine.
+"""
 
 from __future__ import annotations
 
@@ -6,39 +10,24 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any, get_args
+from typing import TYPE_CHECKING, Any, get_args
 
 from pydantic import ValidationError
 
 from dse_cli.output import EXIT_OK, ending, print_iteration, write_bytes, write_json
-from dse_engine import (
-    ComparisonOptions,
-    DesignOptions,
-    DesignResult,
-    FieldError,
-    Gains,
-    GainsError,
-    Problem,
-    ProblemError,
-    StochasticOptions,
-    analyze,
-    compare,
-    comparison_plot,
-    design,
-    load_problem,
-    paper_document,
-    paper_problem,
-    simulate,
-    simulate_stochastic,
-)
-from dse_engine.baselines import BUILT_IN
-from dse_engine.document import errors_from_validation
-from dse_engine.examples import PAPER_CASES
-from dse_engine.noisy_trajectories import stochastic_trajectories
+from dse_engine.errors import FieldError, GainsError, ProblemError
+from dse_engine.examples import PAPER_CASES, paper_document, paper_problem
+from dse_engine.options import DesignOptions
+
+if TYPE_CHECKING:
+    from dse_engine import DesignResult, Gains, Problem, StochasticOptions
 
 
 def read_result(path: str) -> DesignResult:
     """A RESULT.json (from ``dse design`` or ``dse submit --wait``); :class:`GainsError` names what is wrong."""
+    from dse_engine import DesignResult
+    from dse_engine.document import errors_from_validation
+
     try:
         return DesignResult.model_validate_json(Path(path).read_bytes())
     except ValidationError as error:
@@ -68,11 +57,15 @@ def with_overrides(args: argparse.Namespace, problem: Problem) -> Problem:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
+    from dse_engine import analyze, load_problem
+
     write_json(analyze(load_problem(args.problem)).to_dict(), args.output)
     return EXIT_OK
 
 
 def cmd_design(args: argparse.Namespace) -> int:
+    from dse_engine import design, load_problem
+
     problem = with_overrides(args, load_problem(args.problem))
     progress = None if args.quiet else (lambda record: print_iteration(record.to_dict()))
     result = design(problem, on_iteration=progress)
@@ -93,6 +86,8 @@ def _stochastic_values(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _options(model: type[StochasticOptions], values: dict[str, Any]) -> StochasticOptions:
+    from dse_engine.document import errors_from_validation
+
     try:
         return model.model_validate(values)
     except ValidationError as error:
@@ -100,6 +95,9 @@ def _options(model: type[StochasticOptions], values: dict[str, Any]) -> Stochast
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from dse_engine import StochasticOptions, load_problem, simulate, simulate_stochastic
+    from dse_engine.noisy_trajectories import stochastic_trajectories
+
     problem = load_problem(args.problem)
     gains = load_gains(problem, args.result)
     given = {
@@ -127,6 +125,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from dse_engine import ComparisonOptions, compare, comparison_plot, load_problem
+    from dse_engine.baselines import BUILT_IN
+
     problem = load_problem(args.problem)
     gain_sets = {"design": load_gains(problem, args.result)}
     for path in args.also:
@@ -149,6 +150,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_example(args: argparse.Namespace) -> int:
+    from dse_engine import analyze, design, simulate
+
     cases = list(PAPER_CASES) if args.case == "all" else [args.case]
     if args.write_dir:
         directory = Path(args.write_dir)

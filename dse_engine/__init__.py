@@ -16,25 +16,72 @@ framework and no database. Typical use::
     advice = study(problem, ["remove_edge"])  # which edges are essential
 """
 
-from dse_engine.algorithm import design
-from dse_engine.analysis import Analysis, AnalysisReport, analyze
-from dse_engine.baselines import ComparisonOptions, ComparisonResult, compare
-from dse_engine.changes import EdgeChange, SensorChange, apply_change, candidate_changes
-from dse_engine.document import ProblemDocument, load_problem, parse_problem, problem_to_document
-from dse_engine.errors import DseError, ExportError, FieldError, GainsError, PlotError, ProblemError
-from dse_engine.examples import paper_document, paper_problem
-from dse_engine.exports import gains_to_mat, gains_to_npz
-from dse_engine.gains import Gains, GainsDocument, error_matrix
-from dse_engine.noise import Noise, NoiseSpec
-from dse_engine.plots import comparison_plot, convergence_plot, error_plot, ranking_plot
-from dse_engine.problem import DesignOptions, Limits, Problem
-from dse_engine.quality import Certificate, Performance
-from dse_engine.result import DesignResult, IterationRecord, Outcome, StopReason
-from dse_engine.simulation import SimulationDocument, SimulationResult, simulate
-from dse_engine.stochastic import StochasticLimits, StochasticOptions, StochasticResult, simulate_stochastic
-from dse_engine.studies import CandidateResult, StudyDocument, study
-from dse_engine.verification import Verification, verify
-from dse_engine.weights import consensus_weights, reweight
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ imports each name on first use
+    from dse_engine.algorithm import design
+    from dse_engine.analysis import Analysis, AnalysisReport, analyze
+    from dse_engine.baselines import ComparisonOptions, ComparisonResult, compare
+    from dse_engine.changes import EdgeChange, SensorChange, apply_change, candidate_changes
+    from dse_engine.document import ProblemDocument, load_problem, parse_problem, problem_to_document
+    from dse_engine.errors import DseError, ExportError, FieldError, GainsError, PlotError, ProblemError
+    from dse_engine.examples import paper_document, paper_problem
+    from dse_engine.exports import gains_to_mat, gains_to_npz
+    from dse_engine.gains import Gains, GainsDocument, error_matrix
+    from dse_engine.noise import Noise
+    from dse_engine.options import DesignOptions, NoiseSpec
+    from dse_engine.plots import comparison_plot, convergence_plot, error_plot, ranking_plot
+    from dse_engine.problem import Limits, Problem
+    from dse_engine.quality import Certificate, Performance
+    from dse_engine.result import DesignResult, IterationRecord, Outcome, StopReason
+    from dse_engine.simulation import SimulationDocument, SimulationResult, simulate
+    from dse_engine.stochastic import StochasticLimits, StochasticOptions, StochasticResult, simulate_stochastic
+    from dse_engine.studies import CandidateResult, StudyDocument, study
+    from dse_engine.verification import Verification, verify
+    from dse_engine.weights import consensus_weights, reweight
+
+# The submodule that defines each public name: importing the package loads none of them (PEP 562), so that
+# `import dse_engine` (and the `dse` command line) does not pay for cvxpy, scipy and matplotlib until used.
+_EXPORTS: dict[str, tuple[str, ...]] = {
+    "algorithm": ("design",),
+    "analysis": ("Analysis", "AnalysisReport", "analyze"),
+    "baselines": ("ComparisonOptions", "ComparisonResult", "compare"),
+    "changes": ("EdgeChange", "SensorChange", "apply_change", "candidate_changes"),
+    "document": ("ProblemDocument", "load_problem", "parse_problem", "problem_to_document"),
+    "errors": ("DseError", "ExportError", "FieldError", "GainsError", "PlotError", "ProblemError"),
+    "examples": ("paper_document", "paper_problem"),
+    "exports": ("gains_to_mat", "gains_to_npz"),
+    "gains": ("Gains", "GainsDocument", "error_matrix"),
+    "noise": ("Noise",),
+    "options": ("DesignOptions", "NoiseSpec"),
+    "plots": ("comparison_plot", "convergence_plot", "error_plot", "ranking_plot"),
+    "problem": ("Limits", "Problem"),
+    "quality": ("Certificate", "Performance"),
+    "result": ("DesignResult", "IterationRecord", "Outcome", "StopReason"),
+    "simulation": ("SimulationDocument", "SimulationResult", "simulate"),
+    "stochastic": ("StochasticLimits", "StochasticOptions", "StochasticResult", "simulate_stochastic"),
+    "studies": ("CandidateResult", "StudyDocument", "study"),
+    "verification": ("Verification", "verify"),
+    "weights": ("consensus_weights", "reweight"),
+}
+_SUBMODULE = {name: module for module, names in _EXPORTS.items() for name in names}
+
+
+def __getattr__(name: str) -> Any:
+    module = _SUBMODULE.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value  # later look-ups do not come here
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
+
 
 __all__ = [
     "Analysis",

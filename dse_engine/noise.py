@@ -22,32 +22,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 from scipy.linalg import block_diag
 
 from dse_engine.errors import FieldError
 from dse_engine.matrices import Matrix, as_matrix
+from dse_engine.options import CovarianceSpec, NoiseSpec
 
-CovarianceSpec = float | list[list[float]]
 SYMMETRY_TOLERANCE = 1e-9  # relative to the largest entry
 PSD_TOLERANCE = 1e-12  # λ_min ≥ −PSD_TOLERANCE·max(1, ‖Σ‖)
-
-
-class NoiseSpec(BaseModel):
-    """Covariances as the problem document gives them."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    process: CovarianceSpec = Field(
-        0.0, description="Σ_w of the process noise w(t): an n×n matrix, or a number σ² meaning σ²I."
-    )
-    measurement: CovarianceSpec | dict[str, CovarianceSpec] = Field(
-        default_factory=dict,
-        description=(
-            "Σ_i of each node's measurement noise v_i(t), by node id: a p_i×p_i matrix or a number σ²"
-            " (σ²I); one number applies to every node. Nodes not listed measure without noise."
-        ),
-    )
 
 
 @dataclass(frozen=True, eq=False)

@@ -19,7 +19,6 @@ from __future__ import annotations
 import io
 import re
 from collections.abc import Sequence
-from typing import Literal
 
 import matplotlib
 import numpy as np
@@ -30,14 +29,18 @@ from matplotlib.ticker import MaxNLocator
 
 from dse_engine.baselines import ComparisonResult
 from dse_engine.errors import PlotError
+from dse_engine.plot_sizes import (
+    DEFAULT_DPI,
+    DEFAULT_HEIGHT,
+    DEFAULT_WIDTH,
+    DPI_RANGE,
+    FORMATS,
+    PIXEL_RANGE,
+    PlotFormat,
+)
 from dse_engine.result import DesignResult, IterationRecord
 from dse_engine.simulation import SimulationResult
 
-PlotFormat = Literal["png", "svg"]
-FORMATS: tuple[str, ...] = ("png", "svg")
-DEFAULT_WIDTH, DEFAULT_HEIGHT, DEFAULT_DPI = 800, 500, 100
-PIXEL_RANGE = (64, 4096)  # each of width and height
-DPI_RANGE = (10, 600)
 MAX_LEGEND_ENTRIES = 12  # more nodes than this: no legend, the title gives the count
 
 

@@ -38,10 +38,10 @@ from dse_engine.analysis import analyze
 from dse_engine.changes import CHANGE, Change, ChangeRequest, apply_change, candidate_changes, describe
 from dse_engine.document import parse_problem, problem_to_document
 from dse_engine.errors import FieldError, ProblemError
+from dse_engine.options import Objective
 from dse_engine.problem import Limits, Problem
 from dse_engine.result import Outcome
 
-Objective = Literal["feasible", "fastest", "min_variance"]
 OBJECTIVES: tuple[str, ...] = get_args(Objective)
 Status = Literal["queued", "running", "succeeded", "cancelled", "failed"]  # as a design's
 NOTABLE = 1e-3  # a figure this much (relatively) below the base's is an improvement; less is solver accuracy

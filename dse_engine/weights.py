@@ -27,7 +27,8 @@ import numpy as np
 from dse_engine.errors import GainsError
 from dse_engine.gains import Gains, GainsLike, as_gains
 from dse_engine.matrices import Matrix
-from dse_engine.problem import Problem, WeightKind
+from dse_engine.options import WeightKind
+from dse_engine.problem import Problem
 
 KINDS: tuple[str, ...] = get_args(WeightKind)
 

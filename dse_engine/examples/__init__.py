@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import json
 from importlib import resources
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from dse_engine.document import parse_problem
-from dse_engine.problem import Problem
+if TYPE_CHECKING:
+    from dse_engine.problem import Problem
 
 PAPER_CASES = {
     "ga": "paper_ga.json",
@@ -31,4 +31,6 @@ def paper_document(case: str) -> dict[str, Any]:
 
 
 def paper_problem(case: str) -> Problem:
+    from dse_engine.document import parse_problem  # here: PAPER_CASES (the `dse` parser's choices) needs no numpy
+
     return parse_problem(paper_document(case))
