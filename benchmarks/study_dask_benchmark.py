@@ -92,7 +92,7 @@ def run(document: dict, workers: int, directory: Path) -> dict:
                 except httpx.TransportError:
                     return False
 
-            wait_until(ready, "the service with its Dask workers to be ready", timeout=120)
+            wait_until(ready, "the service with its Dask workers to be ready", timeout=600)
             started = time.perf_counter()
             study = client.post("/studies", json={"problem": document, "changes": ["add_edge"]}).json()
             answer: dict = {}
