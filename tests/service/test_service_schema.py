@@ -80,4 +80,4 @@ def test_every_response_is_documented_and_no_5xx(case: schemathesis.Case, server
         base_url=server.base_url,
         excluded_checks=[schemathesis.checks.positive_data_acceptance],
     )
-    statuses[(f"{case.method} {case.path}", response.status_code)] += 1
+    statuses[(case.operation.label, response.status_code)] += 1  # by operation, whatever the path parameters
