@@ -1,0 +1,93 @@
+#!/usr/bin/env bash
+# Rerun every command whose output the README quotes, on the installed (locked) environment.
+#
+#   bash benchmarks/readme_figures.sh [quick|slow|large|all]    (default all; about 2 hours on 2 cores)
+#
+# `quick` is the walk-throughs and the small benchmarks (comparisons, the G_a study, simulation, studies, load);
+# `slow` the design and objectives benchmarks; `large` the large-network benchmarks. The first-time set-up is
+# timed apart, by benchmarks/setup_benchmark.sh, since it clones and installs afresh. Each command's output goes to
+# scratch/figures/<name>.txt, and the README's pictures are drawn again into docs/images/.
+# The walk-throughs' files go to scratch/, which git ignores.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PATH="$PWD/.venv/bin:$PATH"
+export PYTHONPATH=.
+OUT=scratch/figures
+mkdir -p "$OUT" docs/images
+dse example paper --write-dir scratch > /dev/null  # the paper's cases as problem files, for every part
+NOISE='{"process": 0.01, "measurement": 0.1}'
+
+failed=()
+record() {  # record NAME COMMAND...: the command, the machine's load and the versions, then its output
+    local name=$1; shift
+    {
+        echo "\$ $*"
+        echo "# $(date -u +%FT%TZ), load $(cut -d' ' -f1-3 /proc/loadavg)," \
+            "$(python -c 'import clarabel, cvxpy, numpy, scipy; print(f"clarabel {clarabel.__version__}, cvxpy {cvxpy.__version__}, numpy {numpy.__version__}, scipy {scipy.__version__}")')"
+    } > "$OUT/$name.txt"
+    if "$@" >> "$OUT/$name.txt" 2>&1; then  # a failed command is reported at the end; the others still run
+        echo "$name done"
+    else
+        echo "$name FAILED (see $OUT/$name.txt)"
+        failed+=("$name")
+    fi
+}
+
+quick() {
+    record analysis dse analyze scratch/paper_gb.json
+    dse design scratch/paper_gb.json -q -o scratch/gb.json
+    record gb_simulation dse simulate scratch/paper_gb.json scratch/gb.json --steps 1000 --runs 100 --seed 0 \
+        --noise "$NOISE" --link-loss 0.001
+    record gb_comparison dse compare scratch/paper_gb.json scratch/gb.json --noise "$NOISE" \
+        --steps 300 --runs 100 --seed 0 --plot docs/images/gb_comparison.png -o scratch/comparison.json
+    python benchmarks/problems.py hard-ring 0 > scratch/hard_ring_0.json
+    dse design scratch/hard_ring_0.json -q -o scratch/default.json
+    dse design scratch/hard_ring_0.json -q --objective fastest -o scratch/fastest.json
+    record hard_ring_comparison dse compare scratch/hard_ring_0.json scratch/default.json scratch/fastest.json \
+        --noise "$NOISE" --steps 300 --runs 100 --seed 0 --plot docs/images/hard_ring_comparison.png \
+        -o scratch/hard_ring_comparison.json
+    dse plot errors scratch/paper_gb.json scratch/gb.json --steps 60 --width 800 --height 450 \
+        --output docs/images/paper_gb_errors.png
+    record ga_study dse advise scratch/paper_ga.json --changes add-edge,add-sensor --workers 1 -o scratch/STUDY.json
+    record fuzz pytest tests/service/test_service_schema.py -s -q -p no:cacheprovider
+    record simulation python benchmarks/simulation_benchmark.py
+    record study python benchmarks/study_benchmark.py --workers 1 2
+    record study_dask python benchmarks/study_dask_benchmark.py --workers 1 2
+    record load_sqlite python benchmarks/load.py
+    if pg_isready -q -h 127.0.0.1 -p 5432 2>/dev/null; then
+        psql -q -h 127.0.0.1 -U postgres -c 'DROP DATABASE IF EXISTS dse_load' -c 'CREATE DATABASE dse_load'
+        record load_postgresql python benchmarks/load.py \
+            --database-url postgresql+psycopg://postgres@127.0.0.1:5432/dse_load
+        psql -q -h 127.0.0.1 -U postgres -c 'DROP DATABASE dse_load'
+    fi
+}
+
+slow() {
+    record design python benchmarks/design_benchmark.py
+    record objectives python benchmarks/objectives_benchmark.py
+    record ga_lmi dse design scratch/paper_ga.json --start lmi -o scratch/ga_lmi.json  # where Algorithm 1 fails
+}
+
+large() {
+    record scalable_large python benchmarks/scalable_benchmark.py --nodes 40 100 --graphs ring random \
+        --full-max 400 --paths block-diagonal factor-width auto factor-width-min-variance --blas-threads 1 \
+        --timeout 1500
+    record scalable_fastest python benchmarks/scalable_benchmark.py --nodes 100 --graphs ring \
+        --paths auto-fastest --blas-threads 1 --timeout 2400
+    record scalable_pairs python benchmarks/scalable_benchmark.py --nodes 10 20 --graphs ring random \
+        --seeds 0 1 2 3 --paths block-diagonal factor-width --blas-threads 1
+    record scalable_hard_rings python benchmarks/scalable_benchmark.py --graphs hard-ring --seeds $(seq 0 23) \
+        --paths block-diagonal factor-width
+}
+
+case "${1:-all}" in
+    quick) quick ;;
+    slow) slow ;;
+    large) large ;;
+    all) quick; slow; large ;;
+    *) echo "usage: $0 [quick|slow|large|all]" >&2; exit 2 ;;
+esac
+if [ ${#failed[@]} -gt 0 ]; then
+    echo "failed: ${failed[*]}" >&2
+    exit 1
+fi
