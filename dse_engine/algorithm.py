@@ -38,7 +38,7 @@ from dse_engine.run import (
 )
 from dse_engine.scalable import design_scalable, takes_the_scalable_rung
 from dse_engine.sdp import CCLProgram, Iterate, SolveReport
-from dse_engine.verification import verify
+from dse_engine.verification import GainsCheck, verify
 
 
 def design(
@@ -97,8 +97,9 @@ def design(
     return _algorithm_1(run)
 
 
-def _start_point(run: DesignRun) -> tuple[SolveReport, Iterate | None, CCLProgram | None, str]:
-    """Solve for (Q_0, P_0): the report, the point (None on failure), the CCL program if built, a note.
+def _start_point(run: DesignRun) -> tuple[SolveReport, Iterate | None, CCLProgram | None, str, GainsCheck | None]:
+    """Solve for (Q_0, P_0): the report, the point (None on failure), the CCL program if built, a note, and
+    the verification of the point's gains if the start has done it.
 
     The full-Q program is only built when the LMI start or an iteration needs it:
     compiling it is the most expensive step for large networks.
@@ -111,20 +112,21 @@ def _start_point(run: DesignRun) -> tuple[SolveReport, Iterate | None, CCLProgra
             run.result.start = "block_diagonal"
             last = run.result.history[-1]  # robust_start has recorded its solves
             report = SolveReport(last.solver_status, last.objective, last.seconds)
-            return report, start.point, None, "" if start.how == "from the block-diagonal SDP" else f" ({start.how})"
+            note = "" if start.how == "from the block-diagonal SDP" else f" ({start.how})"
+            return report, start.point, None, note, start.check
         if start.outcome is Outcome.CANCELLED:
-            return SolveReport("cancelled", None, 0.0), None, None, ""
+            return SolveReport("cancelled", None, 0.0), None, None, "", None
         note = f" (no block-diagonal start: {start.message})"
     run.result.start = "lmi"
     program = CCLProgram(run.problem)
     report = program.solve_start()
-    return report, program.iterate() if report.usable else None, program, note
+    return report, program.iterate() if report.usable else None, program, note, None
 
 
 def _algorithm_1(run: DesignRun) -> DesignResult:
     problem, options = run.problem, run.problem.options
     iteration_started = time.perf_counter()
-    report, point, program, note = _start_point(run)
+    report, point, program, note, start_check = _start_point(run)
     if report.status == "cancelled":
         return run.cancelled()
     if point is None:
@@ -165,7 +167,8 @@ def _algorithm_1(run: DesignRun) -> DesignResult:
         how = f"at the {start} start, already complementary (‖Q_0 P_0 − I‖ < tolerance; no CCL iteration needed)"
     else:
         how = f"after {k} CCL iteration(s) from the {start} start, stopped by {run.result.stop_reason.value}"
-    return run.conclude(point, how + note, "block_diagonal" if program is None else "full")
+    check = start_check if k == 0 else None  # the start's gains are final: already verified
+    return run.conclude(point, how + note, "block_diagonal" if program is None else "full", check)
 
 
 def _failure(what: str, report: SolveReport) -> str:

@@ -49,7 +49,7 @@ from dse_engine.block_diagonal import recover_iterate
 from dse_engine.problem import Problem
 from dse_engine.sdp import Iterate, SolveReport, solve
 from dse_engine.variance import variance_cost
-from dse_engine.verification import Verification, verify
+from dse_engine.verification import GainsCheck, Verification, verify_gains
 
 CERTIFICATE = "factor_width"  # the certificate's name, and the program's in a history row
 Objective = Literal["feasible", "min_variance"]
@@ -129,14 +129,18 @@ class FactorWidthDesign:
 
     report: SolveReport
     iterate: Iterate | None  # None when the solve was not usable
-    verification: Verification | None  # of the gains, at ``rate`` when one was asked for
+    check: GainsCheck | None  # of the gains, at ``rate`` when one was asked for
     rate: float | None
     objective: Objective = "feasible"
     certificate: str = CERTIFICATE
 
     @property
+    def verification(self) -> Verification | None:
+        return self.check.verification if self.check is not None else None
+
+    @property
     def verified(self) -> bool:
-        return self.verification is not None and self.verification.passed
+        return self.check is not None and self.check.passed
 
     @property
     def program(self) -> str:
@@ -178,7 +182,7 @@ def design_factor_width(
     if not report.usable:
         return FactorWidthDesign(report, None, None, rate, objective)
     point = program.iterate()
-    check = verify(problem, point.gains, rate)
+    check = verify_gains(problem, point.gains, rate)
     return FactorWidthDesign(report, point, check, rate, objective)
 
 
@@ -220,7 +224,7 @@ def fastest_factor_width(
         program.set_rate(rate)
         report = program.solve()
         point = program.iterate() if report.usable else None
-        check = verify(problem, point.gains, rate) if point is not None else None
+        check = verify_gains(problem, point.gains, rate) if point is not None else None
         tried.append(FactorWidthDesign(report, point, check, rate))
         if on_solve is not None:
             on_solve(tried[-1])

@@ -23,15 +23,15 @@ import time
 import numpy as np
 
 from dse_engine.block_diagonal import BlockDiagonalProgram
-from dse_engine.gains import Gains, error_matrix
+from dse_engine.gains import Gains
 from dse_engine.performance import noise_covariance, rate_floor, steady_state_covariance
 from dse_engine.polish import full_certificate, polish
-from dse_engine.rate import Attempt, RateSearch, best_verified, certified_rate, node_scalings
+from dse_engine.rate import Attempt, RateSearch, certified_rate, node_scalings
 from dse_engine.result import DesignResult, Outcome
 from dse_engine.run import DesignRun
 from dse_engine.sdp import Iterate
 from dse_engine.variance import VarianceProgram
-from dse_engine.verification import spectral_radius, verify
+from dse_engine.verification import GainsCheck, error_dynamics, spectral_radius, verify_gains
 
 BELOW_TARGET = 1 - 1e-3
 BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
@@ -41,10 +41,17 @@ POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs e
 
 
 class Start:
-    """The outcome of the robust start: a verified point, or why there is none."""
+    """The outcome of the robust start: a verified point and its verification, or why there is none."""
 
-    def __init__(self, point: Iterate | None, how: str, outcome: Outcome | None = None, message: str = ""):
-        self.point, self.how, self.outcome, self.message = point, how, outcome, message
+    def __init__(
+        self,
+        point: Iterate | None,
+        how: str,
+        outcome: Outcome | None = None,
+        message: str = "",
+        check: GainsCheck | None = None,
+    ):
+        self.point, self.how, self.outcome, self.message, self.check = point, how, outcome, message, check
 
 
 def new_search(run: DesignRun) -> RateSearch:
@@ -59,9 +66,10 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
         program = BlockDiagonalProgram(problem)
         report = program.solve()
         point = program.iterate() if report.usable else None
-        run.record(len(run.result.history), report, point, started, "block_diagonal")
-        if point is not None and verify(problem, point.gains).passed:
-            return Start(point, "from the block-diagonal SDP")
+        check = verify_gains(problem, point.gains) if point is not None else None
+        run.record(len(run.result.history), report, point, started, "block_diagonal", check.dynamics if check else None)
+        if check is not None and check.passed:
+            return Start(point, "from the block-diagonal SDP", check=check)
         if report.infeasible:
             return Start(
                 None,
@@ -73,8 +81,10 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
     goal = target * BELOW_TARGET
 
     def accepted() -> Start | None:
-        step = best_verified(problem, search.steps, at_most=target)
-        return Start(step.point, f"from the rate program (λ = {step.attempt.rate:.6g})") if step else None
+        step = search.best_verified(at_most=target)
+        if step is None:
+            return None
+        return Start(step.point, f"from the rate program (λ = {step.attempt.rate:.6g})", check=search.check(step))
 
     for label, action in (
         ("rate_retry", lambda: search.try_rate(Attempt(rate=goal), "rate_retry")),
@@ -88,7 +98,7 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
         if (start := accepted()) is not None:
             start.how += f" after {label.replace('_', ' ')}"
             return start
-    best = best_verified(problem, search.steps)
+    best = search.best_verified()
     if best:
         return Start(
             None,
@@ -127,7 +137,7 @@ def design_feasible(run: DesignRun) -> DesignResult:
     start = robust_start(run, new_search(run), target)
     if start.point is None:
         return _failed(run, start)
-    return run.conclude(start.point, start.how)
+    return run.conclude(start.point, start.how, check=start.check)
 
 
 def design_fastest(run: DesignRun) -> DesignResult:
@@ -145,9 +155,11 @@ def design_fastest(run: DesignRun) -> DesignResult:
     search.bisect(rate_floor(problem), LARGE_TOLERANCE if large else BISECTION_TOLERANCE, 4 if large else 8)
     if run.stop_requested():
         return run.cancelled()
-    best = best_verified(problem, search.steps)
-    point, how = (best.point, "from the bisection on λ") if best else (start.point, start.how)
-    rate = best.certified if best else certified_rate(error_matrix(problem, point.gains), point.Q)
+    best = search.best_verified()
+    point, how, check = (
+        (best.point, "from the bisection on λ", search.check(best)) if best else (start.point, start.how, start.check)
+    )
+    rate = best.certified if best else certified_rate(check.S, point.Q)
     if options.rate is not None and (rate is None or rate > options.rate):
         return run.end(
             Outcome.NOT_FOUND,
@@ -155,29 +167,32 @@ def design_fastest(run: DesignRun) -> DesignResult:
         )
     lyapunov = "block_diagonal"
     if stacked <= POLISH_MAX_STACKED:
-        polished = _polish(run, point.gains, rate)
+        polished = _polish(run, check, rate)
         if polished is not None:
-            point, lyapunov, how = polished, "full", how + ", then polished (BFGS on ρ(S))"
-    return run.conclude(point, how, lyapunov)
+            (point, check), lyapunov, how = polished, "full", how + ", then polished (BFGS on ρ(S))"
+    return run.conclude(point, how, lyapunov, check)
 
 
-def _polish(run: DesignRun, gains: Gains, rate: float) -> Iterate | None:
-    """The polished point with a full-Q certificate, if it verifies and beats both ρ(S) and λ; else None."""
+def _polish(run: DesignRun, check: GainsCheck, rate: float) -> tuple[Iterate, GainsCheck] | None:
+    """The polished point with a full-Q certificate and its verification, if it verifies and beats both
+    ρ(S) and λ of the gains ``check`` verified; else None."""
     problem = run.problem
-    radius = spectral_radius(error_matrix(problem, gains))
 
     def on_round(k: int, candidate: Gains, value: float) -> None:
         run.record_gains("polish", candidate, None, value, time.perf_counter())
 
-    candidate = polish(problem, gains, on_round=on_round, stop=run.stop_requested)
-    S = error_matrix(problem, candidate)
-    if not spectral_radius(S) < radius * (1 - 1e-6) or not verify(problem, candidate).passed:
+    candidate = polish(problem, check.dynamics.gains, on_round=on_round, stop=run.stop_requested)
+    dynamics = error_dynamics(problem, candidate)
+    if not dynamics.spectral_radius < check.verification.spectral_radius * (1 - 1e-6):
         return None
-    Q = full_certificate(S)
-    polished_rate = certified_rate(S, Q) if Q is not None else None
+    polished = verify_gains(problem, dynamics)
+    if not polished.passed:
+        return None
+    Q = full_certificate(dynamics.S, dynamics.spectral_radius)
+    polished_rate = certified_rate(dynamics.S, Q) if Q is not None else None
     if polished_rate is None or polished_rate > rate:
         return None
-    return Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate)
+    return Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate), polished
 
 
 def design_min_variance(run: DesignRun) -> DesignResult:
@@ -191,7 +206,7 @@ def design_min_variance(run: DesignRun) -> DesignResult:
     start = robust_start(run, search, options.rate or 1.0)
     if start.point is None:
         return _failed(run, start)
-    candidates = [(start.point, start.how)]
+    candidates = [(start.point, start.how, start.check)]
     for label, scalings, solver in (
         ("min_variance", None, "CLARABEL"),
         ("min_variance_rescaled", node_scalings(start.point.Q, problem), "CLARABEL"),
@@ -203,22 +218,26 @@ def design_min_variance(run: DesignRun) -> DesignResult:
         program = VarianceProgram(problem, scalings, options.rate)
         report = program.solve(solver)
         point = program.iterate() if report.usable else None
-        run.record(len(run.result.history), report, point, started, label)
-        if point is not None and verify(problem, point.gains).passed and _meets_rate(problem, point):
-            candidates.append((point, "from the min-variance SDP"))
+        check = verify_gains(problem, point.gains) if point is not None else None
+        run.record(len(run.result.history), report, point, started, label, check.dynamics if check else None)
+        if check is not None and check.passed and _meets_rate(problem, point, check):
+            candidates.append((point, "from the min-variance SDP", check))
             break
-    point, how = min(candidates, key=lambda c: _exact_mse(run, c[0].gains))
-    return run.conclude(point, how)
+    point, how, check = min(candidates, key=lambda c: _exact_mse(run, c[2]))
+    return run.conclude(point, how, check=check)
 
 
-def _exact_mse(run: DesignRun, gains: Gains) -> float:
-    covariance = steady_state_covariance(error_matrix(run.problem, gains), noise_covariance(run.problem, gains))
+def _exact_mse(run: DesignRun, check: GainsCheck) -> float:
+    """tr Σ_e of the gains ``check`` verified, from its S and ρ(S)."""
+    dynamics = check.dynamics
+    V = noise_covariance(run.problem, dynamics.gains)
+    covariance = steady_state_covariance(dynamics.S, V, dynamics.spectral_radius)
     return float(np.trace(covariance)) if covariance is not None else np.inf
 
 
-def _meets_rate(problem, point: Iterate) -> bool:
-    """Whether the point's own Q certifies options.rate (always true without one)."""
+def _meets_rate(problem, point: Iterate, check: GainsCheck) -> bool:
+    """Whether the point's own Q certifies options.rate (always true without one); ``check`` is of its gains."""
     if problem.options.rate is None:
         return True
-    rate = certified_rate(error_matrix(problem, point.gains), point.Q)
+    rate = certified_rate(check.S, point.Q)
     return rate is not None and rate <= problem.options.rate

@@ -26,7 +26,7 @@ from dse_engine.matrices import Matrix
 from dse_engine.problem import Problem
 from dse_engine.quality import Certificate, Performance
 from dse_engine.rate import certified_rate
-from dse_engine.verification import lyapunov_decrease, spectral_radius
+from dse_engine.verification import ErrorDynamics, error_dynamics, lyapunov_decrease, spectral_radius
 
 LARGE = 300  # N·n_x from which transient() uses sparse products and Lanczos norms
 SETTLING_LEVEL = 0.01  # settling_steps: first t with ‖Sᵗ‖₂ ≤ this
@@ -87,9 +87,9 @@ def noise_covariance(problem: Problem, gains: Gains) -> Matrix:
     return V
 
 
-def steady_state_covariance(S: Matrix, V: Matrix) -> Matrix | None:
-    """Σ_e with Σ_e = S Σ_e Sᵀ + V (requires ρ(S) < 1); None when it cannot be computed."""
-    if not spectral_radius(S) < 1:
+def steady_state_covariance(S: Matrix, V: Matrix, radius: float | None = None) -> Matrix | None:
+    """Σ_e with Σ_e = S Σ_e Sᵀ + V (requires ρ(S) < 1; ``radius`` is ρ(S) if known); None when it cannot be computed."""
+    if not (spectral_radius(S) if radius is None else radius) < 1:
         return None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LinAlgWarning)
@@ -106,11 +106,14 @@ def node_mse(problem: Problem, covariance: Matrix) -> dict[str, float]:
     }
 
 
-def mse_bound(problem: Problem, gains: Gains, Q: Matrix) -> float | None:
-    """tr(V Q)/δ with δ = λ_min(Q − SᵀQS) less its rounding bound; None if δ ≤ 0 (no bound) or no noise."""
+def mse_bound(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> float | None:
+    """tr(V Q)/δ with δ = λ_min(Q − SᵀQS) less its rounding bound; None if δ ≤ 0 (no bound) or no noise.
+
+    ``S``: the gains' error matrix, if already built.
+    """
     if problem.noise is None:
         return None
-    S = error_matrix(problem, gains)
+    S = error_matrix(problem, gains) if S is None else S
     Q = (Q + Q.T) / 2
     decrease, rounding = lyapunov_decrease(S, Q)
     if not decrease - rounding > 0 or np.linalg.eigvalsh(Q)[0] <= 0:
@@ -118,16 +121,21 @@ def mse_bound(problem: Problem, gains: Gains, Q: Matrix) -> float | None:
     return float(np.trace(noise_covariance(problem, gains) @ Q)) / (decrease - rounding)
 
 
-def certificate(problem: Problem, gains: Gains, Q: Matrix, lyapunov: str) -> tuple[Certificate, list[str]]:
-    """The bounds ``Q`` proves for these gains, each recomputed; notes say which re-check failed."""
+def certificate(
+    problem: Problem, gains: Gains, Q: Matrix, lyapunov: str, S: Matrix | None = None
+) -> tuple[Certificate, list[str]]:
+    """The bounds ``Q`` proves for these gains, each recomputed; notes say which re-check failed.
+
+    ``S``: the gains' error matrix, if already built (by their verification).
+    """
     notes = []
-    S = error_matrix(problem, gains)
+    S = error_matrix(problem, gains) if S is None else S
     rate = certified_rate(S, Q)
     if rate is None or not rate < 1:
         detail = "Q is not positive definite" if rate is None else f"it only gives λ = {rate:.6g}"
         notes.append(f"the Lyapunov matrix does not certify a decay rate below 1 ({detail}); rate_bound is null")
         rate = None
-    bound = mse_bound(problem, gains, Q)
+    bound = mse_bound(problem, gains, Q, S)
     if problem.noise is not None and bound is None:
         notes.append("Q − SᵀQS is not positive definite in floating point; mse_bound is null")
     return Certificate(lyapunov=lyapunov, rate_bound=rate, mse_bound=bound), notes
@@ -145,15 +153,17 @@ def centralized_kalman_mse(problem: Problem) -> dict[str, float] | None:
     return dict.fromkeys(problem.node_ids, predictor.mse)
 
 
-def performance(problem: Problem, gains: Gains) -> Performance:
-    S = error_matrix(problem, gains)
+def performance(problem: Problem, gains: Gains, dynamics: ErrorDynamics | None = None) -> Performance:
+    """The figures of ``gains``; ``dynamics`` is their S and ρ(S) if already computed (by their verification)."""
+    dynamics = error_dynamics(problem, gains) if dynamics is None else dynamics
+    S, radius = dynamics.S, dynamics.spectral_radius
     settling, peak = transient(S)
     mse = None
     if problem.noise is not None:
-        covariance = steady_state_covariance(S, noise_covariance(problem, gains))
+        covariance = steady_state_covariance(S, noise_covariance(problem, gains), radius)
         mse = node_mse(problem, covariance) if covariance is not None else None
     return Performance(
-        spectral_radius=spectral_radius(S),
+        spectral_radius=radius,
         settling_steps=settling,
         peak_gain=peak,
         rate_floor=rate_floor(problem),

@@ -107,12 +107,12 @@ def polish(
     return parametrisation.unpack(best_theta)
 
 
-def full_certificate(S: Matrix) -> Matrix | None:
+def full_certificate(S: Matrix, radius: float | None = None) -> Matrix | None:
     """A full Q proving the smallest rate among μ = ρ + f·(1 − ρ): the Stein solution for S/μ.
 
-    (S/μ)ᵀX(S/μ) = X − I gives SᵀXS ⪯ μ²X; the rate is then re-computed from X.
+    (S/μ)ᵀX(S/μ) = X − I gives SᵀXS ⪯ μ²X; the rate is then re-computed from X. ``radius`` is ρ(S) if known.
     """
-    radius = float(np.max(np.abs(np.linalg.eigvals(S))))
+    radius = float(np.max(np.abs(np.linalg.eigvals(S)))) if radius is None else radius
     best, best_rate = None, np.inf
     for fraction in (0.01, 0.03, 0.1, 0.3):
         mu = radius + fraction * (1 - radius)

@@ -23,11 +23,11 @@ import cvxpy as cp
 import numpy as np
 from scipy.linalg import block_diag
 
-from dse_engine.gains import Gains, error_matrix
+from dse_engine.gains import Gains
 from dse_engine.matrices import Matrix
 from dse_engine.problem import Problem
 from dse_engine.sdp import Iterate, SolveReport, solve
-from dse_engine.verification import verify
+from dse_engine.verification import ErrorDynamics, GainsCheck, error_dynamics, verify_gains
 
 
 @dataclass(frozen=True)
@@ -184,6 +184,7 @@ class RateStep:
     report: SolveReport
     point: Iterate | None  # None unless the solve was usable
     certified: float | None  # certified_rate of the point's S and Q, recomputed; None if it does not hold
+    dynamics: ErrorDynamics | None = None  # S and ρ(S) of the point's gains
 
 
 class RateSearch:
@@ -201,6 +202,7 @@ class RateSearch:
         self.program: RateProgram | None = None
         self.best: RateStep | None = None
         self.steps: list[RateStep] = []
+        self._checks: dict[int, GainsCheck] = {}  # by id of a step in self.steps: each is verified once
 
     def try_rate(self, attempt: Attempt, label: str, rescale: bool = False) -> RateStep:
         """Solve at ``attempt``; ``rescale`` forces coordinates from the best Q found so far."""
@@ -209,13 +211,14 @@ class RateSearch:
             scalings = node_scalings(self.best.point.Q, self.problem) if self.best is not None else None
             self.program = RateProgram(self.problem, scalings)
         report = self.program.solve(attempt)
-        point = certified = None
+        point = certified = dynamics = None
         if report.usable:
             point = self.program.iterate()
-            certified = certified_rate(error_matrix(self.problem, point.gains), point.Q)
+            dynamics = error_dynamics(self.problem, point.gains)
+            certified = certified_rate(dynamics.S, point.Q)
             if self.program.blocks.condition() > self.CONDITION_LIMIT:
                 self.program = None  # rebuilt in the coordinates of this Q at the next step
-        step = RateStep(attempt, report, point, certified)
+        step = RateStep(attempt, report, point, certified, dynamics)
         self.steps.append(step)
         if certified is not None and (self.best is None or certified < self.best.certified):
             self.best = step
@@ -274,13 +277,19 @@ class RateSearch:
             if failures >= 2:
                 return
 
+    def check(self, step: RateStep) -> GainsCheck:
+        """The verification of a usable step's gains (at plain stability), computed once per step."""
+        if id(step) not in self._checks:
+            self._checks[id(step)] = verify_gains(self.problem, step.dynamics)
+        return self._checks[id(step)]
 
-def best_verified(problem: Problem, steps: list[RateStep], at_most: float = np.inf) -> RateStep | None:
-    """The step with the smallest certified rate ≤ ``at_most`` whose gains pass verify(), or None.
+    def best_verified(self, at_most: float = np.inf) -> RateStep | None:
+        """The step with the smallest certified rate ≤ ``at_most`` whose gains pass verify(), or None.
 
-    Steps are verified lazily, best first: verify() solves a Stein equation of size N·n_x.
-    """
-    certified = sorted(
-        (s for s in steps if s.certified is not None and s.certified <= at_most), key=lambda s: s.certified
-    )
-    return next((s for s in certified if verify(problem, s.point.gains).passed), None)
+        Steps are verified lazily, best first, and each at most once (:meth:`check`): verify() solves a
+        Stein equation of size N·n_x.
+        """
+        certified = sorted(
+            (s for s in self.steps if s.certified is not None and s.certified <= at_most), key=lambda s: s.certified
+        )
+        return next((s for s in certified if self.check(s).passed), None)

@@ -7,14 +7,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dse_engine.gains import Gains, error_matrix
+from dse_engine.gains import Gains
 from dse_engine.matrices import Matrix
 from dse_engine.performance import certificate, performance
 from dse_engine.problem import Problem
 from dse_engine.rate import RateStep
 from dse_engine.result import DesignResult, IterationRecord, Outcome
 from dse_engine.sdp import Iterate, SolveReport
-from dse_engine.verification import spectral_radius, verify
+from dse_engine.verification import ErrorDynamics, GainsCheck, error_dynamics, final_check
 from dse_engine.weights import reweight
 
 IterationCallback = Callable[[IterationRecord], None]
@@ -52,18 +52,35 @@ class DesignRun:
         return self.should_stop is not None and self.should_stop()
 
     def record(
-        self, index: int, report: SolveReport, point: Iterate | None, iteration_started: float, program: str
+        self,
+        index: int,
+        report: SolveReport,
+        point: Iterate | None,
+        iteration_started: float,
+        program: str,
+        dynamics: ErrorDynamics | None = None,
     ) -> Matrix | None:
-        """Append one history row for ``point`` (None for a failed solve: null figures) and return its S."""
+        """Append one history row for ``point`` (None for a failed solve: null figures) and return its S.
+
+        ``dynamics``: the point's S and ρ(S) if already computed (by the verification of its gains).
+        """
         objective = None if program == "lmi_start" else report.objective
-        return self._append(index, program, objective, report, point, iteration_started)
+        return self._append(index, program, objective, report, point, iteration_started, dynamics=dynamics)
 
     def record_rate(self, program: str, step: RateStep, started: float) -> None:
         """A row for one solve of a rate program; its ``objective`` is the rate λ asked for.
 
         A failed solve returns no point: its gap, ρ and NMI figures are null.
         """
-        self._append(len(self.result.history), program, step.attempt.rate, step.report, step.point, started)
+        self._append(
+            len(self.result.history),
+            program,
+            step.attempt.rate,
+            step.report,
+            step.point,
+            started,
+            dynamics=step.dynamics,
+        )
 
     def record_gains(self, program: str, gains: Gains, Q: Matrix | None, objective: float, started: float) -> None:
         """A row for gains found without an SDP (the polish); ``Q`` is their certificate, if any."""
@@ -71,14 +88,26 @@ class DesignRun:
         report = SolveReport("optimal" if Q is not None else "uncertified", objective, time.perf_counter() - started)
         self._append(len(self.result.history), program, objective, report, point, started, gains=gains)
 
-    def _append(self, index, program, objective, report, point, started, gains: Gains | None = None) -> Matrix | None:
-        S = error_matrix(self.problem, point.gains if point is not None else gains) if (point or gains) else None
+    def _append(
+        self,
+        index,
+        program,
+        objective,
+        report,
+        point,
+        started,
+        gains: Gains | None = None,
+        dynamics: ErrorDynamics | None = None,
+    ) -> Matrix | None:
+        if dynamics is None and (point or gains):
+            dynamics = error_dynamics(self.problem, point.gains if point is not None else gains)
+        S = dynamics.S if dynamics is not None else None
         entry = IterationRecord(
             index=index,
             program=program,
             objective=objective,
             complementarity_gap=complementarity_gap(point.Q, point.P) if point is not None else None,
-            spectral_radius=spectral_radius(S) if S is not None else None,
+            spectral_radius=dynamics.spectral_radius if dynamics is not None else None,
             nmi_max_eigenvalue=nmi_max_eigenvalue(S, point.Q) if point is not None else None,
             solver_status=report.status,
             seconds=time.perf_counter() - started,
@@ -97,22 +126,27 @@ class DesignRun:
     def cancelled(self) -> DesignResult:
         return self.end(Outcome.CANCELLED, f"Cancelled after {self.result.iterations} iteration(s).")
 
-    def conclude(self, point: Iterate, how: str, lyapunov: str = "block_diagonal") -> DesignResult:
+    def conclude(
+        self, point: Iterate, how: str, lyapunov: str = "block_diagonal", check: GainsCheck | None = None
+    ) -> DesignResult:
         """Verify the final gains independently and set the outcome from that alone.
 
-        A verified design also gets its certificate (the bounds ``point.Q`` proves,
-        recomputed) and its performance figures.
+        ``check`` is the verification of ``point.gains`` if the design has done it (at any rate): it is
+        used, not repeated (:func:`~dse_engine.verification.final_check`). A verified design also gets its
+        certificate (the bounds ``point.Q`` proves, recomputed) and its performance figures, both from
+        the S and ρ(S) of that verification.
         """
         # The consensus weights asked for; S, and so every check below, is the same for each choice.
         point = Iterate(point.Q, point.P, reweight(self.problem, point.gains, self.problem.options.weights))
-        verification = verify(self.problem, point.gains)
+        check = final_check(self.problem, point.gains, check)
+        verification = check.verification
         self.result.verification = verification
         if not verification.passed:
             return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {'; '.join(verification.reasons)}.")
         self.result.gains = point.gains.to_document(self.problem)
-        proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov)
+        proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov, check.S)
         self.result.certificate = proof
-        self.result.performance = performance(self.problem, point.gains)
+        self.result.performance = performance(self.problem, point.gains, check.dynamics)
         message = f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g}"
         if proof.rate_bound is not None:
             message += f", certified rate λ = {proof.rate_bound:.8g}"

@@ -53,7 +53,8 @@ def design_scalable(run: DesignRun, limits: Limits) -> DesignResult | None:
 
     def record(attempt: FactorWidthDesign) -> None:
         nonlocal started
-        run.record(len(run.result.history), attempt.report, attempt.iterate, started, attempt.program)
+        dynamics = attempt.check.dynamics if attempt.check is not None else None
+        run.record(len(run.result.history), attempt.report, attempt.iterate, started, attempt.program, dynamics)
         started = time.perf_counter()
 
     note = ""
@@ -76,7 +77,7 @@ def design_scalable(run: DesignRun, limits: Limits) -> DesignResult | None:
         return run.cancelled()
     if chosen is not None and chosen.verified:
         how = f"from the {chosen.sdp}" + (f" at λ = {chosen.rate:.6g}" if chosen.rate else "") + note
-        return run.conclude(chosen.iterate, how, lyapunov=CERTIFICATE)
+        return run.conclude(chosen.iterate, how, lyapunov=CERTIFICATE, check=chosen.check)
     if not final(problem, limits):
         return None
     if chosen is None:

@@ -12,18 +12,23 @@ The decrease test is absolute on purpose: for S with an eigenvalue at (or
 within rounding of) 1, the Stein solver still returns an X ≻ 0, huge along the
 critical direction, whose *relative* residual is tiny; its absolute decrease
 X − SᵀXS is then nowhere near I.
+
+:func:`verify_gains` also returns what the check computed from the gains, S and ρ(S)
+(:class:`ErrorDynamics`), so that a design checks its final gains once and its
+figures (:mod:`dse_engine.performance`) reuse them.
 """
 
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
-from dse_engine.gains import GainsLike, as_gains, error_matrix
+from dse_engine.gains import Gains, GainsLike, as_gains, error_matrix
 from dse_engine.matrices import Matrix
 from dse_engine.problem import Problem
 from dse_engine.stein import solve_stein
@@ -106,6 +111,46 @@ def check_structure(problem: Problem, W: Matrix) -> tuple[bool, float, list[str]
     return not reasons, row_error, reasons
 
 
+@dataclass(frozen=True, eq=False)
+class ErrorDynamics:
+    """The error matrix S = W⊗A + LC − M̄ of one set of gains, built from them alone, and ρ(S)."""
+
+    gains: Gains
+    S: Matrix
+    spectral_radius: float
+
+    def of(self, gains: Gains) -> bool:
+        """Whether these are the figures of ``gains``: the same object or entrywise the same matrices."""
+        mine = self.gains
+        return gains is mine or all(
+            np.array_equal(a, b) for a, b in zip((gains.W, *gains.L, *gains.M), (mine.W, *mine.L, *mine.M), strict=True)
+        )
+
+
+def error_dynamics(problem: Problem, gains: GainsLike) -> ErrorDynamics:
+    """S and ρ(S) of ``gains``, from the gains alone."""
+    gains = as_gains(problem, gains)
+    S = error_matrix(problem, gains)
+    return ErrorDynamics(gains, S, spectral_radius(S))
+
+
+@dataclass(frozen=True, eq=False)
+class GainsCheck:
+    """:func:`verify_gains`'s answer: the :class:`Verification` and the S and ρ(S) it was computed from."""
+
+    dynamics: ErrorDynamics
+    rate: float | None  # the rate checked; None: plain stability
+    verification: Verification
+
+    @property
+    def passed(self) -> bool:
+        return self.verification.passed
+
+    @property
+    def S(self) -> Matrix:
+        return self.dynamics.S
+
+
 def verify(problem: Problem, gains: GainsLike, rate: float | None = None) -> Verification:
     """Check the gains independently of how they were found.
 
@@ -114,10 +159,15 @@ def verify(problem: Problem, gains: GainsLike, rate: float | None = None) -> Ver
     Lyapunov function decaying at least as fast as rate², found from the gains
     alone. ``spectral_radius`` is ρ(S) itself either way.
     """
-    gains = as_gains(problem, gains)
-    structure_ok, row_error, reasons = check_structure(problem, gains.W)
-    S = error_matrix(problem, gains)
-    rho = spectral_radius(S)
+    return verify_gains(problem, gains, rate).verification
+
+
+def verify_gains(problem: Problem, gains: GainsLike | ErrorDynamics, rate: float | None = None) -> GainsCheck:
+    """:func:`verify`, keeping S and ρ(S); given an :class:`ErrorDynamics` (of :func:`error_dynamics`) it
+    checks those gains and reuses their S and ρ(S) instead of building them again."""
+    dynamics = gains if isinstance(gains, ErrorDynamics) else error_dynamics(problem, gains)
+    structure_ok, row_error, reasons = check_structure(problem, dynamics.gains.W)
+    S, rho = dynamics.S, dynamics.spectral_radius
     if rate is None:
         scaled, named = S, "S"
         if not rho < 1:
@@ -144,7 +194,7 @@ def verify(problem: Problem, gains: GainsLike, rate: float | None = None) -> Ver
                 f"X − {named}ᵀX{named} ≥ {decrease:.3g}·I is not resolved in floating point"
                 f" (rounding bound {rounding:.3g})"
             )
-    return Verification(
+    verification = Verification(
         passed=not reasons,
         spectral_radius=rho,
         lyapunov_min_eigenvalue=min_eigenvalue,
@@ -154,3 +204,12 @@ def verify(problem: Problem, gains: GainsLike, rate: float | None = None) -> Ver
         structure_ok=structure_ok,
         reasons=tuple(reasons),
     )
+    return GainsCheck(dynamics, rate, verification)
+
+
+def final_check(problem: Problem, gains: Gains, check: GainsCheck | None = None) -> GainsCheck:
+    """The check of a design's final ``gains`` at plain stability: ``check`` itself when it is that one,
+    a check reusing its S and ρ(S) when it is of the same gains at a rate, else a check from scratch."""
+    if check is None or not check.dynamics.of(gains):
+        return verify_gains(problem, gains)
+    return check if check.rate is None else verify_gains(problem, check.dynamics)

@@ -445,3 +445,56 @@ def test_verify_gives_the_same_verdict_with_the_blocked_stein_solver(monkeypatch
     assert blocked.passed == reference.passed
     assert_allclose(blocked.lyapunov_decrease, reference.lyapunov_decrease, rtol=1e-6)
     assert_allclose(blocked.lyapunov_rounding_bound, reference.lyapunov_rounding_bound, rtol=1e-9)
+
+
+def count_calls(monkeypatch, function, key) -> dict[bytes, int]:
+    """Replace ``function`` wherever a dse_engine module bound it by a wrapper counting its calls by
+    ``key(args, result)``: a count, not a mock, for the function still computes."""
+    import sys
+
+    counts: dict[bytes, int] = {}
+
+    def counting(*args, **kwargs):
+        result = function(*args, **kwargs)
+        counts[key(args, result)] = counts.get(key(args, result), 0) + 1
+        return result
+
+    for name, module in list(sys.modules.items()):
+        if name.startswith("dse_engine") and module is not None and module.__dict__.get(function.__name__) is function:
+            monkeypatch.setattr(module, function.__name__, counting)
+    return counts
+
+
+NOISE = {"process": 0.01, "measurement": 0.1}
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},  # Algorithm 1 from the block-diagonal start, which is already complementary
+        {"objective": "fastest"},  # rate programs, bisection, then the ρ(S) polish
+        {"objective": "min_variance", "noise": NOISE},
+        {"lyapunov": "factor_width"},  # the scalable rung: verified inside the factor-width design
+        {"lyapunov": "factor_width", "objective": "fastest"},  # verified at each λ, then at plain stability
+    ],
+    ids=["default", "fastest", "min_variance", "factor_width", "factor_width_fastest"],
+)
+def test_a_design_verifies_its_final_gains_once(monkeypatch, options):
+    """Each set of gains gets one Stein solve; the final gains' S and ρ(S) are built once and the
+    certificate, the performance figures and the history reuse them."""
+    from dse_engine import DesignOptions, design, gains, verification
+
+    problem = paper_problem("gb")
+    stein = count_calls(monkeypatch, verification.lyapunov_certificate, lambda args, _: args[0].tobytes())
+    radius = count_calls(monkeypatch, verification.spectral_radius, lambda args, _: args[0].tobytes())
+    built = count_calls(monkeypatch, gains.error_matrix, lambda _, S: S.tobytes())
+    result = design(problem, DesignOptions(**options))
+    assert result.feasible
+    final = error_matrix(problem, result.numeric_gains(problem)).tobytes()
+    assert stein[final] == 1
+    assert max(stein.values()) == 1  # no matrix's Stein equation solved twice: no gains verified twice
+    assert result.performance.spectral_radius == result.verification.spectral_radius
+    if options.get("objective") != "fastest" or "lyapunov" in options:  # the polish evaluates ρ(S) itself
+        assert radius[final] == 1
+        assert built[final] == 1
+        assert result.verification.spectral_radius in [row.spectral_radius for row in result.history]
