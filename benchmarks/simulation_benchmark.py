@@ -20,7 +20,7 @@ import numpy as np
 
 from dse_engine import design, paper_problem
 from dse_engine.baselines import BUILT_IN, ComparisonOptions, compare
-from dse_engine.stochastic import StochasticOptions, simulate_stochastic
+from dse_engine.stochastic import StochasticLimits, StochasticOptions, simulate_stochastic
 
 NOISE = {"process": 0.01, "measurement": 0.1}
 
@@ -94,9 +94,10 @@ def main() -> None:
 
     print(f"\nmemory of one call, {runs} runs, no loss (answer = 4 series of (T+1)·N floats as Python lists)")
     print(f"{'steps':>8} {'peak MB':>9} {'answer MB':>10} {'work MB':>8}")
+    longest = StochasticLimits(max_steps=steps * 10)  # above the default limit, as DSE_MAX_SIMULATION_STEPS may set
     for length in (steps // 10, steps, steps * 10):
         options = StochasticOptions(noise=NOISE, runs=runs, seed=1)
-        peak = peak_mb(lambda o=options, t=length: simulate_stochastic(problem, gains, t, o))
+        peak = peak_mb(lambda o=options, t=length: simulate_stochastic(problem, gains, t, o, limits=longest))
         answer_mb = peak_mb(lambda t=length: [np.zeros(t + 1).tolist() for _ in range(4 * N)])
         print(f"{length:>8} {peak:>9.1f} {answer_mb:>10.1f} {peak - answer_mb:>8.1f}")
 

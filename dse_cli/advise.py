@@ -17,15 +17,17 @@ from typing import Any
 from dse_cli.local import option_choices, with_overrides
 from dse_cli.output import EXIT_OK, EXIT_UNAVAILABLE, fail, write_json
 from dse_cli.remote import client
+from dse_engine.wording import progress_line
 
 FINISHED = ("succeeded", "failed", "cancelled")
 
 
 def _changes(text: str) -> list[Any]:
-    """``add-edge,add-sensor`` (dashes or underscores), or a JSON list of explicit changes."""
+    """``add-edge,add-sensor`` (dashes or underscores: the engine and the service take both), or a JSON list
+    of explicit changes."""
     if text.lstrip().startswith("["):
         return json.loads(text)
-    return [kind.strip().replace("-", "_") for kind in text.split(",") if kind.strip()]
+    return [kind.strip() for kind in text.split(",") if kind.strip()]
 
 
 def _closing(document: dict[str, Any]) -> int:
@@ -38,7 +40,6 @@ def cmd_advise(args: argparse.Namespace) -> int:
     if args.server is not None:
         return _remote(args, changes)
     from dse_engine import load_problem, study
-    from dse_engine.studies import progress_line
 
     problem = with_overrides(args, load_problem(args.problem))
     progress = None if args.quiet else (lambda result, done: print(progress_line(result, done), file=sys.stderr))
@@ -68,13 +69,8 @@ def _remote(args: argparse.Namespace, changes: list[Any]) -> int:
             for result in document["results"]:
                 if result["design_id"] not in seen and not args.quiet:
                     seen.add(result["design_id"])
-                    figure = result["spectral_radius"]
-                    tail = "" if figure is None else f", ρ(S) = {figure:.3g}"
-                    print(
-                        f"[{len(seen)}/{document['progress']['total']}] design {result['design_id']}"
-                        f" {result['change']}: {result['outcome']}{tail}",
-                        file=sys.stderr,
-                    )
+                    progress = {"done": len(seen), "total": document["progress"]["total"]}
+                    print(progress_line(result, progress), file=sys.stderr)  # the words of a local study
             if document["status"] in FINISHED:
                 break
             if deadline is not None and time.monotonic() >= deadline:
@@ -92,7 +88,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     advise.add_argument(
         "--changes",
         required=True,
-        help="kinds: add-edge, add-sensor, remove-edge, remove-sensor (comma-separated), or a JSON list of changes",
+        help="kinds: add-edge, add-sensor, remove-edge, remove-sensor (comma-separated; add_edge and the like too),"
+        " or a JSON list of changes",
     )
     advise.add_argument(
         "--objective", choices=option_choices("objective"), default="feasible", help="what ranks the candidates"

@@ -54,10 +54,11 @@ def _number(value: float | None, spec: str) -> str:
 
 
 def print_iteration(row: dict[str, Any]) -> None:
-    """One history row on stderr: the program, its objective, ‖QP−I‖, ρ(S), λmax(SᵀQS−Q), status."""
+    """One history row on stderr, named as the API names its fields: ``index``, the program, its objective,
+    ‖QP−I‖, ρ(S), λmax(SᵀQS−Q), status."""
     seconds = row.get("seconds")
     print(
-        f"iteration {row['index']:3d}  {row.get('program', 'ccl'):<14}"
+        f"index {row['index']:3d}  {row.get('program', 'ccl'):<14}"
         f" objective = {_number(row['objective'], '.6g'):>10}"
         f"  ‖QP−I‖ = {_number(row['complementarity_gap'], '.3e')}"
         f"  ρ(S) = {_number(row['spectral_radius'], '.6f')}"

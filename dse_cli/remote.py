@@ -152,7 +152,11 @@ def cmd_history(args: argparse.Namespace) -> int:
 def add_commands(commands: argparse._SubParsersAction) -> None:
     submit = commands.add_parser("submit", help="queue a design on a dse service; --wait shows its progress")
     submit.add_argument("problem", help="problem document (JSON)")
-    submit.add_argument("--wait", action="store_true", help="wait for the outcome, one line per iteration on stderr")
+    submit.add_argument(
+        "--wait",
+        action="store_true",
+        help="wait for the outcome, one line per history row (index, program, …) on stderr",
+    )
     submit.add_argument(
         "--output", "-o", help="write the design (with --wait: RESULT.json, as `dse design` writes) here"
     )

@@ -5,7 +5,9 @@ A change is what a study tries (:mod:`dse_engine.studies`). Its JSON form::
     {"kind": "add_edge" | "remove_edge", "source": "2", "target": "4"}
     {"kind": "add_sensor" | "remove_sensor", "node": "4", "row": [0, 1, 0, 0, 0]}
 
-Node ids are the problem's own (strings); ``row`` is one row of C_i, length n.
+Node ids are the problem's own (strings); ``row`` is one row of C_i, length n. A kind
+may be spelled with hyphens too (``add-edge``, as the command line takes it), in a kind
+name or a change's ``kind``; :func:`canonical` turns it into the form above.
 :func:`candidate_changes` turns a request — kind names, each meaning every candidate
 of that kind, and explicit changes — into the validated list; :func:`apply_change`
 builds the candidate problem.
@@ -13,7 +15,7 @@ builds the candidate problem.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -46,30 +48,17 @@ CHANGE = TypeAdapter(Change)
 ChangeRequest = Sequence[str | dict[str, Any] | EdgeChange | SensorChange]
 
 
-def _row_text(row: Sequence[float]) -> str:
-    """x_k for a unit row e_kᵀ, else the row itself."""
-    nonzero = [k for k, value in enumerate(row) if value != 0]
-    if len(nonzero) == 1 and row[nonzero[0]] == 1:
-        return f"x_{nonzero[0] + 1}"
-    return "[" + ", ".join(f"{value:g}" for value in row) + "]"
+def canonical(entry: Any) -> Any:
+    """A request entry with its kind spelled with underscores: 'add-edge' → 'add_edge'.
 
-
-def describe(change: EdgeChange | SensorChange) -> str:
-    """The change in words: 'adding edge 2→4', 'adding a sensor of x_2 at node 4'."""
-    verb = "adding" if change.kind.startswith("add") else "removing"
-    if isinstance(change, EdgeChange):
-        return f"{verb} edge {change.source}→{change.target}"
-    if change.kind == "add_sensor":
-        return f"{verb} a sensor of {_row_text(change.row)} at node {change.node}"
-    return f"{verb} node {change.node}'s sensor of {_row_text(change.row)}"
-
-
-def label(change: EdgeChange | SensorChange) -> str:
-    """A short name for charts: '+2→4', '+4:x_2', '−2→4'."""
-    sign = "+" if change.kind.startswith("add") else "−"
-    if isinstance(change, EdgeChange):
-        return f"{sign}{change.source}→{change.target}"
-    return f"{sign}{change.node}:{_row_text(change.row)}"
+    ``entry`` is a kind name or an explicit change (a dict with ``kind``); anything else
+    comes back as it is, for :func:`candidate_changes` to refuse.
+    """
+    if isinstance(entry, str):
+        return entry.replace("-", "_")
+    if isinstance(entry, Mapping) and isinstance(entry.get("kind"), str):
+        return {**entry, "kind": canonical(entry["kind"])}
+    return entry
 
 
 def _in_row_space(C: np.ndarray, row: np.ndarray) -> bool:
@@ -160,7 +149,8 @@ def candidate_changes(problem: Problem, request: ChangeRequest) -> list[EdgeChan
 
     Each entry is a kind name (every candidate of that kind: every absent ordered pair
     for add_edge, every unit row e_kᵀ a node does not yet measure for add_sensor, every
-    edge or sensor row for the removals) or one explicit change. Repeats are dropped.
+    edge or sensor row for the removals) or one explicit change; a kind may be spelled
+    with hyphens (:func:`canonical`). Repeats are dropped.
 
     Raises
     ------
@@ -169,11 +159,12 @@ def candidate_changes(problem: Problem, request: ChangeRequest) -> list[EdgeChan
     """
     errors: list[FieldError] = []
     chosen: list[EdgeChange | SensorChange] = []
-    for k, entry in enumerate(request):
+    for k, given in enumerate(request):
         path = f"changes[{k}]"
+        entry = canonical(given)
         if isinstance(entry, str):
             if entry not in CHANGE_KINDS:
-                errors.append(FieldError(path, f"{path} '{entry}' is not one of {', '.join(CHANGE_KINDS)}"))
+                errors.append(FieldError(path, f"{path} '{given}' is not one of {', '.join(CHANGE_KINDS)}"))
             else:
                 chosen.extend(_all_of_kind(problem, entry))
             continue

@@ -318,7 +318,7 @@ def ranking_figure(
     grey, with their outcome written when they have no figure. The base problem's
     figure is a dashed line.
     """
-    from dse_engine.changes import CHANGE, label
+    from dse_engine.wording import label
 
     document = study.model_dump(mode="json") if hasattr(study, "model_dump") else dict(study)  # type: ignore[attr-defined]
     key = "mse" if document.get("objective") == "min_variance" else "spectral_radius"
@@ -349,7 +349,7 @@ def ranking_figure(
         axes.axvline(1.0, color="C3", linewidth=0.8)
     axes.set_xlim(0, right)
     size = "small" if len(shown) <= 15 else "x-small" if len(shown) <= 30 else 5
-    axes.set_yticks(positions, [label(CHANGE.validate_python(r["change"])) for r in shown], fontsize=size)
+    axes.set_yticks(positions, [label(r["change"]) for r in shown], fontsize=size)
     axes.set_xlabel(name)
     axes.grid(True, axis="x", alpha=0.3)
     axes.set_title(f"Study ranking, objective {document.get('objective', 'feasible')}")

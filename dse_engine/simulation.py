@@ -27,7 +27,9 @@ from dse_engine.problem import Problem
 # A trajectory difference is trusted while it matches the exact error to this
 # fraction of the error's own size.
 AGREEMENT_TOLERANCE = 1e-6
-MAX_STEPS = 100_000
+# The default limit on T of every simulation: the command line's, StochasticLimits.max_steps and the
+# service's DSE_MAX_SIMULATION_STEPS (which may set another).
+MAX_STEPS = 10_000
 
 
 class Trajectories(BaseModel):
@@ -120,6 +122,7 @@ def simulate(
     inputs: ArrayLike | None = None,
     seed: int | None = None,
     trajectories: bool = False,
+    max_steps: int = MAX_STEPS,
 ) -> SimulationResult:
     """Simulate ``steps`` steps and return the per-node error norms for t = 0..steps.
 
@@ -133,10 +136,12 @@ def simulate(
         Zero when omitted, constant for a vector, one row per step otherwise.
     trajectories : bool
         Also return x(t) and x̂_i(t) from a full plant-and-observer run.
+    max_steps : int
+        The largest ``steps`` accepted (the service passes its own limit).
     """
     errors: list[FieldError] = []
-    if not 0 <= steps <= MAX_STEPS:
-        errors.append(FieldError("steps", f"steps must be between 0 and {MAX_STEPS}, got {steps}"))
+    if not 0 <= steps <= max_steps:
+        errors.append(FieldError("steps", f"steps must be between 0 and {max_steps}, got {steps}"))
         steps = 0
     x, x_hat = _initial_states(problem, x0, xhat0, seed, errors)
     u = _input_sequence(problem, inputs, steps, errors)

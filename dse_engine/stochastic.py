@@ -34,7 +34,7 @@ from dse_engine.montecarlo import Statistics, divergence_threshold, monte_carlo
 from dse_engine.noise import Noise, NoiseSpec, build_noise
 from dse_engine.problem import Problem
 from dse_engine.second_moment import MAX_STACKED_STATES, lossy_steady_state_mse
-from dse_engine.simulation import _initial_states, _input_sequence
+from dse_engine.simulation import MAX_STEPS, _initial_states, _input_sequence
 from dse_engine.verification import spectral_radius
 
 
@@ -42,7 +42,7 @@ from dse_engine.verification import spectral_radius
 class StochasticLimits:
     """Bounds on a stochastic request; the service sets its own."""
 
-    max_steps: int = 100_000
+    max_steps: int = MAX_STEPS  # the limit of a noise-free simulation too
     max_runs: int = 10_000
     # runs × steps × N·n_x: 100 runs × 10⁴ steps of G_b is 2.5·10⁷ and takes well under a second.
     max_work: int = 500_000_000

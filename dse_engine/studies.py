@@ -7,7 +7,8 @@ or with observability (a sensor row). :func:`study` tries each change of a list
 1. the candidate first goes through :func:`dse_engine.analyze`; one that cannot work
    (a source component not jointly detectable) is answered at once, with no SDP;
 2. the others are designed with the study's objective and verified as usual;
-3. results are ranked (:func:`rank`) and summed up in words (:func:`summarise`).
+3. results are ranked (:func:`rank`) and summed up in words (:func:`summarise`); each
+   finished candidate makes a line for a terminal (:func:`dse_engine.wording.progress_line`).
 
 The pieces are separate so that a service can run each candidate as an ordinary
 queued design and rebuild the document as results arrive::
@@ -35,12 +36,13 @@ from pydantic import BaseModel, ConfigDict, Field, model_serializer
 
 from dse_engine.algorithm import design
 from dse_engine.analysis import analyze
-from dse_engine.changes import CHANGE, Change, ChangeRequest, apply_change, candidate_changes, describe
+from dse_engine.changes import CHANGE, Change, ChangeRequest, apply_change, candidate_changes
 from dse_engine.document import parse_problem, problem_to_document
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.options import Objective
 from dse_engine.problem import Limits, Problem
 from dse_engine.result import Outcome
+from dse_engine.wording import describe
 
 OBJECTIVES: tuple[str, ...] = get_args(Objective)
 Status = Literal["queued", "running", "succeeded", "cancelled", "failed"]  # as a design's
@@ -201,15 +203,6 @@ def _essential_sentence(removals: list[CandidateResult]) -> str:
         return "; ".join(describe(c).removeprefix("removing ") for c in changes) or "none"
 
     return f" Essential (removing it loses the design): {names(essential)}. Not essential: {names(spare)}."
-
-
-def progress_line(result: CandidateResult, progress: Progress) -> str:
-    """One line per finished candidate, for a terminal: '[3/35] adding edge 2→4: feasible, ρ(S) = 0.67'."""
-    figures_text = [f"ρ(S) = {result.spectral_radius:.3g}"] if result.spectral_radius is not None else []
-    if result.mse is not None:
-        figures_text.append(f"MSE = {result.mse:.3g}")
-    tail = ", ".join([result.outcome.value, *figures_text])
-    return f"[{progress.done}/{progress.total}] {describe(result.change)}: {tail}"
 
 
 def summarise(base: Figures | None, results: list[CandidateResult], objective: Objective) -> str:
@@ -386,8 +379,8 @@ def study(
         The base; its options (start, lyapunov, noise, ...) apply to every candidate,
         with ``options.objective`` set to ``objective``.
     changes : list
-        Kind names ("add_edge", "add_sensor", "remove_edge", "remove_sensor") and/or
-        explicit changes (:mod:`dse_engine.changes`).
+        Kind names ("add_edge", "add_sensor", "remove_edge", "remove_sensor"; "add-edge"
+        and the like too) and/or explicit changes (:mod:`dse_engine.changes`).
     objective : "feasible", "fastest" or "min_variance"
         Also what candidates are ranked by: ρ(S), or the total steady-state MSE.
     workers : int

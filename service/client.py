@@ -7,7 +7,7 @@
 
     with DseClient("http://127.0.0.1:8000") as dse:
         design = dse.submit(paper_document("gb"), idempotency_key="gb-1")
-        done = dse.wait(design["id"], on_progress=print)     # one history row per CCL iteration
+        done = dse.wait(design["id"], on_progress=print)     # each history row: index, objective, …
         if done["outcome"] == "feasible":
             gains = dse.gains(design["id"])                  # W, L, M and verification
             mat = dse.gains(design["id"], format="mat")      # bytes for MATLAB's load
@@ -225,7 +225,7 @@ class DseClient:
         return self._request("GET", f"/designs/{design_id}/gains", params={"format": format}).content
 
     def history(self, design_id: int) -> dict[str, Any]:
-        """The convergence history of the current attempt: ``iterations``, one row per CCL iteration."""
+        """The convergence history of the current attempt: ``iterations``, one row per SDP, by ``index``."""
         return self._json("GET", f"/designs/{design_id}/history")
 
     def simulate(

@@ -12,6 +12,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 from dse_engine import Limits, StochasticLimits
 
 _ENGINE_LIMITS = Limits()
+_ENGINE_STOCHASTIC_LIMITS = StochasticLimits()
 
 
 def _cores() -> int:
@@ -61,7 +62,9 @@ class Settings(BaseSettings):
     max_inputs: int = Field(_ENGINE_LIMITS.max_inputs, ge=0)
     max_outputs_per_node: int = Field(_ENGINE_LIMITS.max_outputs_per_node, ge=0)
     max_edges: int = Field(_ENGINE_LIMITS.max_edges, ge=0)
-    max_simulation_steps: int = Field(10_000, ge=1, description="Largest T accepted by a simulation request.")
+    max_simulation_steps: int = Field(
+        _ENGINE_STOCHASTIC_LIMITS.max_steps, ge=1, description="Largest T accepted by a simulation request."
+    )
     max_simulation_runs: int = Field(1_000, ge=1, description="Most Monte Carlo runs of a simulation or comparison.")
     max_simulation_work: int = Field(
         200_000_000, ge=1, description="Largest runs × steps × N·n_x of one simulation or comparison."

@@ -13,7 +13,7 @@ from numpy.testing import assert_allclose
 
 from dse_cli.main import main
 from dse_cli.output import EXIT_INVALID, EXIT_OK, ending
-from dse_engine import Gains, paper_document, paper_problem, parse_problem, simulate, verify
+from dse_engine import Gains, StochasticLimits, paper_document, paper_problem, parse_problem, simulate, verify
 from dse_engine.examples import PAPER_CASES
 
 ANALYSIS_KEYS = {
@@ -144,6 +144,26 @@ def test_simulate_with_seed_and_trajectories_matches_the_library(tmp_path, capsy
     assert data["precision_note"] is None
 
 
+def test_simulate_takes_as_many_steps_as_the_service_by_default(tmp_path, capsys):
+    from service.config import Settings
+
+    limit = Settings.model_fields["max_simulation_steps"].default  # DSE_MAX_SIMULATION_STEPS unset
+    assert StochasticLimits().max_steps == limit  # dse compare's and dse simulate --runs' limit
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    result = write_json(tmp_path / "result.json", scalar_result())
+    assert main(["simulate", str(problem), str(result), "--steps", str(limit + 1)]) == EXIT_INVALID
+    assert f"steps must be between 0 and {limit}" in capsys.readouterr().err
+    assert main(["simulate", str(problem), str(result), "--steps", str(limit), "-o", str(tmp_path / "s.json")]) == 0
+
+
+def test_the_progress_line_names_the_row_index_as_the_api_does(tmp_path, capsys):
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    assert main(["design", str(problem), "-o", str(tmp_path / "result.json")]) == EXIT_OK
+    rows = json.loads((tmp_path / "result.json").read_text(encoding="utf-8"))["history"]
+    lines = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("feasible")]
+    assert [line.split()[:2] for line in lines] == [["index", str(row["index"])] for row in rows]
+
+
 def test_simulate_a_result_without_gains_exits_2(tmp_path, capsys):
     problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
     result = write_json(tmp_path / "result.json", {"outcome": "not_found", "message": "no gains"})
@@ -260,6 +280,49 @@ def test_advise_names_the_sensor_that_makes_a_blind_network_work(tmp_path, capsy
     assert verify(better, Gains.from_document(gains, better)).passed  # the top result's design verifies
     err = capsys.readouterr().err
     assert "[2/2]" in err and "node 4" in study["summary"]
+
+
+class StudyService:
+    """A stand-in for the service behind `dse advise --server`: a study of two candidates, one finished per poll."""
+
+    base_url = "http://dse.test"
+
+    def __init__(self) -> None:
+        self.body: dict[str, Any] | None = None
+        edge = {"kind": "add_edge", "source": "1", "target": "3"}
+        sensor = {"kind": "add_sensor", "node": "4", "row": [0.0, 1.0, 0.0, 0.0, 0.0]}
+        first = {"change": edge, "outcome": "feasible", "spectral_radius": 0.6651, "mse": None, "design_id": 5}
+        second = {"change": sensor, "outcome": "not_detectable", "spectral_radius": None, "mse": None, "design_id": 6}
+        running = {"id": 1, "status": "running", "progress": {"done": 1, "total": 2}, "results": [first]}
+        done = {**running, "status": "succeeded", "progress": {"done": 2, "total": 2}, "results": [first, second]}
+        self.documents = iter([running, {**done, "summary": "Adding edge 1→3 ranks first."}])
+
+    def __enter__(self) -> StudyService:
+        return self
+
+    def __exit__(self, *exception: object) -> None:
+        pass
+
+    def submit_study(self, body: dict[str, Any], idempotency_key: str | None = None) -> dict[str, Any]:
+        self.body = body
+        return {"id": 1, "status": "queued"}
+
+    def study(self, study_id: int) -> dict[str, Any]:
+        return next(self.documents)
+
+
+def test_advise_on_a_service_prints_the_lines_a_local_study_prints(tmp_path, capsys, monkeypatch):
+    import dse_cli.advise
+
+    service = StudyService()
+    monkeypatch.setattr(dse_cli.advise, "client", lambda args: service)
+    problem = write_json(tmp_path / "ga.json", paper_document("ga"))
+    argv = ["advise", str(problem), "--changes", "add-edge,add_sensor", "--server", service.base_url, "--wait"]
+    assert main([*argv, "--poll", "0", "-o", str(tmp_path / "study.json")]) == EXIT_OK
+    lines = capsys.readouterr().err.splitlines()
+    assert "[1/2] adding edge 1→3: feasible, ρ(S) = 0.665" in lines
+    assert "[2/2] adding a sensor of x_2 at node 4: not_detectable" in lines
+    assert service.body is not None and service.body["changes"] == ["add-edge", "add_sensor"]  # the service takes both
 
 
 def test_design_with_objective_fastest_writes_its_certificate(tmp_path, capsys):

@@ -224,7 +224,8 @@ def test_memory_of_a_long_run_does_not_hold_the_runs():
 
     problem = small_network()
     options = StochasticOptions(noise=NOISE, runs=50, seed=1)
-    draws = prepare(problem, options, 50_000).draws(problem.n_nodes * problem.n_states)
+    long = StochasticLimits(max_steps=50_000)  # above the default limit, as DSE_MAX_SIMULATION_STEPS may set
+    draws = prepare(problem, options, 50_000, limits=long).draws(problem.n_nodes * problem.n_states)
     assert draws.chunk_steps * options.runs * problem.n_nodes * problem.n_states <= CHUNK_FLOATS
     assert draws.chunk_steps < 50_000
 

@@ -15,11 +15,12 @@ import pytest
 
 import dse_engine.studies as study_module
 from dse_engine import DesignOptions, Problem, ProblemError, paper_problem, verify
-from dse_engine.changes import EdgeChange, SensorChange, apply_change, candidate_changes, describe
+from dse_engine.changes import EdgeChange, SensorChange, apply_change, candidate_changes
 from dse_engine.gains import Gains
 from dse_engine.plots import ranking_plot
 from dse_engine.result import Outcome
-from dse_engine.studies import CandidateResult, Figures, Progress, progress_line, rank, study, summarise
+from dse_engine.studies import CandidateResult, Figures, Progress, rank, study, summarise
+from dse_engine.wording import describe, label, progress_line
 
 EDGE_24 = EdgeChange(kind="add_edge", source="2", target="4")
 C4_PRIME = SensorChange(kind="add_sensor", node="4", row=[0, 1, 0, 0, 0])  # node 4 also measures x_2
@@ -52,6 +53,18 @@ def test_change_json_is_exactly_the_documented_shape():
     assert C4_PRIME.model_dump() == {"kind": "add_sensor", "node": "4", "row": [0, 1, 0, 0, 0]}
     parsed = candidate_changes(paper_problem("ga"), [{"kind": "add_sensor", "node": "4", "row": [0, 1, 0, 0, 0]}])
     assert parsed == [C4_PRIME]
+
+
+def test_kinds_may_be_spelled_with_hyphens_as_the_command_line_takes_them():
+    problem = paper_problem("ga")
+    assert candidate_changes(problem, ["add-edge"]) == candidate_changes(problem, ["add_edge"])
+    explicit = candidate_changes(problem, [{"kind": "add-sensor", "node": "4", "row": [0, 1, 0, 0, 0]}])
+    assert explicit == [C4_PRIME] and explicit[0].kind == "add_sensor"
+    removal = candidate_changes(paper_problem("gb"), [{"kind": "remove-edge", "source": "2", "target": "4"}])
+    assert removal == [EdgeChange(kind="remove_edge", source="2", target="4")]
+    with pytest.raises(ProblemError) as caught:
+        candidate_changes(problem, ["add-link"])
+    assert caught.value.errors[0].field == "changes[0]" and "'add-link'" in caught.value.errors[0].message
 
 
 def test_invalid_changes_are_all_reported_with_their_fields():
@@ -227,6 +240,23 @@ def test_a_study_stops_when_asked_and_can_keep_figures_only():
 def test_the_progress_line_names_the_change_and_its_figure():
     line = progress_line(answer("feasible", 0.6712), Progress(done=3, total=35))
     assert line == "[3/35] adding edge 2→4: feasible, ρ(S) = 0.671"
+
+
+def test_the_progress_line_reads_the_same_from_the_json_a_service_returns():
+    result = CandidateResult(change=C4_PRIME, outcome=Outcome.FEASIBLE, spectral_radius=0.49, mse=2.5, message="")
+    served = {**result.model_dump(mode="json"), "design_id": 7}
+    line = progress_line(served, {"done": 1, "total": 2})
+    assert line == progress_line(result, Progress(done=1, total=2))
+    assert line == "[1/2] adding a sensor of x_2 at node 4: feasible, ρ(S) = 0.49, MSE = 2.5"
+
+
+def test_chart_labels_name_the_change_in_words_not_a_sign():
+    removal = EdgeChange(kind="remove_edge", source="2", target="4")
+    assert [label(EDGE_24), label(removal)] == ["add 2→4", "remove 2→4"]
+    unit = SensorChange(kind="remove_sensor", node="4", row=[1, 0, 0, 0, 0])
+    assert [label(C4_PRIME), label(unit)] == ["add x_2 at 4", "remove x_1 at 4"]
+    assert label(SensorChange(kind="add_sensor", node="3", row=[0, 0, 1, 1, 0])) == "add [0, 0, 1, 1, 0] at 3"
+    assert label(removal.model_dump()) == "remove 2→4"  # the JSON form, as the chart reads it
 
 
 def test_an_unknown_objective_is_refused():

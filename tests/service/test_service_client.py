@@ -179,7 +179,7 @@ def test_dse_submit_waits_with_progress_and_writes_a_result_the_engine_reads(ser
         "submit", str(problem), "--wait", "--poll", "0.05", "--output", str(result), DSE_SERVER=server.base_url
     )
     assert submitted.returncode == 0, submitted.stderr
-    assert "iteration   0" in submitted.stderr and "ρ(S) = 0.66" in submitted.stderr
+    assert "index   0" in submitted.stderr and "ρ(S) = 0.66" in submitted.stderr
     assert "feasible:" in submitted.stderr
     document = json.loads(result.read_text())
     assert document["outcome"] == "feasible" and document["verification"]["passed"]
@@ -213,7 +213,7 @@ def test_dse_submit_exits_1_with_the_reason_when_no_gains_are_found(server: Serv
     submitted = run_dse("submit", str(problem), "--wait", "--poll", "0.05", "--server", server.base_url)
     assert submitted.returncode == 1, submitted.stderr
     lines = submitted.stderr.splitlines()
-    assert [line.split()[1] for line in lines if line.startswith("iteration")] == ["0", "1", "2", "3"]
+    assert [line.split()[1] for line in lines if line.startswith("index")] == ["0", "1", "2", "3"]
     assert any(line.startswith("not_found: No verified gains") for line in lines)
     assert any(line.startswith("hint:") and "edge" in line for line in lines)
     assert json.loads(submitted.stdout)["outcome"] == "not_found"
@@ -243,7 +243,7 @@ def test_dse_designs_history_and_plot_from_the_service(server: Server, tmp_path:
     table = run_dse("designs", "--server", server.base_url)
     assert table.returncode == 0 and f"{design_id:>6}  succeeded  feasible" in table.stdout
     history = run_dse("history", str(design_id), "--server", server.base_url)
-    assert history.returncode == 0 and "block_diagonal" in history.stderr and "iteration   0" in history.stderr
+    assert history.returncode == 0 and "block_diagonal" in history.stderr and "index   0" in history.stderr
     image = tmp_path / "convergence.png"
     plotted = run_dse("plot", "convergence", "--design", str(design_id), "-o", str(image), "--server", server.base_url)
     assert plotted.returncode == 0, plotted.stderr
@@ -315,3 +315,5 @@ def test_dse_advise_on_the_service_waits_and_ranks_the_candidates(server: Server
     with DseClient(server.base_url) as client:
         assert client.gains(design)["verification"]["passed"]  # each candidate is an ordinary design
     assert "[2/2]" in advised.stderr
+    assert "adding a sensor of x_2 at node 4: feasible, ρ(S) = " in advised.stderr  # the words of `dse advise`
+    assert "adding edge 1→3: not_detectable" in advised.stderr

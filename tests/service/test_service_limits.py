@@ -11,6 +11,10 @@ from service_problems import ENDLESS, quick
 from service_support import wait_iterating, wait_status
 from test_service_api import assert_problem
 
+from dse_engine import StochasticLimits
+from dse_engine.simulation import MAX_STEPS
+from service.config import Settings
+
 pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
 
 
@@ -58,6 +62,21 @@ def test_simulation_steps_are_limited(make_client) -> None:
     body = assert_problem(client.post(url, json={"steps": 51}), 422)
     assert body["errors"][0]["field"] == "steps"
     assert client.post(url, json={"steps": 50}).status_code == 200
+
+
+def test_the_step_limit_is_the_engines_and_the_environment_may_raise_it(make_client, monkeypatch) -> None:
+    monkeypatch.delenv("DSE_MAX_SIMULATION_STEPS", raising=False)
+    assert Settings().max_simulation_steps == MAX_STEPS == StochasticLimits().max_steps  # as `dse simulate`'s
+    monkeypatch.setenv("DSE_MAX_SIMULATION_STEPS", str(MAX_STEPS + 5))
+    raised = Settings()
+    assert raised.max_simulation_steps == raised.stochastic_limits.max_steps == MAX_STEPS + 5
+    client = make_client(max_simulation_steps=raised.max_simulation_steps)
+    design_id = client.post("/designs", json=quick()).json()["id"]
+    wait_status(client, design_id, "succeeded")
+    url = f"/designs/{design_id}/simulations"
+    assert len(client.post(url, json={"steps": MAX_STEPS + 5}).json()["error_norms"]["1"]) == MAX_STEPS + 6
+    body = assert_problem(client.post(url, json={"steps": MAX_STEPS + 6}), 422)
+    assert body["errors"][0]["field"] == "steps" and str(MAX_STEPS + 5) in body["errors"][0]["message"]
 
 
 def test_unfinished_designs_per_client_are_limited(make_client) -> None:

@@ -74,3 +74,38 @@ def test_bad_studies_name_the_field(make_client) -> None:
     )
     assert objective["errors"][0]["field"] == "objective"
     assert_problem(client.get("/studies/99"), 404)
+
+
+def test_study_errors_are_titled_by_what_is_wrong_the_request_or_its_problem(make_client) -> None:
+    client = make_client()
+    problem = paper_document("gb")
+    wrong = {"problem": problem, "changes": ["add_wing", {"kind": "add_edge", "source": "1", "target": "9"}]}
+    refused = assert_problem(client.post("/studies", json=wrong), 422)
+    assert refused["title"] == "Invalid study request" and "study request" in refused["detail"]
+    assert {error["field"] for error in refused["errors"]} == {"changes[0]", "changes[1].target"}
+    broken = {**problem, "edges": [*problem["edges"], {"source": "1", "target": "9"}]}
+    unsound = assert_problem(client.post("/studies", json={"problem": broken, "changes": ["remove_edge"]}), 422)
+    assert unsound["title"] == "Invalid problem document"
+    assert all(not error["field"].startswith(("changes", "problem")) for error in unsound["errors"])
+    noiseless = {"problem": problem, "changes": ["remove_edge"], "objective": "min_variance"}
+    needs_noise = assert_problem(client.post("/studies", json=noiseless), 422)
+    assert needs_noise["title"] == "Invalid problem document" and needs_noise["errors"][0]["field"] == "options.noise"
+
+
+def test_kinds_may_be_spelled_with_hyphens_and_are_stored_with_underscores(make_client) -> None:
+    client = make_client()
+    problem = paper_document("gb")
+    explicit = {"kind": "remove-edge", "source": "2", "target": "4"}
+    hyphens = {"problem": problem, "changes": ["remove-sensor", explicit]}
+    study = client.post("/studies", json=hyphens, headers={"Idempotency-Key": "spelled"})
+    assert study.status_code == 202, study.json()
+    underscores = {"problem": problem, "changes": ["remove_sensor", {**explicit, "kind": "remove_edge"}]}
+    again = client.post("/studies", json=underscores, headers={"Idempotency-Key": "spelled"})
+    assert again.json()["id"] == study.json()["id"] and again.headers["idempotent-replayed"] == "true"
+    client.post(f"/studies/{study.json()['id']}/cancel")
+    schema = client.get("/openapi.json").json()["components"]["schemas"]
+    assert (
+        '"add_edge", "add_sensor", "remove_edge", "remove_sensor"'
+        in schema["StudyRequest"]["properties"]["changes"]["description"]
+    )
+    assert schema["EdgeChange"]["properties"]["kind"]["enum"] == ["add_edge", "remove_edge"]

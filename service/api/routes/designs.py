@@ -7,7 +7,6 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, Response
 
 from dse_engine import (
-    FieldError,
     Outcome,
     ProblemDocument,
     ProblemError,
@@ -204,11 +203,14 @@ def simulate_design(
     options = StochasticOptions.model_validate(request.model_dump(include=set(StochasticOptions.model_fields)))
     try:
         if not request.is_stochastic(problem):
-            if request.steps > settings.max_simulation_steps:
-                limit = settings.max_simulation_steps
-                raise ProblemError([FieldError("steps", f"steps is {request.steps}; at most {limit} are allowed")])
             result = simulate(
-                problem, gains, request.steps, seed=request.seed, trajectories=request.trajectories, **given
+                problem,
+                gains,
+                request.steps,
+                seed=request.seed,
+                trajectories=request.trajectories,
+                max_steps=settings.max_simulation_steps,
+                **given,
             )
             return Simulation(design_id=design.id, **result.to_document().model_dump())
         limits = settings.stochastic_limits

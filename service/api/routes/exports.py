@@ -142,7 +142,7 @@ def error_plot(
             title="Invalid request",
             errors=[FieldError("query.steps", f"steps must be at most {settings.max_simulation_steps}")],
         )
-    simulation = simulate(problem, gains, steps, seed=seed)
+    simulation = simulate(problem, gains, steps, seed=seed, max_steps=settings.max_simulation_steps)
     rho = (design.verification or {}).get("spectral_radius")
     title = f"Design {design.id}: estimation error at each node" + (f", ρ(S) = {rho:.4g}" if rho is not None else "")
     image = plots.error_plot(simulation, format=format.value, width=width, height=height, title=title)

@@ -6,16 +6,17 @@ from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, Query, Response
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy.orm import Session
 
-from dse_engine import FieldError, ProblemDocument, StudyDocument, plots
+from dse_engine import FieldError, ProblemDocument, ProblemError, StudyDocument, plots
+from dse_engine.changes import canonical
 from service.api import views
 from service.api.deps import OWNER, CallerDep, DatabaseDep, ReadSession, SettingsDep
 from service.api.routes.exports import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
 from service.db.models import DesignStatus, Study
 from service.db.types import utc_now
-from service.errors import ApiError, problem_responses
+from service.errors import ApiError, problem_responses, summary
 from service.store import designs, studies
 
 router = APIRouter(prefix="/studies", tags=["studies"], responses=problem_responses(422))
@@ -28,10 +29,16 @@ class StudyRequest(BaseModel):
     changes: list[str | dict[str, Any]] = Field(
         description='Kinds ("add_edge", "add_sensor", "remove_edge", "remove_sensor": every candidate of that'
         ' kind) or explicit changes ({"kind": "add_edge", "source": "2", "target": "4"}, {"kind": "add_sensor",'
-        ' "node": "4", "row": [0, 1, 0, 0, 0]}).',
+        ' "node": "4", "row": [0, 1, 0, 0, 0]}). A kind may be spelled with hyphens ("add-edge", as `dse advise`'
+        " takes it); the study stores it with underscores.",
         min_length=1,
     )
     objective: Literal["feasible", "fastest", "min_variance"] = "feasible"
+
+    @field_validator("changes")
+    @classmethod
+    def _canonical_kinds(cls, changes: list[str | dict[str, Any]]) -> list[str | dict[str, Any]]:
+        return [canonical(entry) for entry in changes]
 
 
 class StudyLinks(BaseModel):
@@ -63,6 +70,11 @@ class StudyPage(BaseModel):
     total: int
     limit: int
     offset: int
+
+
+def _of_the_request(field: str) -> bool:
+    """Whether an error's field is the study's own (``changes[2].source``, ``objective``), not its problem's."""
+    return field.split("[", 1)[0].split(".", 1)[0] in ("changes", "objective")
 
 
 def _links(study_id: int) -> StudyLinks:
@@ -126,6 +138,15 @@ def submit_study(
         ) from None
     except (designs.IdempotencyConflict, designs.QueueFull) as refused:
         raise views.refusal(refused, settings.heartbeat_seconds, "study") from None
+    except ProblemError as error:
+        if not any(_of_the_request(e.field) for e in error.errors):
+            raise  # options a design refuses: the problem document's fault, titled as for POST /designs
+        raise ApiError(
+            422,
+            f"The study request is invalid: {summary(error.errors)}.",
+            title="Invalid study request",
+            errors=error.errors,
+        ) from None
     study = submission.study
     response.headers["Location"] = f"/studies/{study.id}"
     if not submission.created:
