@@ -67,6 +67,15 @@ def cmd_design(args: argparse.Namespace) -> int:
     from dse_engine import design, load_problem
 
     problem = with_overrides(args, load_problem(args.problem))
+    if args.plan:
+        from dse_engine import plan
+
+        ladder = plan(problem)
+        if args.output:
+            write_json(ladder.to_dict(), args.output)
+        else:
+            print(ladder.to_text())
+        return EXIT_OK
     progress = None if args.quiet else (lambda record: print_iteration(record.to_dict()))
     result = design(problem, on_iteration=progress)
     code, closing = ending("succeeded", result.outcome.value, result.message)
@@ -224,6 +233,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     design_cmd.add_argument("--margin", type=float, help="override options.margin")
     _add_method_flags(design_cmd)
     design_cmd.add_argument("--quiet", "-q", action="store_true", help="no per-iteration progress")
+    design_cmd.add_argument(
+        "--plan", action="store_true", help="print the programs the design would try, in order, and solve nothing"
+    )
     design_cmd.set_defaults(run=cmd_design)
 
     simulate_cmd = commands.add_parser("simulate", help="simulate the observers of a design")

@@ -6,6 +6,7 @@ framework and no database. Typical use::
     from dse_engine import paper_problem, analyze, design, simulate, error_plot, gains_to_mat
     problem = paper_problem("gb")
     analyze(problem).to_dict()
+    print(plan(problem))                      # the programs design will try, solving nothing
     result = design(problem)                  # Algorithm 1, verified
     simulation = simulate(problem, result.gains, steps=60)
     png = error_plot(simulation)              # like the paper's Fig. 3
@@ -31,6 +32,7 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ im
     from dse_engine.examples import paper_document, paper_problem
     from dse_engine.exports import gains_to_mat, gains_to_npz
     from dse_engine.gains import Gains, GainsDocument, error_matrix
+    from dse_engine.ladder import Plan, Rung, plan
     from dse_engine.noise import Noise
     from dse_engine.options import DesignOptions, NoiseSpec
     from dse_engine.plots import comparison_plot, convergence_plot, error_plot, ranking_plot
@@ -55,6 +57,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "examples": ("paper_document", "paper_problem"),
     "exports": ("gains_to_mat", "gains_to_npz"),
     "gains": ("Gains", "GainsDocument", "error_matrix"),
+    "ladder": ("Plan", "Rung", "plan"),
     "noise": ("Noise",),
     "options": ("DesignOptions", "NoiseSpec"),
     "plots": ("comparison_plot", "convergence_plot", "error_plot", "ranking_plot"),
@@ -105,10 +108,12 @@ __all__ = [
     "NoiseSpec",
     "Outcome",
     "Performance",
+    "Plan",
     "PlotError",
     "Problem",
     "ProblemDocument",
     "ProblemError",
+    "Rung",
     "SensorChange",
     "SimulationDocument",
     "SimulationResult",
@@ -134,6 +139,7 @@ __all__ = [
     "paper_document",
     "paper_problem",
     "parse_problem",
+    "plan",
     "problem_to_document",
     "ranking_plot",
     "reweight",

@@ -12,10 +12,11 @@ Lemma 1(3) it is a point the iteration converges to, and the loop ends at once.
 Whatever stops the loop, the outcome is ``feasible`` only if the final gains
 pass :func:`dse_engine.verification.verify`, which looks at the gains alone.
 
-:func:`design` dispatches on ``options.objective``: ``fastest`` and
-``min_variance`` (and any required ``options.rate``) use the block-diagonal
+:func:`design` runs the stages of :func:`dse_engine.ladder.plan` in order: ``fastest``
+and ``min_variance`` (and any required ``options.rate``) use the block-diagonal
 programs of :mod:`dse_engine.objectives`; ``feasible`` runs Algorithm 1 where
-the full Q is affordable and the block-diagonal design otherwise. Every
+the full Q is affordable and the block-diagonal design otherwise; large networks
+start with the factor-width certificate (:mod:`dse_engine.scalable`). Every
 feasible result carries a certificate (re-checked from its Q and gains) and
 performance figures (:mod:`dse_engine.performance`).
 """
@@ -25,7 +26,7 @@ from __future__ import annotations
 import time
 
 from dse_engine.analysis import analyze
-from dse_engine.errors import ProblemError
+from dse_engine.ladder import Plan, Program, Stage, plan
 from dse_engine.objectives import design_fastest, design_feasible, design_min_variance, new_search, robust_start
 from dse_engine.problem import DesignOptions, Limits, Problem
 from dse_engine.result import DesignResult, Outcome, StopReason
@@ -36,7 +37,7 @@ from dse_engine.run import (
     complementarity_gap,
     nmi_holds,
 )
-from dse_engine.scalable import design_scalable, takes_the_scalable_rung
+from dse_engine.scalable import design_scalable
 from dse_engine.sdp import CCLProgram, Iterate, SolveReport
 from dse_engine.verification import GainsCheck, verify
 
@@ -76,28 +77,35 @@ def design(
     if options is not None:
         problem = problem.with_options(options)
     limits = limits or Limits()
-    if errors := problem.design_errors(limits):
-        raise ProblemError(errors)
+    ladder = plan(problem, limits=limits)  # raises ProblemError as design_errors says
     run = DesignRun(problem, on_iteration, should_stop)
     analysis = analyze(problem)
     if not analysis.necessary_conditions_hold:
         return run.end(Outcome.NOT_DETECTABLE, analysis.findings[0])
     if run.stop_requested():
         return run.cancelled()
-    options = problem.options
-    if takes_the_scalable_rung(problem, limits) and (answer := design_scalable(run, limits)) is not None:
-        return answer
-    if options.objective == "fastest":
-        return design_fastest(run)
-    if options.objective == "min_variance":
+    for stage in ladder.stages:
+        if (answer := _run_stage(stage, run, ladder, limits)) is not None:
+            return answer
+    raise AssertionError(f"the last stage of the plan gave no answer:\n{ladder}")
+
+
+def _run_stage(stage: Stage, run: DesignRun, ladder: Plan, limits: Limits) -> DesignResult | None:
+    """The answer of one stage of the plan, or None when the plan goes on to the next."""
+    if stage is Stage.FACTOR_WIDTH:
+        return design_scalable(run, limits, final=ladder.factor_width_final)
+    if stage is Stage.FASTEST:
+        return design_fastest(run, with_polish=ladder.has(Program.POLISH))
+    if stage is Stage.MIN_VARIANCE:
         return design_min_variance(run)
-    affordable = problem.n_nodes * problem.n_states <= limits.max_full_stacked_states
-    if options.rate is not None or options.lyapunov == "block_diagonal" or not affordable:
+    if stage is Stage.FEASIBLE:
         return design_feasible(run)
-    return _algorithm_1(run)
+    return _algorithm_1(run, block_diagonal_start=ladder.has(Program.BLOCK_DIAGONAL))
 
 
-def _start_point(run: DesignRun) -> tuple[SolveReport, Iterate | None, CCLProgram | None, str, GainsCheck | None]:
+def _start_point(
+    run: DesignRun, block_diagonal_start: bool
+) -> tuple[SolveReport, Iterate | None, CCLProgram | None, str, GainsCheck | None]:
     """Solve for (Q_0, P_0): the report, the point (None on failure), the CCL program if built, a note, and
     the verification of the point's gains if the start has done it.
 
@@ -105,7 +113,7 @@ def _start_point(run: DesignRun) -> tuple[SolveReport, Iterate | None, CCLProgra
     compiling it is the most expensive step for large networks.
     """
     note = ""
-    if run.problem.options.start == "block_diagonal":
+    if block_diagonal_start:
         # P_0 = Q_0⁻¹ exactly, so the loop would end at once: only a start whose gains verify is worth it.
         start = robust_start(run, new_search(run))
         if start.point is not None:
@@ -123,10 +131,10 @@ def _start_point(run: DesignRun) -> tuple[SolveReport, Iterate | None, CCLProgra
     return report, program.iterate() if report.usable else None, program, note, None
 
 
-def _algorithm_1(run: DesignRun) -> DesignResult:
+def _algorithm_1(run: DesignRun, block_diagonal_start: bool) -> DesignResult:
     problem, options = run.problem, run.problem.options
     iteration_started = time.perf_counter()
-    report, point, program, note, start_check = _start_point(run)
+    report, point, program, note, start_check = _start_point(run, block_diagonal_start)
     if report.status == "cancelled":
         return run.cancelled()
     if point is None:

@@ -229,7 +229,7 @@ def _consensus(problem: Problem, setup: Setup, x0: Matrix, gain: float) -> Estim
     e0 = np.repeat(x0[:, None, :], N, axis=1)
     squared0 = np.einsum("rnk,rnk->rn", e0, e0)
     threshold = divergence_threshold(squared0, noise_scale(noise))
-    draws = setup.draws(N * problem.n_states * (problem.n_states + 1))
+    draws = setup.draws(problem.stacked_states * (problem.n_states + 1))
     stats = monte_carlo(filter_.advance, (e0, filter_.initial_covariance()), squared0, draws, threshold)
     result = _finished(stats, problem.node_ids, threshold)
     if filter_.unbounded_at is not None and stats.diverged_at == filter_.unbounded_at:

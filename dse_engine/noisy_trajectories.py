@@ -45,7 +45,7 @@ def run_zero_draws(problem: Problem, setup) -> tuple[Matrix, Matrix, np.ndarray]
     T, n, E = setup.steps, problem.n_states, len(problem.edges)
     p = sum(c.shape[0] for c in problem.C)
     w, v, lost = np.zeros((T, n)), np.zeros((T, p)), np.zeros((T, E), dtype=bool)
-    for start, length, ws, vs, losts in setup.draws(problem.n_nodes * n + n + E).chunks():
+    for start, length, ws, vs, losts in setup.draws(problem.stacked_states + n + E).chunks():
         rows = slice(start, start + length)
         if ws is not None:
             w[rows] = ws[:, 0]

@@ -24,6 +24,7 @@ import numpy as np
 
 from dse_engine.block_diagonal import BlockDiagonalProgram
 from dse_engine.gains import Gains
+from dse_engine.ladder import bisection_bracket
 from dse_engine.performance import noise_covariance, rate_floor, steady_state_covariance
 from dse_engine.polish import full_certificate, polish
 from dse_engine.rate import Attempt, RateSearch, certified_rate, node_scalings
@@ -34,10 +35,6 @@ from dse_engine.variance import VarianceProgram
 from dse_engine.verification import GainsCheck, error_dynamics, spectral_radius, verify_gains
 
 BELOW_TARGET = 1 - 1e-3
-BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
-LARGE_TOLERANCE = 0.1  # the same from COARSE_FROM on
-COARSE_FROM = 100  # N·n_x from which one SDP takes tens of seconds (80 s on the 10×10 ring): at most 4 steps
-POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs eigenvectors of S per step)
 
 
 class Start:
@@ -140,19 +137,16 @@ def design_feasible(run: DesignRun) -> DesignResult:
     return run.conclude(start.point, start.how, check=start.check)
 
 
-def design_fastest(run: DesignRun) -> DesignResult:
-    """Bisection on the certified rate λ, then a polish of ρ(S) kept only if verified and better."""
+def design_fastest(run: DesignRun, with_polish: bool) -> DesignResult:
+    """Bisection on the certified rate λ, then (if ``with_polish``, the plan's choice by size) a polish of ρ(S)
+    kept only if verified and better."""
     problem, options = run.problem, run.problem.options
     run.result.start = "block_diagonal"
     search = new_search(run)
     start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
     if start.point is None:
         return _failed(run, start)
-    stacked = problem.n_nodes * problem.n_states
-    large = stacked >= COARSE_FROM
-    # Clarabel has no warm start and a solve costs the same at every λ (about 80 s at N·n_x = 400), so
-    # large problems get a coarser bracket: at most 4 bisection steps after the start.
-    search.bisect(rate_floor(problem), LARGE_TOLERANCE if large else BISECTION_TOLERANCE, 4 if large else 8)
+    search.bisect(rate_floor(problem), *bisection_bracket(problem.stacked_states))
     if run.stop_requested():
         return run.cancelled()
     best = search.best_verified()
@@ -166,7 +160,7 @@ def design_fastest(run: DesignRun) -> DesignResult:
             f"No design certifies ρ(S) ≤ {options.rate:g}: the best rate certified is λ = {rate:.6g}.",
         )
     lyapunov = "block_diagonal"
-    if stacked <= POLISH_MAX_STACKED:
+    if with_polish:
         polished = _polish(run, check, rate)
         if polished is not None:
             (point, check), lyapunov, how = polished, "full", how + ", then polished (BFGS on ρ(S))"

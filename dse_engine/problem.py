@@ -170,6 +170,11 @@ class Problem:
         return len(self.C)
 
     @property
+    def stacked_states(self) -> int:
+        """N·n_x, the side of the stacked error e, of Q and of S."""
+        return self.n_nodes * self.n_states
+
+    @property
     def n_inputs(self) -> int:
         return self.B.shape[1]
 
@@ -202,45 +207,9 @@ class Problem:
 
     def design_errors(self, limits: Limits | None = None) -> list[FieldError]:
         """What stops :func:`dse_engine.design` from running these options; other commands ignore them."""
-        limits = limits or Limits()
-        errors = []
-        stacked = self.n_nodes * self.n_states
-        if self.options.lyapunov == "full" and stacked > limits.max_full_stacked_states:
-            errors.append(
-                FieldError(
-                    "options.lyapunov",
-                    f"N·n_x = {stacked} is above {limits.max_full_stacked_states}, the largest size"
-                    " a full-Q design (Algorithm 1) finishes in reasonable time; use options.lyapunov"
-                    " 'auto' (the default) or 'block_diagonal', which scale further",
-                )
-            )
-        if self.options.lyapunov == "full" and (self.options.objective != "feasible" or self.options.rate is not None):
-            errors.append(
-                FieldError(
-                    "options.lyapunov",
-                    "options.objective 'fastest' and 'min_variance' and options.rate are designed with the"
-                    " block-diagonal programs; use options.lyapunov 'auto' or 'block_diagonal'",
-                )
-            )
-        block_diagonal_limit = limits.max_block_diagonal_stacked_states
-        if self.options.lyapunov == "block_diagonal" and stacked > block_diagonal_limit:
-            errors.append(
-                FieldError(
-                    "options.lyapunov",
-                    f"N·n_x = {stacked} is above {block_diagonal_limit}, the largest size the full block-diagonal"
-                    " SDP solves in reasonable time and memory; use options.lyapunov 'auto' (the default) or"
-                    " 'factor_width', which take networks up to N·n_x = " + str(limits.max_stacked_states),
-                )
-            )
-        if self.options.objective == "min_variance" and self.noise is None:
-            errors.append(
-                FieldError(
-                    "options.noise",
-                    "options.objective 'min_variance' needs options.noise: the process and measurement"
-                    " noise covariances whose steady-state error variance it minimises",
-                )
-            )
-        return errors
+        from dse_engine.ladder import refusals  # the ladder's rules; it imports this module
+
+        return refusals(self, limits)
 
 
 def _check_node_ids(node_ids: Sequence[str] | None, n_nodes: int, errors: list[FieldError]) -> list[str]:

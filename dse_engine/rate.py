@@ -131,7 +131,7 @@ class RateProgram:
     def __init__(self, problem: Problem, scalings: list[Matrix] | None = None):
         self.problem = problem
         self.blocks = ScaledBlocks(problem, scalings)
-        size = 2 * problem.n_nodes * problem.n_states
+        size = 2 * problem.stacked_states
         self.rate_squared = cp.Parameter(nonneg=True, value=1.0, name="rate_squared")
         self.margin = cp.Parameter(nonneg=True, value=problem.options.margin, name="margin")
         Q, QS = self.blocks.Q(), self.blocks.QS()

@@ -45,7 +45,7 @@ class DesignRun:
         self.should_stop = should_stop
         self.started = time.perf_counter()
         self.result = DesignResult(
-            outcome=Outcome.NOT_FOUND, message="", objective_lower_bound=2.0 * problem.n_nodes * problem.n_states
+            outcome=Outcome.NOT_FOUND, message="", objective_lower_bound=2.0 * problem.stacked_states
         )
 
     def stop_requested(self) -> bool:

@@ -1,6 +1,7 @@
 """The scalable rung of the ``auto`` ladder: the block factor-width-two certificate first.
 
-From N·n_x = :data:`FACTOR_WIDTH_FROM` on, one factor-width SDP (:mod:`dse_engine.factor_width`)
+From N·n_x = :data:`dse_engine.ladder.FACTOR_WIDTH_FROM` on (:func:`dse_engine.ladder.plan` decides),
+one factor-width SDP (:mod:`dse_engine.factor_width`)
 costs a fraction of the full block-diagonal SDP (2.6× less at N·n_x = 100, 3.7–10× at 400,
 ``benchmarks/scalable_benchmark.py``) and grows about linearly with nodes and edges. It is more
 conservative, so where it finds no verified gains and the block-diagonal programs are still
@@ -17,36 +18,18 @@ from __future__ import annotations
 import time
 
 from dse_engine.factor_width import CERTIFICATE, FactorWidthDesign, design_factor_width, fastest_factor_width
-from dse_engine.problem import Limits, Problem
+from dse_engine.problem import Limits
 from dse_engine.result import DesignResult, Outcome
 from dse_engine.run import DesignRun
 
-FACTOR_WIDTH_FROM = 100  # N·n_x from which auto tries the factor-width certificate first
 FASTEST_TOLERANCE = 0.05  # width of the final bracket on λ: every step is one large SDP
 
 
-def takes_the_scalable_rung(problem: Problem, limits: Limits) -> bool:
-    """Whether ``design`` starts with (or, for ``lyapunov: factor_width``, uses only) the factor-width certificate."""
-    options = problem.options
-    if options.lyapunov == "factor_width":
-        return True
-    if options.lyapunov != "auto":
-        return False
-    stacked = problem.n_nodes * problem.n_states
-    if stacked > limits.max_block_diagonal_stacked_states:
-        return True  # no other program is affordable
-    # fastest and min_variance run on the less conservative block-diagonal programs wherever those are affordable.
-    return options.objective == "feasible" and stacked >= FACTOR_WIDTH_FROM
+def design_scalable(run: DesignRun, limits: Limits, final: bool) -> DesignResult | None:
+    """The factor-width design, or None when the ladder should go on to the block-diagonal programs.
 
-
-def final(problem: Problem, limits: Limits) -> bool:
-    """Whether the factor-width answer is the design's answer (no block-diagonal program after it)."""
-    stacked = problem.n_nodes * problem.n_states
-    return problem.options.lyapunov == "factor_width" or stacked > limits.max_block_diagonal_stacked_states
-
-
-def design_scalable(run: DesignRun, limits: Limits) -> DesignResult | None:
-    """The factor-width design, or None when the ladder should go on to the block-diagonal programs."""
+    ``final``: no block-diagonal program comes after (the plan's only stage), so the answer is the design's.
+    """
     problem, options = run.problem, run.problem.options
     run.result.start = CERTIFICATE
     started = time.perf_counter()  # of the solve being recorded
@@ -66,7 +49,7 @@ def design_scalable(run: DesignRun, limits: Limits) -> DesignResult | None:
     else:
         chosen = design_factor_width(problem, options.rate, options.objective)
         record(chosen)
-        if options.objective == "min_variance" and not chosen.verified and final(problem, limits):
+        if options.objective == "min_variance" and not chosen.verified and final:
             # No block-diagonal program comes after: the feasibility certificate still gives a verified design.
             failure = chosen.message.rstrip(".")
             note = f", as the min-variance program gave none ({failure[0].lower()}{failure[1:]})"
@@ -78,7 +61,7 @@ def design_scalable(run: DesignRun, limits: Limits) -> DesignResult | None:
     if chosen is not None and chosen.verified:
         how = f"from the {chosen.sdp}" + (f" at λ = {chosen.rate:.6g}" if chosen.rate else "") + note
         return run.conclude(chosen.iterate, how, lyapunov=CERTIFICATE, check=chosen.check)
-    if not final(problem, limits):
+    if not final:
         return None
     if chosen is None:
         return run.end(Outcome.SOLVER_FAILED, "The block factor-width-two SDP was not solved.")
@@ -89,9 +72,8 @@ def design_scalable(run: DesignRun, limits: Limits) -> DesignResult | None:
         outcome = Outcome.SOLVER_FAILED
     else:
         outcome = Outcome.NOT_FOUND
-    stacked = problem.n_nodes * problem.n_states
     beyond = (
-        f" At N·n_x = {stacked} the full block-diagonal SDP is not affordable"
+        f" At N·n_x = {problem.stacked_states} the full block-diagonal SDP is not affordable"
         f" (above {limits.max_block_diagonal_stacked_states})."
         if problem.options.lyapunov == "auto"
         else ""

@@ -130,7 +130,7 @@ def prepare(
     if not 1 <= options.runs <= limits.max_runs:
         errors.append(FieldError("runs", f"runs must be between 1 and {limits.max_runs}, got {options.runs}"))
     else:
-        work = options.runs * steps * problem.n_nodes * problem.n_states
+        work = options.runs * steps * problem.stacked_states
         if work > limits.max_work:
             errors.append(
                 FieldError(
@@ -341,7 +341,7 @@ def initial_errors(
 def _lossy_exact(problem: Problem, gains: Gains, setup: Setup, exact: Matrix | None) -> dict | None:
     if not np.any(setup.loss > 0):
         return _per_node(exact, problem.node_ids)
-    if problem.n_nodes * problem.n_states > MAX_STACKED_STATES:
+    if problem.stacked_states > MAX_STACKED_STATES:
         return None
     return _per_node(lossy_steady_state_mse(problem, gains, setup.noise, setup.loss), problem.node_ids)
 
@@ -381,7 +381,7 @@ def simulate_stochastic(
     squared0 = np.einsum("rbk,rbk->rb", blocks, blocks)
     exact = exact_steady_state_mse(problem, gains, setup.noise)
     threshold = divergence_threshold(squared0, noise_scale(setup.noise), None if exact is None else exact.max())
-    draws = setup.draws(problem.n_nodes * problem.n_states + problem.n_states + len(problem.edges))
+    draws = setup.draws(problem.stacked_states + problem.n_states + len(problem.edges))
     stats = monte_carlo(system.advance, e0, squared0, draws, threshold)
     ids = problem.node_ids
     # model_construct: the engine's own numbers need no validation (it costs ~0.2 s for 10⁴ steps).

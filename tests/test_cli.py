@@ -334,6 +334,17 @@ def test_design_with_objective_fastest_writes_its_certificate(tmp_path, capsys):
     assert "certified rate λ" in capsys.readouterr().err
 
 
+def test_design_plan_lists_the_programs_without_solving(tmp_path, capsys):
+    problem = write_json(tmp_path / "gb.json", paper_document("gb"))
+    assert main(["design", str(problem), "--plan", "--objective", "fastest"]) == EXIT_OK
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "N·n_x = 25, objective fastest, lyapunov auto:" and "1. rate_retry" in lines[1]
+    output = tmp_path / "plan.json"
+    assert main(["design", str(problem), "--plan", "--lyapunov", "factor_width", "-o", str(output)]) == EXIT_OK
+    rungs = json.loads(output.read_text(encoding="utf-8"))["rungs"]
+    assert [rung["program"] for rung in rungs] == ["factor_width"]
+
+
 @pytest.mark.parametrize("lyapunov", ["auto", "full", "block_diagonal", "factor_width"])
 def test_design_takes_every_lyapunov_mode_the_engine_has(tmp_path, lyapunov):
     problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from datetime import datetime
 from typing import Any
 
@@ -13,7 +13,7 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from dse_engine import Limits, Problem, ProblemDocument, parse_problem
+from dse_engine import Limits, Problem, ProblemDocument, ladder, parse_problem
 from service.db.database import Database
 from service.db.models import FINISHED, Design, DesignIteration, DesignStatus
 from service.jobs.transitions import compare_and_set
@@ -28,20 +28,8 @@ MAX_DESIGN_ID = 2**31 - 1
 
 
 def run_limits(problem: Problem) -> Limits:
-    """The limits a stored design runs under. An explicit choice (``lyapunov`` full or block_diagonal)
-    was accepted at submission under the limits then in force, so it runs whatever its size; ``auto``
-    keeps the engine's own thresholds for which rung is affordable."""
-    options, default = problem.options, Limits()
-    explicit_block_diagonal = options.lyapunov == "block_diagonal"
-    return replace(
-        default,
-        max_full_stacked_states=ACCEPTED.max_full_stacked_states
-        if options.lyapunov == "full"
-        else default.max_full_stacked_states,
-        max_block_diagonal_stacked_states=ACCEPTED.max_block_diagonal_stacked_states
-        if explicit_block_diagonal
-        else default.max_block_diagonal_stacked_states,
-    )
+    """The limits a stored design runs under: :func:`dse_engine.ladder.run_limits` with the accepted ones."""
+    return ladder.run_limits(problem.options, Limits(), ACCEPTED)
 
 
 def accepted_problem(document: dict[str, Any]) -> Problem:

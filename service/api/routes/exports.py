@@ -109,7 +109,7 @@ def convergence_plot(
     lower_bound = design.objective_lower_bound
     if lower_bound is None:  # recorded when the run ends; while it runs, Lemma 1's bound 2N·n_x
         problem = designs.stored_problem(design)
-        lower_bound = 2.0 * problem.n_nodes * problem.n_states
+        lower_bound = 2.0 * problem.stacked_states
     image = plots.convergence_plot(history, lower_bound, format=format.value, width=width, height=height)
     return Response(image, media_type=IMAGE_MEDIA_TYPES[format])
 

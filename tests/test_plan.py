@@ -1,0 +1,171 @@
+"""The design ladder as a table: which programs design() tries, in which order, decided without solving."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cvxpy
+import numpy as np
+import pytest
+
+from dse_engine import DesignOptions, Limits, Plan, Problem, ProblemError, Rung, design, paper_problem, plan
+from dse_engine.ladder import FACTOR_WIDTH_FROM, Program, Stage, run_limits
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from problems import ring_problem
+
+NOISE = {"process": 0.01, "measurement": 0.1}
+START = ["rate_retry", "continuation", "margin_retry", "scs_retry"]  # the robust start after the plain SDP
+PLAIN = ["block_diagonal", *START]
+MIN_VARIANCE = [*PLAIN, "min_variance", "min_variance_rescaled", "min_variance_scs"]
+BISECTION = ["bisection", "bisection retry"]
+CONDITIONAL = {"continuation", "margin_retry", "scs_retry", "bisection retry", "min_variance_rescaled", "ccl"}
+
+PROBLEMS = {
+    "gb": lambda: paper_problem("gb"),  # N·n_x = 25
+    "ring400": lambda: ring_problem(40, 10),
+    "ring1000": lambda: ring_problem(100, 10),
+}
+
+# (problem, objective, lyapunov) → the programs of the plan, in order.
+TABLE = {
+    ("gb", "feasible", "auto"): [*PLAIN, "lmi_start", "ccl"],
+    ("gb", "fastest", "auto"): [*START, *BISECTION, "polish"],
+    ("gb", "min_variance", "auto"): MIN_VARIANCE,
+    ("ring400", "feasible", "auto"): ["factor_width", *PLAIN],
+    ("ring400", "fastest", "auto"): [*START, *BISECTION],  # no polish above N·n_x = 100
+    ("ring400", "min_variance", "auto"): MIN_VARIANCE,
+    ("ring1000", "feasible", "auto"): ["factor_width"],
+    ("ring1000", "fastest", "auto"): ["factor_width"],
+    ("ring1000", "min_variance", "auto"): ["factor_width_min_variance", "factor_width"],
+    ("gb", "feasible", "block_diagonal"): PLAIN,
+    ("gb", "feasible", "full"): [*PLAIN, "lmi_start", "ccl"],
+    ("gb", "feasible", "factor_width"): ["factor_width"],
+    ("gb", "fastest", "block_diagonal"): [*START, *BISECTION, "polish"],
+    ("gb", "min_variance", "factor_width"): ["factor_width_min_variance", "factor_width"],
+    ("ring400", "feasible", "block_diagonal"): PLAIN,
+    ("ring400", "feasible", "factor_width"): ["factor_width"],
+    ("ring400", "fastest", "factor_width"): ["factor_width"],
+    ("ring1000", "min_variance", "factor_width"): ["factor_width_min_variance", "factor_width"],
+}
+
+
+@pytest.fixture(scope="module")
+def problems():
+    return {name: build() for name, build in PROBLEMS.items()}
+
+
+def options(objective: str, lyapunov: str = "auto", **more) -> DesignOptions:
+    noise = NOISE if objective == "min_variance" else None
+    return DesignOptions(objective=objective, lyapunov=lyapunov, noise=noise, **more)
+
+
+@pytest.mark.parametrize(("case", "objective", "lyapunov"), list(TABLE))
+def test_the_plan_lists_the_programs_in_the_order_design_tries_them(problems, case, objective, lyapunov):
+    ladder = plan(problems[case], options(objective, lyapunov))
+    assert [rung.program.value for rung in ladder.rungs] == TABLE[case, objective, lyapunov]
+    assert all(isinstance(rung, Rung) and rung.reason for rung in ladder.rungs)
+    # A rung that runs only when the ones before it gave no answer says so.
+    conditional = [rung for rung in ladder.rungs if rung.program.value in CONDITIONAL]
+    assert all(rung.reason.startswith(("if ", "while ")) for rung in conditional)
+
+
+def test_the_certificates_of_the_rungs(problems):
+    by_program = {rung.program: rung.certificate for rung in plan(problems["gb"]).rungs}
+    assert by_program[Program.BLOCK_DIAGONAL] == "block_diagonal" and by_program[Program.CCL] == "full"
+    assert plan(problems["gb"], options("fastest")).rungs[-1].certificate == "full"  # the polish
+    assert {rung.certificate for rung in plan(problems["ring1000"]).rungs} == {"factor_width"}
+    ring400 = plan(problems["ring400"])
+    assert [rung.certificate for rung in ring400.rungs][:2] == ["factor_width", "block_diagonal"]
+    assert ring400.stages == (Stage.FACTOR_WIDTH, Stage.FEASIBLE) and not ring400.factor_width_final
+    assert ring400.rungs[1].reason.startswith("if the factor-width certificate gave no verified gains")
+
+
+def test_the_other_routes_of_the_ladder(problems):
+    gb = problems["gb"]
+    assert plan(gb, options("feasible", start="lmi")).programs == (Program.LMI_START, Program.CCL)
+    # A required rate is a block-diagonal design; below 1 the plain SDP (λ = 1) is skipped.
+    assert [r.program.value for r in plan(gb, options("feasible", rate=0.9)).rungs] == START
+    assert [r.program.value for r in plan(gb, options("feasible", rate=1.0)).rungs] == PLAIN
+    assert [r.program.value for r in plan(gb, options("min_variance", rate=0.9)).rungs][:1] == ["rate_retry"]
+    # Where the full Q is not affordable, feasible is the block-diagonal design.
+    small = Limits(max_full_stacked_states=10)
+    assert plan(gb, limits=small).stages == (Stage.FEASIBLE,)
+    # The factor-width threshold is N·n_x ≥ 100, for feasible only.
+    at, below = ring_problem(10, 10), ring_problem(9, 11)
+    assert at.stacked_states == FACTOR_WIDTH_FROM and below.stacked_states == 99
+    assert plan(at).rungs[0].program is Program.FACTOR_WIDTH
+    assert plan(below).stages == (Stage.FEASIBLE,)
+    assert plan(at, options("fastest")).rungs[-1].program is Program.POLISH  # polish up to N·n_x = 100
+
+
+def test_the_plan_refuses_what_design_refuses(problems):
+    for case, lyapunov in (("ring400", "full"), ("ring1000", "block_diagonal")):
+        with pytest.raises(ProblemError) as refused:
+            plan(problems[case], options("feasible", lyapunov))
+        assert refused.value.errors[0].field == "options.lyapunov"
+    with pytest.raises(ProblemError):
+        plan(problems["gb"], options("fastest", "full"))
+    # The service's limits for a stored explicit choice run it whatever its size.
+    accepted = Limits(max_full_stacked_states=10**9, max_block_diagonal_stacked_states=10**9)
+    explicit = run_limits(options("feasible", "block_diagonal"), Limits(), accepted)
+    assert plan(problems["ring1000"], options("feasible", "block_diagonal"), explicit).programs[0] == "block_diagonal"
+    assert run_limits(options("feasible"), Limits(), accepted) == Limits()
+
+
+def test_plan_solves_nothing_and_answers_at_once(problems, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("plan() solved an SDP")
+
+    monkeypatch.setattr(cvxpy.Problem, "solve", refuse)
+    monkeypatch.setattr(cvxpy.Problem, "__init__", refuse)
+    started = time.perf_counter()
+    for case in PROBLEMS:
+        for objective in ("feasible", "fastest", "min_variance"):
+            ladder = plan(problems[case], options(objective))
+            assert isinstance(ladder, Plan) and ladder.rungs
+    assert time.perf_counter() - started < 0.5
+
+
+def test_plan_imports_no_solver():
+    code = (
+        "import sys; from dse_engine import paper_problem, plan; print(plan(paper_problem('gb')));"
+        " assert 'cvxpy' not in sys.modules, 'cvxpy imported'"
+    )
+    finished = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert finished.returncode == 0, finished.stderr
+    assert "1. block_diagonal" in finished.stdout and "[full]" in finished.stdout
+
+
+def test_the_plan_as_a_document(problems):
+    document = plan(problems["ring1000"], options("min_variance")).to_dict()
+    assert document["stacked_states"] == 1000 and document["lyapunov"] == "auto"
+    assert document["rungs"][0] == {
+        "program": "factor_width_min_variance",
+        "certificate": "factor_width",
+        "reason": document["rungs"][0]["reason"],
+        "stage": "factor_width",
+    }
+    assert "N·n_x = 1000 > 400" in document["rungs"][0]["reason"]
+
+
+def scalar_ring(n_nodes: int, options: DesignOptions | None = None) -> Problem:
+    edges = [(str(i + 1), str((i + 1) % n_nodes + 1)) for i in range(n_nodes)]
+    return Problem.build(1.2 * np.eye(1), [np.eye(1)] * n_nodes, edges, options=options)
+
+
+def test_the_program_a_design_ran_first_is_the_plans_first_rung(paper_designs):
+    problem, result = paper_designs("gb")
+    assert result.history[0].program == plan(problem).rungs[0].program
+    for small in (
+        scalar_ring(6, DesignOptions(objective="fastest")),
+        scalar_ring(6, DesignOptions(lyapunov="factor_width")),
+        scalar_ring(100),
+    ):
+        ran = [row.program for row in design(small).history]
+        ladder = plan(small)
+        assert ran[0] == ladder.rungs[0].program
+        assert set(ran) <= set(ladder.programs)
