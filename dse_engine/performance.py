@@ -55,12 +55,16 @@ def transient(S: Matrix, horizon: int = HORIZON) -> tuple[int | None, float]:
     step = scipy.sparse.csr_array(S) if large else S
     power = np.eye(size)
     peak = 1.0
+    direction = None  # the last top right singular vector: Sᵗ's is close to Sᵗ⁻¹'s, so Lanczos starts there
     for t in range(1, horizon + 1):
         power = step @ power
         frobenius = float(np.linalg.norm(power))
         if frobenius <= peak and frobenius > SETTLING_LEVEL * np.sqrt(size):
             continue
-        norm = _two_norm(power) if large else float(np.linalg.norm(power, 2))
+        if large:
+            norm, direction = _two_norm(power, direction)
+        else:
+            norm = float(np.linalg.norm(power, 2))
         peak = max(peak, norm)
         if norm <= SETTLING_LEVEL:
             return t, peak
@@ -69,12 +73,17 @@ def transient(S: Matrix, horizon: int = HORIZON) -> tuple[int | None, float]:
     return None, peak
 
 
-def _two_norm(matrix: Matrix) -> float:
-    """‖matrix‖₂ by Lanczos (ARPACK to machine precision), falling back to the SVD."""
+def _two_norm(matrix: Matrix, start: Matrix | None = None) -> tuple[float, Matrix | None]:
+    """‖matrix‖₂ by Lanczos (ARPACK to machine precision) from ``start``, and the top right singular vector.
+
+    Started cold on a design's Sᵗ, ARPACK can need thousands of iterations (clustered singular values);
+    from the previous power's vector it needs few. Falls back to the SVD, without a vector.
+    """
     try:
-        return float(scipy.sparse.linalg.svds(matrix, k=1, return_singular_vectors=False)[0])
-    except (scipy.sparse.linalg.ArpackNoConvergence, ValueError):
-        return float(np.linalg.norm(matrix, 2))
+        _, sigma, right = scipy.sparse.linalg.svds(matrix, k=1, v0=start, return_singular_vectors="vh")
+        return float(sigma[0]), right[0]
+    except (scipy.sparse.linalg.ArpackError, ValueError):  # ArpackNoConvergence among them
+        return float(np.linalg.norm(matrix, 2)), None
 
 
 def noise_covariance(problem: Problem, gains: Gains) -> Matrix:

@@ -20,6 +20,7 @@ from scipy.linalg import block_diag, solve_discrete_lyapunov
 from dse_engine import DesignOptions, Gains, Outcome, Problem, ProblemError, design, error_matrix, verify
 from dse_engine.kalman import steady_state_predictor
 from dse_engine.performance import (
+    LARGE,
     certificate,
     mse_bound,
     noise_covariance,
@@ -228,6 +229,25 @@ def test_settling_steps_and_peak_gain_by_brute_force():
     settling = next(t for t, value in enumerate(norms) if value <= 0.01)
     assert transient(S) == (settling, pytest.approx(max(norms)))
     assert transient(np.array([[0.999]]), horizon=50)[0] is None
+
+
+def test_large_transient_by_lanczos_matches_the_dense_norms():
+    """Above LARGE states the norms come from warm-started Lanczos: the same figures as dense 2-norms."""
+    rng = np.random.default_rng(3)
+    n, N = 10, 32  # a ring of blocks, 320 states: ρ(S) = 0.90, and the coupling makes ‖Sᵗ‖₂ peak at 1.78
+    S = np.zeros((n * N, n * N))
+    for i in range(N):
+        j = (i + 1) % N
+        S[i * n : (i + 1) * n, i * n : (i + 1) * n] = 0.7 * np.linalg.qr(rng.standard_normal((n, n)))[0]
+        S[i * n : (i + 1) * n, j * n : (j + 1) * n] = 0.15 * rng.standard_normal((n, n))
+    assert S.shape[0] > LARGE
+    power, norms = np.eye(n * N), [1.0]
+    while norms[-1] > 0.01:
+        power = S @ power
+        norms.append(np.linalg.norm(power, 2))
+    settling, peak = transient(S)
+    assert settling == len(norms) - 1
+    assert peak == pytest.approx(max(norms), rel=1e-12) and peak > 1
 
 
 def test_rate_floor_is_the_fastest_unobservable_mode():
