@@ -40,7 +40,7 @@ lock: $(UV)
 # The suite against the newest releases, in .venv-latest, without touching uv.lock or .venv.
 test-latest: $(UV)
 	$(UV) venv --quiet --python $(PYTHON) $(LATEST)
-	$(UV) pip install --quiet --python $(LATEST)/bin/python --upgrade --reinstall -e '.[dev]'
+	$(UV) pip install --quiet --python $(LATEST)/bin/python --upgrade -e '.[dev]'
 	$(UV) pip list --python $(LATEST)/bin/python | grep -Ei '^(clarabel|cvxpy|numpy|scipy|fastapi|sqlalchemy) '
 	$(LATEST)/bin/ruff check .
 	DSE_TEST_LATEST=1 $(LATEST)/bin/pytest

@@ -5,11 +5,11 @@ below. Nothing here holds a copy of a figure, so when the README is regenerated 
 A figure or a sentence that a test expects but cannot find fails that test, naming what is missing: a reworded
 README cannot switch a check off without anyone noticing.
 
-Tolerance: a README figure printed with k significant digits must equal the measured value within 2 units of its
-last printed digit: 0.6666 means 0.6666 ± 0.0002, 1.74·10⁵ means (1.74 ± 0.02)·10⁵, ≈ 0.64 means 0.64 ± 0.02, and
-an integer such as 1 means 1 ± 2. Superscript exponents (`·10⁵`, `·10⁻³`) are parsed. A blank cell, or a `—`, says
-that the command printed no figure there, and then the measured value must be absent too. Words (statuses,
-outcomes, changes, findings) and counts must be equal. Timings are never asserted.
+Tolerance: a README figure must equal the measured value within 2 units of its last printed digit and within 1 %
+of itself, whichever is tighter: 0.6666 means 0.6666 ± 0.0002, 1.74·10⁵ means (1.74 ± 0.02)·10⁵, ≈ 0.64 means
+0.64 ± 0.0064, and an integer such as 1 means 1 ± 0.01. Superscript exponents (`·10⁵`, `·10⁻³`) are parsed. A blank
+cell, or a `—`, says that the command printed no figure there, and then the measured value must be absent too.
+Words (statuses, outcomes, changes, findings) and counts must be equal. Timings are never asserted.
 
 Each figure is measured by the same computation as the command the README names next to it: the objectives
 table by `benchmarks/objectives_benchmark.py`'s own `measure`, the advice table by `dse_engine.study` as
@@ -176,7 +176,8 @@ class Figure:
 
     @property
     def tolerance(self) -> float:
-        return 2 * self.unit
+        # 1 % caps the allowance of figures printed with few digits: a "1" admits 0.99–1.01, not −1 to 3
+        return min(2 * self.unit, 0.01 * abs(self.value))
 
     def admits(self, measured: float) -> bool:
         # The 1e-9 absorbs the binary rounding of the decimal bounds, so that 0.6668 admits 0.6666 + 0.0002.
