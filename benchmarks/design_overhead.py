@@ -78,9 +78,6 @@ def measure(nodes: int, states: int, objective: str, lyapunov: str) -> dict:
     from problems import ring_problem
 
     # The facade is lazy: load the modules design() uses, so that the wrappers below find them.
-    import dse_engine.algorithm
-    import dse_engine.performance
-    import dse_engine.verification  # noqa: F401
     from dse_engine import DesignOptions, design
 
     imports = time.perf_counter() - started

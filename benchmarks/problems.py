@@ -82,7 +82,7 @@ if __name__ == "__main__":
     import json
     import sys
 
-    from dse_engine.document import problem_to_document
+    from dse_engine.model.document import problem_to_document
 
     if len(sys.argv) != 3 or sys.argv[1] != "hard-ring":
         sys.exit("usage: python benchmarks/problems.py hard-ring SEED")

@@ -12,8 +12,9 @@ Problems: benchmarks/problems.py, n = 10 states, node i measures modal coordinat
 "hard-ring" the 4–5-node rings of hard_ring_problem (one node alone sees a fast unstable mode; --nodes ignored).
 
 Paths (each one SDP, then the independent verification of its gains):
-- block-diagonal: dse_engine.block_diagonal.BlockDiagonalProgram, the full LMI (Clarabel's chordal decomposition)
-- factor-width: dse_engine.factor_width.FactorWidthProgram, the LMI as a sum of 2n×2n PSD pieces
+- block-diagonal: dse_engine.synthesis.block_diagonal.BlockDiagonalProgram, the full LMI
+  (Clarabel's chordal decomposition)
+- factor-width: dse_engine.synthesis.factor_width.FactorWidthProgram, the LMI as a sum of 2n×2n PSD pieces
 - factor-width-fastest: bisection on the rate λ with the factor-width program (tolerance 0.02)
 - auto: dse_engine.design with default options (the ladder by size), as a user or the service runs it
 - auto-fastest, auto-min-variance: dse_engine.design with objective fastest / min_variance (noise Σ_w = 0.01 I,
@@ -52,9 +53,9 @@ def measure(spec: dict) -> dict:
     sys.path.insert(0, str(HERE))
     from problems import hard_ring_problem, random_problem, ring_problem
 
-    from dse_engine.block_diagonal import BlockDiagonalProgram
-    from dse_engine.factor_width import FactorWidthProgram, fastest_factor_width
-    from dse_engine.verification import verify
+    from dse_engine.checks.verification import verify
+    from dse_engine.synthesis.block_diagonal import BlockDiagonalProgram
+    from dse_engine.synthesis.factor_width import FactorWidthProgram, fastest_factor_width
 
     if spec["graph"] == "hard-ring":  # its own size: n = 4–5 nodes and as many states
         problem = hard_ring_problem(spec["seed"])

@@ -19,8 +19,8 @@ import tracemalloc
 import numpy as np
 
 from dse_engine import design, paper_problem
-from dse_engine.baselines import BUILT_IN, ComparisonOptions, compare
-from dse_engine.stochastic import StochasticLimits, StochasticOptions, simulate_stochastic
+from dse_engine.baselines.comparison import BUILT_IN, ComparisonOptions, compare
+from dse_engine.simulation.stochastic import StochasticLimits, StochasticOptions, simulate_stochastic
 
 NOISE = {"process": 0.01, "measurement": 0.1}
 

@@ -30,7 +30,7 @@ def measure(nodes: int, states: int, workers: int) -> dict:
     from problems import ring_problem
 
     from dse_engine import Problem
-    from dse_engine.studies import study
+    from dse_engine.studies.study import study
 
     ring = ring_problem(nodes, states)
     ids = ring.node_ids

@@ -17,7 +17,7 @@ from typing import Any
 from dse_cli.local import option_choices, with_overrides
 from dse_cli.output import EXIT_OK, EXIT_UNAVAILABLE, fail, write_json
 from dse_cli.remote import client
-from dse_engine.wording import progress_line
+from dse_engine.studies.wording import progress_line
 
 FINISHED = ("succeeded", "failed", "cancelled")
 

@@ -14,7 +14,7 @@ import dse_engine
 from dse_cli.local import load_gains, read_result
 from dse_cli.output import fail, write_bytes
 from dse_cli.remote import add_server_flags, client
-from dse_engine.plot_sizes import DEFAULT_DPI, DEFAULT_HEIGHT, DEFAULT_WIDTH, DPI_RANGE, FORMATS, PIXEL_RANGE
+from dse_engine.io.plot_sizes import DEFAULT_DPI, DEFAULT_HEIGHT, DEFAULT_WIDTH, DPI_RANGE, FORMATS, PIXEL_RANGE
 
 # Each format and the engine's function that writes it, by name: dse_engine imports it (and scipy) on first use.
 EXPORT_FORMATS = {"mat": "gains_to_mat", "npz": "gains_to_npz"}

@@ -17,7 +17,7 @@ from pydantic import ValidationError
 from dse_cli.output import EXIT_OK, ending, print_iteration, write_bytes, write_json
 from dse_engine.errors import FieldError, GainsError, ProblemError
 from dse_engine.examples import PAPER_CASES, paper_document, paper_problem
-from dse_engine.options import DesignOptions
+from dse_engine.model.options import DesignOptions
 
 if TYPE_CHECKING:
     from dse_engine import DesignResult, Gains, Problem, StochasticOptions
@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 def read_result(path: str) -> DesignResult:
     """A RESULT.json (from ``dse design`` or ``dse submit --wait``); :class:`GainsError` names what is wrong."""
     from dse_engine import DesignResult
-    from dse_engine.document import errors_from_validation
+    from dse_engine.model.document import errors_from_validation
 
     try:
         return DesignResult.model_validate_json(Path(path).read_bytes())
@@ -95,7 +95,7 @@ def _stochastic_values(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _options(model: type[StochasticOptions], values: dict[str, Any]) -> StochasticOptions:
-    from dse_engine.document import errors_from_validation
+    from dse_engine.model.document import errors_from_validation
 
     try:
         return model.model_validate(values)
@@ -105,7 +105,7 @@ def _options(model: type[StochasticOptions], values: dict[str, Any]) -> Stochast
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from dse_engine import StochasticOptions, load_problem, simulate, simulate_stochastic
-    from dse_engine.noisy_trajectories import stochastic_trajectories
+    from dse_engine.simulation.noisy_trajectories import stochastic_trajectories
 
     problem = load_problem(args.problem)
     gains = load_gains(problem, args.result)
@@ -135,7 +135,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from dse_engine import ComparisonOptions, compare, comparison_plot, load_problem
-    from dse_engine.baselines import BUILT_IN
+    from dse_engine.baselines.comparison import BUILT_IN
 
     problem = load_problem(args.problem)
     gain_sets = {"design": load_gains(problem, args.result)}

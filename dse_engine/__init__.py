@@ -23,52 +23,57 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ imports each name on first use
-    from dse_engine.algorithm import design
-    from dse_engine.analysis import Analysis, AnalysisReport, analyze
-    from dse_engine.baselines import ComparisonOptions, ComparisonResult, compare
-    from dse_engine.changes import EdgeChange, SensorChange, apply_change, candidate_changes
-    from dse_engine.document import ProblemDocument, load_problem, parse_problem, problem_to_document
+    from dse_engine.baselines.comparison import ComparisonOptions, ComparisonResult, compare
+    from dse_engine.checks.analysis import Analysis, AnalysisReport, analyze
+    from dse_engine.checks.quality import Certificate, Performance
+    from dse_engine.checks.verification import Verification, verify
     from dse_engine.errors import DseError, ExportError, FieldError, GainsError, PlotError, ProblemError
     from dse_engine.examples import paper_document, paper_problem
-    from dse_engine.exports import gains_to_mat, gains_to_npz
-    from dse_engine.gains import Gains, GainsDocument, error_matrix
-    from dse_engine.ladder import Plan, Rung, plan
-    from dse_engine.noise import Noise
-    from dse_engine.options import DesignOptions, NoiseSpec
-    from dse_engine.plots import comparison_plot, convergence_plot, error_plot, ranking_plot
-    from dse_engine.problem import Limits, Problem
-    from dse_engine.quality import Certificate, Performance
-    from dse_engine.result import DesignResult, IterationRecord, Outcome, StopReason
-    from dse_engine.simulation import SimulationDocument, SimulationResult, simulate
-    from dse_engine.stochastic import StochasticLimits, StochasticOptions, StochasticResult, simulate_stochastic
-    from dse_engine.studies import CandidateResult, StudyDocument, study
-    from dse_engine.verification import Verification, verify
-    from dse_engine.weights import consensus_weights, reweight
+    from dse_engine.io.exports import gains_to_mat, gains_to_npz
+    from dse_engine.io.plots import comparison_plot, convergence_plot, error_plot, ranking_plot
+    from dse_engine.model.document import ProblemDocument, load_problem, parse_problem, problem_to_document
+    from dse_engine.model.gains import Gains, GainsDocument, error_matrix
+    from dse_engine.model.noise import Noise
+    from dse_engine.model.options import DesignOptions, NoiseSpec
+    from dse_engine.model.problem import Limits, Problem
+    from dse_engine.model.weights import consensus_weights, reweight
+    from dse_engine.simulation.deterministic import SimulationDocument, SimulationResult, simulate
+    from dse_engine.simulation.stochastic import (
+        StochasticLimits,
+        StochasticOptions,
+        StochasticResult,
+        simulate_stochastic,
+    )
+    from dse_engine.studies.changes import EdgeChange, SensorChange, apply_change, candidate_changes
+    from dse_engine.studies.study import CandidateResult, StudyDocument, study
+    from dse_engine.synthesis.algorithm import design
+    from dse_engine.synthesis.ladder import Plan, Rung, plan
+    from dse_engine.synthesis.result import DesignResult, IterationRecord, Outcome, StopReason
 
 # The submodule that defines each public name: importing the package loads none of them (PEP 562), so that
 # `import dse_engine` (and the `dse` command line) does not pay for cvxpy, scipy and matplotlib until used.
 _EXPORTS: dict[str, tuple[str, ...]] = {
-    "algorithm": ("design",),
-    "analysis": ("Analysis", "AnalysisReport", "analyze"),
-    "baselines": ("ComparisonOptions", "ComparisonResult", "compare"),
-    "changes": ("EdgeChange", "SensorChange", "apply_change", "candidate_changes"),
-    "document": ("ProblemDocument", "load_problem", "parse_problem", "problem_to_document"),
+    "synthesis.algorithm": ("design",),
+    "checks.analysis": ("Analysis", "AnalysisReport", "analyze"),
+    "baselines.comparison": ("ComparisonOptions", "ComparisonResult", "compare"),
+    "studies.changes": ("EdgeChange", "SensorChange", "apply_change", "candidate_changes"),
+    "model.document": ("ProblemDocument", "load_problem", "parse_problem", "problem_to_document"),
     "errors": ("DseError", "ExportError", "FieldError", "GainsError", "PlotError", "ProblemError"),
     "examples": ("paper_document", "paper_problem"),
-    "exports": ("gains_to_mat", "gains_to_npz"),
-    "gains": ("Gains", "GainsDocument", "error_matrix"),
-    "ladder": ("Plan", "Rung", "plan"),
-    "noise": ("Noise",),
-    "options": ("DesignOptions", "NoiseSpec"),
-    "plots": ("comparison_plot", "convergence_plot", "error_plot", "ranking_plot"),
-    "problem": ("Limits", "Problem"),
-    "quality": ("Certificate", "Performance"),
-    "result": ("DesignResult", "IterationRecord", "Outcome", "StopReason"),
-    "simulation": ("SimulationDocument", "SimulationResult", "simulate"),
-    "stochastic": ("StochasticLimits", "StochasticOptions", "StochasticResult", "simulate_stochastic"),
-    "studies": ("CandidateResult", "StudyDocument", "study"),
-    "verification": ("Verification", "verify"),
-    "weights": ("consensus_weights", "reweight"),
+    "io.exports": ("gains_to_mat", "gains_to_npz"),
+    "model.gains": ("Gains", "GainsDocument", "error_matrix"),
+    "synthesis.ladder": ("Plan", "Rung", "plan"),
+    "model.noise": ("Noise",),
+    "model.options": ("DesignOptions", "NoiseSpec"),
+    "io.plots": ("comparison_plot", "convergence_plot", "error_plot", "ranking_plot"),
+    "model.problem": ("Limits", "Problem"),
+    "checks.quality": ("Certificate", "Performance"),
+    "synthesis.result": ("DesignResult", "IterationRecord", "Outcome", "StopReason"),
+    "simulation.deterministic": ("SimulationDocument", "SimulationResult", "simulate"),
+    "simulation.stochastic": ("StochasticLimits", "StochasticOptions", "StochasticResult", "simulate_stochastic"),
+    "studies.study": ("CandidateResult", "StudyDocument", "study"),
+    "checks.verification": ("Verification", "verify"),
+    "model.weights": ("consensus_weights", "reweight"),
 }
 _SUBMODULE = {name: module for module, names in _EXPORTS.items() for name in names}
 

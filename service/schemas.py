@@ -19,8 +19,8 @@ from dse_engine import (
     StopReason,
     Verification,
 )
-from dse_engine.quality import Certificate, Performance
-from dse_engine.simulation import SimulationDocument, Trajectories
+from dse_engine.checks.quality import Certificate, Performance
+from dse_engine.simulation.deterministic import SimulationDocument, Trajectories
 from service.db.models import DesignStatus
 
 Matrix = list[list[float]]

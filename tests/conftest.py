@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 
 from dse_engine import DesignOptions, Problem, design, paper_problem, problem_to_document
-from dse_engine.changes import Change, EdgeChange, SensorChange, apply_change
-from dse_engine.result import DesignResult
-from dse_engine.studies import StudyDocument, study
+from dse_engine.studies.changes import Change, EdgeChange, SensorChange, apply_change
+from dse_engine.studies.study import StudyDocument, study
+from dse_engine.synthesis.result import DesignResult
 
 EDGE_24 = EdgeChange(kind="add_edge", source="2", target="4")  # G_a with it is G_b
 C4_PRIME = SensorChange(kind="add_sensor", node="4", row=[0, 1, 0, 0, 0])  # node 4 also measures x_2

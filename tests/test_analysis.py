@@ -12,8 +12,8 @@ import pytest
 from numpy.testing import assert_allclose
 
 from dse_engine import Problem, analyze, paper_problem
-from dse_engine.detectability import is_detectable, undetectable_modes
-from dse_engine.graph import (
+from dse_engine.checks.detectability import is_detectable, undetectable_modes
+from dse_engine.model.graph import (
     is_minimal_strong_digraph,
     is_strongly_connected,
     redundant_edges,

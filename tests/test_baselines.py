@@ -9,11 +9,11 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from dse_engine import DesignOptions, Gains, Problem, ProblemError, design
-from dse_engine.baselines import ComparisonOptions, compare
-from dse_engine.kalman import steady_state_predictor
-from dse_engine.kcf import default_consensus_gain
-from dse_engine.plots import comparison_plot
-from dse_engine.stochastic import prepare
+from dse_engine.baselines.comparison import ComparisonOptions, compare
+from dse_engine.baselines.kalman import steady_state_predictor
+from dse_engine.baselines.kcf import default_consensus_gain
+from dse_engine.io.plots import comparison_plot
+from dse_engine.simulation.stochastic import prepare
 
 Z = 4.0  # two-sided P(|N(0,1)| > 4) ≈ 6e-5
 A = np.array([[1.05, 0.2, 0.0], [0.0, 0.95, 0.3], [0.0, 0.0, 0.9]])

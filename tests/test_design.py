@@ -223,7 +223,7 @@ def test_error_matrix_of_designed_gains_matches_verification(paper_designs):
 def test_a_solver_failure_says_what_dse_tried_not_what_cvxpy_advises():
     import cvxpy as cp
 
-    from dse_engine.sdp import solver_reason
+    from dse_engine.synthesis.sdp import solver_reason
 
     reason = solver_reason(
         cp.error.SolverError(

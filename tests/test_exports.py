@@ -21,8 +21,8 @@ from dse_engine import (
     gains_to_npz,
     verify,
 )
-from dse_engine.exports import MATLAB_NAME_LIMIT, gains_from_npz, sanitise, variable_names
-from dse_engine.verification import spectral_radius
+from dse_engine.checks.verification import spectral_radius
+from dse_engine.io.exports import MATLAB_NAME_LIMIT, gains_from_npz, sanitise, variable_names
 
 MATLAB_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 

@@ -7,15 +7,15 @@ import pytest
 from scipy.linalg import block_diag
 
 from dse_engine import DesignOptions, Limits, Problem, design, error_matrix, paper_problem, verify
-from dse_engine.factor_width import (
+from dse_engine.checks.performance import mse_bound, noise_covariance, steady_state_covariance
+from dse_engine.checks.verification import lyapunov_decrease
+from dse_engine.synthesis.factor_width import (
     FactorWidthProgram,
     design_factor_width,
     fastest_factor_width,
 )
-from dse_engine.performance import mse_bound, noise_covariance, steady_state_covariance
-from dse_engine.rate import certified_rate
-from dse_engine.sdp import SolveReport
-from dse_engine.verification import lyapunov_decrease
+from dse_engine.synthesis.rate import certified_rate
+from dse_engine.synthesis.sdp import SolveReport
 
 SOLVER_ACCURACY = 1e-6  # what a constraint on a solver's matrix may miss by, relative to the matrix's largest entry
 

@@ -18,8 +18,8 @@ from numpy.testing import assert_allclose
 from scipy.linalg import block_diag, solve_discrete_lyapunov
 
 from dse_engine import DesignOptions, Gains, Outcome, Problem, ProblemError, design, error_matrix, verify
-from dse_engine.kalman import steady_state_predictor
-from dse_engine.performance import (
+from dse_engine.baselines.kalman import steady_state_predictor
+from dse_engine.checks.performance import (
     LARGE,
     certificate,
     mse_bound,
@@ -29,10 +29,10 @@ from dse_engine.performance import (
     steady_state_covariance,
     transient,
 )
-from dse_engine.polish import full_certificate, polish
-from dse_engine.rate import Attempt, RateProgram, certified_rate
-from dse_engine.sdp import USABLE_STATUSES
-from dse_engine.verification import MIN_DECREASE, spectral_radius
+from dse_engine.checks.verification import MIN_DECREASE, spectral_radius
+from dse_engine.synthesis.polish import full_certificate, polish
+from dse_engine.synthesis.rate import Attempt, RateProgram, certified_rate
+from dse_engine.synthesis.sdp import USABLE_STATUSES
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from problems import hard_ring_problem, ring_problem
@@ -333,8 +333,9 @@ def test_objectives_need_the_block_diagonal_programs():
 # --- robustness: problems solvable by construction --------------------------------------------
 
 
-# The robust start's rungs in the order it tries them (dse_engine/objectives.py), then Algorithm 1's LMI start and
-# CCL steps (dse_engine/algorithm.py); a rung may run more than once (continuation steps, CCL iterations).
+# The robust start's rungs in the order it tries them (dse_engine/synthesis/objectives.py), then Algorithm 1's LMI
+# start and CCL steps (dse_engine/synthesis/algorithm.py); a rung may run more than once (continuation steps, CCL
+# iterations).
 LADDER = ("block_diagonal", "rate_retry", "continuation", "margin_retry", "scs_retry", "lmi_start", "ccl")
 ROBUST_START = LADDER[:5]
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dse_engine import DesignOptions, Limits, Plan, Problem, ProblemError, Rung, design, paper_problem, plan
-from dse_engine.ladder import FACTOR_WIDTH_FROM, Program, Stage, run_limits
+from dse_engine.synthesis.ladder import FACTOR_WIDTH_FROM, Program, Stage, run_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from problems import ring_problem

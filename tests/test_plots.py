@@ -17,7 +17,7 @@ from matplotlib.image import imread
 from dse_cli.main import main
 from dse_cli.output import EXIT_INVALID, EXIT_OK
 from dse_engine import IterationRecord, SimulationResult, convergence_plot, error_plot, simulate
-from dse_engine.plots import convergence_figure, error_figure
+from dse_engine.io.plots import convergence_figure, error_figure
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 SVG_ROOT = "{http://www.w3.org/2000/svg}svg"

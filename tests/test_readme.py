@@ -48,7 +48,7 @@ from dse_engine import (
     problem_to_document,
     study,
 )
-from dse_engine.baselines import BUILT_IN  # the estimators `dse compare` adds after the designs it is given
+from dse_engine.baselines.comparison import BUILT_IN  # the estimators `dse compare` adds after the designs it is given
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"

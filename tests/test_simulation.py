@@ -9,7 +9,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from dse_engine import Gains, Problem, ProblemError, error_matrix, paper_problem, simulate
-from dse_engine.simulation import MAX_STEPS
+from dse_engine.simulation.deterministic import MAX_STEPS
 
 UNSTABLE_A = np.array([[1.1, 1.0], [0.0, 0.7]])
 STABLE_A = np.array([[0.5, 0.2], [0.0, -0.3]])

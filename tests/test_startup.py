@@ -17,7 +17,7 @@ import pytest
 
 import dse_engine
 from dse_cli.output import EXIT_OK, EXIT_UNAVAILABLE
-from dse_engine import plots
+from dse_engine.io import plots
 
 HEAVY = ("cvxpy", "scipy", "matplotlib")
 UNREACHABLE = "http://127.0.0.1:9"  # the discard port: nothing listens there

@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy.linalg import block_diag, solve_discrete_lyapunov
 
 from dse_engine import DesignOptions, Gains, Problem, ProblemError, error_matrix, simulate
-from dse_engine.stochastic import (
+from dse_engine.simulation.stochastic import (
     StochasticLimits,
     StochasticOptions,
     initial_errors,
@@ -220,7 +220,7 @@ def test_the_answer_has_the_documented_keys():
 
 def test_memory_of_a_long_run_does_not_hold_the_runs():
     # The chunks are bounded, so the work arrays do not grow with T; the answer is O(T·N).
-    from dse_engine.draws import CHUNK_FLOATS
+    from dse_engine.simulation.draws import CHUNK_FLOATS
 
     problem = small_network()
     options = StochasticOptions(noise=NOISE, runs=50, seed=1)
@@ -290,7 +290,7 @@ def test_default_noise_is_the_designs_own():
 
 
 def test_trajectories_of_run_zero_follow_its_errors_and_are_cut_on_the_paper_plant(paper_designs):
-    from dse_engine.noisy_trajectories import stochastic_trajectories
+    from dse_engine.simulation.noisy_trajectories import stochastic_trajectories
 
     problem = small_network()
     gains = random_gains(problem, seed=10)
@@ -320,7 +320,7 @@ def test_bad_initial_states_and_inputs_name_their_field(arguments, field):
 
 
 def test_monte_carlo_with_lost_messages_agrees_with_the_exact_second_moment():
-    from dse_engine.second_moment import lossy_steady_state_mse, mean_square_stable
+    from dse_engine.checks.second_moment import lossy_steady_state_mse, mean_square_stable
 
     # An unstable plant and neighbours that matter: losing messages changes the MSE by up to 30 %.
     problem = small_network(np.array([[1.2, 0.3], [-0.2, 0.8]]))
@@ -347,8 +347,8 @@ def test_monte_carlo_with_lost_messages_agrees_with_the_exact_second_moment():
 
 
 def test_the_paper_design_is_mean_square_unstable_from_about_one_percent_loss(paper_designs):
-    from dse_engine.baselines import ComparisonOptions, compare
-    from dse_engine.second_moment import mean_square_stable
+    from dse_engine.baselines.comparison import ComparisonOptions, compare
+    from dse_engine.checks.second_moment import mean_square_stable
 
     problem, design = paper_designs("gb")
     edges = len(problem.edges)
@@ -368,7 +368,7 @@ def test_the_paper_design_is_mean_square_unstable_from_about_one_percent_loss(pa
 
 @pytest.mark.slow
 def test_mean_square_stability_is_the_spectral_radius_of_the_second_moment_map(paper_designs):
-    from dse_engine.second_moment import mean_square_stable, second_moment_map
+    from dse_engine.checks.second_moment import mean_square_stable, second_moment_map
 
     problem, design = paper_designs("gb")
     edges = len(problem.edges)

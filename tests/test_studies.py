@@ -13,14 +13,14 @@ import json
 import numpy as np
 import pytest
 
-import dse_engine.studies as study_module
+import dse_engine.studies.study as study_module
 from dse_engine import DesignOptions, Problem, ProblemError, paper_problem, verify
-from dse_engine.changes import EdgeChange, SensorChange, apply_change, candidate_changes
-from dse_engine.gains import Gains
-from dse_engine.plots import ranking_plot
-from dse_engine.result import Outcome
-from dse_engine.studies import CandidateResult, Figures, Progress, rank, study, summarise
-from dse_engine.wording import describe, label, progress_line
+from dse_engine.io.plots import ranking_plot
+from dse_engine.model.gains import Gains
+from dse_engine.studies.changes import EdgeChange, SensorChange, apply_change, candidate_changes
+from dse_engine.studies.study import CandidateResult, Figures, Progress, rank, study, summarise
+from dse_engine.studies.wording import describe, label, progress_line
+from dse_engine.synthesis.result import Outcome
 
 EDGE_24 = EdgeChange(kind="add_edge", source="2", target="4")
 C4_PRIME = SensorChange(kind="add_sensor", node="4", row=[0, 1, 0, 0, 0])  # node 4 also measures x_2

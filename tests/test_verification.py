@@ -18,7 +18,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy.linalg import block_diag
 
 from dse_engine import Gains, GainsError, Problem, error_matrix, paper_problem, verify
-from dse_engine.verification import lyapunov_certificate
+from dse_engine.checks.verification import lyapunov_certificate
 
 seeds = st.integers(0, 2**32 - 1)
 state_counts = st.integers(1, 3)
@@ -416,7 +416,7 @@ def test_the_blocked_stein_solver_agrees_with_scipy(monkeypatch, seed):
     """Random S with complex pairs, small blocks so that the recursion cuts between 2×2 Schur blocks."""
     from scipy.linalg import solve_discrete_lyapunov
 
-    from dse_engine import stein
+    from dse_engine.checks import stein
 
     monkeypatch.setattr(stein, "BLOCK", 7)
     rng = np.random.default_rng(seed)
@@ -429,14 +429,14 @@ def test_the_blocked_stein_solver_agrees_with_scipy(monkeypatch, seed):
 
 
 def test_the_blocked_stein_solver_declines_an_eigenvalue_at_minus_one():
-    from dse_engine.stein import solve_stein
+    from dse_engine.checks.stein import solve_stein
 
     S = np.diag([-1.0, 0.5, 0.2])
     assert solve_stein(S, np.eye(3)) is None
 
 
 def test_verify_gives_the_same_verdict_with_the_blocked_stein_solver(monkeypatch, paper_designs):
-    from dse_engine import verification
+    from dse_engine.checks import verification
 
     problem, result = paper_designs("gb")
     reference = verify(problem, result.gains)
@@ -482,7 +482,9 @@ NOISE = {"process": 0.01, "measurement": 0.1}
 def test_a_design_verifies_its_final_gains_once(monkeypatch, options):
     """Each set of gains gets one Stein solve; the final gains' S and ρ(S) are built once and the
     certificate, the performance figures and the history reuse them."""
-    from dse_engine import DesignOptions, design, gains, verification
+    from dse_engine import DesignOptions, design
+    from dse_engine.checks import verification
+    from dse_engine.model import gains
 
     problem = paper_problem("gb")
     stein = count_calls(monkeypatch, verification.lyapunov_certificate, lambda args, _: args[0].tobytes())

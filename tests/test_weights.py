@@ -7,9 +7,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from dse_engine import DesignOptions, GainsError, Problem, ProblemError, design, error_matrix, paper_problem, verify
-from dse_engine.document import parse_problem, problem_to_document
-from dse_engine.gains import Gains
-from dse_engine.weights import KINDS, consensus_weights, reweight
+from dse_engine.model.document import parse_problem, problem_to_document
+from dse_engine.model.gains import Gains
+from dse_engine.model.weights import KINDS, consensus_weights, reweight
 
 
 @pytest.fixture(scope="module")

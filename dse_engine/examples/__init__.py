@@ -13,7 +13,7 @@ from importlib import resources
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from dse_engine.problem import Problem
+    from dse_engine.model.problem import Problem
 
 PAPER_CASES = {
     "ga": "paper_ga.json",
@@ -31,6 +31,6 @@ def paper_document(case: str) -> dict[str, Any]:
 
 
 def paper_problem(case: str) -> Problem:
-    from dse_engine.document import parse_problem  # here: PAPER_CASES (the `dse` parser's choices) needs no numpy
+    from dse_engine.model.document import parse_problem  # here: PAPER_CASES (the `dse` parser's choices) needs no numpy
 
     return parse_problem(paper_document(case))

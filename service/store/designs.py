@@ -13,7 +13,8 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from dse_engine import Limits, Problem, ProblemDocument, ladder, parse_problem
+from dse_engine import Limits, Problem, ProblemDocument, parse_problem
+from dse_engine.synthesis import ladder
 from service.db.database import Database
 from service.db.models import FINISHED, Design, DesignIteration, DesignStatus
 from service.jobs.transitions import compare_and_set
@@ -28,7 +29,7 @@ MAX_DESIGN_ID = 2**31 - 1
 
 
 def run_limits(problem: Problem) -> Limits:
-    """The limits a stored design runs under: :func:`dse_engine.ladder.run_limits` with the accepted ones."""
+    """The limits a stored design runs under: :func:`dse_engine.synthesis.ladder.run_limits` with the accepted ones."""
     return ladder.run_limits(problem.options, Limits(), ACCEPTED)
 
 

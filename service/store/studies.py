@@ -20,9 +20,9 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from dse_engine import CandidateResult, Problem, ProblemDocument, StudyDocument, apply_change, candidate_changes
-from dse_engine.changes import CHANGE
-from dse_engine.document import problem_to_document
-from dse_engine.studies import Figures, figures, prepare, study_document
+from dse_engine.model.document import problem_to_document
+from dse_engine.studies.changes import CHANGE
+from dse_engine.studies.study import Figures, figures, prepare, study_document
 from service.db.database import Database
 from service.db.models import FINISHED, Design, DesignStatus, Study
 from service.store.designs import (

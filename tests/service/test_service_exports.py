@@ -16,7 +16,7 @@ from service_problems import ENDLESS, quick
 from service_support import Server, finished, wait_iterating, wait_status
 
 from dse_engine import Gains, error_matrix, paper_document, parse_problem
-from dse_engine.exports import gains_from_npz
+from dse_engine.io.exports import gains_from_npz
 
 PROBLEM_JSON = "application/problem+json"
 GB = paper_document("gb")

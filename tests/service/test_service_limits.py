@@ -12,7 +12,7 @@ from service_support import wait_iterating, wait_status
 from test_service_api import assert_problem
 
 from dse_engine import StochasticLimits
-from dse_engine.simulation import MAX_STEPS
+from dse_engine.simulation.deterministic import MAX_STEPS
 from service.config import Settings
 
 pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL

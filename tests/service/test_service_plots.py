@@ -18,7 +18,7 @@ from service_problems import ENDLESS, quick, stubborn
 from service_support import Server, finished, wait_iterating, wait_status
 
 from dse_engine import paper_document
-from dse_engine.plots import DEFAULT_HEIGHT, DEFAULT_WIDTH, PIXEL_RANGE
+from dse_engine.io.plots import DEFAULT_HEIGHT, DEFAULT_WIDTH, PIXEL_RANGE
 
 PROBLEM_JSON = "application/problem+json"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

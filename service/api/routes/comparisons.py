@@ -7,8 +7,9 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response
 from sqlalchemy.orm import Session
 
-from dse_engine import ComparisonOptions, ComparisonResult, FieldError, Gains, ProblemError, compare, plots
-from dse_engine.baselines import BUILT_IN
+from dse_engine import ComparisonOptions, ComparisonResult, FieldError, Gains, ProblemError, compare
+from dse_engine.baselines.comparison import BUILT_IN
+from dse_engine.io import plots
 from service.api import views
 from service.api.deps import OWNER, ReadSession, SettingsDep
 from service.api.routes.exports import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width

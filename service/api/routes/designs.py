@@ -15,7 +15,7 @@ from dse_engine import (
     simulate,
     simulate_stochastic,
 )
-from dse_engine.noisy_trajectories import stochastic_trajectories
+from dse_engine.simulation.noisy_trajectories import stochastic_trajectories
 from service.api import views
 from service.api.deps import CallerDep, DatabaseDep, ReadSession, SettingsDep
 from service.api.routes import exports

@@ -11,7 +11,8 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Query, Response
 
-from dse_engine import ExportError, FieldError, Gains, Problem, gains_to_mat, gains_to_npz, plots, simulate
+from dse_engine import ExportError, FieldError, Gains, Problem, gains_to_mat, gains_to_npz, simulate
+from dse_engine.io import plots
 from service.api import views
 from service.api.deps import ReadSession, SettingsDep
 from service.db.models import Design

@@ -9,8 +9,9 @@ from fastapi import APIRouter, Header, Query, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy.orm import Session
 
-from dse_engine import FieldError, ProblemDocument, ProblemError, StudyDocument, plots
-from dse_engine.changes import canonical
+from dse_engine import FieldError, ProblemDocument, ProblemError, StudyDocument
+from dse_engine.io import plots
+from dse_engine.studies.changes import canonical
 from service.api import views
 from service.api.deps import OWNER, CallerDep, DatabaseDep, ReadSession, SettingsDep
 from service.api.routes.exports import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width

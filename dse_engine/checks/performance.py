@@ -1,0 +1,181 @@
+"""Certificate and performance figures of a design, computed from the gains and Q alone.
+
+Noise: e(t+1) = S e(t) + F ξ(t) with F ξ = (1⊗I) w + blkdiag(L_i) v, so the
+noise enters with covariance V = (1⊗I) Σ_w (1⊗I)ᵀ + blkdiag(L_i Σ_i L_iᵀ) and
+the steady-state error covariance Σ_e solves Σ_e = S Σ_e Sᵀ + V.
+
+MSE bound: if Q − SᵀQS ⪰ δI with δ > 0, then X = Σ_t (Sᵗ)ᵀSᵗ (the solution of
+X − SᵀXS = I) satisfies X ⪯ Q/δ, because Q/δ − X = Σ_t (Sᵗ)ᵀ(Q/δ − SᵀQS/δ − I)Sᵗ ⪰ 0.
+Hence tr Σ_e = Σ_t tr(Sᵗ V (Sᵗ)ᵀ) = tr(V X) ≤ tr(V Q)/δ: the bound the
+min-variance SDP minimises (there δ = 1), re-checked here for any Q.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
+from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
+
+from dse_engine.baselines.kalman import KalmanError, steady_state_predictor
+from dse_engine.checks.detectability import unobservable_subspace
+from dse_engine.checks.quality import Certificate, Performance
+from dse_engine.checks.verification import ErrorDynamics, error_dynamics, lyapunov_decrease, spectral_radius
+from dse_engine.model.gains import Gains, error_matrix
+from dse_engine.model.matrices import Matrix
+from dse_engine.model.problem import Problem
+from dse_engine.synthesis.rate import certified_rate
+
+LARGE = 300  # N·n_x from which transient() uses sparse products and Lanczos norms
+SETTLING_LEVEL = 0.01  # settling_steps: first t with ‖Sᵗ‖₂ ≤ this
+HORIZON = 1000  # steps examined for settling_steps and peak_gain
+
+
+def rate_floor(problem: Problem) -> float:
+    """Largest |λ| of A on the jointly unobservable subspace of (col C_i, A); 0 when observable."""
+    basis = unobservable_subspace(problem.A, problem.stacked_C(), problem.options.detectability_tolerance)
+    if basis.shape[1] == 0:
+        return 0.0
+    return spectral_radius(basis.T @ problem.A @ basis)
+
+
+def transient(S: Matrix, horizon: int = HORIZON) -> tuple[int | None, float]:
+    """(settling_steps, peak_gain) of Sᵗ over t ≤ horizon.
+
+    ‖·‖_F/√n ≤ ‖·‖₂ ≤ ‖·‖_F screens the steps: the exact 2-norm is computed only
+    where it could set a new peak or reach the settling level. Once ‖Sᵗ‖₂ ≤ 0.01,
+    ‖S^{t+k}‖₂ ≤ 0.01·‖S^k‖₂, so no later step exceeds the peak found so far.
+    """
+    size = S.shape[0]
+    # S has the graph's block sparsity: on a large network a sparse product and a Lanczos
+    # estimate of the largest singular value (to machine precision) replace dense ones.
+    large = size > LARGE
+    step = scipy.sparse.csr_array(S) if large else S
+    power = np.eye(size)
+    peak = 1.0
+    direction = None  # the last top right singular vector: Sᵗ's is close to Sᵗ⁻¹'s, so Lanczos starts there
+    for t in range(1, horizon + 1):
+        power = step @ power
+        frobenius = float(np.linalg.norm(power))
+        if frobenius <= peak and frobenius > SETTLING_LEVEL * np.sqrt(size):
+            continue
+        if large:
+            norm, direction = _two_norm(power, direction)
+        else:
+            norm = float(np.linalg.norm(power, 2))
+        peak = max(peak, norm)
+        if norm <= SETTLING_LEVEL:
+            return t, peak
+        if not np.isfinite(norm):
+            break
+    return None, peak
+
+
+def _two_norm(matrix: Matrix, start: Matrix | None = None) -> tuple[float, Matrix | None]:
+    """‖matrix‖₂ by Lanczos (ARPACK to machine precision) from ``start``, and the top right singular vector.
+
+    Started cold on a design's Sᵗ, ARPACK can need thousands of iterations (clustered singular values);
+    from the previous power's vector it needs few. Falls back to the SVD, without a vector.
+    """
+    try:
+        _, sigma, right = scipy.sparse.linalg.svds(matrix, k=1, v0=start, return_singular_vectors="vh")
+        return float(sigma[0]), right[0]
+    except (scipy.sparse.linalg.ArpackError, ValueError):  # ArpackNoConvergence among them
+        return float(np.linalg.norm(matrix, 2)), None
+
+
+def noise_covariance(problem: Problem, gains: Gains) -> Matrix:
+    """V = (1⊗I) Σ_w (1⊗I)ᵀ + blkdiag(L_i Σ_i L_iᵀ), the covariance of the noise driving e."""
+    noise = problem.noise
+    N, n = problem.n_nodes, problem.n_states
+    V = np.kron(np.ones((N, N)), noise.process)
+    for i, (gain, sigma) in enumerate(zip(gains.L, noise.measurement, strict=True)):
+        V[i * n : (i + 1) * n, i * n : (i + 1) * n] += gain @ sigma @ gain.T
+    return V
+
+
+def steady_state_covariance(S: Matrix, V: Matrix, radius: float | None = None) -> Matrix | None:
+    """Σ_e with Σ_e = S Σ_e Sᵀ + V (requires ρ(S) < 1; ``radius`` is ρ(S) if known); None when it cannot be computed."""
+    if not (spectral_radius(S) if radius is None else radius) < 1:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LinAlgWarning)
+        covariance = solve_discrete_lyapunov(S, V)
+    covariance = (covariance + covariance.T) / 2
+    return covariance if np.all(np.isfinite(covariance)) else None
+
+
+def node_mse(problem: Problem, covariance: Matrix) -> dict[str, float]:
+    n = problem.n_states
+    return {
+        node_id: float(np.trace(covariance[i * n : (i + 1) * n, i * n : (i + 1) * n]))
+        for i, node_id in enumerate(problem.node_ids)
+    }
+
+
+def mse_bound(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> float | None:
+    """tr(V Q)/δ with δ = λ_min(Q − SᵀQS) less its rounding bound; None if δ ≤ 0 (no bound) or no noise.
+
+    ``S``: the gains' error matrix, if already built.
+    """
+    if problem.noise is None:
+        return None
+    S = error_matrix(problem, gains) if S is None else S
+    Q = (Q + Q.T) / 2
+    decrease, rounding = lyapunov_decrease(S, Q)
+    if not decrease - rounding > 0 or np.linalg.eigvalsh(Q)[0] <= 0:
+        return None
+    return float(np.trace(noise_covariance(problem, gains) @ Q)) / (decrease - rounding)
+
+
+def certificate(
+    problem: Problem, gains: Gains, Q: Matrix, lyapunov: str, S: Matrix | None = None
+) -> tuple[Certificate, list[str]]:
+    """The bounds ``Q`` proves for these gains, each recomputed; notes say which re-check failed.
+
+    ``S``: the gains' error matrix, if already built (by their verification).
+    """
+    notes = []
+    S = error_matrix(problem, gains) if S is None else S
+    rate = certified_rate(S, Q)
+    if rate is None or not rate < 1:
+        detail = "Q is not positive definite" if rate is None else f"it only gives λ = {rate:.6g}"
+        notes.append(f"the Lyapunov matrix does not certify a decay rate below 1 ({detail}); rate_bound is null")
+        rate = None
+    bound = mse_bound(problem, gains, Q, S)
+    if problem.noise is not None and bound is None:
+        notes.append("Q − SᵀQS is not positive definite in floating point; mse_bound is null")
+    return Certificate(lyapunov=lyapunov, rate_bound=rate, mse_bound=bound), notes
+
+
+def centralized_kalman_mse(problem: Problem) -> dict[str, float] | None:
+    """Per node, tr P of the centralised steady-state predictor with every sensor; None if it does not exist."""
+    noise = problem.noise
+    if noise is None:
+        return None
+    try:
+        predictor = steady_state_predictor(problem.A, problem.stacked_C(), noise.process, noise.stacked_measurement())
+    except KalmanError:
+        return None
+    return dict.fromkeys(problem.node_ids, predictor.mse)
+
+
+def performance(problem: Problem, gains: Gains, dynamics: ErrorDynamics | None = None) -> Performance:
+    """The figures of ``gains``; ``dynamics`` is their S and ρ(S) if already computed (by their verification)."""
+    dynamics = error_dynamics(problem, gains) if dynamics is None else dynamics
+    S, radius = dynamics.S, dynamics.spectral_radius
+    settling, peak = transient(S)
+    mse = None
+    if problem.noise is not None:
+        covariance = steady_state_covariance(S, noise_covariance(problem, gains), radius)
+        mse = node_mse(problem, covariance) if covariance is not None else None
+    return Performance(
+        spectral_radius=radius,
+        settling_steps=settling,
+        peak_gain=peak,
+        rate_floor=rate_floor(problem),
+        steady_state_mse=mse,
+        centralized_kalman_mse=centralized_kalman_mse(problem),
+    )

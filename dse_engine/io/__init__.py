@@ -1,0 +1,1 @@
+"""A design as files and pictures: MATLAB and NumPy exports, plots."""

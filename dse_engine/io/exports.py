@@ -1,0 +1,217 @@
+"""Observer gains as files for MATLAB (``.mat``) and NumPy (``.npz``).
+
+Both files hold the same variables, all float64 matrices unless said otherwise:
+
+=======================  ==========  ===============================================
+name                     shape       content
+=======================  ==========  ===============================================
+``W``                    N×N         consensus weights ϖ_ij of eq. (observer)
+``L_<node>``             n×p_i       output-injection gain of each node (n×0 for a relay)
+``M_<source>_<target>``  n×n         gain M_ij of each edge j → i (source j, target i)
+``S``                    Nn×Nn       error matrix W⊗A + LC − M̄ of eq. (error_dynamics)
+``A``, ``B``             n×n, n×m    the plant
+``C_<node>``             p_i×n       each node's output matrix
+``node_ids``             1×N / N     node ids in the order of W's rows (cell array of
+                                     char in ``.mat``, string array in ``.npz``)
+``edges``                E×2         (source, target) ids of each edge, same types
+=======================  ==========  ===============================================
+
+Variable names. MATLAB names may hold only ASCII letters, digits and ``_``, start
+with a letter and have at most 63 characters. Each node id is therefore
+*sanitised*: every other character (``-``, ``.``, spaces, non-ASCII letters) becomes
+``_``, so node ``sensor-2.b`` gives ``L_sensor_2_b``; the prefix makes ids with a
+leading digit valid. A name longer than 63 characters keeps its first 54 and ends
+in ``_`` plus the first 8 hex digits of the SHA-1 of the full sanitised name.
+When two ids, or two edges, give the same name, :class:`~dse_engine.errors.ExportError` says which:
+rename a node. ``node_ids`` and ``edges`` keep the ids as they are.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import re
+import zipfile
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.io
+
+from dse_engine.errors import ExportError, FieldError, GainsError
+from dse_engine.model.gains import Gains, GainsDocument, GainsLike, as_gains, error_matrix
+from dse_engine.model.problem import Problem
+
+MATLAB_NAME_LIMIT = 63
+_NOT_IN_NAME = re.compile(r"[^A-Za-z0-9_]")
+_DIGEST_LENGTH = 8
+
+
+@dataclass(frozen=True)
+class VariableNames:
+    """The per-node and per-edge variable names of an export, in problem order."""
+
+    L: tuple[str, ...]  # one per node, as problem.node_ids
+    C: tuple[str, ...]  # one per node
+    M: tuple[str, ...]  # one per edge, as problem.edges
+
+
+def sanitise(node_id: str) -> str:
+    """Replace every character other than ASCII letters, digits and ``_`` by ``_``."""
+    return _NOT_IN_NAME.sub("_", node_id)
+
+
+def _within_limit(name: str) -> str:
+    if len(name) <= MATLAB_NAME_LIMIT:
+        return name
+    digest = hashlib.sha1(name.encode(), usedforsecurity=False).hexdigest()[:_DIGEST_LENGTH]
+    return f"{name[: MATLAB_NAME_LIMIT - _DIGEST_LENGTH - 1]}_{digest}"
+
+
+def variable_names(problem: Problem) -> VariableNames:
+    """Names of the ``L_``, ``C_`` and ``M_`` variables, by the rule in the module docstring.
+
+    Raises
+    ------
+    ValueError
+        When two node ids sanitise alike, or two variables end up with one name.
+    """
+    parts: dict[str, str] = {}
+    for node_id in problem.node_ids:
+        part = sanitise(node_id)
+        if part in parts:
+            raise ExportError(
+                f"node ids '{parts[part]}' and '{node_id}' both become '{part}' in variable names (characters"
+                " other than ASCII letters, digits and _ are replaced by _); rename one of the nodes to export"
+            )
+        parts[part] = node_id
+    sanitised = [sanitise(node_id) for node_id in problem.node_ids]
+    ids = problem.node_ids
+    named: dict[str, str] = {}
+
+    def claim(name: str, what: str) -> str:
+        name = _within_limit(name)
+        if name in named:
+            raise ExportError(f"{named[name]} and {what} both get the variable name '{name}'; rename a node to export")
+        named[name] = what
+        return name
+
+    L = tuple(
+        claim(f"L_{part}", f"the gain L of node '{node_id}'") for part, node_id in zip(sanitised, ids, strict=True)
+    )
+    C = tuple(claim(f"C_{part}", f"C of node '{node_id}'") for part, node_id in zip(sanitised, ids, strict=True))
+    M = tuple(
+        claim(f"M_{sanitised[s]}_{sanitised[t]}", f"the gain M of edge '{ids[s]}' → '{ids[t]}'")
+        for s, t in problem.edges
+    )
+    return VariableNames(L=L, C=C, M=M)
+
+
+def _check_fit(problem: Problem, gains: Gains) -> None:
+    N, E = problem.n_nodes, len(problem.edges)
+    if gains.W.shape != (N, N) or len(gains.L) != N or len(gains.M) != E:
+        raise GainsError(
+            f"the gains (W {gains.W.shape[0]}×{gains.W.shape[1]}, {len(gains.L)} L, {len(gains.M)} M) do not fit"
+            f" the problem ({N} nodes, {E} edges)"
+        )
+
+
+def _matrices(problem: Problem, gains: GainsLike) -> dict[str, np.ndarray]:
+    """Every numeric variable of an export, float64, by name."""
+    gains = as_gains(problem, gains)
+    _check_fit(problem, gains)
+    names = variable_names(problem)
+    arrays: dict[str, np.ndarray] = {"W": gains.W, "S": error_matrix(problem, gains), "A": problem.A, "B": problem.B}
+    arrays.update(zip(names.L, gains.L, strict=True))
+    arrays.update(zip(names.C, problem.C, strict=True))
+    arrays.update(zip(names.M, gains.M, strict=True))
+    return {name: np.asarray(value, dtype=np.float64) for name, value in arrays.items()}
+
+
+def _edge_ids(problem: Problem) -> list[tuple[str, str]]:
+    return [(problem.node_ids[s], problem.node_ids[t]) for s, t in problem.edges]
+
+
+def gains_to_npz(problem: Problem, gains: GainsLike) -> bytes:
+    """The gains of ``problem`` as an ``.npz`` archive (``numpy.load`` reads it without pickle).
+
+    Variables and names as in the module docstring; ``node_ids`` is a string array of
+    shape (N,) and ``edges`` one of shape (E, 2).
+
+    Raises
+    ------
+    ExportError
+        When node ids collide after sanitising (see the module docstring).
+    """
+    arrays: dict[str, np.ndarray] = _matrices(problem, gains)
+    arrays["node_ids"] = np.array(problem.node_ids, dtype=str)
+    arrays["edges"] = np.array(_edge_ids(problem), dtype=str).reshape(len(problem.edges), 2)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def _cell(rows: list[tuple[str, ...]], columns: int) -> np.ndarray:
+    """An object array of str, which :func:`scipy.io.savemat` writes as a MATLAB cell array of char."""
+    cell = np.empty((len(rows), columns), dtype=object)
+    for i, row in enumerate(rows):
+        for j, text in enumerate(row):
+            cell[i, j] = text
+    return cell
+
+
+def gains_to_mat(problem: Problem, gains: GainsLike) -> bytes:
+    """The gains of ``problem`` as a MATLAB ``.mat`` file (format 5, read by ``load`` and ``scipy.io.loadmat``).
+
+    Variables and names as in the module docstring; ``node_ids`` is a 1×N cell array
+    of char and ``edges`` an E×2 one.
+
+    Raises
+    ------
+    ExportError
+        When node ids collide after sanitising (see the module docstring).
+    """
+    variables: dict[str, np.ndarray] = _matrices(problem, gains)
+    variables["node_ids"] = _cell([problem.node_ids], problem.n_nodes)
+    variables["edges"] = _cell(_edge_ids(problem), 2)
+    buffer = io.BytesIO()
+    scipy.io.savemat(buffer, variables, format="5", do_compression=True)
+    return buffer.getvalue()
+
+
+def gains_from_npz(data: bytes, problem: Problem) -> Gains:
+    """Read gains written by :func:`gains_to_npz` and check that they fit ``problem``.
+
+    Raises
+    ------
+    GainsError
+        When the archive is unreadable, was written for other nodes, or lacks or
+        misshapes a gain.
+    """
+    names = variable_names(problem)
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+            stored = {name: archive[name] for name in archive.files}
+    except (ValueError, OSError, zipfile.BadZipFile) as error:
+        raise GainsError(f"the data is not an .npz archive of gains: {error}") from None
+
+    ids = problem.node_ids
+    if "node_ids" in stored and stored["node_ids"].tolist() != list(ids):
+        stored_ids = stored["node_ids"].tolist()
+        raise GainsError(f"the archive's node_ids {stored_ids} differ from the problem's nodes {list(ids)}")
+    wanted = {"node_ids": "the node ids", "W": "the weights ϖ_ij"}
+    wanted.update({name: f"L of node '{node_id}'" for node_id, name in zip(ids, names.L, strict=True)})
+    wanted.update(
+        {name: f"M of edge '{ids[s]}' → '{ids[t]}'" for (s, t), name in zip(problem.edges, names.M, strict=True)}
+    )
+    if missing := [name for name in wanted if name not in stored]:
+        raise GainsError([FieldError(name, f"no such array in the archive ({wanted[name]})") for name in missing])
+    document = GainsDocument(
+        node_ids=list(ids),
+        W=stored["W"].tolist(),
+        L={node_id: stored[name].tolist() for node_id, name in zip(ids, names.L, strict=True)},
+        M=[
+            {"source": ids[s], "target": ids[t], "M": stored[name].tolist()}
+            for (s, t), name in zip(problem.edges, names.M, strict=True)
+        ],
+    )
+    return document.to_gains(problem)

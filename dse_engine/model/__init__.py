@@ -1,0 +1,1 @@
+"""The design problem: plant, sensors, graph, noise, options, gains and the problem document."""

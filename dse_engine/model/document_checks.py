@@ -1,0 +1,89 @@
+"""The checks of a raw problem document that pydantic refused: so that a type or option error
+does not hide the shape and edge errors of the same document, Problem.build is run on what
+can be read of it (entries pydantic refused as numbers read as 0; pydantic names those), and
+its errors join pydantic's in one ValidationError."""
+
+from __future__ import annotations
+
+import re
+import sys
+from dataclasses import fields
+from typing import Any
+
+from pydantic import TypeAdapter, ValidationError
+from pydantic_core import InitErrorDetails, PydanticCustomError
+
+from dse_engine.errors import FieldError, ProblemError, field_path
+from dse_engine.model.problem import Limits, Problem
+
+# Shape checks alone: the size limits are the service's and come with ProblemDocument.to_problem.
+UNLIMITED = Limits(**{limit.name: sys.maxsize for limit in fields(Limits)})
+_NUMBER = TypeAdapter(float)
+
+
+def with_raw_errors(error: ValidationError, data: Any) -> ValidationError:
+    """``error`` with the errors Problem.build finds in ``data`` added (those pydantic has not named)."""
+    named = {field_path(tuple(item["loc"])) for item in error.errors()}
+    found = [item for item in raw_errors(data) if item.field not in named]
+    if not found:
+        return error
+    details = [_detail(tuple(item["loc"]), item["msg"], item["input"], item["type"]) for item in error.errors()]
+    details += [_detail(_location(item.field), item.message, None, "problem_shape") for item in found]
+    return ValidationError.from_exception_data(error.title, details)
+
+
+def _detail(loc: tuple[str | int, ...], message: str, value: Any, kind: str) -> InitErrorDetails:
+    return {"type": PydanticCustomError(kind, message), "loc": loc, "input": value}
+
+
+def _numbers_or_zero(value: Any) -> list[list[float]] | None:
+    """A list of rows with every entry pydantic refuses as a number set to 0 (pydantic names those
+    entries); None when ``value`` is not a list of rows at all."""
+    if not isinstance(value, list) or not all(isinstance(row, list) for row in value):
+        return None
+    rows = []
+    for row in value:
+        entries = []
+        for entry in row:
+            try:
+                entries.append(_NUMBER.validate_python(entry))
+            except ValidationError:
+                entries.append(0.0)
+        rows.append(entries)
+    return rows
+
+
+def raw_errors(data: Any) -> list[FieldError]:
+    """The errors Problem.build finds in the raw document once its entries are numbers: the
+    shapes of A, B and each C, and, where every id is usable, the node ids and the edge list."""
+    system = data.get("system") if isinstance(data, dict) else None
+    nodes = data.get("nodes") if isinstance(data, dict) else None
+    if not isinstance(system, dict) or not isinstance(nodes, list):
+        return []
+    a = _numbers_or_zero(system.get("A"))
+    if a is None:
+        return []  # without A there is nothing to compare the other shapes with
+    b = _numbers_or_zero(system.get("B")) if system.get("B") is not None else None
+    cs = [(_numbers_or_zero(node.get("C")) if isinstance(node, dict) else None) or [] for node in nodes]
+    ids = _ids([node.get("id") if isinstance(node, dict) else None for node in nodes])
+    edge_list = data.get("edges") if isinstance(data.get("edges"), list) else []
+    ends = [edge.get(end) if isinstance(edge, dict) else None for edge in edge_list for end in ("source", "target")]
+    texts = _ids(ends) if ids is not None else None
+    edges = list(zip(texts[::2], texts[1::2], strict=True)) if texts else []
+    try:
+        Problem.build(a, cs, edges, B=b, node_ids=ids, limits=UNLIMITED)
+    except ProblemError as error:
+        return error.errors
+    return []
+
+
+def _ids(values: list[Any]) -> list[str] | None:
+    """The values as text when each is a usable id (else None: pydantic names the others)."""
+    if not all(isinstance(v, str | int) and not isinstance(v, bool) for v in values):
+        return None
+    return [str(v) for v in values]
+
+
+def _location(field: str) -> tuple[str | int, ...]:
+    """``nodes[3].C`` → ``("nodes", 3, "C")``, the inverse of :func:`field_path`."""
+    return tuple(int(part) if part.isdigit() else part for part in re.findall(r"[^.\[\]]+", field))

@@ -1,0 +1,101 @@
+"""The settings of a design as the problem document gives them: ``options`` (:class:`DesignOptions`)
+and its ``noise`` (:class:`NoiseSpec`).
+
+Pydantic models only, without numpy: the ``dse`` parser offers the choices of these fields
+(``typing.get_args``) without loading the numerics. :mod:`dse_engine.model.problem` checks them
+against a problem's sizes and :mod:`dse_engine.model.noise` turns the covariances into matrices.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+CovarianceSpec = float | list[list[float]]
+
+
+class NoiseSpec(BaseModel):
+    """Covariances as the problem document gives them."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    process: CovarianceSpec = Field(
+        0.0, description="Σ_w of the process noise w(t): an n×n matrix, or a number σ² meaning σ²I."
+    )
+    measurement: CovarianceSpec | dict[str, CovarianceSpec] = Field(
+        default_factory=dict,
+        description=(
+            "Σ_i of each node's measurement noise v_i(t), by node id: a p_i×p_i matrix or a number σ²"
+            " (σ²I); one number applies to every node. Nodes not listed measure without noise."
+        ),
+    )
+
+
+# The consensus weights W of a design (dse_engine.model.weights).
+WeightKind = Literal["identity", "uniform", "metropolis"]
+# What a design optimises (options.objective); a study (dse_engine.studies.study) ranks its candidates by the same.
+Objective = Literal["feasible", "fastest", "min_variance"]
+
+
+class DesignOptions(BaseModel):
+    """Settings of Algorithm 1; the ``options`` object of the problem document."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_iterations: int = Field(100, ge=1, le=10_000, description="Most CCL iterations after the LMI start.")
+    tolerance: float = Field(
+        1e-6, gt=0, le=1, description="Stop once the spectral norm ‖Q_k P_k − I‖ falls below this."
+    )
+    margin: float = Field(
+        1e-6,
+        gt=0,
+        le=1,
+        description="Strict inequalities X ≺ 0 are imposed as X ⪯ −margin·I (and Q ⪰ margin·I).",
+    )
+    lyapunov: Literal["auto", "full", "block_diagonal", "factor_width"] = Field(
+        "auto",
+        description=(
+            "full: Algorithm 1 with a full Lyapunov matrix Q (the paper). block_diagonal: one SDP with"
+            " Q = diag(Q_1..Q_N), which scales to large networks but is more conservative. factor_width: the"
+            " block-diagonal LMI as a sum of 2n×2n pieces on the graph's pairs, cheapest and most conservative."
+            " auto: from N·n_x = 100 the factor-width certificate first, then the block-diagonal programs where"
+            " affordable, the full-Q iteration only where it is affordable and needed."
+        ),
+    )
+    objective: Objective = Field(
+        "feasible",
+        description=(
+            "feasible: any verified observer. fastest: the smallest certified decay rate λ (ρ(S) ≤ λ)."
+            " min_variance: the smallest certified steady-state mean-square error under options.noise."
+        ),
+    )
+    rate: float | None = Field(
+        None,
+        gt=0,
+        le=1,
+        description="Required decay rate r: a design that cannot certify ρ(S) ≤ r ends not_found.",
+    )
+    noise: NoiseSpec | None = Field(
+        None,
+        description="Process and measurement noise covariances; required by objective min_variance.",
+    )
+    start: Literal["block_diagonal", "lmi"] = Field(
+        "block_diagonal",
+        description=(
+            "Start of Algorithm 1 in full mode. lmi: the feasibility LMI (iter_LMI), as in the paper."
+            " block_diagonal: the complementary point Q_0 = diag(Q_i), P_0 = Q_0⁻¹ from the"
+            " block-diagonal SDP when it is feasible (else the lmi start)."
+        ),
+    )
+    detectability_tolerance: float = Field(1e-9, gt=0, le=1e-2, description="Relative tolerance of the PBH rank tests.")
+    weights: WeightKind = Field(
+        "identity",
+        description=(
+            "The consensus weights ϖ_ij of the returned W (rows sum to 1, zero off the graph); M is adjusted"
+            " so that S, and so ρ(S) and the verification, are the same for every choice. identity (the"
+            " default, W = I, all coupling in M): the gains exactly as the SDP yields them. uniform:"
+            " ϖ_ij = 1/(1 + |𝒩_i|) for j ∈ 𝒩_i ∪ {i}. metropolis: ϖ_ij = 1/(1 + max(|𝒩_i|, |𝒩_j|)) for"
+            " j ∈ 𝒩_i and ϖ_ii = 1 − Σ_j ϖ_ij (𝒩_i: the nodes that node i receives from)."
+        ),
+    )

@@ -1,0 +1,268 @@
+"""The design problem in numeric form: plant, sensor nodes and communication graph.
+
+A :class:`Problem` is validated once, when it is built, and is immutable after
+that; everything downstream (analysis, Algorithm 1, verification, simulation)
+may rely on its shapes. The notation follows the paper's section "Problem
+Statement": x(t+1) = A x(t) + B u(t), y_i(t) = C_i x(t), and an edge
+(source, target) means that ``target`` receives ``source``'s estimate each step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from dse_engine.errors import FieldError, ProblemError
+from dse_engine.model.matrices import Matrix, as_matrix, count
+from dse_engine.model.noise import Noise, build_noise
+from dse_engine.model.options import DesignOptions
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Size limits checked while a problem is built; the service sets its own."""
+
+    max_states: int = 100
+    max_nodes: int = 100
+    # N·n_x, the side of Q: the factor-width path designs and verifies N·n_x = 1000 in minutes and about 1 GB.
+    max_stacked_states: int = 1000
+    # Largest N·n_x for the full block-diagonal SDP (5–8 min and 1.2–2.5 GB at 400; out of memory at 1000).
+    max_block_diagonal_stacked_states: int = 400
+    # Largest N·n_x for lyapunov = "full": one CCL iteration there takes about 30 s and
+    # 1.9 GB on 2 cores, and the cost grows like (N·n_x)^6 (benchmarks/design_benchmark.py).
+    max_full_stacked_states: int = 40
+    max_inputs: int = 100
+    max_outputs_per_node: int = 100
+    max_edges: int = 5_000
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A validated design problem. Build it with :meth:`Problem.build`.
+
+    Attributes
+    ----------
+    A : (n, n) array
+    B : (n, m) array, ``m`` may be 0
+    C : tuple of (p_i, n) arrays, one per node; ``p_i = 0`` for a relay node
+    node_ids : tuple of str, in the order of ``C``
+    edges : tuple of (source index, target index) pairs into ``node_ids``
+    options : DesignOptions
+    """
+
+    A: Matrix
+    B: Matrix
+    C: tuple[Matrix, ...]
+    node_ids: tuple[str, ...]
+    edges: tuple[tuple[int, int], ...]
+    options: DesignOptions = field(default_factory=DesignOptions)
+    noise: Noise | None = None  # options.noise, checked against the sizes
+
+    @classmethod
+    def build(
+        cls,
+        A: ArrayLike,
+        C: Sequence[ArrayLike],
+        edges: Iterable[tuple[str, str]] = (),
+        *,
+        B: ArrayLike | None = None,
+        node_ids: Sequence[str] | None = None,
+        options: DesignOptions | None = None,
+        limits: Limits | None = None,
+    ) -> Problem:
+        """Validate arrays and ids and return a :class:`Problem`.
+
+        Raises
+        ------
+        ProblemError
+            With every violation found, each naming its field in the problem
+            document's spelling (``system.A``, ``nodes[3].C``, ``edges[2].target``).
+        """
+        limits = limits or Limits()
+        errors: list[FieldError] = []
+        a = as_matrix(A, "system.A", errors)
+        n = None
+        if a is not None:
+            if a.size == 0:
+                errors.append(FieldError("system.A", "system.A is empty; it must be n×n with n ≥ 1"))
+            elif a.shape[0] != a.shape[1]:
+                errors.append(FieldError("system.A", f"system.A must be square, got {a.shape[0]}×{a.shape[1]}"))
+            else:
+                n = a.shape[0]
+                if n > limits.max_states:
+                    errors.append(
+                        FieldError("system.A", f"system.A is {n}×{n}; at most {limits.max_states} states are allowed")
+                    )
+        shape = f"A is {n}×{n}" if n is not None else ""
+
+        b = np.zeros((n or 0, 0))
+        if B is not None and n is not None:
+            checked = as_matrix(B, "system.B", errors, rows=n)
+            if checked is not None:
+                if checked.shape[1] > limits.max_inputs:
+                    errors.append(
+                        FieldError(
+                            "system.B",
+                            f"system.B has {checked.shape[1]} columns;"
+                            f" at most {count(limits.max_inputs, 'input')} are allowed",
+                        )
+                    )
+                b = checked
+
+        ids = _check_node_ids(node_ids, len(C), errors)
+        if len(C) == 0:
+            errors.append(FieldError("nodes", "nodes is empty; at least one sensor node is required"))
+        elif len(C) > limits.max_nodes:
+            errors.append(FieldError("nodes", f"nodes has {len(C)} entries; at most {limits.max_nodes} are allowed"))
+        elif n is not None and len(C) * n > limits.max_stacked_states:
+            errors.append(
+                FieldError(
+                    "nodes",
+                    f"N·n_x = {len(C)}·{n} = {len(C) * n} exceeds the limit of {limits.max_stacked_states}"
+                    " stacked states, the most any mode designs (options.lyapunov 'auto' or 'factor_width');"
+                    " split the network, or reduce the plant's order",
+                )
+            )
+
+        chosen = options or DesignOptions()
+        cs: list[Matrix] = []
+        for i, c in enumerate(C):
+            name = f"nodes[{i}].C"
+            checked = as_matrix(c, name, errors, columns=n, columns_reason=shape)
+            if checked is None:
+                continue
+            if checked.shape[0] > limits.max_outputs_per_node:
+                errors.append(
+                    FieldError(
+                        name,
+                        f"{name} has {checked.shape[0]} rows;"
+                        f" at most {count(limits.max_outputs_per_node, 'output')} per node",
+                    )
+                )
+            cs.append(checked)
+
+        edge_list = _check_edges(edges, ids, limits, errors)
+        noise = None
+        if not errors and chosen.noise is not None:
+            noise = build_noise(chosen.noise, n, tuple(ids), tuple(c.shape[0] for c in cs), errors)
+        if errors:
+            raise ProblemError(errors)
+        return cls(
+            A=a,
+            B=b,
+            C=tuple(cs),
+            node_ids=tuple(ids),
+            edges=tuple(edge_list),
+            options=chosen,
+            noise=noise,
+        )
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.C)
+
+    @property
+    def stacked_states(self) -> int:
+        """N·n_x, the side of the stacked error e, of Q and of S."""
+        return self.n_nodes * self.n_states
+
+    @property
+    def n_inputs(self) -> int:
+        return self.B.shape[1]
+
+    @cached_property
+    def in_neighbours(self) -> tuple[tuple[int, ...], ...]:
+        """For each node i, the nodes j with an edge j → i (the paper's 𝒩_i), in edge order."""
+        incoming: list[list[int]] = [[] for _ in range(self.n_nodes)]
+        for source, target in self.edges:
+            incoming[target].append(source)
+        return tuple(tuple(sources) for sources in incoming)
+
+    def stacked_C(self, nodes: Iterable[int] | None = None) -> Matrix:
+        """col(C_i) over ``nodes`` (all nodes by default); shape (Σ p_i, n)."""
+        chosen = range(self.n_nodes) if nodes is None else nodes
+        blocks = [self.C[i] for i in chosen]
+        if not blocks:
+            return np.zeros((0, self.n_states))
+        return np.vstack(blocks)
+
+    def with_options(self, options: DesignOptions) -> Problem:
+        """The same problem with other options, checked as :meth:`build` checks them."""
+        errors: list[FieldError] = []
+        noise = None
+        if options.noise is not None:
+            outputs = tuple(c.shape[0] for c in self.C)
+            noise = build_noise(options.noise, self.n_states, self.node_ids, outputs, errors)
+        if errors:
+            raise ProblemError(errors)
+        return Problem(self.A, self.B, self.C, self.node_ids, self.edges, options, noise)
+
+    def design_errors(self, limits: Limits | None = None) -> list[FieldError]:
+        """What stops :func:`dse_engine.design` from running these options; other commands ignore them."""
+        from dse_engine.synthesis.ladder import refusals  # the ladder's rules; it imports this module
+
+        return refusals(self, limits)
+
+
+def _check_node_ids(node_ids: Sequence[str] | None, n_nodes: int, errors: list[FieldError]) -> list[str]:
+    if node_ids is None:
+        return [str(i + 1) for i in range(n_nodes)]
+    ids = [str(node_id) for node_id in node_ids]
+    if len(ids) != n_nodes:
+        errors.append(FieldError("nodes", f"{len(ids)} node ids were given for {n_nodes} output matrices"))
+    seen: dict[str, int] = {}
+    for i, node_id in enumerate(ids):
+        if not node_id.strip():
+            errors.append(FieldError(f"nodes[{i}].id", f"nodes[{i}].id is empty"))
+        elif node_id in seen:
+            errors.append(
+                FieldError(f"nodes[{i}].id", f"nodes[{i}].id '{node_id}' duplicates nodes[{seen[node_id]}].id")
+            )
+        else:
+            seen[node_id] = i
+    return ids
+
+
+def _check_edges(
+    edges: Iterable[tuple[str, str]], ids: list[str], limits: Limits, errors: list[FieldError]
+) -> list[tuple[int, int]]:
+    index = {node_id: i for i, node_id in enumerate(ids)}
+    result: list[tuple[int, int]] = []
+    seen: dict[tuple[int, int], int] = {}
+    edge_list = list(edges)
+    if len(edge_list) > limits.max_edges:
+        errors.append(
+            FieldError("edges", f"edges has {len(edge_list)} entries; at most {limits.max_edges} are allowed")
+        )
+        return result
+    for k, (source, target) in enumerate(edge_list):
+        ends = []
+        for end, node_id in (("source", source), ("target", target)):
+            if str(node_id) not in index:
+                errors.append(FieldError(f"edges[{k}].{end}", f"edges[{k}].{end} '{node_id}' is not a node"))
+            ends.append(index.get(str(node_id)))
+        if None in ends:
+            continue
+        pair = (ends[0], ends[1])
+        if pair[0] == pair[1]:
+            errors.append(
+                FieldError(
+                    f"edges[{k}]", f"edges[{k}] is a self-loop on '{source}'; a node always uses its own estimate"
+                )
+            )
+        elif pair in seen:
+            errors.append(
+                FieldError(f"edges[{k}]", f"edges[{k}] repeats edges[{seen[pair]}] ('{source}' → '{target}')")
+            )
+        else:
+            seen[pair] = k
+            result.append(pair)
+    return result

@@ -1,0 +1,403 @@
+"""The network as it really runs: noise, lost messages and Monte Carlo runs.
+
+With process noise w ~ (0, Σ_w) and measurement noise v_i ~ (0, Σ_i) (see
+:mod:`dse_engine.model.noise`) the stacked error of eq. (error_dynamics) obeys
+e(t+1) = S e(t) + (1⊗I) w(t) + blkdiag(L_i) v(t).
+
+Lost messages. A message on edge j → i is lost with probability p, independently
+per edge and step. The receiver then uses its own estimate x̂_i in place of x̂_j
+in every term of eq. (observer): A ϖ_ij x̂_j becomes A ϖ_ij x̂_i and
+M_ij (x̂_j − x̂_i) becomes 0. In error coordinates e_j → e_i for that edge, so with
+K_ij = ϖ_ij A + M_ij, the coefficient of e_j in row i of S,
+
+    e_i(t+1) = [S e(t)]_i + Σ_{j→i lost at t} K_ij (e_i(t) − e_j(t)) + w(t) + L_i v_i(t).
+
+(When every message is lost node i runs open loop, e_i⁺ = (A + L_i C_i) e_i, as
+the rows of W sum to 1.) The recursion is simulated for all runs at once; the
+plant state, which grows like 10^t on the paper's example, never enters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.linalg import block_diag, solve_discrete_lyapunov
+
+from dse_engine.checks.second_moment import MAX_STACKED_STATES, lossy_steady_state_mse
+from dse_engine.checks.verification import spectral_radius
+from dse_engine.errors import FieldError, ProblemError
+from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
+from dse_engine.model.matrices import Matrix
+from dse_engine.model.noise import Noise, NoiseSpec, build_noise
+from dse_engine.model.problem import Problem
+from dse_engine.simulation.deterministic import MAX_STEPS, _initial_states, _input_sequence
+from dse_engine.simulation.draws import Draws
+from dse_engine.simulation.montecarlo import Statistics, divergence_threshold, monte_carlo
+
+
+@dataclass(frozen=True)
+class StochasticLimits:
+    """Bounds on a stochastic request; the service sets its own."""
+
+    max_steps: int = MAX_STEPS  # the limit of a noise-free simulation too
+    max_runs: int = 10_000
+    # runs × steps × N·n_x: 100 runs × 10⁴ steps of G_b is 2.5·10⁷ and takes well under a second.
+    max_work: int = 500_000_000
+
+
+class StochasticOptions(BaseModel):
+    """Noise, lost messages and Monte Carlo runs: the fields a stochastic request adds."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    noise: NoiseSpec | None = Field(
+        None, description="Process and measurement covariances, as options.noise; default: the design's own."
+    )
+    link_loss: float | dict[str, float] = Field(
+        0.0,
+        description=(
+            "Probability p ∈ [0, 1) that a message is lost in a step, independently per edge and step; or"
+            " {'<source>-><target>': p} per edge (edges not listed lose nothing). The receiver of a lost"
+            " message uses its own estimate in place of the neighbour's in every term of the observer."
+        ),
+    )
+    runs: int = Field(1, description="Monte Carlo runs.")
+    seed: int = Field(0, description="Seed of every random draw: the same request gives the same numbers.")
+
+
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """A checked stochastic request in numeric form."""
+
+    steps: int
+    runs: int
+    seed: int
+    noise: Noise | None
+    loss: Matrix  # (E,), the loss probability of each edge of problem.edges
+
+    def draws(self, width: int) -> Draws:
+        return Draws(self.noise, self.loss, self.runs, self.steps, self.seed, width)
+
+
+def _link_loss(value: float | dict[str, float], problem: Problem, errors: list[FieldError]) -> Matrix:
+    loss = np.zeros(len(problem.edges))
+
+    def check(p: float, field: str) -> bool:
+        if not (np.isfinite(p) and 0 <= p < 1):
+            errors.append(FieldError(field, f"{field} is {p}; a loss probability must be in [0, 1)"))
+            return False
+        return True
+
+    if not isinstance(value, dict):
+        if check(float(value), "link_loss"):
+            loss[:] = value
+        return loss
+    ids = problem.node_ids
+    index = {f"{ids[s]}->{ids[t]}": k for k, (s, t) in enumerate(problem.edges)}
+    for key, p in value.items():
+        field = f"link_loss['{key}']"
+        if key not in index:
+            errors.append(FieldError(field, f"{field}: '{key}' is not an edge '<source>-><target>' of the graph"))
+        elif check(float(p), field):
+            loss[index[key]] = p
+    return loss
+
+
+def prepare(
+    problem: Problem,
+    options: StochasticOptions,
+    steps: int,
+    *,
+    limits: StochasticLimits | None = None,
+    errors: list[FieldError] | None = None,
+) -> Setup:
+    """Check ``options`` and ``steps`` against ``problem`` and ``limits``.
+
+    Raises
+    ------
+    ProblemError
+        With every violation (and those already in ``errors``), each naming its field:
+        ``steps``, ``runs``, ``seed``, ``noise.process``, ``noise.measurement.<id>``,
+        ``link_loss`` or ``link_loss['<source>-><target>']``.
+    """
+    limits = limits or StochasticLimits()
+    errors = list(errors or [])
+    if not 0 <= steps <= limits.max_steps:
+        errors.append(FieldError("steps", f"steps must be between 0 and {limits.max_steps}, got {steps}"))
+    if not 1 <= options.runs <= limits.max_runs:
+        errors.append(FieldError("runs", f"runs must be between 1 and {limits.max_runs}, got {options.runs}"))
+    else:
+        work = options.runs * steps * problem.stacked_states
+        if work > limits.max_work:
+            errors.append(
+                FieldError(
+                    "runs",
+                    f"runs × steps × N·n_x = {work:.3g} exceeds the limit of {limits.max_work:.3g}; ask for fewer"
+                    " runs or steps",
+                )
+            )
+    if options.seed < 0:
+        errors.append(FieldError("seed", f"seed must be ≥ 0, got {options.seed}"))
+    noise = problem.noise
+    if options.noise is not None:
+        outputs = tuple(c.shape[0] for c in problem.C)
+        noise = build_noise(options.noise, problem.n_states, problem.node_ids, outputs, errors, field="noise")
+    loss = _link_loss(options.link_loss, problem, errors)
+    if errors:
+        raise ProblemError(errors)
+    return Setup(steps=steps, runs=options.runs, seed=options.seed, noise=noise, loss=loss)
+
+
+class LinearErrorSystem:
+    """e(t+1) = Φ e(t) + G_w w(t) + G_v v(t), minus the terms of lost messages, for all runs at once.
+
+    ``blocks`` estimates of size n are stacked in e. A lost message on edge k
+    (source j, target i) adds K_k (e_i − e_j) to block i, where K_k is the
+    coefficient of e_j in block row i of Φ.
+    """
+
+    def __init__(
+        self,
+        phi: Matrix,
+        process_gain: Matrix,
+        measurement_gain: Matrix,
+        n: int,
+        edges: tuple[tuple[int, int], ...] = (),
+    ):
+        self.phi_t = phi.T.copy()
+        self.process_t, self.measurement_t = process_gain.T.copy(), measurement_gain.T.copy()
+        self.n, self.blocks = n, phi.shape[0] // n
+        E, d = len(edges), phi.shape[0]
+        # difference[k] = K_k (e_j − e_i) stacked over edges; scatter adds block k to its target's rows.
+        self.difference_t = np.zeros((d, E * n))
+        self.scatter_t = np.zeros((E * n, d))
+        for k, (j, i) in enumerate(edges):
+            coupling = phi[i * n : (i + 1) * n, j * n : (j + 1) * n]
+            rows = slice(k * n, (k + 1) * n)
+            self.difference_t[j * n : (j + 1) * n, rows] += coupling.T
+            self.difference_t[i * n : (i + 1) * n, rows] -= coupling.T
+            self.scatter_t[rows, i * n : (i + 1) * n] = np.eye(n)
+        self.both = np.hstack([self.phi_t, self.difference_t])  # one product gives Φe and every K_k (e_j − e_i)
+
+    def advance(
+        self, e: Matrix, length: int, w: Matrix | None, v: Matrix | None, lost: np.ndarray | None
+    ) -> tuple[Matrix, Matrix]:
+        runs = e.shape[0]
+        if not self.scatter_t.size:  # no messages (centralised, local filters): nothing to lose
+            lost = None
+        injected = None
+        if w is not None:
+            injected = w @ self.process_t
+        if v is not None and self.measurement_t.size:
+            from_v = v @ self.measurement_t
+            injected = from_v if injected is None else injected + from_v
+        d = e.shape[1]
+        trajectory = np.empty((length, runs, d))
+        for k in range(length):
+            if lost is None:
+                following = np.matmul(e, self.phi_t, out=trajectory[k])
+            else:
+                product = e @ self.both
+                differences = product[:, d:].reshape(runs, -1, self.n) * lost[k][:, :, None]  # lost edges only
+                following = np.subtract(
+                    product[:, :d], differences.reshape(runs, -1) @ self.scatter_t, out=trajectory[k]
+                )
+            if injected is not None:
+                following += injected[k]
+            e = following
+        e = e.copy()  # not a view into this chunk's buffer
+        blocks = trajectory.reshape(length, runs, self.blocks, self.n)
+        squared = np.einsum("trbk,trbk->trb", blocks, blocks)
+        return e, squared
+
+
+def design_system(problem: Problem, gains: Gains) -> LinearErrorSystem:
+    """The error system of the distributed observer with ``gains``."""
+    n, N = problem.n_states, problem.n_nodes
+    return LinearErrorSystem(
+        error_matrix(problem, gains), np.tile(np.eye(n), (N, 1)), block_diag(*gains.L), n, problem.edges
+    )
+
+
+def exact_steady_state_mse(problem: Problem, gains: GainsLike, noise: Noise | None) -> Matrix | None:
+    """tr of node i's block of Σ = S Σ Sᵀ + F Ψ Fᵀ, F = [1⊗I, blkdiag(L_i)], Ψ = blkdiag(Σ_w, Σ_v).
+
+    The stationary E‖x − x̂_i‖² without lost messages; None when ρ(S) ≥ 1.
+    """
+    gains = as_gains(problem, gains)
+    n, N = problem.n_states, problem.n_nodes
+    S = error_matrix(problem, gains)
+    if noise is None:
+        return np.zeros(N) if spectral_radius(S) < 1 else None
+    if spectral_radius(S) >= 1:
+        return None
+    F = np.hstack([np.tile(np.eye(n), (N, 1)), block_diag(*gains.L)])
+    psi = block_diag(noise.process, noise.stacked_measurement())
+    sigma = solve_discrete_lyapunov(S, F @ psi @ F.T)
+    return np.array([np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(N)])
+
+
+def noise_scale(noise: Noise | None) -> float:
+    if noise is None:
+        return 0.0
+    return float(np.sqrt(np.trace(noise.process) + np.trace(noise.stacked_measurement())))
+
+
+Series = dict[str, list[float | None]]
+
+
+def _series(values: Matrix, ids: tuple[str, ...]) -> Series:
+    columns = values.T.tolist()
+    if np.isnan(values).any():
+        columns = [[None if x != x else x for x in column] for column in columns]  # x != x: NaN
+    return dict(zip(ids, columns, strict=True))
+
+
+def _per_node(values: Matrix | None, ids: tuple[str, ...]) -> dict[str, float | None]:
+    return {node_id: None if values is None else float(values[i]) for i, node_id in enumerate(ids)}
+
+
+class StochasticResult(BaseModel):
+    """The answer of a stochastic simulation; ``model_dump(mode="json")`` is the response body."""
+
+    model_config = ConfigDict(frozen=True)
+
+    steps: int
+    error_norms: Series = Field(description="‖x(t) − x̂_i(t)‖ of run 0, t = 0..T.")
+    precision_note: str | None = Field(None, description="Set when the errors diverged; values after are null.")
+    rmse: Series = Field(description="sqrt of the mean over runs of ‖x(t) − x̂_i(t)‖², t = 0..T.")
+    rmse_p05: Series = Field(description="5th percentile over runs of ‖x(t) − x̂_i(t)‖.")
+    rmse_p95: Series = Field(description="95th percentile over runs of ‖x(t) − x̂_i(t)‖.")
+    steady_state_mse: dict[str, float | None] = Field(
+        description="Mean over runs and over t = ⌈T/2⌉..T of ‖x(t) − x̂_i(t)‖²; null if diverged."
+    )
+    exact_steady_state_mse: dict[str, float | None] = Field(
+        description="Stationary E‖x − x̂_i‖² without lost messages (discrete Lyapunov equation); null if ρ(S) ≥ 1."
+    )
+    realised_loss_rate: float | None = Field(description="Lost messages over messages sent; null without edges.")
+    steady_state_stderr: dict[str, float | None] = Field(
+        exclude=True, description="Standard error of steady_state_mse from the spread of the per-run means."
+    )
+    exact_lossy_steady_state_mse: dict[str, float | None] | None = Field(
+        None,
+        exclude=True,
+        description="Stationary E‖x − x̂_i‖² with the loss probabilities (second moment, N·n_x ≤ 30); null"
+        " if not mean-square stable.",
+    )
+    diverged_at: int | None = Field(None, exclude=True)
+
+
+def statistics_fields(stats: Statistics, ids: tuple[str, ...]) -> dict:
+    return {
+        "rmse": _series(stats.rmse, ids),
+        "rmse_p05": _series(stats.low, ids),
+        "rmse_p95": _series(stats.high, ids),
+        "steady_state_mse": _per_node(stats.steady_state_mse, ids),
+        "steady_state_stderr": _per_node(stats.steady_state_stderr, ids),
+        "diverged_at": stats.diverged_at,
+    }
+
+
+def divergence_note(stats: Statistics, threshold: float) -> str | None:
+    if stats.diverged_at is None:
+        return None
+    return (
+        f"The errors diverged: some run's ‖x − x̂_i‖ passed {threshold:.3g} (or overflowed) at step"
+        f" {stats.diverged_at}; values from that step on are null."
+    )
+
+
+def initial_states(
+    problem: Problem, runs: int, seed: int, x0: ArrayLike | None, xhat0: ArrayLike | None
+) -> tuple[Matrix, Matrix, list[FieldError]]:
+    """x(0), shaped (runs, n), and x̂_i(0), shaped (runs, N, n), with the violations of x0 and xhat0.
+
+    As in :func:`dse_engine.simulation.deterministic.simulate`: given states are used in every run;
+    missing ones are drawn from N(0, I) with ``seed``, so that run 0 starts where
+    ``simulate(..., seed=seed)`` does.
+    """
+    errors: list[FieldError] = []
+    n, N = problem.n_states, problem.n_nodes
+    x, x_hat = _initial_states(problem, x0, xhat0, seed, errors)
+    if errors:
+        return np.zeros((runs, n)), np.zeros((runs, N, n)), errors
+    rng = np.random.default_rng(seed)
+    xs = np.tile(x, (runs, 1)) if x0 is not None else rng.standard_normal((runs, n))
+    x_hats = np.tile(x_hat, (runs, 1, 1)) if xhat0 is not None else rng.standard_normal((runs, N, n))
+    return xs, x_hats, errors
+
+
+def initial_errors(
+    problem: Problem, runs: int, seed: int, x0: ArrayLike | None, xhat0: ArrayLike | None
+) -> tuple[Matrix, list[FieldError]]:
+    """e(0) = x(0) − x̂_i(0) for every run, shaped (runs, N·n); see :func:`initial_states`."""
+    xs, x_hats, errors = initial_states(problem, runs, seed, x0, xhat0)
+    return (xs[:, None, :] - x_hats).reshape(runs, -1), errors
+
+
+def _lossy_exact(problem: Problem, gains: Gains, setup: Setup, exact: Matrix | None) -> dict | None:
+    if not np.any(setup.loss > 0):
+        return _per_node(exact, problem.node_ids)
+    if problem.stacked_states > MAX_STACKED_STATES:
+        return None
+    return _per_node(lossy_steady_state_mse(problem, gains, setup.noise, setup.loss), problem.node_ids)
+
+
+def simulate_stochastic(
+    problem: Problem,
+    gains: GainsLike,
+    steps: int,
+    options: StochasticOptions | None = None,
+    *,
+    x0: ArrayLike | None = None,
+    xhat0: ArrayLike | None = None,
+    inputs: ArrayLike | None = None,
+    limits: StochasticLimits | None = None,
+) -> StochasticResult:
+    """Monte Carlo simulation of the distributed observer under noise and lost messages.
+
+    ``x0``, ``xhat0`` and ``inputs`` are as in :func:`dse_engine.simulation.deterministic.simulate`;
+    the errors do not depend on the inputs, which are only checked. Without noise
+    and with ``link_loss`` 0 every run is that noise-free simulation.
+
+    Raises
+    ------
+    ProblemError
+        Naming each bad field (see :func:`prepare`, and ``x0``, ``xhat0``, ``input``).
+    """
+    gains = as_gains(problem, gains)
+    options = options or StochasticOptions()
+    bounds = limits or StochasticLimits()
+    runs = options.runs if 1 <= options.runs <= bounds.max_runs else 1
+    e0, errors = initial_errors(problem, runs, max(options.seed, 0), x0, xhat0)
+    if inputs is not None:
+        _input_sequence(problem, inputs, steps if 0 <= steps <= bounds.max_steps else 0, errors)
+    setup = prepare(problem, options, steps, limits=limits, errors=errors)
+    system = design_system(problem, gains)
+    blocks = e0.reshape(setup.runs, problem.n_nodes, problem.n_states)
+    squared0 = np.einsum("rbk,rbk->rb", blocks, blocks)
+    exact = exact_steady_state_mse(problem, gains, setup.noise)
+    threshold = divergence_threshold(squared0, noise_scale(setup.noise), None if exact is None else exact.max())
+    draws = setup.draws(problem.stacked_states + problem.n_states + len(problem.edges))
+    stats = monte_carlo(system.advance, e0, squared0, draws, threshold)
+    ids = problem.node_ids
+    # model_construct: the engine's own numbers need no validation (it costs ~0.2 s for 10⁴ steps).
+    lossy = _lossy_exact(problem, gains, setup, exact)
+    note = divergence_note(stats, threshold)
+    if note is None and lossy is not None and np.any(setup.loss > 0) and None in lossy.values():
+        note = (
+            "With these loss probabilities the errors are not mean-square stable: E‖x − x̂_i‖² grows without"
+            " bound, so steady_state_mse is the mean over the last half of this horizon, not a stationary value."
+        )
+    return StochasticResult.model_construct(
+        steps=steps,
+        error_norms=_series(stats.first_run, ids),
+        precision_note=note,
+        exact_steady_state_mse=_per_node(exact, ids),
+        exact_lossy_steady_state_mse=lossy,
+        realised_loss_rate=draws.realised_loss_rate(),
+        **statistics_fields(stats, ids),
+    )

@@ -1,0 +1,380 @@
+"""The design ladder: which programs :func:`dse_engine.design` runs, in which order, and why.
+
+:func:`plan` is pure (numpy-free arithmetic on the problem's sizes and options; no SDP is built
+or solved). :func:`dse_engine.design` asks it for the plan and runs its stages in order, so the
+plan and the execution cannot disagree. Every routing rule and size threshold lives here:
+
+- ``lyapunov: factor_width``, and ``auto`` above ``limits.max_block_diagonal_stacked_states``: only the
+  block factor-width-two certificate (:mod:`dse_engine.synthesis.scalable`); its answer is final.
+- ``auto`` with objective ``feasible`` from N·n_x = :data:`FACTOR_WIDTH_FROM` on: the factor-width
+  certificate first (it costs a fraction of the block-diagonal SDP), the block-diagonal programs if
+  it gives no verified gains.
+- ``fastest`` and ``min_variance`` (and a required ``rate``): the block-diagonal programs of
+  :mod:`dse_engine.synthesis.objectives`.
+- ``feasible`` otherwise: Algorithm 1 (full Q) where it is affordable (N·n_x ≤
+  ``limits.max_full_stacked_states``), the block-diagonal design where not, or when asked for.
+
+A rung whose ``reason`` starts with "if" runs only when the rungs before it gave no answer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from enum import StrEnum
+from typing import Any, Literal
+
+from dse_engine.errors import FieldError, ProblemError
+from dse_engine.model.options import DesignOptions
+from dse_engine.model.problem import Limits, Problem
+
+FACTOR_WIDTH_FROM = 100  # N·n_x from which auto tries the factor-width certificate first (feasible)
+COARSE_FROM = 100  # N·n_x from which one SDP takes tens of seconds (80 s on the 10×10 ring): at most 4 steps
+POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs eigenvectors of S per step)
+BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
+LARGE_TOLERANCE = 0.1  # the same from COARSE_FROM on
+BISECTION_STEPS = 8
+LARGE_STEPS = 4
+
+
+class Program(StrEnum):
+    """The programs a design runs, by the name of their history rows."""
+
+    BLOCK_DIAGONAL = "block_diagonal"
+    RATE_RETRY = "rate_retry"
+    CONTINUATION = "continuation"
+    MARGIN_RETRY = "margin_retry"
+    SCS_RETRY = "scs_retry"
+    BISECTION = "bisection"
+    BISECTION_RETRY = "bisection retry"
+    POLISH = "polish"
+    MIN_VARIANCE = "min_variance"
+    MIN_VARIANCE_RESCALED = "min_variance_rescaled"
+    MIN_VARIANCE_SCS = "min_variance_scs"
+    LMI_START = "lmi_start"
+    CCL = "ccl"
+    FACTOR_WIDTH = "factor_width"
+    FACTOR_WIDTH_MIN_VARIANCE = "factor_width_min_variance"
+
+
+class Stage(StrEnum):
+    """A run of rungs that one function of the engine executes; :func:`dse_engine.design` runs them in order."""
+
+    FACTOR_WIDTH = "factor_width"  # dse_engine.synthesis.scalable.design_scalable
+    FEASIBLE = "feasible"  # dse_engine.synthesis.objectives.design_feasible
+    FASTEST = "fastest"  # dse_engine.synthesis.objectives.design_fastest
+    MIN_VARIANCE = "min_variance"  # dse_engine.synthesis.objectives.design_min_variance
+    ALGORITHM_1 = "algorithm_1"  # dse_engine.synthesis.algorithm (full Q)
+
+
+Certificate = Literal["block_diagonal", "factor_width", "full"]
+
+
+@dataclass(frozen=True)
+class Rung:
+    """One program of the plan: its history-row name, the certificate its answer carries, why it is there."""
+
+    program: Program
+    certificate: Certificate
+    reason: str
+    stage: Stage
+
+    def to_dict(self) -> dict[str, str]:
+        return {
+            "program": self.program.value,
+            "certificate": self.certificate,
+            "reason": self.reason,
+            "stage": self.stage.value,
+        }
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The ordered rungs :func:`dse_engine.design` will try on a problem."""
+
+    rungs: tuple[Rung, ...]
+    stacked_states: int  # N·n_x
+    objective: str
+    lyapunov: str
+
+    @property
+    def stages(self) -> tuple[Stage, ...]:
+        return tuple(dict.fromkeys(rung.stage for rung in self.rungs))
+
+    @property
+    def programs(self) -> tuple[Program, ...]:
+        return tuple(rung.program for rung in self.rungs)
+
+    def has(self, program: Program) -> bool:
+        return program in self.programs
+
+    @property
+    def factor_width_final(self) -> bool:
+        """Whether the factor-width answer is the design's answer (no block-diagonal program after it)."""
+        return self.stages == (Stage.FACTOR_WIDTH,)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "stacked_states": self.stacked_states,
+            "objective": self.objective,
+            "lyapunov": self.lyapunov,
+            "rungs": [rung.to_dict() for rung in self.rungs],
+        }
+
+    def to_text(self) -> str:
+        lines = [f"N·n_x = {self.stacked_states}, objective {self.objective}, lyapunov {self.lyapunov}:"]
+        width = max(len(rung.program.value) for rung in self.rungs)
+        for k, rung in enumerate(self.rungs, 1):
+            lines.append(f"{k:>3}. {rung.program.value:<{width}}  [{rung.certificate}]  {rung.reason}")
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.to_text()
+
+
+def plan(problem: Problem, options: DesignOptions | None = None, limits: Limits | None = None) -> Plan:
+    """The rungs :func:`dse_engine.design` tries on ``problem`` (with ``options`` and ``limits`` as it takes them).
+
+    Raises
+    ------
+    ProblemError
+        When the options cannot be run on this problem (:func:`refusals`), as ``design`` does.
+    """
+    if options is not None:
+        problem = problem.with_options(options)
+    limits = limits or Limits()
+    if errors := refusals(problem, limits):
+        raise ProblemError(errors)
+    rungs: list[Rung] = []
+    for stage in _stages(problem, limits):
+        rungs.extend(_STAGE_RUNGS[stage](problem, limits, bool(rungs)))
+    return Plan(tuple(rungs), problem.stacked_states, problem.options.objective, problem.options.lyapunov)
+
+
+def _stages(problem: Problem, limits: Limits) -> tuple[Stage, ...]:
+    options, stacked = problem.options, problem.stacked_states
+    if options.lyapunov == "factor_width":
+        return (Stage.FACTOR_WIDTH,)
+    first: tuple[Stage, ...] = ()
+    if options.lyapunov == "auto":
+        if stacked > limits.max_block_diagonal_stacked_states:
+            return (Stage.FACTOR_WIDTH,)  # no other program is affordable
+        # fastest and min_variance run on the less conservative block-diagonal programs wherever those are affordable.
+        if options.objective == "feasible" and stacked >= FACTOR_WIDTH_FROM:
+            first = (Stage.FACTOR_WIDTH,)
+    if options.objective == "fastest":
+        return (*first, Stage.FASTEST)
+    if options.objective == "min_variance":
+        return (*first, Stage.MIN_VARIANCE)
+    affordable = stacked <= limits.max_full_stacked_states
+    if options.rate is not None or options.lyapunov == "block_diagonal" or not affordable:
+        return (*first, Stage.FEASIBLE)
+    return (*first, Stage.ALGORITHM_1)
+
+
+def bisection_bracket(stacked_states: int) -> tuple[float, int]:
+    """The relative bracket width and the most bisection steps of the fastest block-diagonal design.
+
+    Clarabel has no warm start and a solve costs the same at every λ (about 80 s at N·n_x = 400), so
+    large problems get a coarser bracket.
+    """
+    if stacked_states >= COARSE_FROM:
+        return LARGE_TOLERANCE, LARGE_STEPS
+    return BISECTION_TOLERANCE, BISECTION_STEPS
+
+
+def _robust_start(stage: Stage, target: float, accept_plain: bool, after: str) -> list[Rung]:
+    """The rungs of :func:`dse_engine.synthesis.objectives.robust_start`, in its order."""
+    rungs, condition = [], after
+    if target >= 1 and accept_plain:
+        what = "the block-diagonal SDP (λ = 1, unscaled); its verified gains are accepted"
+        rungs.append(Rung(Program.BLOCK_DIAGONAL, "block_diagonal", after + what, stage))
+        condition = "if it gave no verified gains and was not infeasible: "
+    at = f"λ = {target:g}·(1 − 10⁻³)"
+    for program, what in (
+        (Program.RATE_RETRY, f"the rate program scaled by ρ(A) at {at}"),
+        (Program.CONTINUATION, f"continuation from λ = 1.1·max(1, ρ(A)) down to {at}, rescaled at each step"),
+        (Program.MARGIN_RETRY, "the same λ with a 100× smaller margin, in the best coordinates found"),
+        (Program.SCS_RETRY, "SCS instead of Clarabel, its answer verified like any other"),
+    ):
+        rungs.append(Rung(program, "block_diagonal", condition + what, stage))
+        condition = "if still no verified point certifying the target: "
+    return rungs
+
+
+def _after(previous: bool) -> str:
+    return "if the factor-width certificate gave no verified gains: " if previous else ""
+
+
+def _factor_width(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
+    objective, stacked = problem.options.objective, problem.stacked_states
+    if problem.options.lyapunov == "factor_width":
+        why = "options.lyapunov 'factor_width'"
+    elif stacked > limits.max_block_diagonal_stacked_states:
+        why = f"N·n_x = {stacked} > {limits.max_block_diagonal_stacked_states}: no other certificate is affordable"
+    else:
+        why = f"N·n_x ≥ {FACTOR_WIDTH_FROM}: a fraction of the block-diagonal SDP's cost, so tried first"
+    if objective == "fastest":
+        return [
+            Rung(
+                Program.FACTOR_WIDTH,
+                "factor_width",
+                f"bisection on λ in (0, 1] with the block factor-width-two SDP, one row per solve ({why})",
+                Stage.FACTOR_WIDTH,
+            )
+        ]
+    if objective == "min_variance":
+        return [
+            Rung(
+                Program.FACTOR_WIDTH_MIN_VARIANCE,
+                "factor_width",
+                f"the block factor-width-two min-variance SDP ({why})",
+                Stage.FACTOR_WIDTH,
+            ),
+            Rung(
+                Program.FACTOR_WIDTH,
+                "factor_width",
+                "if the min-variance program gave no verified gains: the feasibility SDP, so a verified"
+                " design is still returned",
+                Stage.FACTOR_WIDTH,
+            ),
+        ]
+    rate = problem.options.rate
+    at = f" at rate {rate:g}" if rate is not None else ""
+    return [
+        Rung(
+            Program.FACTOR_WIDTH,
+            "factor_width",
+            f"the block factor-width-two SDP{at} ({why})",
+            Stage.FACTOR_WIDTH,
+        )
+    ]
+
+
+def _feasible(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
+    return _robust_start(Stage.FEASIBLE, problem.options.rate or 1.0, True, _after(previous))
+
+
+def _fastest(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
+    stacked = problem.stacked_states
+    tolerance, steps = bisection_bracket(stacked)
+    rungs = _robust_start(Stage.FASTEST, 1.0, False, _after(previous))
+    rungs += [
+        Rung(
+            Program.BISECTION,
+            "block_diagonal",
+            f"bisection on the certified λ down to the rate floor, to a {tolerance:g} relative bracket in at most"
+            f" {steps} steps",
+            Stage.FASTEST,
+        ),
+        Rung(
+            Program.BISECTION_RETRY,
+            "block_diagonal",
+            "if a bisection step fails numerically: the same λ once more in the best Q's coordinates",
+            Stage.FASTEST,
+        ),
+    ]
+    if stacked <= POLISH_MAX_STACKED:
+        rungs.append(
+            Rung(
+                Program.POLISH,
+                "full",
+                f"BFGS on ρ(S) (N·n_x ≤ {POLISH_MAX_STACKED}), kept only if verified and better in ρ(S) and λ",
+                Stage.FASTEST,
+            )
+        )
+    return rungs
+
+
+def _min_variance(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
+    rungs = _robust_start(Stage.MIN_VARIANCE, problem.options.rate or 1.0, True, _after(previous))
+    reason = "the min-variance SDP (the robust start's design stays a candidate; the lower exact MSE is kept)"
+    for program, what in (
+        (Program.MIN_VARIANCE, reason),
+        (Program.MIN_VARIANCE_RESCALED, "if it gave no verified design: the same, rescaled by the start's Q"),
+        (Program.MIN_VARIANCE_SCS, "if still none: the same with SCS"),
+    ):
+        rungs.append(Rung(program, "block_diagonal", what, Stage.MIN_VARIANCE))
+    return rungs
+
+
+def _algorithm_1(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
+    rungs: list[Rung] = []
+    lmi = "the starting LMI (iter_LMI) of Algorithm 1, as in the paper"
+    if problem.options.start == "block_diagonal":
+        rungs = _robust_start(Stage.ALGORITHM_1, 1.0, True, _after(previous))
+        rungs[0] = replace(rungs[0], reason=rungs[0].reason + " as the complementary start P_0 = Q_0⁻¹")
+        lmi = "if the block-diagonal start gave no verified point: " + lmi
+    rungs += [
+        Rung(Program.LMI_START, "full", lmi, Stage.ALGORITHM_1),
+        Rung(
+            Program.CCL,
+            "full",
+            "while ‖Q_k P_k − I‖ > options.tolerance (at most options.max_iterations): the CCL step 𝒫_k,"
+            " stopping early once the NMI holds",
+            Stage.ALGORITHM_1,
+        ),
+    ]
+    return rungs
+
+
+_STAGE_RUNGS = {
+    Stage.FACTOR_WIDTH: _factor_width,
+    Stage.FEASIBLE: _feasible,
+    Stage.FASTEST: _fastest,
+    Stage.MIN_VARIANCE: _min_variance,
+    Stage.ALGORITHM_1: _algorithm_1,
+}
+
+
+def refusals(problem: Problem, limits: Limits | None = None) -> list[FieldError]:
+    """What stops :func:`dse_engine.design` from running these options (:meth:`Problem.design_errors`)."""
+    limits = limits or Limits()
+    options, stacked = problem.options, problem.stacked_states
+    errors = []
+    if options.lyapunov == "full" and stacked > limits.max_full_stacked_states:
+        errors.append(
+            FieldError(
+                "options.lyapunov",
+                f"N·n_x = {stacked} is above {limits.max_full_stacked_states}, the largest size"
+                " a full-Q design (Algorithm 1) finishes in reasonable time; use options.lyapunov"
+                " 'auto' (the default) or 'block_diagonal', which scale further",
+            )
+        )
+    if options.lyapunov == "full" and (options.objective != "feasible" or options.rate is not None):
+        errors.append(
+            FieldError(
+                "options.lyapunov",
+                "options.objective 'fastest' and 'min_variance' and options.rate are designed with the"
+                " block-diagonal programs; use options.lyapunov 'auto' or 'block_diagonal'",
+            )
+        )
+    block_diagonal_limit = limits.max_block_diagonal_stacked_states
+    if options.lyapunov == "block_diagonal" and stacked > block_diagonal_limit:
+        errors.append(
+            FieldError(
+                "options.lyapunov",
+                f"N·n_x = {stacked} is above {block_diagonal_limit}, the largest size the full block-diagonal"
+                " SDP solves in reasonable time and memory; use options.lyapunov 'auto' (the default) or"
+                " 'factor_width', which take networks up to N·n_x = " + str(limits.max_stacked_states),
+            )
+        )
+    if options.objective == "min_variance" and problem.noise is None:
+        errors.append(
+            FieldError(
+                "options.noise",
+                "options.objective 'min_variance' needs options.noise: the process and measurement"
+                " noise covariances whose steady-state error variance it minimises",
+            )
+        )
+    return errors
+
+
+def run_limits(options: DesignOptions, default: Limits, accepted: Limits) -> Limits:
+    """The limits a stored design runs under (the service's policy). An explicit choice (``lyapunov`` full or
+    block_diagonal) was accepted at submission under the limits then in force, so it runs whatever its size
+    (the ``accepted`` limits); ``auto`` keeps the ``default`` thresholds for which rung is affordable."""
+    if options.lyapunov == "full":
+        return replace(default, max_full_stacked_states=accepted.max_full_stacked_states)
+    if options.lyapunov == "block_diagonal":
+        return replace(default, max_block_diagonal_stacked_states=accepted.max_block_diagonal_stacked_states)
+    return default

@@ -1,0 +1,237 @@
+"""The block-diagonal designs of every objective: the robust feasible start, fastest, min_variance.
+
+All of them rest on the rate program of :mod:`dse_engine.synthesis.rate` (or, for
+min_variance, on :mod:`dse_engine.synthesis.variance`); every solve is a history row.
+
+The robust start tries, in this order, until gains verify and their Q certifies
+a rate λ ≤ the target (1, or options.rate):
+
+1. the block-diagonal SDP as it always was (λ = 1, unscaled; its verified
+   gains accepted as before), unless the search needs a rate program anyway;
+2. the rate program scaled by ρ(A) at λ = target·(1 − 10⁻³), a rate slightly
+   below the target: at exactly 1 the wanted Q sits on the boundary;
+3. continuation from λ = 1.1·ρ(A) down to that λ, the coordinates rescaled by
+   each step's Q (see :class:`dse_engine.synthesis.rate.ScaledBlocks`);
+4. the same λ with a 100× smaller margin, in the best coordinates found;
+5. SCS instead of Clarabel, its answer verified like any other.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from dse_engine.checks.performance import noise_covariance, rate_floor, steady_state_covariance
+from dse_engine.checks.verification import GainsCheck, error_dynamics, spectral_radius, verify_gains
+from dse_engine.model.gains import Gains
+from dse_engine.synthesis.block_diagonal import BlockDiagonalProgram
+from dse_engine.synthesis.ladder import bisection_bracket
+from dse_engine.synthesis.polish import full_certificate, polish
+from dse_engine.synthesis.rate import Attempt, RateSearch, certified_rate, node_scalings
+from dse_engine.synthesis.result import DesignResult, Outcome
+from dse_engine.synthesis.run import DesignRun
+from dse_engine.synthesis.sdp import Iterate
+from dse_engine.synthesis.variance import VarianceProgram
+
+BELOW_TARGET = 1 - 1e-3
+
+
+class Start:
+    """The outcome of the robust start: a verified point and its verification, or why there is none."""
+
+    def __init__(
+        self,
+        point: Iterate | None,
+        how: str,
+        outcome: Outcome | None = None,
+        message: str = "",
+        check: GainsCheck | None = None,
+    ):
+        self.point, self.how, self.outcome, self.message, self.check = point, how, outcome, message, check
+
+
+def new_search(run: DesignRun) -> RateSearch:
+    return RateSearch(run.problem, run.record_rate, run.stop_requested)
+
+
+def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept_plain: bool = True) -> Start:
+    """The documented sequence of formulations (module docstring) until one gives a verified point."""
+    problem = run.problem
+    if target >= 1 and accept_plain:
+        started = time.perf_counter()
+        program = BlockDiagonalProgram(problem)
+        report = program.solve()
+        point = program.iterate() if report.usable else None
+        check = verify_gains(problem, point.gains) if point is not None else None
+        run.record(len(run.result.history), report, point, started, "block_diagonal", check.dynamics if check else None)
+        if check is not None and check.passed:
+            return Start(point, "from the block-diagonal SDP", check=check)
+        if report.infeasible:
+            return Start(
+                None,
+                "",
+                Outcome.LMI_INFEASIBLE,
+                "The block-diagonal LMI is infeasible: no Lyapunov function Σ e_iᵀQ_ie_i exists;"
+                " lyapunov = 'full' (Algorithm 1) is less conservative.",
+            )
+    goal = target * BELOW_TARGET
+
+    def accepted() -> Start | None:
+        step = search.best_verified(at_most=target)
+        if step is None:
+            return None
+        return Start(step.point, f"from the rate program (λ = {step.attempt.rate:.6g})", check=search.check(step))
+
+    for label, action in (
+        ("rate_retry", lambda: search.try_rate(Attempt(rate=goal), "rate_retry")),
+        ("continuation", lambda: search.descend(goal, 1.1 * max(1.0, spectral_radius(problem.A)))),
+        ("margin_retry", lambda: search.try_rate(Attempt(rate=goal, margin_scale=0.01), "margin_retry", True)),
+        ("scs_retry", lambda: search.try_rate(Attempt(solver="SCS", rate=goal), "scs_retry", True)),
+    ):
+        if run.stop_requested():
+            return Start(None, "", Outcome.CANCELLED)
+        action()
+        if (start := accepted()) is not None:
+            start.how += f" after {label.replace('_', ' ')}"
+            return start
+    best = search.best_verified()
+    if best:
+        return Start(
+            None,
+            "",
+            Outcome.NOT_FOUND,
+            f"No design certifies ρ(S) ≤ {target:g}: the best rate certified is λ = {best.certified:.6g}.",
+        )
+    infeasible = [step.attempt.rate for step in search.steps if step.report.infeasible]
+    if infeasible:
+        return Start(
+            None,
+            "",
+            Outcome.LMI_INFEASIBLE,
+            f"The block-diagonal LMI is infeasible at λ = {max(infeasible):.6g}: no Lyapunov function"
+            " Σ e_iᵀQ_ie_i certifies that rate; lyapunov = 'full' (Algorithm 1) is less conservative.",
+        )
+    return Start(
+        None,
+        "",
+        Outcome.SOLVER_FAILED,
+        f"The solver failed on the block-diagonal program in all {len(run.result.history)} formulations tried"
+        " (history rows block_diagonal, rate_retry, continuation, margin_retry, scs_retry).",
+    )
+
+
+def _failed(run: DesignRun, start: Start) -> DesignResult:
+    if start.outcome is Outcome.CANCELLED:
+        return run.cancelled()
+    return run.end(start.outcome, start.message)
+
+
+def design_feasible(run: DesignRun) -> DesignResult:
+    """Any verified block-diagonal design (certifying options.rate when given)."""
+    run.result.start = "block_diagonal"
+    target = run.problem.options.rate or 1.0
+    start = robust_start(run, new_search(run), target)
+    if start.point is None:
+        return _failed(run, start)
+    return run.conclude(start.point, start.how, check=start.check)
+
+
+def design_fastest(run: DesignRun, with_polish: bool) -> DesignResult:
+    """Bisection on the certified rate λ, then (if ``with_polish``, the plan's choice by size) a polish of ρ(S)
+    kept only if verified and better."""
+    problem, options = run.problem, run.problem.options
+    run.result.start = "block_diagonal"
+    search = new_search(run)
+    start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
+    if start.point is None:
+        return _failed(run, start)
+    search.bisect(rate_floor(problem), *bisection_bracket(problem.stacked_states))
+    if run.stop_requested():
+        return run.cancelled()
+    best = search.best_verified()
+    point, how, check = (
+        (best.point, "from the bisection on λ", search.check(best)) if best else (start.point, start.how, start.check)
+    )
+    rate = best.certified if best else certified_rate(check.S, point.Q)
+    if options.rate is not None and (rate is None or rate > options.rate):
+        return run.end(
+            Outcome.NOT_FOUND,
+            f"No design certifies ρ(S) ≤ {options.rate:g}: the best rate certified is λ = {rate:.6g}.",
+        )
+    lyapunov = "block_diagonal"
+    if with_polish:
+        polished = _polish(run, check, rate)
+        if polished is not None:
+            (point, check), lyapunov, how = polished, "full", how + ", then polished (BFGS on ρ(S))"
+    return run.conclude(point, how, lyapunov, check)
+
+
+def _polish(run: DesignRun, check: GainsCheck, rate: float) -> tuple[Iterate, GainsCheck] | None:
+    """The polished point with a full-Q certificate and its verification, if it verifies and beats both
+    ρ(S) and λ of the gains ``check`` verified; else None."""
+    problem = run.problem
+
+    def on_round(k: int, candidate: Gains, value: float) -> None:
+        run.record_gains("polish", candidate, None, value, time.perf_counter())
+
+    candidate = polish(problem, check.dynamics.gains, on_round=on_round, stop=run.stop_requested)
+    dynamics = error_dynamics(problem, candidate)
+    if not dynamics.spectral_radius < check.verification.spectral_radius * (1 - 1e-6):
+        return None
+    polished = verify_gains(problem, dynamics)
+    if not polished.passed:
+        return None
+    Q = full_certificate(dynamics.S, dynamics.spectral_radius)
+    polished_rate = certified_rate(dynamics.S, Q) if Q is not None else None
+    if polished_rate is None or polished_rate > rate:
+        return None
+    return Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate), polished
+
+
+def design_min_variance(run: DesignRun) -> DesignResult:
+    """The min-variance SDP (retried rescaled, then with SCS); of its design and the robust start's, the lower
+    exact MSE is kept: with Q spanning many decades (the paper's G_a: 1 to 10⁹) the gains recovered from
+    the SDP can be less accurate than the bound it proves, and the choice rests on exact figures only."""
+    problem, options = run.problem, run.problem.options
+    run.result.start = "block_diagonal"
+    search = new_search(run)
+    # The plain SDP is one candidate (so the result is never worse than the default design's).
+    start = robust_start(run, search, options.rate or 1.0)
+    if start.point is None:
+        return _failed(run, start)
+    candidates = [(start.point, start.how, start.check)]
+    for label, scalings, solver in (
+        ("min_variance", None, "CLARABEL"),
+        ("min_variance_rescaled", node_scalings(start.point.Q, problem), "CLARABEL"),
+        ("min_variance_scs", None, "SCS"),
+    ):
+        if run.stop_requested():
+            return run.cancelled()
+        started = time.perf_counter()
+        program = VarianceProgram(problem, scalings, options.rate)
+        report = program.solve(solver)
+        point = program.iterate() if report.usable else None
+        check = verify_gains(problem, point.gains) if point is not None else None
+        run.record(len(run.result.history), report, point, started, label, check.dynamics if check else None)
+        if check is not None and check.passed and _meets_rate(problem, point, check):
+            candidates.append((point, "from the min-variance SDP", check))
+            break
+    point, how, check = min(candidates, key=lambda c: _exact_mse(run, c[2]))
+    return run.conclude(point, how, check=check)
+
+
+def _exact_mse(run: DesignRun, check: GainsCheck) -> float:
+    """tr Σ_e of the gains ``check`` verified, from its S and ρ(S)."""
+    dynamics = check.dynamics
+    V = noise_covariance(run.problem, dynamics.gains)
+    covariance = steady_state_covariance(dynamics.S, V, dynamics.spectral_radius)
+    return float(np.trace(covariance)) if covariance is not None else np.inf
+
+
+def _meets_rate(problem, point: Iterate, check: GainsCheck) -> bool:
+    """Whether the point's own Q certifies options.rate (always true without one); ``check`` is of its gains."""
+    if problem.options.rate is None:
+        return True
+    rate = certified_rate(check.S, point.Q)
+    return rate is not None and rate <= problem.options.rate
