@@ -3,8 +3,10 @@
 Designs are queued in the database and solved by worker processes owned by the
 server process, so that a long SDP never blocks a request. Layout:
 
-- ``api/``     routers (one per resource), dependencies, the assembled router
-- ``db/``      SQLAlchemy tables, the engine/session setup, Alembic upgrade
-- ``store/``   queries and writes used by the routes (designs, gains, history)
-- ``jobs/``    the queue's state transitions, the worker process, the pool
+- ``status.py`` a design's status and its state machine (stdlib only: the CLI reads it too)
+- ``api/``      one router per resource (``routes/``), assembled in ``api/main.py``; dependencies
+- ``schemas/``  the request and response models, one module per resource
+- ``db/``       SQLAlchemy tables, the engine/session setup, Alembic upgrade
+- ``store/``    the design repository (every statement on the design tables), its row mapper, studies
+- ``jobs/``     the backends that run designs: the worker pool, the Dask cluster, the worker itself
 """

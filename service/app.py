@@ -10,16 +10,14 @@ from importlib.metadata import version
 
 from fastapi import FastAPI
 
-from service.api import docs
 from service.api.body_limit import BodySizeLimit, document_body_limit
 from service.api.main import api_router
 from service.api.methods import HeadAsGet
-from service.api.routes import health
 from service.config import Settings, get_settings
 from service.db import migrate
 from service.db.database import Database
 from service.errors import install_error_handlers
-from service.jobs.backend import make_backend
+from service.jobs.backends import make_backend
 
 logger = logging.getLogger(__name__)
 
@@ -60,8 +58,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_handlers(app)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(HeadAsGet)
-    app.include_router(health.router)
-    app.include_router(docs.router)
     app.include_router(api_router)
     document_body_limit(app)
     return app

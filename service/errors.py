@@ -19,8 +19,7 @@ from starlette.exceptions import HTTPException
 
 from dse_engine import DseError, FieldError, ProblemError
 from dse_engine.errors import field_path
-from service.api.methods import allowed_methods
-from service.schemas import FieldProblem, ProblemDetail
+from service.schemas.problem_details import FieldProblem, ProblemDetail
 
 logger = logging.getLogger(__name__)
 
@@ -156,9 +155,7 @@ async def _http_error(request: Request, error: Exception) -> JSONResponse:
         # FastAPI's 400 for a body that is not UTF-8: the same 422 as any other body that is not JSON.
         errors = [FieldError("body", f"body is not valid JSON: it is not UTF-8 ({error.__cause__.reason})")]
         return problem_response(request, 422, "Invalid request", f"The request is invalid: {summary(errors)}.", errors)
-    headers = dict(error.headers or {})
-    if error.status_code == 405:
-        headers["Allow"] = ", ".join(allowed_methods(request.scope))
+    headers = dict(error.headers or {})  # a 405's Allow header is completed by service.api.methods
     phrase = HTTPStatus(error.status_code).phrase
     detail = str(error.detail) if error.detail and error.detail != phrase else ""
     if not detail and error.status_code == 404:

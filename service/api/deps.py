@@ -18,6 +18,7 @@ from dse_engine import FieldError
 from service.config import Settings
 from service.db.database import Database
 from service.errors import ApiError, summary
+from service.store.repository import DesignRepository
 
 
 class Executor(Protocol):
@@ -41,9 +42,14 @@ def get_pool(request: Request) -> Executor:
     return request.app.state.pool
 
 
+def get_repository(database: Annotated[Database, Depends(get_database)]) -> DesignRepository:
+    return DesignRepository(database)
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 DatabaseDep = Annotated[Database, Depends(get_database)]
 PoolDep = Annotated[Executor, Depends(get_pool)]
+RepositoryDep = Annotated[DesignRepository, Depends(get_repository)]
 
 
 @dataclass(frozen=True)
@@ -116,7 +122,7 @@ OWNER = "dse_owner"
 
 
 def read_session(database: DatabaseDep, caller: CallerDep) -> Iterator[Session]:
-    """A read session scoped to the caller: :func:`service.api.views.find` sees only its designs."""
+    """A read session scoped to the caller: :func:`service.api.lookups.find_design` sees only its designs."""
     with database.reading() as session:
         session.info[OWNER] = caller.only_own
         yield session

@@ -1,21 +1,26 @@
-"""All routers, assembled."""
+"""Every router, assembled: one per resource, each with its schemas in :mod:`service.schemas`."""
 
 from fastapi import APIRouter, Depends
 
+from service.api import docs
 from service.api.deps import authenticate, known_query_only
-from service.api.routes import analyses, comparisons, designs, exports, health, studies
+from service.api.routes import analyses, comparisons, designs, health, studies
 from service.errors import problem_responses
 
-# Every route needs the caller's API key when the service has keys; only /health is
-# open (health.router is included beside this one, by the app). No route takes query
-# parameters it does not declare.
-api_router = APIRouter(
+# Every route needs the caller's API key when the service has keys; only /health and the
+# docs are open. No route takes query parameters it does not declare.
+authenticated = APIRouter(
     dependencies=[Depends(authenticate), Depends(known_query_only)],
     responses=problem_responses(401),
 )
-api_router.include_router(designs.router)
-api_router.include_router(exports.router)
-api_router.include_router(comparisons.router)
-api_router.include_router(studies.router)
-api_router.include_router(analyses.router)
-api_router.include_router(health.ready_router)
+authenticated.include_router(designs.router)
+authenticated.include_router(designs.plots_router)
+authenticated.include_router(comparisons.router)
+authenticated.include_router(studies.router)
+authenticated.include_router(analyses.router)
+authenticated.include_router(health.ready_router)
+
+api_router = APIRouter()
+api_router.include_router(health.router)
+api_router.include_router(docs.router)
+api_router.include_router(authenticated)

@@ -1,30 +1,19 @@
 """The tables. The API's request and response models live in :mod:`service.schemas`.
 
-``designs`` is the job queue's source of truth: its ``status`` column moves only
-through the compare-and-set transitions of :mod:`service.jobs.transitions`.
+``designs`` is the job queue's source of truth: its ``status`` column holds a
+:class:`service.status.Status` and moves only through the compare-and-set of
+:mod:`service.store.repository`, the one module that reads and writes the design tables.
 """
 
 from __future__ import annotations
 
 from datetime import datetime
-from enum import StrEnum
 from typing import Any
 
 from sqlalchemy import JSON, Boolean, Float, ForeignKey, Index, Integer, LargeBinary, String, Text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 from service.db.types import UTCDateTime
-
-
-class DesignStatus(StrEnum):
-    QUEUED = "queued"
-    RUNNING = "running"
-    SUCCEEDED = "succeeded"  # Algorithm 1 ran to an outcome, with or without gains
-    FAILED = "failed"  # the run raised, or its worker died too many times
-    CANCELLED = "cancelled"
-
-
-FINISHED = frozenset({DesignStatus.SUCCEEDED, DesignStatus.FAILED, DesignStatus.CANCELLED})
 
 
 class Base(DeclarativeBase):

@@ -1,1 +1,1 @@
-"""The design queue: state transitions, the worker process and the pool that owns it."""
+"""What runs the queued designs: a backend (the local worker pool or a Dask cluster) and the worker."""

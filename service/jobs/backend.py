@@ -1,6 +1,6 @@
 """What runs the queued designs: the interface that the local worker pool and the Dask backend share.
 
-The server holds one :class:`Backend` (:func:`make_backend` picks it from the settings);
+The server holds one :class:`Backend` (:func:`service.jobs.backends.make_backend` picks it from the settings);
 ``/ready`` reads ``size`` and ``alive``, the lifespan calls ``start`` and ``stop``.
 """
 
@@ -12,7 +12,7 @@ from abc import ABC, abstractmethod
 from service.config import Settings
 from service.db.database import Database
 from service.db.types import utc_now
-from service.jobs import queue
+from service.store.repository import DesignRepository
 
 logger = logging.getLogger(__name__)
 
@@ -21,6 +21,7 @@ class Backend(ABC):
     def __init__(self, settings: Settings, database: Database):
         self.settings = settings
         self.database = database
+        self.repository = DesignRepository(database)
 
     @property
     @abstractmethod
@@ -41,21 +42,6 @@ class Backend(ABC):
 
     def reap(self) -> None:
         """Requeue (or fail, after ``max_attempts``) running designs whose lease has expired."""
-        requeued = queue.requeue_expired(
-            self.database, utc_now(), self.settings.lease_seconds, self.settings.max_attempts
-        )
+        requeued = self.repository.requeue_expired(utc_now(), self.settings.lease_seconds, self.settings.max_attempts)
         if requeued:
             logger.warning("requeued or failed abandoned designs %s", requeued)
-
-
-def make_backend(settings: Settings, database: Database) -> Backend:
-    """The Dask backend when ``DSE_DASK_SCHEDULER`` is set, else local worker processes."""
-    if settings.dask_scheduler:
-        from service.jobs.cluster import DaskPool
-
-        logger.info("designs run on the Dask cluster at %s", settings.dask_scheduler)
-        return DaskPool(settings, database)
-    from service.jobs.pool import WorkerPool
-
-    logger.info("%d worker process(es)", settings.workers)
-    return WorkerPool(settings, database)

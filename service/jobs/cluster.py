@@ -25,7 +25,6 @@ from typing import Any
 from service.config import Settings
 from service.db.database import Database
 from service.db.types import utc_now
-from service.jobs import queue
 from service.jobs.backend import Backend
 from service.jobs.remote import run_design
 
@@ -83,7 +82,7 @@ class DaskPool(Backend):
                         logger.info("connected to the Dask scheduler at %s", self.address)
                     if time.monotonic() - last_round >= self.settings.heartbeat_seconds:
                         last_round = time.monotonic()
-                        queue.heartbeat(self.database, list(self._inflight), utc_now())
+                        self.repository.heartbeat(list(self._inflight), utc_now())
                         self.reap()
                     self._submit(client)
                 except Exception:
@@ -105,7 +104,7 @@ class DaskPool(Backend):
                 del self._inflight[token]
         while len(self._inflight) < sum(nthreads.values()):
             token = f"dask-{self._server_id}-{next(self._tokens)}"
-            claim = queue.claim_next_design(self.database, token, utc_now())
+            claim = self.repository.claim_next(token, utc_now())
             if claim is None:
                 return
             future = client.submit(

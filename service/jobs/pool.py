@@ -22,7 +22,6 @@ from multiprocessing.process import BaseProcess
 from service.config import Settings
 from service.db.database import Database
 from service.db.types import utc_now
-from service.jobs import queue
 from service.jobs.backend import Backend
 from service.jobs.worker import worker_main
 
@@ -96,11 +95,8 @@ class WorkerPool(Backend):
             slot.process.terminate()
         for slot in slots:
             slot.process.join()
-        requeued = queue.requeue_abandoned(
-            self.database,
-            utc_now(),
-            "the server stopped while it ran",
-            worker_ids=[slot.worker_id for slot in slots],
+        requeued = self.repository.requeue_abandoned(
+            utc_now(), "the server stopped while it ran", worker_ids=[slot.worker_id for slot in slots]
         )
         if requeued:
             logger.info("requeued designs %s on shutdown", requeued)
@@ -127,8 +123,7 @@ class WorkerPool(Backend):
                 if slot.process.is_alive():
                     continue
                 reason = f"its worker process exited with code {slot.process.exitcode}"
-                requeued = queue.requeue_abandoned(
-                    self.database,
+                requeued = self.repository.requeue_abandoned(
                     utc_now(),
                     reason,
                     worker_ids=[slot.worker_id],
@@ -143,7 +138,7 @@ class WorkerPool(Backend):
                 self._replace_dead_workers()
                 with self._lock:
                     live = [slot.worker_id for slot in self._slots if slot.process.is_alive()]
-                queue.heartbeat(self.database, live, utc_now())
+                self.repository.heartbeat(live, utc_now())
                 self.reap()
             except Exception:
                 # A locked or unreachable database must not end supervision; /ready reports it.

@@ -18,9 +18,8 @@ from collections.abc import Callable
 from dse_engine import design
 from service.db.database import Database
 from service.db.types import utc_now
-from service.jobs import queue
-from service.jobs.transitions import TransitionError
-from service.store.designs import accepted_problem, run_limits
+from service.store.problems import accepted_problem, run_limits
+from service.store.repository import Claim, DesignRepository, TransitionError
 
 logger = logging.getLogger(__name__)
 
@@ -42,14 +41,15 @@ def worker_main(database_url: str, worker_id: str, poll_seconds: float) -> None:
         return parent is not None and not parent.is_alive()
 
     database = Database(database_url)
+    repository = DesignRepository(database)
     try:
         while not interrupted():
-            claim = queue.claim_next_design(database, worker_id, utc_now())
+            claim = repository.claim_next(worker_id, utc_now())
             if claim is None:
                 time.sleep(poll_seconds)
                 continue
             try:
-                run_claimed(database, claim, interrupted)
+                run_claimed(repository, claim, interrupted)
             except Interrupted:
                 logger.info("design %s: interrupted in attempt %s", claim.design_id, claim.attempt)
                 break
@@ -59,7 +59,7 @@ def worker_main(database_url: str, worker_id: str, poll_seconds: float) -> None:
         database.dispose()
 
 
-def run_claimed(database: Database, claim: queue.Claim, interrupted: Callable[[], bool]) -> None:
+def run_claimed(repository: DesignRepository, claim: Claim, interrupted: Callable[[], bool]) -> None:
     """Run one claimed design to its end and record how it ended.
 
     Raises :class:`Interrupted` when the server has died, and :class:`TransitionError`
@@ -70,13 +70,13 @@ def run_claimed(database: Database, claim: queue.Claim, interrupted: Callable[[]
     def should_stop() -> bool:
         if interrupted():
             raise Interrupted
-        return queue.cancel_requested(database, claim)
+        return repository.cancel_requested(claim)
 
     try:
         problem = accepted_problem(claim.document)
         result = design(
             problem,
-            on_iteration=lambda record: queue.record_iteration(database, claim, record, utc_now()),
+            on_iteration=lambda record: repository.record(claim, record, utc_now()),
             should_stop=should_stop,
             limits=run_limits(problem),
         )
@@ -86,7 +86,7 @@ def run_claimed(database: Database, claim: queue.Claim, interrupted: Callable[[]
         # The engine reports numerical trouble as an outcome, so anything raised is a
         # bug that running the design again would only repeat.
         logger.exception("design %s: attempt %s raised", claim.design_id, claim.attempt)
-        queue.fail(database, claim, f"{type(error).__name__}: {error}", utc_now())
+        repository.fail(claim, f"{type(error).__name__}: {error}", utc_now())
         return
-    queue.finish(database, claim, problem, result, utc_now())
+    repository.finish(claim, problem, result, utc_now())
     logger.info("design %s: %s (%s)", claim.design_id, result.outcome.value, result.message)

@@ -1,1 +1,1 @@
-"""Queries and writes behind the routes, one module per kind of row."""
+"""The design repository, its row mappers, and studies built on it."""

@@ -1,10 +1,10 @@
-"""Gains stored exactly: one row per matrix, entries as raw little-endian float64."""
+"""Gains as rows and back, exactly: one row per matrix, entries as raw little-endian float64."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
-from sqlalchemy import select
-from sqlalchemy.orm import Session
 
 from dse_engine import Gains, Problem
 from service.db.models import GainMatrix
@@ -41,10 +41,8 @@ def gain_rows(design_id: int, problem: Problem, gains: Gains) -> list[GainMatrix
     ]
 
 
-def load_gains(session: Session, design_id: int, problem: Problem) -> Gains | None:
-    rows = session.scalars(
-        select(GainMatrix).where(GainMatrix.design_id == design_id).order_by(GainMatrix.position)
-    ).all()
+def gains_from_rows(rows: Sequence[GainMatrix], problem: Problem) -> Gains | None:
+    """The gains that :func:`gain_rows` stored, bit for bit; None without rows."""
     if not rows:
         return None
     matrices = {(row.kind, row.source, row.target): unpack(row.values, row.rows, row.columns) for row in rows}

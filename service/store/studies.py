@@ -9,8 +9,6 @@ candidate's outcome is stored twice.
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
@@ -23,16 +21,10 @@ from dse_engine import CandidateResult, Problem, ProblemDocument, StudyDocument,
 from dse_engine.model.document import problem_to_document
 from dse_engine.studies.changes import CHANGE
 from dse_engine.studies.study import Figures, figures, prepare, study_document
-from service.db.database import Database
-from service.db.models import FINISHED, Design, DesignStatus, Study
-from service.store.designs import (
-    MAX_DESIGN_ID,
-    accepted_problem,
-    check_replay,
-    request_cancel,
-    request_hash,
-    reserve_queue,
-)
+from service.db.models import Design, Study
+from service.status import Status
+from service.store.problems import accepted_problem
+from service.store.repository import MAX_DESIGN_ID, DesignRepository, canonical_hash, check_replay
 
 
 class TooManyCandidates(Exception):
@@ -48,14 +40,8 @@ class StudySubmission:
     created: bool
 
 
-def _study_hash(document: ProblemDocument, changes: list[Any], objective: str) -> str:
-    """SHA-256 of the whole request in canonical JSON, as :func:`request_hash` does for a design."""
-    request = {"problem": document.model_dump(mode="json"), "changes": changes, "objective": objective}
-    return hashlib.sha256(json.dumps(request, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
-
-
 def submit_study(
-    database: Database,
+    repository: DesignRepository,
     document: ProblemDocument,
     problem: Problem,
     changes: list[Any],
@@ -79,14 +65,14 @@ def submit_study(
         raise TooManyCandidates(len(candidates), max_candidates)
     documents = [problem_to_document(apply_change(base, change)) for change in candidates]
     base_document = problem_to_document(base)
-    digest = _study_hash(document, changes, objective)
+    digest = canonical_hash({"problem": document.model_dump(mode="json"), "changes": changes, "objective": objective})
     try:
-        with database.writing() as session:
+        with repository.database.writing() as session:
             if idempotency_key is not None:
                 existing = session.scalars(select(Study).where(Study.idempotency_key == idempotency_key)).first()
                 if existing is not None:
                     return _replay(existing, idempotency_key, digest, owner)
-            reserve_queue(database, session, owner, len(candidates) + 1, max_unfinished)  # the base design too
+            repository.reserve_queue(session, owner, len(candidates) + 1, max_unfinished)  # the base design too
             study = Study(
                 problem=document.model_dump(mode="json"),
                 changes=changes,
@@ -105,23 +91,11 @@ def submit_study(
                 for candidate, change in zip(documents, candidates, strict=True)
             ]
             for candidate_document, change in rows:
-                session.add(
-                    Design(
-                        status=DesignStatus.QUEUED.value,
-                        problem=candidate_document,
-                        request_hash=request_hash(ProblemDocument.model_validate(candidate_document)),
-                        owner=owner,
-                        attempt=1,
-                        cancel_requested=False,
-                        created_at=now,
-                        study_id=study.id,
-                        study_change=change,
-                    )
-                )
+                repository.add_queued(session, candidate_document, owner, now, study_id=study.id, change=change)
             session.flush()
             return StudySubmission(study, created=True)
     except IntegrityError:
-        with database.reading() as session:
+        with repository.database.reading() as session:
             existing = session.scalars(select(Study).where(Study.idempotency_key == (idempotency_key or ""))).first()
         if existing is None:
             raise
@@ -150,20 +124,15 @@ def page(session: Session, limit: int, offset: int, owner: str | None = None) ->
     return list(studies), session.scalar(select(func.count()).select_from(Study).where(*conditions)) or 0
 
 
-def study_designs(session: Session, study: Study) -> list[Design]:
-    """The base design first, then the candidates in the order of the changes."""
-    return list(session.scalars(select(Design).where(Design.study_id == study.id).order_by(Design.id)).all())
-
-
-def status(study: Study, rows: list[Design]) -> DesignStatus:
+def status(study: Study, rows: list[Design]) -> Status:
     """queued until a design of it starts, running while any is unfinished, then succeeded (or cancelled)."""
-    statuses = [DesignStatus(row.status) for row in rows]
-    if any(status not in FINISHED for status in statuses):
+    statuses = [Status(row.status) for row in rows]
+    if not all(status.is_final() for status in statuses):
         untouched = all(
-            status is DesignStatus.QUEUED and row.attempt == 1 for status, row in zip(statuses, rows, strict=True)
+            status is Status.QUEUED and row.attempt == 1 for status, row in zip(statuses, rows, strict=True)
         )
-        return DesignStatus.QUEUED if untouched else DesignStatus.RUNNING
-    return DesignStatus.CANCELLED if study.cancel_requested else DesignStatus.SUCCEEDED
+        return Status.QUEUED if untouched else Status.RUNNING
+    return Status.CANCELLED if study.cancel_requested else Status.SUCCEEDED
 
 
 def _figures_document(row: Design) -> dict[str, Any]:
@@ -176,19 +145,19 @@ def _figures_document(row: Design) -> dict[str, Any]:
     }
 
 
-def answer(session: Session, study: Study) -> tuple[StudyDocument, DesignStatus, list[int]]:
+def answer(session: Session, study: Study) -> tuple[StudyDocument, Status, list[int]]:
     """The study document from its designs so far, its status, and the ids of candidates that failed."""
-    rows = study_designs(session, study)
+    rows = DesignRepository.of_study(session, study.id)
     base_row, candidates = rows[0], rows[1:]
     base = None
-    if DesignStatus(base_row.status) in FINISHED and base_row.status != DesignStatus.FAILED:
+    if Status(base_row.status).is_final() and base_row.status != Status.FAILED:
         rho, mse = figures(_figures_document(base_row))
         base = Figures(outcome=base_row.outcome or "cancelled", spectral_radius=rho, mse=mse)
     results, failed = [], []
     for row in candidates:
-        if DesignStatus(row.status) not in FINISHED:
+        if not Status(row.status).is_final():
             continue
-        if row.status == DesignStatus.FAILED:
+        if row.status == Status.FAILED:
             failed.append(row.id)
             continue
         change = CHANGE.validate_python(row.study_change)
@@ -198,14 +167,15 @@ def answer(session: Session, study: Study) -> tuple[StudyDocument, DesignStatus,
     return ranked, state, failed
 
 
-def request_cancel_study(database: Database, study: Study, now: datetime) -> None:
+def request_cancel_study(repository: DesignRepository, study: Study, now: datetime) -> None:
     """Mark the study cancelled and cancel each of its unfinished designs (running ones at their next step)."""
-    with database.writing() as session:
+    with repository.database.writing() as session:
         session.execute(update(Study).where(Study.id == study.id).values(cancel_requested=True))
-    with database.reading() as session:
-        unfinished = [row.id for row in study_designs(session, study) if DesignStatus(row.status) not in FINISHED]
-    for design_id in unfinished:
-        request_cancel(database, design_id, now)
+    with repository.database.reading() as session:
+        designs = repository.of_study(session, study.id)
+    for design in designs:
+        if not Status(design.status).is_final():
+            repository.request_cancel(design.id, now)
 
 
 def base_problem(study: Study) -> Problem:

@@ -9,8 +9,8 @@ from service_problems import ENDLESS, quick, stubborn
 from service_support import wait_status
 
 from service.db.database import Database
-from service.store import designs
-from service.store.gains import load_gains
+from service.store.problems import stored_problem
+from service.store.repository import DesignRepository
 
 pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
 
@@ -53,7 +53,8 @@ def test_a_design_is_accepted_solved_and_simulated(client: TestClient, database:
     assert gains["verification"]["passed"]
     # JSON carries float64 exactly (shortest round-trip repr): the served gains are the stored bits.
     with database.reading() as session:
-        stored = load_gains(session, design["id"], designs.stored_problem(designs.get(session, design["id"])))
+        row = DesignRepository.get(session, design["id"])
+        stored = DesignRepository.gains(session, design["id"], stored_problem(row))
     assert np.array(gains["W"]).tobytes() == stored.W.tobytes()
 
     simulation = client.post(f"/designs/{design['id']}/simulations", json={"steps": 30, "seed": 3})

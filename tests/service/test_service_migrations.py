@@ -14,7 +14,8 @@ from service_problems import quick
 from service.db import migrate
 from service.db.database import Database
 from service.db.models import Base
-from service.store import designs
+from service.store.problems import stored_problem
+from service.store.repository import DesignRepository
 
 pytestmark = pytest.mark.both_databases
 
@@ -51,8 +52,8 @@ def test_revision_0003_moves_the_options_into_the_stored_problem(database_url: s
     database = Database(database_url)
     try:
         with database.reading() as session:
-            (design,) = designs.page(session, None, 10, 0)[0]
+            (design,) = DesignRepository.page(session, None, 10, 0)[0]
             assert design.problem["options"] == options
-            assert designs.stored_problem(design).options.model_dump(exclude_unset=True) == options
+            assert stored_problem(design).options.model_dump(exclude_unset=True) == options
     finally:
         database.dispose()

@@ -18,10 +18,10 @@ from sqlalchemy import func, select, text
 from dse_engine import ProblemDocument
 from service.db import migrate
 from service.db.database import Database
-from service.db.models import Design, DesignIteration, DesignStatus, GainMatrix
+from service.db.models import Design, DesignIteration, GainMatrix
 from service.db.types import utc_now
-from service.jobs import queue
-from service.store import designs
+from service.status import Status
+from service.store.repository import DesignRepository
 
 
 def migrated(url: str) -> Database:
@@ -55,14 +55,14 @@ def test_the_migrations_give_exact_column_types(postgres_url: str) -> None:
 def test_concurrent_claimers_take_every_design_exactly_once(postgres_url: str) -> None:
     database = migrated(postgres_url)
     document = ProblemDocument.model_validate(quick())
-    ids = {designs.submit(database, document, None, utc_now()).design.id for _ in range(40)}
+    ids = {DesignRepository(database).submit(document, None, utc_now()).design.id for _ in range(40)}
     claimed: list[tuple[str, int]] = []
     lock = threading.Lock()
 
     def claimer(name: str) -> None:
         own = Database(postgres_url)
         try:
-            while (claim := queue.claim_next_design(own, name, utc_now())) is not None:
+            while (claim := DesignRepository(own).claim_next(name, utc_now())) is not None:
                 with lock:
                     claimed.append((name, claim.design_id))
         finally:
@@ -100,7 +100,7 @@ def test_two_servers_on_one_database_run_each_design_once(postgres_url: str, tmp
     try:
         with database.reading() as session:
             rows = session.scalars(select(Design).where(Design.id.in_(ids))).all()
-            assert {row.status for row in rows} == {DesignStatus.SUCCEEDED}
+            assert {row.status for row in rows} == {Status.SUCCEEDED}
             for row in rows:
                 attempts = session.execute(
                     select(DesignIteration.attempt, func.count())

@@ -10,14 +10,15 @@ from sqlalchemy.orm import Session
 from dse_engine import ComparisonOptions, ComparisonResult, FieldError, Gains, ProblemError, compare
 from dse_engine.baselines.comparison import BUILT_IN
 from dse_engine.io import plots
-from service.api import views
 from service.api.deps import OWNER, ReadSession, SettingsDep
-from service.api.routes.exports import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
+from service.api.files import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
+from service.api.lookups import find_design, stored_gains
 from service.config import Settings
 from service.db.models import Design
 from service.errors import ApiError, problem_responses
-from service.schemas import Comparison, ComparisonRequest
-from service.store import designs
+from service.schemas.comparisons import Comparison, ComparisonRequest
+from service.schemas.designs import has_gains
+from service.store.repository import DesignRepository
 
 router = APIRouter(prefix="/designs", tags=["comparisons"], responses=problem_responses(404, 409, 422))
 STORED = "design:"
@@ -28,7 +29,7 @@ def _gain_sets(session: Session, design: Design, estimators: list[str]) -> dict[
 
     Another design must be of the same problem (system, nodes, graph) and have verified gains.
     """
-    _, gains = views.stored_gains(session, design)
+    _, gains = stored_gains(session, design)
     gain_sets = {"design": gains}
     errors = []
     for k, name in enumerate(estimators):
@@ -39,11 +40,11 @@ def _gain_sets(session: Session, design: Design, estimators: list[str]) -> dict[
                 errors.append(FieldError(field, f"{field}: unknown estimator '{name}'; known: {known}"))
             continue
         number = name.removeprefix(STORED)
-        other = designs.get(session, int(number), session.info.get(OWNER)) if number.isdigit() else None
+        other = DesignRepository.get(session, int(number), session.info.get(OWNER)) if number.isdigit() else None
         if other is None:
             errors.append(FieldError(field, f"{field}: '{name}' names no design of yours"))
             continue
-        if not views.has_gains(other):
+        if not has_gains(other):
             errors.append(FieldError(field, f"{field}: design {number} has no verified gains ({other.status})"))
             continue
         mine = {key: value for key, value in design.problem.items() if key != "options"}
@@ -51,7 +52,7 @@ def _gain_sets(session: Session, design: Design, estimators: list[str]) -> dict[
         if mine != theirs:
             errors.append(FieldError(field, f"{field}: design {number} solves another problem; compare like with like"))
             continue
-        _, gain_sets[name] = views.stored_gains(session, other)
+        _, gain_sets[name] = stored_gains(session, other)
     if errors:
         raise ProblemError(errors)
     return gain_sets
@@ -60,7 +61,7 @@ def _gain_sets(session: Session, design: Design, estimators: list[str]) -> dict[
 def run_comparison(
     session: Session, design: Design, options: ComparisonOptions, settings: Settings
 ) -> ComparisonResult:
-    problem, _ = views.stored_gains(session, design)
+    problem, _ = stored_gains(session, design)
     try:
         return compare(
             problem, _gain_sets(session, design, options.estimators), options, limits=settings.stochastic_limits
@@ -84,7 +85,7 @@ def run_comparison(
 def compare_design(
     design_id: int, request: ComparisonRequest, session: ReadSession, settings: SettingsDep
 ) -> Comparison:
-    design = views.find(session, design_id)
+    design = find_design(session, design_id)
     result = run_comparison(session, design, ComparisonOptions.model_validate(request.model_dump()), settings)
     return Comparison(design_id=design.id, **dict(result))
 
@@ -113,7 +114,7 @@ def comparison_plot(
     width: Width = plots.DEFAULT_WIDTH,
     height: Height = plots.DEFAULT_HEIGHT,
 ) -> Response:
-    design = views.find(session, design_id)
+    design = find_design(session, design_id)
     values: dict = {
         "steps": steps,
         "runs": runs,

@@ -1,4 +1,5 @@
-"""/designs: submit, list, read, cancel; the gains, history and simulations of a design."""
+"""/designs: submit, list, read, cancel; a design's problem, result, gains (JSON, .npz, .mat), history,
+simulations and pictures (convergence, errors). Its comparisons are a resource of their own."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, Response
 
 from dse_engine import (
+    FieldError,
     Outcome,
     ProblemDocument,
     ProblemError,
@@ -15,27 +17,40 @@ from dse_engine import (
     simulate,
     simulate_stochastic,
 )
+from dse_engine.io import plots
 from dse_engine.simulation.noisy_trajectories import stochastic_trajectories
-from service.api import views
-from service.api.deps import CallerDep, DatabaseDep, ReadSession, SettingsDep
-from service.api.routes import exports
-from service.db.models import FINISHED, DesignStatus
+from service.api import files
+from service.api.deps import CallerDep, ReadSession, RepositoryDep, SettingsDep
+from service.api.files import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
+from service.api.lookups import find_design, refusal, stored_gains, stored_result
+from service.db.models import Design
 from service.db.types import utc_now
 from service.errors import ApiError, problem_responses
-from service.schemas import (
+from service.schemas.designs import (
     DesignDetail,
     DesignGains,
     DesignPage,
     DesignResultDocument,
+    DesignSummary,
     History,
     Iteration,
     Simulation,
     SimulationRequest,
     StochasticSimulation,
 )
-from service.store import designs
+from service.status import Status
+from service.store.problems import stored_problem
+from service.store.repository import MAX_DESIGN_ID, DesignRepository, IdempotencyConflict, QueueFull
+from service.store.rows import iteration_record
 
 router = APIRouter(prefix="/designs", tags=["designs"], responses=problem_responses(422))
+# The pictures of a design, listed under a tag of their own in the API docs.
+plots_router = APIRouter(prefix="/designs", tags=["plots"], responses=problem_responses(404, 409, 422))
+
+
+def _detail(repository: DesignRepository, design: Design, max_attempts: int) -> DesignDetail:
+    with repository.database.reading() as session:
+        return DesignDetail.from_row(design, repository.latest_iteration(session, design), max_attempts)
 
 
 @router.post(
@@ -48,7 +63,7 @@ router = APIRouter(prefix="/designs", tags=["designs"], responses=problem_respon
 def submit_design(
     document: ProblemDocument,
     response: Response,
-    database: DatabaseDep,
+    repository: RepositoryDep,
     settings: SettingsDep,
     caller: CallerDep,
     idempotency_key: Annotated[
@@ -65,41 +80,40 @@ def submit_design(
     if errors := problem.design_errors(settings.limits):
         raise ProblemError(errors)
     try:
-        submission = designs.submit(
-            database,
+        submission = repository.submit(
             document,
             idempotency_key,
             utc_now(),
             owner=caller.owner,
             max_unfinished=settings.max_queued_per_client,
         )
-    except (designs.IdempotencyConflict, designs.QueueFull) as refused:
-        raise views.refusal(refused, settings.heartbeat_seconds, "design") from None
+    except (IdempotencyConflict, QueueFull) as refused:
+        raise refusal(refused, settings.heartbeat_seconds, "design") from None
     design = submission.design
     response.headers["Location"] = f"/designs/{design.id}"
     if not submission.created:
         response.headers["Idempotent-Replayed"] = "true"
-    with database.reading() as session:
-        return views.detail(session, design, settings.max_attempts)
+    return _detail(repository, design, settings.max_attempts)
 
 
 @router.get("", summary="List designs, newest first")
 def list_designs(
     session: ReadSession,
     caller: CallerDep,
-    status: DesignStatus | None = None,
+    status: Status | None = None,
     outcome: Annotated[Outcome | None, Query(description="Only designs that succeeded with this outcome.")] = None,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
-    offset: Annotated[int, Query(ge=0, le=designs.MAX_DESIGN_ID)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_DESIGN_ID)] = 0,
 ) -> DesignPage:
     outcome_value = outcome.value if outcome is not None else None
-    rows, total = designs.page(session, status, limit, offset, caller.only_own, outcome_value)
-    return DesignPage(items=[views.summary(row) for row in rows], total=total, limit=limit, offset=offset)
+    rows, total = DesignRepository.page(session, status, limit, offset, caller.only_own, outcome_value)
+    return DesignPage(items=[DesignSummary.from_row(row) for row in rows], total=total, limit=limit, offset=offset)
 
 
 @router.get("/{design_id}", summary="Status, outcome and live progress", responses=problem_responses(404))
 def get_design(design_id: int, session: ReadSession, settings: SettingsDep) -> DesignDetail:
-    return views.detail(session, views.find(session, design_id), settings.max_attempts)
+    design = find_design(session, design_id)
+    return DesignDetail.from_row(design, DesignRepository.latest_iteration(session, design), settings.max_attempts)
 
 
 @router.get(
@@ -108,7 +122,7 @@ def get_design(design_id: int, session: ReadSession, settings: SettingsDep) -> D
     responses=problem_responses(404),
 )
 def get_problem(design_id: int, session: ReadSession) -> ProblemDocument:
-    return ProblemDocument.model_validate(views.find(session, design_id).problem)
+    return ProblemDocument.model_validate(find_design(session, design_id).problem)
 
 
 @router.get(
@@ -118,8 +132,8 @@ def get_problem(design_id: int, session: ReadSession) -> ProblemDocument:
     " running, and when it failed.",
     responses=problem_responses(404, 409),
 )
-def get_result(design_id: int, session: ReadSession) -> DesignResultDocument:
-    stored = views.result(session, views.find(session, design_id))
+def get_result(design_id: int, session: ReadSession, repository: RepositoryDep) -> DesignResultDocument:
+    stored = stored_result(repository, session, find_design(session, design_id))
     return DesignResultDocument.model_validate(stored.model_dump())
 
 
@@ -127,15 +141,15 @@ def get_result(design_id: int, session: ReadSession) -> DesignResultDocument:
     "/{design_id}/gains",
     summary="The verified gains, as JSON or as a NumPy .npz or MATLAB .mat file",
     response_model=DesignGains,
-    responses={**problem_responses(404, 409), 200: exports.GAINS_FILE_RESPONSE},
+    responses={**problem_responses(404, 409), 200: files.GAINS_FILE_RESPONSE},
 )
 def get_gains(
-    design_id: int, session: ReadSession, format: exports.GainsFormatQuery = exports.GainsFormat.JSON
+    design_id: int, session: ReadSession, format: files.GainsFormatQuery = files.GainsFormat.JSON
 ) -> DesignGains | Response:
-    design = views.find(session, design_id)
-    problem, gains = views.stored_gains(session, design)
-    if format is not exports.GainsFormat.JSON:
-        return exports.gains_file(design, problem, gains, format)
+    design = find_design(session, design_id)
+    problem, gains = stored_gains(session, design)
+    if format is not files.GainsFormat.JSON:
+        return files.gains_file(design, problem, gains, format)
     return DesignGains(
         design_id=design.id,
         **gains.to_document(problem).model_dump(),
@@ -149,11 +163,11 @@ def get_gains(
     responses=problem_responses(404),
 )
 def get_history(design_id: int, session: ReadSession) -> History:
-    design = views.find(session, design_id)
-    rows = designs.history(session, design)
+    design = find_design(session, design_id)
+    rows = DesignRepository.history(session, design)
     return History(
         design_id=design.id,
-        status=DesignStatus(design.status),
+        status=Status(design.status),
         attempt=design.attempt,
         iterations=[Iteration.model_validate(row) for row in rows],
     )
@@ -168,18 +182,17 @@ def get_history(design_id: int, session: ReadSession) -> History:
     responses={**problem_responses(404, 409), 202: {"model": DesignDetail}},
 )
 def cancel_design(
-    design_id: int, response: Response, database: DatabaseDep, settings: SettingsDep, caller: CallerDep
+    design_id: int, response: Response, repository: RepositoryDep, settings: SettingsDep, caller: CallerDep
 ) -> DesignDetail:
-    design = designs.request_cancel(database, design_id, utc_now(), caller.only_own)
+    design = repository.request_cancel(design_id, utc_now(), caller.only_own)
     if design is None:
         raise ApiError(404, f"Design {design_id} does not exist; GET /designs lists the designs.")
-    status = DesignStatus(design.status)
-    if status in FINISHED and status is not DesignStatus.CANCELLED:
+    status = Status(design.status)
+    if status.is_final() and status is not Status.CANCELLED:
         raise ApiError(409, f"Design {design.id} has already {status}; there is nothing to cancel.")
-    if status is DesignStatus.RUNNING:
+    if status is Status.RUNNING:
         response.status_code = 202
-    with database.reading() as session:
-        return views.detail(session, design, settings.max_attempts)
+    return _detail(repository, design, settings.max_attempts)
 
 
 @router.post(
@@ -197,8 +210,8 @@ def cancel_design(
 def simulate_design(
     design_id: int, request: SimulationRequest, session: ReadSession, settings: SettingsDep
 ) -> Simulation | StochasticSimulation:
-    design = views.find(session, design_id)
-    problem, gains = views.stored_gains(session, design)
+    design = find_design(session, design_id)
+    problem, gains = stored_gains(session, design)
     given = {"x0": request.x0, "xhat0": request.xhat0, "inputs": request.input}
     options = StochasticOptions.model_validate(request.model_dump(include=set(StochasticOptions.model_fields)))
     try:
@@ -230,3 +243,66 @@ def simulate_design(
         note = answer.precision_note or trajectories.precision_note
         answer = answer.model_copy(update={"trajectories": trajectories.to_dict(), "precision_note": note})
     return answer
+
+
+@plots_router.get(
+    "/{design_id}/plots/convergence.{format}",
+    summary="Algorithm 1's convergence: J_k − 2N·n_x and ‖Q_kP_k − I‖ per iteration, log scale",
+    description="From the recorded history of the current attempt, so also while the design runs and for a"
+    " design that ended without gains. 409 while no iteration is recorded.",
+    response_class=Response,
+    responses=IMAGE_RESPONSE,
+)
+def convergence_plot(
+    design_id: int,
+    format: Format,
+    session: ReadSession,
+    width: Width = plots.DEFAULT_WIDTH,
+    height: Height = plots.DEFAULT_HEIGHT,
+) -> Response:
+    design = find_design(session, design_id)
+    history = [iteration_record(row) for row in DesignRepository.history(session, design)]
+    if not history:
+        raise ApiError(
+            409,
+            f"Design {design.id} is {design.status} and has no recorded iterations to plot"
+            + (f": {design.message}" if design.message else "; poll GET /designs/{design.id} until it runs."),
+        )
+    lower_bound = design.objective_lower_bound
+    if lower_bound is None:  # recorded when the run ends; while it runs, Lemma 1's bound 2N·n_x
+        problem = stored_problem(design)
+        lower_bound = 2.0 * problem.stacked_states
+    image = plots.convergence_plot(history, lower_bound, format=format.value, width=width, height=height)
+    return Response(image, media_type=IMAGE_MEDIA_TYPES[format])
+
+
+@plots_router.get(
+    "/{design_id}/plots/errors.{format}",
+    summary="Estimation error ‖x(t) − x̂_i(t)‖ of every node over t = 0..steps, log scale (the paper's Fig. 3)",
+    description="Simulates the verified gains from x(0) and x̂_i(0) drawn with `seed`, as"
+    " `POST /designs/{id}/simulations` with the same `steps` and `seed` does (that route also takes given"
+    " initial states and inputs, and returns the numbers). 409 until the design has succeeded as feasible.",
+    response_class=Response,
+    responses=IMAGE_RESPONSE,
+)
+def error_plot(
+    design_id: int,
+    format: Format,
+    session: ReadSession,
+    settings: SettingsDep,
+    steps: Annotated[int, Query(ge=0, description="T: the plot covers t = 0..T.")] = 50,
+    seed: Annotated[int, Query(description="Seed for x(0) and x̂_i(0).")] = 0,
+    width: Width = plots.DEFAULT_WIDTH,
+    height: Height = plots.DEFAULT_HEIGHT,
+) -> Response:
+    design = find_design(session, design_id)
+    problem, gains = stored_gains(session, design)
+    try:
+        simulation = simulate(problem, gains, steps, seed=seed, max_steps=settings.max_simulation_steps)
+    except ProblemError as error:  # the engine's limit on steps, which are a query parameter here
+        errors = [FieldError(f"query.{item.field}", item.message) for item in error.errors]
+        raise ApiError(422, f"The request is invalid: {error}.", title="Invalid request", errors=errors) from None
+    rho = (design.verification or {}).get("spectral_radius")
+    title = f"Design {design.id}: estimation error at each node" + (f", ρ(S) = {rho:.4g}" if rho is not None else "")
+    image = plots.error_plot(simulation, format=format.value, width=width, height=height, title=title)
+    return Response(image, media_type=IMAGE_MEDIA_TYPES[format])

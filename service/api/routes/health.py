@@ -6,7 +6,7 @@ from fastapi import APIRouter
 
 from service.api.deps import DatabaseDep, PoolDep
 from service.errors import ApiError, problem_responses
-from service.schemas import Health, Readiness
+from service.schemas.health import Health, Readiness
 
 router = APIRouter(tags=["health"])  # open to all, with or without API keys
 ready_router = APIRouter(tags=["health"])  # needs a key like the other routes (service.api.main)

@@ -2,75 +2,24 @@
 
 from __future__ import annotations
 
-from datetime import datetime
-from typing import Annotated, Any, Literal
+from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Response
-from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy.orm import Session
 
-from dse_engine import FieldError, ProblemDocument, ProblemError, StudyDocument
+from dse_engine import FieldError, ProblemError
 from dse_engine.io import plots
-from dse_engine.studies.changes import canonical
-from service.api import views
-from service.api.deps import OWNER, CallerDep, DatabaseDep, ReadSession, SettingsDep
-from service.api.routes.exports import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
-from service.db.models import DesignStatus, Study
+from service.api.deps import OWNER, CallerDep, ReadSession, RepositoryDep, SettingsDep
+from service.api.files import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
+from service.api.lookups import refusal
+from service.db.models import Study
 from service.db.types import utc_now
 from service.errors import ApiError, problem_responses, summary
-from service.store import designs, studies
+from service.schemas.studies import StudyDetail, StudyLinks, StudyPage, StudyRequest, StudySummary
+from service.store import studies
+from service.store.repository import MAX_DESIGN_ID, DesignRepository, IdempotencyConflict, QueueFull
 
 router = APIRouter(prefix="/studies", tags=["studies"], responses=problem_responses(422))
-
-
-class StudyRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    problem: ProblemDocument
-    changes: list[str | dict[str, Any]] = Field(
-        description='Kinds ("add_edge", "add_sensor", "remove_edge", "remove_sensor": every candidate of that'
-        ' kind) or explicit changes ({"kind": "add_edge", "source": "2", "target": "4"}, {"kind": "add_sensor",'
-        ' "node": "4", "row": [0, 1, 0, 0, 0]}). A kind may be spelled with hyphens ("add-edge", as `dse advise`'
-        " takes it); the study stores it with underscores.",
-        min_length=1,
-    )
-    objective: Literal["feasible", "fastest", "min_variance"] = "feasible"
-
-    @field_validator("changes")
-    @classmethod
-    def _canonical_kinds(cls, changes: list[str | dict[str, Any]]) -> list[str | dict[str, Any]]:
-        return [canonical(entry) for entry in changes]
-
-
-class StudyLinks(BaseModel):
-    self: str
-    cancel: str
-    ranking: str
-
-
-class StudyDetail(StudyDocument):
-    """The study document: ranked results so far, the best, and what it buys in a sentence."""
-
-    id: int
-    created_at: datetime
-    failed_designs: list[int] = Field(description="Candidate designs whose run failed; they are not ranked.")
-    links: StudyLinks
-
-
-class StudySummary(BaseModel):
-    id: int
-    status: DesignStatus
-    objective: str
-    total: int
-    created_at: datetime
-    links: StudyLinks
-
-
-class StudyPage(BaseModel):
-    items: list[StudySummary]
-    total: int
-    limit: int
-    offset: int
 
 
 def _of_the_request(field: str) -> bool:
@@ -107,7 +56,7 @@ def _find(session: Session, study_id: int) -> Study:
 def submit_study(
     request: StudyRequest,
     response: Response,
-    database: DatabaseDep,
+    repository: RepositoryDep,
     settings: SettingsDep,
     caller: CallerDep,
     idempotency_key: Annotated[
@@ -118,7 +67,7 @@ def submit_study(
     problem = request.problem.to_problem(settings.limits)
     try:
         submission = studies.submit_study(
-            database,
+            repository,
             request.problem,
             problem,
             request.changes,
@@ -137,8 +86,8 @@ def submit_study(
             title="Too many candidates",
             errors=[FieldError("changes", f"changes name {many.count} candidates, more than {many.limit}")],
         ) from None
-    except (designs.IdempotencyConflict, designs.QueueFull) as refused:
-        raise views.refusal(refused, settings.heartbeat_seconds, "study") from None
+    except (IdempotencyConflict, QueueFull) as refused:
+        raise refusal(refused, settings.heartbeat_seconds, "study") from None
     except ProblemError as error:
         if not any(_of_the_request(e.field) for e in error.errors):
             raise  # options a design refuses: the problem document's fault, titled as for POST /designs
@@ -152,7 +101,7 @@ def submit_study(
     response.headers["Location"] = f"/studies/{study.id}"
     if not submission.created:
         response.headers["Idempotent-Replayed"] = "true"
-    with database.reading() as session:
+    with repository.database.reading() as session:
         return _detail(session, session.get(Study, study.id))
 
 
@@ -161,13 +110,13 @@ def list_studies(
     session: ReadSession,
     caller: CallerDep,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
-    offset: Annotated[int, Query(ge=0, le=designs.MAX_DESIGN_ID)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_DESIGN_ID)] = 0,
 ) -> StudyPage:
     rows, total = studies.page(session, limit, offset, caller.only_own)
     items = [
         StudySummary(
             id=row.id,
-            status=studies.status(row, studies.study_designs(session, row)),
+            status=studies.status(row, DesignRepository.of_study(session, row.id)),
             objective=row.objective,
             total=row.total,
             created_at=row.created_at,
@@ -188,10 +137,10 @@ def get_study(study_id: int, session: ReadSession) -> StudyDetail:
     summary="Cancel what has not run; running candidates stop at their next iteration",
     responses=problem_responses(404),
 )
-def cancel_study(study_id: int, database: DatabaseDep, session: ReadSession) -> StudyDetail:
+def cancel_study(study_id: int, repository: RepositoryDep, session: ReadSession) -> StudyDetail:
     study = _find(session, study_id)
-    studies.request_cancel_study(database, study, utc_now())
-    with database.reading() as fresh:
+    studies.request_cancel_study(repository, study, utc_now())
+    with repository.database.reading() as fresh:
         return _detail(fresh, fresh.get(Study, study.id))
 
 

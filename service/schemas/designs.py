@@ -1,14 +1,17 @@
-"""Request and response models of the API (the tables are in :mod:`service.db.models`)."""
+"""/designs: a design as pipelines poll it, its history, gains, result and simulations.
+
+A design's result is the engine's :class:`~dse_engine.DesignResult`: the detail a poll
+returns carries its fields (:data:`ReportedResult`, derived from it, not re-declared),
+and ``/result`` returns it whole.
+"""
 
 from __future__ import annotations
 
 from datetime import datetime
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, create_model
 
 from dse_engine import (
-    ComparisonOptions,
-    ComparisonResult,
     DesignResult,
     GainsDocument,
     IterationRecord,
@@ -16,30 +19,30 @@ from dse_engine import (
     Problem,
     StochasticOptions,
     StochasticResult,
-    StopReason,
     Verification,
 )
-from dse_engine.checks.quality import Certificate, Performance
 from dse_engine.simulation.deterministic import SimulationDocument, Trajectories
-from service.db.models import DesignStatus
+from service.db.models import Design, DesignIteration
+from service.status import Status
 
 Matrix = list[list[float]]
 
+# The result's fields that the designs row holds, beside ``outcome`` (the summary's: a cancelled
+# design has none) and the history and gains (rows of their own). A running design has set some
+# of them so far and a queued one none, so each may be null. Read from a row by attribute name.
+ReportedResult = create_model(
+    "ReportedResult",
+    __config__=ConfigDict(from_attributes=True),
+    **{
+        name: (field.annotation | None, Field(None, description=field.description))
+        for name, field in DesignResult.model_fields.items()
+        if name not in ("outcome", "history", "gains")
+    },
+)
 
-class FieldProblem(BaseModel):
-    field: str = Field(description="Path into the request, e.g. `nodes[3].C` or `query.limit`.")
-    message: str
 
-
-class ProblemDetail(BaseModel):
-    """An RFC 9457 problem document; every 4xx and 5xx response is one."""
-
-    type: str = "about:blank"
-    title: str
-    status: int
-    detail: str
-    instance: str | None = Field(None, description="The request path.")
-    errors: list[FieldProblem] | None = Field(None, description="Each invalid field, when any.")
+def has_gains(design: Design) -> bool:
+    return design.status == Status.SUCCEEDED and design.outcome == Outcome.FEASIBLE.value
 
 
 class Links(BaseModel):
@@ -51,10 +54,18 @@ class Links(BaseModel):
     cancel: str
     simulations: str
 
+    @classmethod
+    def of(cls, design_id: int) -> Links:
+        base = f"/designs/{design_id}"
+        return cls(
+            self=base,
+            **{name: f"{base}/{name}" for name in ("problem", "result", "gains", "history", "cancel", "simulations")},
+        )
+
 
 class DesignSummary(BaseModel):
     id: int
-    status: DesignStatus
+    status: Status
     outcome: Outcome | None = Field(
         None,
         description="Once succeeded, the engine's outcome: feasible, not_found, lmi_infeasible,"
@@ -67,31 +78,49 @@ class DesignSummary(BaseModel):
     finished_at: datetime | None
     links: Links
 
+    @classmethod
+    def from_row(cls, design: Design) -> DesignSummary:
+        return cls(
+            id=design.id,
+            status=Status(design.status),
+            outcome=design.outcome,
+            has_gains=has_gains(design),
+            attempt=design.attempt,
+            created_at=design.created_at,
+            started_at=design.started_at,
+            finished_at=design.finished_at,
+            links=Links.of(design.id),
+        )
 
-class Progress(IterationRecord):
-    """The latest history row of the current attempt: which program, its objective, ‖QP − I‖, ρ(S)."""
+
+class Iteration(IterationRecord):
+    """A history row of the current attempt: which program, its objective, ‖QP − I‖, ρ(S), and when."""
 
     model_config = ConfigDict(from_attributes=True)
     recorded_at: datetime
 
 
-class DesignDetail(DesignSummary):
+class DesignDetail(DesignSummary, ReportedResult):
     """A design as pipelines poll it; the problem is at ``links.problem``, the whole result at ``links.result``."""
 
-    message: str | None = Field(None, description="The engine's account of how the run ended.")
-    stop_reason: StopReason | None = None
-    start: str | None = Field(None, description='Which start Algorithm 1 used: "block_diagonal" or "lmi".')
-    iterations: int | None = Field(None, description="CCL iterations done (so far, while running).")
-    seconds: float | None = Field(None, description="Solve time of the finished run.")
-    objective_lower_bound: float | None = None
-    verification: Verification | None = None
-    certificate: Certificate | None = None
-    performance: Performance | None = None
-    progress: Progress | None = None
+    progress: Iteration | None = Field(None, description="The latest history row of the current attempt.")
     cancel_requested: bool
     heartbeat_at: datetime | None = None
     max_attempts: int
     error: str | None = Field(None, description="Why the design failed, or why an earlier attempt of it was run again.")
+
+    @classmethod
+    def from_row(cls, design: Design, latest: DesignIteration | None, max_attempts: int) -> DesignDetail:
+        """The row, its latest history row and the service's ``max_attempts``; the one mapping of a polled design."""
+        return cls(
+            **dict(DesignSummary.from_row(design)),
+            **dict(ReportedResult.model_validate(design)),
+            progress=None if latest is None else Iteration.model_validate(latest),
+            cancel_requested=design.cancel_requested,
+            heartbeat_at=design.heartbeat_at,
+            max_attempts=max_attempts,
+            error=design.error,
+        )
 
 
 class DesignPage(BaseModel):
@@ -101,14 +130,9 @@ class DesignPage(BaseModel):
     offset: int
 
 
-class Iteration(IterationRecord):
-    model_config = ConfigDict(from_attributes=True)
-    recorded_at: datetime
-
-
 class History(BaseModel):
     design_id: int
-    status: DesignStatus
+    status: Status
     attempt: int = Field(description="The attempt the rows belong to (the current one).")
     iterations: list[Iteration]
 
@@ -152,25 +176,3 @@ class Simulation(SimulationDocument):
 class StochasticSimulation(StochasticResult):
     design_id: int
     trajectories: Trajectories | None = None
-
-
-class ComparisonRequest(ComparisonOptions):
-    """Estimators run on identical noise draws: ``design``, ``centralized_kalman``, ``local_kalman``,
-    ``kalman_consensus`` and ``design:<id>`` for another stored design of the same problem."""
-
-    model_config = ConfigDict(extra="forbid")
-
-
-class Comparison(ComparisonResult):
-    design_id: int
-
-
-class Health(BaseModel):
-    status: str
-
-
-class Readiness(BaseModel):
-    status: str
-    database: str
-    workers: int
-    workers_alive: int

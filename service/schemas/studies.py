@@ -1,0 +1,62 @@
+"""/studies: a study request, and the study document with its id and links."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from dse_engine import ProblemDocument, StudyDocument
+from dse_engine.studies.changes import canonical
+from service.status import Status
+
+
+class StudyRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    problem: ProblemDocument
+    changes: list[str | dict[str, Any]] = Field(
+        description='Kinds ("add_edge", "add_sensor", "remove_edge", "remove_sensor": every candidate of that'
+        ' kind) or explicit changes ({"kind": "add_edge", "source": "2", "target": "4"}, {"kind": "add_sensor",'
+        ' "node": "4", "row": [0, 1, 0, 0, 0]}). A kind may be spelled with hyphens ("add-edge", as `dse advise`'
+        " takes it); the study stores it with underscores.",
+        min_length=1,
+    )
+    objective: Literal["feasible", "fastest", "min_variance"] = "feasible"
+
+    @field_validator("changes")
+    @classmethod
+    def _canonical_kinds(cls, changes: list[str | dict[str, Any]]) -> list[str | dict[str, Any]]:
+        return [canonical(entry) for entry in changes]
+
+
+class StudyLinks(BaseModel):
+    self: str
+    cancel: str
+    ranking: str
+
+
+class StudyDetail(StudyDocument):
+    """The study document: ranked results so far, the best, and what it buys in a sentence."""
+
+    id: int
+    created_at: datetime
+    failed_designs: list[int] = Field(description="Candidate designs whose run failed; they are not ranked.")
+    links: StudyLinks
+
+
+class StudySummary(BaseModel):
+    id: int
+    status: Status
+    objective: str
+    total: int
+    created_at: datetime
+    links: StudyLinks
+
+
+class StudyPage(BaseModel):
+    items: list[StudySummary]
+    total: int
+    limit: int
+    offset: int
