@@ -18,8 +18,7 @@ from dse_cli.local import option_choices, with_overrides
 from dse_cli.output import EXIT_OK, EXIT_UNAVAILABLE, fail, write_json
 from dse_cli.remote import client
 from dse_engine.studies.wording import progress_line
-
-FINISHED = ("succeeded", "failed", "cancelled")
+from service.status import Status
 
 
 def _changes(text: str) -> list[Any]:
@@ -71,7 +70,7 @@ def _remote(args: argparse.Namespace, changes: list[Any]) -> int:
                     seen.add(result["design_id"])
                     progress = {"done": len(seen), "total": document["progress"]["total"]}
                     print(progress_line(result, progress), file=sys.stderr)  # the words of a local study
-            if document["status"] in FINISHED:
+            if Status(document["status"]).is_final():
                 break
             if deadline is not None and time.monotonic() >= deadline:
                 return fail(f"study {study_id} has not finished within --timeout; it goes on", EXIT_UNAVAILABLE)

@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from service.status import Status
+
 EXIT_OK = 0  # success; for design and submit --wait: verified gains
 EXIT_NOT_FOUND = 1  # the design ran and ended without verified gains
 EXIT_INVALID = 2  # invalid input, or a request the service refused (4xx)
@@ -24,9 +26,9 @@ OUTCOME_HINTS = {
     " the other options.start, or strengthen the problem (a sensor or an edge) so that it is better conditioned",
     "not_detectable": "add a sensor that sees the named mode at a node of the named component, or an edge into that"
     " component from a node that sees it; `dse analyze` lists the source components",
-    "failed": "the run itself raised or its worker died; submit again, and if it repeats the server's log has the"
-    " details",
-    "cancelled": "submit again to run it",
+    Status.FAILED: "the run itself raised or its worker died; submit again, and if it repeats the server's log has"
+    " the details",
+    Status.CANCELLED: "submit again to run it",
 }
 
 
@@ -71,14 +73,15 @@ def print_iteration(row: dict[str, Any]) -> None:
 
 def ending(status: str, outcome: str | None, message: str | None, error: str | None = None) -> tuple[int, str]:
     """The exit code of a finished design and the lines that say how it ended (a hint when there are no gains)."""
-    if status == "succeeded" and outcome == "feasible":
+    ended = Status(status)
+    if ended is Status.SUCCEEDED and outcome == "feasible":
         return EXIT_OK, f"feasible: {message}"
-    if status == "succeeded":
+    if ended is Status.SUCCEEDED:
         line = f"{outcome}: {message}"
         key = outcome or ""
-    elif status == "failed":
-        line, key = f"failed: {error}", "failed"
+    elif ended is Status.FAILED:
+        line, key = f"failed: {error}", ended
     else:
-        line, key = f"cancelled: {message or 'the design was cancelled'}", "cancelled"
+        line, key = f"cancelled: {message or 'the design was cancelled'}", Status.CANCELLED
     hint = OUTCOME_HINTS.get(key)
     return EXIT_NOT_FOUND, line + (f"\nhint: {hint}" if hint else "")

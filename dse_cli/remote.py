@@ -19,14 +19,13 @@ from dse_cli.output import (
     print_iteration,
     write_json,
 )
+from service.status import Status
 
 if TYPE_CHECKING:
     from service.client import DseClient
 
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 GAINS_FORMATS = ("json", "npz", "mat")
-STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
-OUTCOMES = ("feasible", "not_found", "lmi_infeasible", "solver_failed", "not_detectable")
 
 
 def add_server_flags(command: argparse.ArgumentParser) -> None:
@@ -112,7 +111,7 @@ def cmd_gains(args: argparse.Namespace) -> int:
 def cmd_cancel(args: argparse.Namespace) -> int:
     with client(args) as dse:
         design = dse.cancel(args.design_id)
-    if design["status"] == "cancelled":
+    if design["status"] == Status.CANCELLED:
         print(f"design {design['id']} cancelled", file=sys.stderr)
     else:
         print(f"design {design['id']} is {design['status']}; it stops at its next iteration", file=sys.stderr)
@@ -186,8 +185,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     cancel.set_defaults(run=cmd_cancel)
 
     listing = commands.add_parser("designs", help="list the designs of a dse service, newest first")
-    listing.add_argument("--status", choices=STATUSES, help="only designs with this status")
-    listing.add_argument("--outcome", choices=OUTCOMES, help="only designs that succeeded with this outcome")
+    listing.add_argument("--status", choices=[status.value for status in Status], help="only designs with this status")
+    # The outcomes are the engine's Outcome, which the service checks: importing it here would load the numerics.
+    listing.add_argument("--outcome", help="only designs that succeeded with this outcome, e.g. feasible or not_found")
     listing.add_argument("--limit", type=int, default=20, help="at most this many (1..100, default 20)")
     listing.add_argument("--offset", type=int, default=0, help="skip this many (default 0)")
     listing.add_argument("--json", action="store_true", help="print the page as JSON instead of a table")

@@ -27,7 +27,8 @@ from typing import Any, Literal, Self, overload
 import httpx
 from pydantic import BaseModel
 
-FINISHED = frozenset({"succeeded", "failed", "cancelled"})
+from service.status import Status
+
 GainsFormat = Literal["json", "npz", "mat"]
 ImageFormat = Literal["png", "svg"]
 Document = Mapping[str, Any] | BaseModel
@@ -148,7 +149,7 @@ class DseClient:
             design = self.status(design_id)
             if on_progress is not None:
                 reported = self._report(design, reported, on_progress)
-            if design["status"] in FINISHED:
+            if Status(design["status"]).is_final():
                 return design
             if deadline is not None and time.monotonic() >= deadline:
                 raise TimeoutError(
