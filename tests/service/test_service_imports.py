@@ -1,0 +1,96 @@
+"""The modules of service/ and dse_cli/ import each other without a circle (module-level imports,
+read with ast: what runs when a module is first imported, ``if TYPE_CHECKING:`` blocks left out)."""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Iterator
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+PACKAGES = ("service", "dse_cli")
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def module_level(statements: list[ast.stmt]) -> Iterator[ast.stmt]:
+    """The statements that run at import: the top level and the blocks of its ``if`` and ``try``, not functions."""
+    for statement in statements:
+        if isinstance(statement, ast.If):
+            if "TYPE_CHECKING" not in ast.unparse(statement.test):
+                yield from module_level(statement.body)
+            yield from module_level(statement.orelse)
+        elif isinstance(statement, ast.Try):
+            handlers = [line for handler in statement.handlers for line in handler.body]
+            yield from module_level([*statement.body, *handlers, *statement.orelse, *statement.finalbody])
+        else:
+            yield statement
+
+
+def imported(module: str, path: Path, modules: set[str]) -> set[str]:
+    """The modules of ``modules`` that ``module`` imports at module level (a package's __init__ included)."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    names: set[str] = set()
+    for statement in module_level(ast.parse(path.read_text(encoding="utf-8")).body):
+        if isinstance(statement, ast.Import):
+            names.update(alias.name for alias in statement.names)
+        elif isinstance(statement, ast.ImportFrom):
+            base = statement.module or ""
+            if statement.level:  # from . import x, from ..y import z
+                anchor = package.split(".")[: len(package.split(".")) - statement.level + 1]
+                base = ".".join([*anchor, *([base] if base else [])])
+            names.add(base)
+            names.update(f"{base}.{alias.name}" for alias in statement.names)
+    found = set()
+    for name in names:
+        parts = name.split(".")
+        found.update(".".join(parts[:k]) for k in range(1, len(parts) + 1))  # importing a.b.c runs a and a.b too
+    return (found & modules) - {module}
+
+
+def import_graph() -> dict[str, set[str]]:
+    paths = {module_name(path): path for package in PACKAGES for path in (ROOT / package).rglob("*.py")}
+    return {module: imported(module, path, set(paths)) for module, path in paths.items()}
+
+
+def cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One circle of imports, as the modules along it, or None (depth-first search)."""
+    visiting: list[str] = []
+    done: set[str] = set()
+
+    def visit(module: str) -> list[str] | None:
+        if module in visiting:
+            return [*visiting[visiting.index(module) :], module]
+        if module in done:
+            return None
+        visiting.append(module)
+        for target in sorted(graph[module]):
+            if found := visit(target):
+                return found
+        visiting.pop()
+        done.add(module)
+        return None
+
+    for module in sorted(graph):
+        if found := visit(module):
+            return found
+    return None
+
+
+def test_the_graph_is_read_from_the_sources() -> None:
+    graph = import_graph()
+    assert {"service.app", "service.store.repository", "dse_cli.main"} <= set(graph)
+    assert "service.store.repository" in graph["service.jobs.worker"]
+    assert "service.jobs.backends" in graph["service.app"]
+
+
+def test_no_module_of_service_or_dse_cli_imports_itself_in_a_circle() -> None:
+    assert cycle(import_graph()) is None
+
+
+def test_a_circle_is_found() -> None:
+    assert cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert cycle({"a": {"b"}, "b": set()}) is None
