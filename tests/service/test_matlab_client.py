@@ -24,6 +24,7 @@ from dse_engine import paper_document, parse_problem
 OCTAVE = shutil.which("octave-cli")
 CLIENT = Path(__file__).resolve().parents[2] / "clients" / "matlab"
 JSON = {"Content-Type": "application/json"}
+KEY = "matlab-0123456789"
 OCTAVE_TIMEOUT = 600.0  # seconds one Octave run may take (the paper's designs run inside the slow one)
 
 pytestmark = pytest.mark.skipif(
@@ -67,9 +68,9 @@ def read_json(path: Path) -> Any:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    """One real server for the module: the designs of the slow test and the refusals share it."""
+    """One real server for the module, with an API key (its helper client sends it too)."""
     where = tmp_path_factory.mktemp("matlab_server")
-    server = Server(f"sqlite:///{where / 'dse.db'}", where / "server.log", workers=2)
+    server = Server(f"sqlite:///{where / 'dse.db'}", where / "server.log", workers=2, api_keys=KEY)
     yield server
     server.stop()
 
@@ -142,7 +143,7 @@ def test_paper_gb_from_octave(server: Server, tmp_path: Path) -> None:
     output = octave(
         GB_IN_MATLAB
         + f"""
-        c = DseClient('{server.base_url}/');
+        c = DseClient('{server.base_url}/', 'ApiKey', '{KEY}');
         by_path = c.submit('paper_gb.json');
         by_struct = c.submit(dse_problem(A, C, E, 'B', B));
         try
@@ -207,7 +208,7 @@ def test_refusals_raise_the_problem_detail_and_fields(server: Server, tmp_path: 
     problem+json detail and every invalid field."""
     octave(
         f"""
-        c = DseClient('{server.base_url}');
+        c = DseClient('{server.base_url}', 'ApiKey', '{KEY}');
         bad = struct('system', struct('A', [1 2 3; 4 5 6]), 'nodes', struct('id', '1', 'C', [1 0 0]), ...
                      'edges', struct('source', '1', 'target', '9'));
         fid = fopen('bad.json', 'w'); fprintf(fid, '%s', DseClient.encode(bad)); fclose(fid);
@@ -249,34 +250,30 @@ def test_refusals_raise_the_problem_detail_and_fields(server: Server, tmp_path: 
     assert missing["identifier"] == "DseClient:http404" and detail in missing["message"]
 
 
-def test_api_key_is_sent_as_a_bearer_token(tmp_path: Path) -> None:
-    key = "matlab-0123456789"
-    server = Server(f"sqlite:///{tmp_path / 'dse.db'}", tmp_path / "server.log", workers=1, api_keys=key)
-    try:
-        octave(
-            f"""
-            with_key = struct('identifier', '', 'message', '', 'total', -1);
-            without = with_key;
-            try
-              keyed = DseClient('{server.base_url}', 'ApiKey', '{key}');
-              page = keyed.request('GET', '/designs');
-              with_key.total = page.total;
-            catch failure
-              with_key = struct('identifier', failure.identifier, 'message', failure.message, 'total', -1);
-            end
-            try
-              anonymous = DseClient('{server.base_url}');
-              anonymous.request('GET', '/designs');
-            catch failure
-              without = struct('identifier', failure.identifier, 'message', failure.message, 'total', -1);
-            end
-            """
-            + write_json("with_key")
-            + write_json("without"),
-            tmp_path,
-        )
-    finally:
-        server.stop()
-    assert read_json(tmp_path / "with_key.json") == {"identifier": "", "message": "", "total": 0}
+def test_api_key_is_sent_as_a_bearer_token(server: Server, tmp_path: Path) -> None:
+    octave(
+        f"""
+        with_key = struct('identifier', '', 'message', '', 'total', -1);
+        without = with_key;
+        try
+          keyed = DseClient('{server.base_url}', 'ApiKey', '{KEY}');
+          page = keyed.request('GET', '/designs');
+          with_key.total = page.total;
+        catch failure
+          with_key = struct('identifier', failure.identifier, 'message', failure.message, 'total', -1);
+        end
+        try
+          anonymous = DseClient('{server.base_url}');
+          anonymous.request('GET', '/designs');
+        catch failure
+          without = struct('identifier', failure.identifier, 'message', failure.message, 'total', -1);
+        end
+        """
+        + write_json("with_key")
+        + write_json("without"),
+        tmp_path,
+    )
+    with_key = read_json(tmp_path / "with_key.json")
+    assert with_key["identifier"] == "" and with_key["total"] == server.client.get("/designs").json()["total"]
     without = read_json(tmp_path / "without.json")
     assert without["identifier"] == "DseClient:http401" and "Authorization: Bearer" in without["message"]
