@@ -12,9 +12,9 @@ Problems: benchmarks/problems.py, n = 10 states, node i measures modal coordinat
 "hard-ring" the 4–5-node rings of hard_ring_problem (one node alone sees a fast unstable mode; --nodes ignored).
 
 Paths (each one SDP, then the independent verification of its gains):
-- block-diagonal: dse_engine.synthesis.block_diagonal.BlockDiagonalProgram, the full LMI
+- block-diagonal: dse_engine.synthesis.block_program.BlockProgram, the full LMI as one cone
   (Clarabel's chordal decomposition)
-- factor-width: dse_engine.synthesis.factor_width.FactorWidthProgram, the LMI as a sum of 2n×2n PSD pieces
+- factor-width: the same BlockProgram with cone "factor_width", the LMI as a sum of 2n×2n PSD pieces
 - factor-width-fastest: bisection on the rate λ with the factor-width program (tolerance 0.02)
 - auto: dse_engine.design with default options (the ladder by size), as a user or the service runs it
 - auto-fastest, auto-min-variance: dse_engine.design with objective fastest / min_variance (noise Σ_w = 0.01 I,
@@ -54,8 +54,8 @@ def measure(spec: dict) -> dict:
     from problems import hard_ring_problem, random_problem, ring_problem
 
     from dse_engine.checks.verification import verify
-    from dse_engine.synthesis.block_diagonal import BlockDiagonalProgram
-    from dse_engine.synthesis.factor_width import FactorWidthProgram, fastest_factor_width
+    from dse_engine.synthesis.block_program import BlockProgram
+    from dse_engine.synthesis.factor_width import fastest_factor_width
 
     if spec["graph"] == "hard-ring":  # its own size: n = 4–5 nodes and as many states
         problem = hard_ring_problem(spec["seed"])
@@ -88,7 +88,7 @@ def measure(spec: dict) -> dict:
             row["spectral_radius"] = search.best.verification.spectral_radius
         row["verify_seconds"] = None  # inside the bisection, once per usable solve
     else:
-        program = (BlockDiagonalProgram if spec["path"] == "block-diagonal" else FactorWidthProgram)(problem)
+        program = BlockProgram(problem, cone="full" if spec["path"] == "block-diagonal" else "factor_width")
         report = program.solve()
         row["design_seconds"] = time.perf_counter() - started
         row["certificate"], row["solves"] = spec["path"].replace("-", "_"), 1

@@ -20,6 +20,7 @@ from dse_engine import (
     simulate,
     verify,
 )
+from dse_engine.simulation.deterministic import MAX_STEPS
 
 
 def assert_honest(result) -> None:
@@ -49,7 +50,7 @@ def assert_errors_vanish(problem: Problem, gains) -> None:
     """
     rho = verify(problem, gains).spectral_radius
     steps = int(np.ceil(np.log(1e-12) / np.log(rho))) + 100
-    norms = simulate(problem, gains, steps, seed=7).error_norms
+    norms = simulate(problem, gains, steps, seed=7, max_steps=max(steps, MAX_STEPS)).error_norms
     assert norms[0].max() > 0.1
     assert norms[-1].max() < 1e-8 * norms[0].max()
 
@@ -223,7 +224,7 @@ def test_error_matrix_of_designed_gains_matches_verification(paper_designs):
 def test_a_solver_failure_says_what_dse_tried_not_what_cvxpy_advises():
     import cvxpy as cp
 
-    from dse_engine.synthesis.sdp import solver_reason
+    from dse_engine.synthesis.solver import solver_reason
 
     reason = solver_reason(
         cp.error.SolverError(

@@ -8,14 +8,10 @@ from scipy.linalg import block_diag
 
 from dse_engine import DesignOptions, Limits, Problem, design, error_matrix, paper_problem, verify
 from dse_engine.checks.performance import mse_bound, noise_covariance, steady_state_covariance
-from dse_engine.checks.verification import lyapunov_decrease
-from dse_engine.synthesis.factor_width import (
-    FactorWidthProgram,
-    design_factor_width,
-    fastest_factor_width,
-)
-from dse_engine.synthesis.rate import certified_rate
-from dse_engine.synthesis.sdp import SolveReport
+from dse_engine.checks.verification import certified_rate, lyapunov_decrease
+from dse_engine.synthesis.block_program import BlockProgram
+from dse_engine.synthesis.factor_width import design_factor_width, fastest_factor_width
+from dse_engine.synthesis.solver import SolveReport
 
 SOLVER_ACCURACY = 1e-6  # what a constraint on a solver's matrix may miss by, relative to the matrix's largest entry
 
@@ -26,8 +22,8 @@ def certificate_matrix(problem: Problem, Q: np.ndarray, S: np.ndarray, rate: flo
     return np.block([[rate**2 * Q, QS.T], [QS, Q]])
 
 
-def solved(problem: Problem, rate: float | None = None) -> FactorWidthProgram:
-    program = FactorWidthProgram(problem, rate)
+def solved(problem: Problem, rate: float | None = None) -> BlockProgram:
+    program = BlockProgram(problem, cone="factor_width", rate=rate)
     assert program.solve().usable
     return program
 
@@ -141,7 +137,7 @@ def exact_mse(problem: Problem, gains) -> float:
 def test_the_min_variance_program_certifies_an_mse_bound_that_the_gains_meet(rate):
     """Its pieces prove Q − SᵀQS ⪰ I (and SᵀQS ⪯ rate²Q), so tr(VQ) bounds the exact MSE of its own gains."""
     problem = paper_problem("gb").with_options(NOISY)
-    program = FactorWidthProgram(problem, rate, "min_variance")
+    program = BlockProgram(problem, "min_variance", cone="factor_width", rate=rate)
     report = program.solve()
     assert report.usable
     point = program.iterate()
@@ -184,14 +180,14 @@ def test_without_a_min_variance_solution_the_factor_width_path_returns_the_feasi
     """When the min-variance SDP gives nothing and no program comes after it, the feasibility design is returned."""
     # On G_a, Q spans 1 to 10⁸ and Clarabel has failed on the min-variance program; whether it does depends on the
     # release, so the failure is made certain here.
-    solve = FactorWidthProgram.solve
+    solve = BlockProgram.solve
 
-    def min_variance_fails(program: FactorWidthProgram) -> SolveReport:
-        if program.objective == "min_variance":
+    def min_variance_fails(program: BlockProgram, *args, **kwargs) -> SolveReport:
+        if program.goal == "min_variance":
             return SolveReport("error", None, 0.0, "made to fail")
-        return solve(program)
+        return solve(program, *args, **kwargs)
 
-    monkeypatch.setattr(FactorWidthProgram, "solve", min_variance_fails)
+    monkeypatch.setattr(BlockProgram, "solve", min_variance_fails)
     options = DesignOptions(lyapunov="factor_width", objective="min_variance", noise=NOISY.noise)
     result = design(paper_problem("ga").with_options(options))
     assert [row.program for row in result.history] == ["factor_width_min_variance", "factor_width"]

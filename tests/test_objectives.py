@@ -29,10 +29,10 @@ from dse_engine.checks.performance import (
     steady_state_covariance,
     transient,
 )
-from dse_engine.checks.verification import MIN_DECREASE, spectral_radius
+from dse_engine.checks.verification import MIN_DECREASE, certified_rate, spectral_radius
+from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.polish import full_certificate, polish
-from dse_engine.synthesis.rate import Attempt, RateProgram, certified_rate
-from dse_engine.synthesis.sdp import USABLE_STATUSES
+from dse_engine.synthesis.solver import USABLE_STATUSES
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from problems import hard_ring_problem, ring_problem
@@ -48,7 +48,7 @@ PROGRAMS = {
     "margin_retry",
     "scs_retry",
     "bisection",
-    "bisection retry",
+    "bisection_retry",
     "polish",
     "min_variance",
     "min_variance_rescaled",
@@ -89,15 +89,22 @@ def hard_ring_designs():
     return get
 
 
-def assert_certified(problem: Problem, result) -> None:
-    """Feasible, verified, and its certificate consistent with the gains."""
+def assert_certified(problem: Problem, result, rate_bound_required: bool = True) -> None:
+    """Feasible, verified, and its certificate consistent with the gains.
+
+    Without ``rate_bound_required``, a design whose Lyapunov matrix certifies no rate below 1 (the plain SDP's
+    verified gains are accepted as they are) must say so and report no bound.
+    """
     assert result.outcome is Outcome.FEASIBLE
     assert verify(problem, result.numeric_gains(problem)).passed
     S = error_matrix(problem, result.numeric_gains(problem))
     rho = spectral_radius(S)
     assert_allclose(result.performance.spectral_radius, rho, rtol=1e-9)
-    assert result.certificate.rate_bound is not None
-    assert rho <= result.certificate.rate_bound < 1
+    if result.certificate.rate_bound is None and not rate_bound_required:
+        assert "rate_bound is null" in result.message
+    else:
+        assert result.certificate.rate_bound is not None
+        assert rho <= result.certificate.rate_bound < 1
     assert {row.program for row in result.history} <= PROGRAMS
 
 
@@ -344,7 +351,7 @@ ROBUST_START = LADDER[:5]
 def test_hard_rings_end_feasible_with_verified_gains_whatever_the_plain_sdp_returns(hard_ring_designs, seed):
     """The design ladder solves these hard rings with gains verified from scratch, its history naming each rung run."""
     problem, result = hard_ring_designs(seed)
-    assert_certified(problem, result)
+    assert_certified(problem, result, rate_bound_required=result.history[0].solver_status not in USABLE_STATUSES)
     check = verify(problem, result.numeric_gains(problem))  # from the gains alone: ρ(S) < 1, a Stein certificate
     assert check.passed and check.spectral_radius < 1
     assert check.lyapunov_min_eigenvalue > 0
@@ -355,8 +362,9 @@ def test_hard_rings_end_feasible_with_verified_gains_whatever_the_plain_sdp_retu
     robust = [program for program in programs if program in ROBUST_START]
     if "lmi_start" in programs:  # no rung of the robust start verified: Algorithm 1 from the LMI took over
         assert result.start == "lmi" and "no block-diagonal start" in result.message
-    elif robust == ["block_diagonal"]:  # the plain SDP's own gains verified
-        assert result.start == "block_diagonal" and "from the block-diagonal SDP" in result.message
+    elif robust == ["block_diagonal"]:  # the plain SDP's own gains verified: Algorithm 1 starts there, complementary
+        assert result.start == "block_diagonal" and "at the block-diagonal start" in result.message
+        assert " after " not in result.message
     else:  # the message names the rung after which verified gains were found
         assert result.start == "block_diagonal" and f"after {robust[-1].replace('_', ' ')}" in result.message
     if result.history[0].solver_status not in USABLE_STATUSES:  # a failed plain SDP is never the answer
@@ -373,8 +381,8 @@ def test_rate_program_in_rescaled_coordinates_keeps_its_certificate(paper_design
     problem, _ = paper_designs("ga_c4prime")
     rng = np.random.default_rng(1)
     scalings = [np.diag(rng.uniform(0.5, 2.0, 5)) for _ in range(5)]  # a different T_i at every node
-    program = RateProgram(problem, scalings)
-    report = program.solve(Attempt(rate=0.6))
+    program = BlockProgram(problem, scalings=scalings, plant_scaled=True)
+    report = program.solve(rate=0.6)
     assert report.usable
     point = program.iterate()
     S = error_matrix(problem, point.gains)

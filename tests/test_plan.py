@@ -21,8 +21,8 @@ NOISE = {"process": 0.01, "measurement": 0.1}
 START = ["rate_retry", "continuation", "margin_retry", "scs_retry"]  # the robust start after the plain SDP
 PLAIN = ["block_diagonal", *START]
 MIN_VARIANCE = [*PLAIN, "min_variance", "min_variance_rescaled", "min_variance_scs"]
-BISECTION = ["bisection", "bisection retry"]
-CONDITIONAL = {"continuation", "margin_retry", "scs_retry", "bisection retry", "min_variance_rescaled", "ccl"}
+BISECTION = ["bisection", "bisection_retry"]
+CONDITIONAL = {"continuation", "margin_retry", "scs_retry", "bisection_retry", "min_variance_rescaled", "ccl"}
 
 PROBLEMS = {
     "gb": lambda: paper_problem("gb"),  # N·n_x = 25

@@ -22,11 +22,16 @@ from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 from dse_engine.baselines.kalman import KalmanError, steady_state_predictor
 from dse_engine.checks.detectability import unobservable_subspace
 from dse_engine.checks.quality import Certificate, Performance
-from dse_engine.checks.verification import ErrorDynamics, error_dynamics, lyapunov_decrease, spectral_radius
+from dse_engine.checks.verification import (
+    ErrorDynamics,
+    certified_rate,
+    error_dynamics,
+    lyapunov_decrease,
+    spectral_radius,
+)
 from dse_engine.model.gains import Gains, error_matrix
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
-from dse_engine.synthesis.rate import certified_rate
 
 LARGE = 300  # N·n_x from which transient() uses sparse products and Lanczos norms
 SETTLING_LEVEL = 0.01  # settling_steps: first t with ‖Sᵗ‖₂ ≤ this

@@ -76,6 +76,23 @@ def lyapunov_certificate(S: Matrix) -> Matrix | None:
     return X if np.all(np.isfinite(X)) else None
 
 
+def certified_rate(S: Matrix, Q: Matrix) -> float | None:
+    """The smallest λ with SᵀQS ⪯ λ²Q, i.e. ‖R S R⁻¹‖₂ for Q = RᵀR; None when Q is not positive definite.
+
+    Recomputed from the matrices alone, so it never trusts a solver's λ.
+    """
+    Q = (Q + Q.T) / 2
+    try:
+        R = np.linalg.cholesky(Q).T  # Q = RᵀR
+    except np.linalg.LinAlgError:
+        return None
+    similar = R @ np.linalg.solve(R.T, S.T).T  # R S R⁻¹ without forming R⁻¹
+    rate = float(np.linalg.norm(similar, 2))
+    # ‖·‖₂ of the computed product carries relative rounding of order n·ε·κ(R); stay above it.
+    condition = float(np.linalg.cond(R))
+    return rate * (1.0 + 100.0 * S.shape[0] * np.finfo(float).eps * condition)
+
+
 def lyapunov_decrease(S: Matrix, X: Matrix) -> tuple[float, float]:
     """λ_min(X − SᵀXS) and a bound on the floating-point error of computing it."""
     difference = X - S.T @ X @ S

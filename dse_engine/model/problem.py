@@ -181,10 +181,29 @@ class Problem:
     @cached_property
     def in_neighbours(self) -> tuple[tuple[int, ...], ...]:
         """For each node i, the nodes j with an edge j → i (the paper's 𝒩_i), in edge order."""
-        incoming: list[list[int]] = [[] for _ in range(self.n_nodes)]
-        for source, target in self.edges:
-            incoming[target].append(source)
-        return tuple(tuple(sources) for sources in incoming)
+        return tuple(tuple(self.edges[k][0] for k in edges) for edges in self.in_edges)
+
+    @cached_property
+    def in_edges(self) -> tuple[tuple[int, ...], ...]:
+        """For each node i, the indices k of the edges j → i, in edge order (so in step with in_neighbours)."""
+        return self._edges_by_node(end=1)
+
+    @cached_property
+    def out_edges(self) -> tuple[tuple[int, ...], ...]:
+        """For each node j, the indices k of the edges j → i, in edge order."""
+        return self._edges_by_node(end=0)
+
+    def _edges_by_node(self, end: int) -> tuple[tuple[int, ...], ...]:
+        """The edge indices grouped by the node at ``end`` of each edge (0: its source, 1: its target)."""
+        by_node: list[list[int]] = [[] for _ in range(self.n_nodes)]
+        for k, edge in enumerate(self.edges):
+            by_node[edge[end]].append(k)
+        return tuple(tuple(edges) for edges in by_node)
+
+    @cached_property
+    def edge_of_block(self) -> dict[tuple[int, int], int]:
+        """The index k of the edge j → i that block (i, j) of the error matrix S belongs to."""
+        return {(target, source): k for k, (source, target) in enumerate(self.edges)}
 
     def stacked_C(self, nodes: Iterable[int] | None = None) -> Matrix:
         """col(C_i) over ``nodes`` (all nodes by default); shape (Σ p_i, n)."""

@@ -6,7 +6,7 @@
 
 The paper starts from any solution of the LMI (``options.start = "lmi"``). By
 default the start is the block-diagonal complementary point when one exists
-(see :mod:`dse_engine.synthesis.block_diagonal`): it lies in 𝓕 with P_0 = Q_0⁻¹, so by
+(see :mod:`dse_engine.synthesis.blocks`): it lies in 𝓕 with P_0 = Q_0⁻¹, so by
 Lemma 1(3) it is a point the iteration converges to, and the loop ends at once.
 
 Whatever stops the loop, the outcome is ``feasible`` only if the final gains
@@ -23,11 +23,10 @@ performance figures (:mod:`dse_engine.checks.performance`).
 
 from __future__ import annotations
 
-import time
-
 from dse_engine.checks.analysis import analyze
 from dse_engine.checks.verification import GainsCheck, verify
 from dse_engine.model.problem import DesignOptions, Limits, Problem
+from dse_engine.synthesis.ccl import CCLProgram
 from dse_engine.synthesis.ladder import Plan, Program, Stage, plan
 from dse_engine.synthesis.objectives import (
     design_fastest,
@@ -40,12 +39,13 @@ from dse_engine.synthesis.result import DesignResult, Outcome, StopReason
 from dse_engine.synthesis.run import (
     DesignRun,
     IterationCallback,
+    Step,
     StopRequest,
     complementarity_gap,
     nmi_holds,
 )
 from dse_engine.synthesis.scalable import design_scalable
-from dse_engine.synthesis.sdp import CCLProgram, Iterate, SolveReport
+from dse_engine.synthesis.solver import Iterate, SolveReport
 
 
 def design(
@@ -90,6 +90,7 @@ def design(
         return run.end(Outcome.NOT_DETECTABLE, analysis.findings[0])
     if run.stop_requested():
         return run.cancelled()
+    run.restart_clock()  # the first row's seconds are its own, not the analysis's
     for stage in ladder.stages:
         if (answer := _run_stage(stage, run, ladder, limits)) is not None:
             return answer
@@ -123,15 +124,15 @@ def _start_point(
         # P_0 = Q_0⁻¹ exactly, so the loop would end at once: only a start whose gains verify is worth it.
         start = robust_start(run, new_search(run))
         if start.point is not None:
-            run.result.start = "block_diagonal"
-            last = run.result.history[-1]  # robust_start has recorded its solves
+            run.start = "block_diagonal"
+            last = run.history[-1]  # robust_start has recorded its solves
             report = SolveReport(last.solver_status, last.objective, last.seconds)
             note = "" if start.how == "from the block-diagonal SDP" else f" ({start.how})"
             return report, start.point, None, note, start.check
         if start.outcome is Outcome.CANCELLED:
             return SolveReport("cancelled", None, 0.0), None, None, "", None
         note = f" (no block-diagonal start: {start.message})"
-    run.result.start = "lmi"
+    run.start = "lmi"
     program = CCLProgram(run.problem)
     report = program.solve_start()
     return report, program.iterate() if report.usable else None, program, note, None
@@ -139,7 +140,6 @@ def _start_point(
 
 def _algorithm_1(run: DesignRun, block_diagonal_start: bool) -> DesignResult:
     problem, options = run.problem, run.problem.options
-    iteration_started = time.perf_counter()
     report, point, program, note, start_check = _start_point(run, block_diagonal_start)
     if report.status == "cancelled":
         return run.cancelled()
@@ -150,37 +150,35 @@ def _algorithm_1(run: DesignRun, block_diagonal_start: bool) -> DesignResult:
             )
         return run.end(Outcome.SOLVER_FAILED, _failure("the starting LMI", report) + note)
     if program is not None:
-        run.record(len(run.result.history), report, point, iteration_started, "lmi_start")
-    first_row = len(run.result.history) - 1
+        run.record(Step(Program.LMI_START, report, None, point))  # a feasibility LMI: no objective
 
     k = 0
     while complementarity_gap(point.Q, point.P) > options.tolerance:
         if k >= options.max_iterations:
-            run.result.stop_reason = StopReason.MAX_ITERATIONS
+            run.stop_reason = StopReason.MAX_ITERATIONS
             break
         if run.stop_requested():
             return run.cancelled()
-        iteration_started = time.perf_counter()
         program = program or CCLProgram(problem)
         report = program.solve_step(point.Q, point.P)
         if not report.usable:
             # Report how far the last iterate the solver did return got.
-            run.result.verification = verify(problem, point.gains)
-            return run.end(Outcome.SOLVER_FAILED, _failure(f"SDP 𝒫_{k}", report) + note)
+            last = verify(problem, point.gains)
+            return run.end(Outcome.SOLVER_FAILED, _failure(f"SDP 𝒫_{k}", report) + note, last)
         k += 1
-        run.result.iterations = k
+        run.iterations = k
         point = program.iterate()
-        S = run.record(first_row + k, report, point, iteration_started, "ccl")
-        if nmi_holds(S, point.Q):
-            run.result.stop_reason = StopReason.NMI
+        dynamics = run.record(Step.solved(Program.CCL, report, point))
+        if nmi_holds(dynamics.S, point.Q):
+            run.stop_reason = StopReason.NMI
             break
     else:
-        run.result.stop_reason = StopReason.TOLERANCE
-    start = run.result.start.replace("_", "-")
-    if k == 0 and run.result.stop_reason is StopReason.TOLERANCE:
+        run.stop_reason = StopReason.TOLERANCE
+    start = run.start.replace("_", "-")
+    if k == 0 and run.stop_reason is StopReason.TOLERANCE:
         how = f"at the {start} start, already complementary (‖Q_0 P_0 − I‖ < tolerance; no CCL iteration needed)"
     else:
-        how = f"after {k} CCL iteration(s) from the {start} start, stopped by {run.result.stop_reason.value}"
+        how = f"after {k} CCL iteration(s) from the {start} start, stopped by {run.stop_reason.value}"
     check = start_check if k == 0 else None  # the start's gains are final: already verified
     return run.conclude(point, how + note, "block_diagonal" if program is None else "full", check)
 

@@ -34,6 +34,8 @@ BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
 LARGE_TOLERANCE = 0.1  # the same from COARSE_FROM on
 BISECTION_STEPS = 8
 LARGE_STEPS = 4
+FACTOR_WIDTH_TOLERANCE = 0.05  # the factor-width bisection's relative bracket: every step is one large SDP
+FACTOR_WIDTH_SOLVES = 12  # its most solves, λ = 1 included
 
 
 class Program(StrEnum):
@@ -45,7 +47,7 @@ class Program(StrEnum):
     MARGIN_RETRY = "margin_retry"
     SCS_RETRY = "scs_retry"
     BISECTION = "bisection"
-    BISECTION_RETRY = "bisection retry"
+    BISECTION_RETRY = "bisection_retry"
     POLISH = "polish"
     MIN_VARIANCE = "min_variance"
     MIN_VARIANCE_RESCALED = "min_variance_rescaled"

@@ -1,7 +1,7 @@
 """The block-diagonal designs of every objective: the robust feasible start, fastest, min_variance.
 
-All of them rest on the rate program of :mod:`dse_engine.synthesis.rate` (or, for
-min_variance, on :mod:`dse_engine.synthesis.variance`); every solve is a history row.
+All of them rest on the block program of :mod:`dse_engine.synthesis.block_program`, searched over
+λ by :mod:`dse_engine.synthesis.rate`; every solve is a history row.
 
 The robust start tries, in this order, until gains verify and their Q certifies
 a rate λ ≤ the target (1, or options.rate):
@@ -11,28 +11,25 @@ a rate λ ≤ the target (1, or options.rate):
 2. the rate program scaled by ρ(A) at λ = target·(1 − 10⁻³), a rate slightly
    below the target: at exactly 1 the wanted Q sits on the boundary;
 3. continuation from λ = 1.1·ρ(A) down to that λ, the coordinates rescaled by
-   each step's Q (see :class:`dse_engine.synthesis.rate.ScaledBlocks`);
+   each step's Q (see :class:`dse_engine.synthesis.blocks.BlockVariables`);
 4. the same λ with a 100× smaller margin, in the best coordinates found;
 5. SCS instead of Clarabel, its answer verified like any other.
 """
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from dse_engine.checks.performance import noise_covariance, rate_floor, steady_state_covariance
-from dse_engine.checks.verification import GainsCheck, error_dynamics, spectral_radius, verify_gains
+from dse_engine.checks.verification import GainsCheck, certified_rate, error_dynamics, spectral_radius, verify_gains
 from dse_engine.model.gains import Gains
-from dse_engine.synthesis.block_diagonal import BlockDiagonalProgram
-from dse_engine.synthesis.ladder import bisection_bracket
+from dse_engine.synthesis.block_program import BlockProgram
+from dse_engine.synthesis.ladder import Program, bisection_bracket
 from dse_engine.synthesis.polish import full_certificate, polish
-from dse_engine.synthesis.rate import Attempt, RateSearch, certified_rate, node_scalings
+from dse_engine.synthesis.rate import Attempt, RateSearch, node_scalings
 from dse_engine.synthesis.result import DesignResult, Outcome
-from dse_engine.synthesis.run import DesignRun
-from dse_engine.synthesis.sdp import Iterate
-from dse_engine.synthesis.variance import VarianceProgram
+from dse_engine.synthesis.run import DesignRun, Step
+from dse_engine.synthesis.solver import Iterate, SolveReport
 
 BELOW_TARGET = 1 - 1e-3
 
@@ -52,19 +49,18 @@ class Start:
 
 
 def new_search(run: DesignRun) -> RateSearch:
-    return RateSearch(run.problem, run.record_rate, run.stop_requested)
+    return RateSearch(run.problem, run.record, run.stop_requested)
 
 
 def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept_plain: bool = True) -> Start:
     """The documented sequence of formulations (module docstring) until one gives a verified point."""
     problem = run.problem
     if target >= 1 and accept_plain:
-        started = time.perf_counter()
-        program = BlockDiagonalProgram(problem)
+        program = BlockProgram(problem)
         report = program.solve()
         point = program.iterate() if report.usable else None
         check = verify_gains(problem, point.gains) if point is not None else None
-        run.record(len(run.result.history), report, point, started, "block_diagonal", check.dynamics if check else None)
+        run.record(Step.solved(Program.BLOCK_DIAGONAL, report, point, check.dynamics if check else None))
         if check is not None and check.passed:
             return Start(point, "from the block-diagonal SDP", check=check)
         if report.infeasible:
@@ -84,10 +80,13 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
         return Start(step.point, f"from the rate program (λ = {step.attempt.rate:.6g})", check=search.check(step))
 
     for label, action in (
-        ("rate_retry", lambda: search.try_rate(Attempt(rate=goal), "rate_retry")),
-        ("continuation", lambda: search.descend(goal, 1.1 * max(1.0, spectral_radius(problem.A)))),
-        ("margin_retry", lambda: search.try_rate(Attempt(rate=goal, margin_scale=0.01), "margin_retry", True)),
-        ("scs_retry", lambda: search.try_rate(Attempt(solver="SCS", rate=goal), "scs_retry", True)),
+        (Program.RATE_RETRY, lambda: search.try_rate(Attempt(rate=goal), Program.RATE_RETRY)),
+        (Program.CONTINUATION, lambda: search.descend(goal, 1.1 * max(1.0, spectral_radius(problem.A)))),
+        (
+            Program.MARGIN_RETRY,
+            lambda: search.try_rate(Attempt(rate=goal, margin_scale=0.01), Program.MARGIN_RETRY, True),
+        ),
+        (Program.SCS_RETRY, lambda: search.try_rate(Attempt(solver="SCS", rate=goal), Program.SCS_RETRY, True)),
     ):
         if run.stop_requested():
             return Start(None, "", Outcome.CANCELLED)
@@ -116,7 +115,7 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
         None,
         "",
         Outcome.SOLVER_FAILED,
-        f"The solver failed on the block-diagonal program in all {len(run.result.history)} formulations tried"
+        f"The solver failed on the block-diagonal program in all {len(run.history)} formulations tried"
         " (history rows block_diagonal, rate_retry, continuation, margin_retry, scs_retry).",
     )
 
@@ -129,7 +128,7 @@ def _failed(run: DesignRun, start: Start) -> DesignResult:
 
 def design_feasible(run: DesignRun) -> DesignResult:
     """Any verified block-diagonal design (certifying options.rate when given)."""
-    run.result.start = "block_diagonal"
+    run.start = "block_diagonal"
     target = run.problem.options.rate or 1.0
     start = robust_start(run, new_search(run), target)
     if start.point is None:
@@ -141,7 +140,7 @@ def design_fastest(run: DesignRun, with_polish: bool) -> DesignResult:
     """Bisection on the certified rate λ, then (if ``with_polish``, the plan's choice by size) a polish of ρ(S)
     kept only if verified and better."""
     problem, options = run.problem, run.problem.options
-    run.result.start = "block_diagonal"
+    run.start = "block_diagonal"
     search = new_search(run)
     start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
     if start.point is None:
@@ -173,7 +172,8 @@ def _polish(run: DesignRun, check: GainsCheck, rate: float) -> tuple[Iterate, Ga
     problem = run.problem
 
     def on_round(k: int, candidate: Gains, value: float) -> None:
-        run.record_gains("polish", candidate, None, value, time.perf_counter())
+        # gains found without an SDP and not yet certified: no Q, the row's objective is the round's ρ(S)
+        run.record(Step(Program.POLISH, SolveReport("uncertified", value, 0.0), value, gains=candidate))
 
     candidate = polish(problem, check.dynamics.gains, on_round=on_round, stop=run.stop_requested)
     dynamics = error_dynamics(problem, candidate)
@@ -194,7 +194,7 @@ def design_min_variance(run: DesignRun) -> DesignResult:
     exact MSE is kept: with Q spanning many decades (the paper's G_a: 1 to 10⁹) the gains recovered from
     the SDP can be less accurate than the bound it proves, and the choice rests on exact figures only."""
     problem, options = run.problem, run.problem.options
-    run.result.start = "block_diagonal"
+    run.start = "block_diagonal"
     search = new_search(run)
     # The plain SDP is one candidate (so the result is never worse than the default design's).
     start = robust_start(run, search, options.rate or 1.0)
@@ -202,18 +202,17 @@ def design_min_variance(run: DesignRun) -> DesignResult:
         return _failed(run, start)
     candidates = [(start.point, start.how, start.check)]
     for label, scalings, solver in (
-        ("min_variance", None, "CLARABEL"),
-        ("min_variance_rescaled", node_scalings(start.point.Q, problem), "CLARABEL"),
-        ("min_variance_scs", None, "SCS"),
+        (Program.MIN_VARIANCE, None, "CLARABEL"),
+        (Program.MIN_VARIANCE_RESCALED, node_scalings(start.point.Q, problem), "CLARABEL"),
+        (Program.MIN_VARIANCE_SCS, None, "SCS"),
     ):
         if run.stop_requested():
             return run.cancelled()
-        started = time.perf_counter()
-        program = VarianceProgram(problem, scalings, options.rate)
-        report = program.solve(solver)
+        program = BlockProgram(problem, "min_variance", scalings=scalings, plant_scaled=True, rate=options.rate)
+        report = program.solve(solver=solver)
         point = program.iterate() if report.usable else None
         check = verify_gains(problem, point.gains) if point is not None else None
-        run.record(len(run.result.history), report, point, started, label, check.dynamics if check else None)
+        run.record(Step.solved(label, report, point, check.dynamics if check else None))
         if check is not None and check.passed and _meets_rate(problem, point, check):
             candidates.append((point, "from the min-variance SDP", check))
             break

@@ -18,11 +18,10 @@ import numpy as np
 from scipy.linalg import eig
 from scipy.optimize import minimize
 
-from dse_engine.checks.verification import lyapunov_certificate
+from dse_engine.checks.verification import certified_rate, lyapunov_certificate
 from dse_engine.model.gains import Gains, error_matrix
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
-from dse_engine.synthesis.rate import certified_rate
 
 
 class _Parametrisation:

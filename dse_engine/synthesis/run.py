@@ -1,23 +1,36 @@
-"""Bookkeeping of one design run: the result being filled in, the clock, the callbacks, the history rows."""
+"""Bookkeeping of one design run: the history rows (one writer, :meth:`DesignRun.record`), the clock, the result."""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 
 from dse_engine.checks.performance import certificate, performance
-from dse_engine.checks.verification import ErrorDynamics, GainsCheck, error_dynamics, final_check
-from dse_engine.model.gains import Gains
+from dse_engine.checks.quality import Certificate, Performance
+from dse_engine.checks.verification import ErrorDynamics, GainsCheck, Verification, error_dynamics, final_check
+from dse_engine.model.gains import Gains, GainsDocument
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
 from dse_engine.model.weights import reweight
-from dse_engine.synthesis.rate import RateStep
-from dse_engine.synthesis.result import DesignResult, IterationRecord, Outcome
-from dse_engine.synthesis.sdp import Iterate, SolveReport
+from dse_engine.synthesis.ladder import Program
+from dse_engine.synthesis.result import DesignResult, IterationRecord, Outcome, StopReason
+from dse_engine.synthesis.solver import Iterate, SolveReport
 
 IterationCallback = Callable[[IterationRecord], None]
+
+
+class FeasibleFigures(TypedDict):
+    """What a verified design adds to its result."""
+
+    gains: GainsDocument
+    certificate: Certificate
+    performance: Performance
+
+
 StopRequest = Callable[[], bool]
 
 
@@ -36,95 +49,103 @@ def nmi_holds(S: Matrix, Q: Matrix) -> bool:
     return bool(np.linalg.eigvalsh((Q + Q.T) / 2)[0] > 0) and nmi_max_eigenvalue(S, Q) < 0
 
 
+@dataclass(frozen=True)
+class Step:
+    """One rung's solve as its history row shows it: the program, what the solver said, the point it gave.
+
+    ``objective`` is the row's figure: the SDP's optimal value (:meth:`solved`), or what the program
+    reports instead (the rate λ asked of a rate program, nothing for the paper's feasibility LMI).
+    ``dynamics`` are the point's S and ρ(S) when already computed (by the verification of its gains);
+    ``gains`` stand for a point found without an SDP (the polish), which has no Q.
+    """
+
+    program: Program
+    report: SolveReport
+    objective: float | None
+    point: Iterate | None = None
+    dynamics: ErrorDynamics | None = None
+    gains: Gains | None = None
+
+    @classmethod
+    def solved(
+        cls, program: Program, report: SolveReport, point: Iterate | None, dynamics: ErrorDynamics | None = None
+    ) -> Step:
+        return cls(program, report, report.objective, point, dynamics)
+
+
 class DesignRun:
-    """Bookkeeping of one design: the result being filled in, the clock, the callbacks."""
+    """Bookkeeping of one design: the history, the clock, the callbacks, and the result built once at the end.
+
+    The stages set :attr:`start`, :attr:`iterations` and :attr:`stop_reason` as they go; the result is made
+    by :meth:`end` (or :meth:`conclude`, which verifies the final gains first) and by nothing else.
+    """
 
     def __init__(self, problem: Problem, on_iteration: IterationCallback | None, should_stop: StopRequest | None):
         self.problem = problem
         self.on_iteration = on_iteration
         self.should_stop = should_stop
         self.started = time.perf_counter()
-        self.result = DesignResult(
-            outcome=Outcome.NOT_FOUND, message="", objective_lower_bound=2.0 * problem.stacked_states
-        )
+        self.history: list[IterationRecord] = []
+        self.start: str | None = None  # which start Algorithm 1 (or the stage) used
+        self.iterations = 0  # CCL iterations after the start
+        self.stop_reason: StopReason | None = None
+        self._step_started = self.started  # the clock of the step being recorded: the one place rows are timed
 
     def stop_requested(self) -> bool:
         return self.should_stop is not None and self.should_stop()
 
-    def record(
-        self,
-        index: int,
-        report: SolveReport,
-        point: Iterate | None,
-        iteration_started: float,
-        program: str,
-        dynamics: ErrorDynamics | None = None,
-    ) -> Matrix | None:
-        """Append one history row for ``point`` (None for a failed solve: null figures) and return its S.
+    def restart_clock(self) -> None:
+        """The next step starts now (after work that is no step's, such as the analysis)."""
+        self._step_started = time.perf_counter()
 
-        ``dynamics``: the point's S and ρ(S) if already computed (by the verification of its gains).
+    def record(self, step: Step) -> ErrorDynamics | None:
+        """Append the history row of ``step``, timed from the end of the previous row; return the point's S, ρ(S).
+
+        A failed solve has no point: its gap, ρ and NMI figures are null.
         """
-        objective = None if program == "lmi_start" else report.objective
-        return self._append(index, program, objective, report, point, iteration_started, dynamics=dynamics)
-
-    def record_rate(self, program: str, step: RateStep, started: float) -> None:
-        """A row for one solve of a rate program; its ``objective`` is the rate λ asked for.
-
-        A failed solve returns no point: its gap, ρ and NMI figures are null.
-        """
-        self._append(
-            len(self.result.history),
-            program,
-            step.attempt.rate,
-            step.report,
-            step.point,
-            started,
-            dynamics=step.dynamics,
-        )
-
-    def record_gains(self, program: str, gains: Gains, Q: Matrix | None, objective: float, started: float) -> None:
-        """A row for gains found without an SDP (the polish); ``Q`` is their certificate, if any."""
-        point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=gains) if Q is not None else None
-        report = SolveReport("optimal" if Q is not None else "uncertified", objective, time.perf_counter() - started)
-        self._append(len(self.result.history), program, objective, report, point, started, gains=gains)
-
-    def _append(
-        self,
-        index,
-        program,
-        objective,
-        report,
-        point,
-        started,
-        gains: Gains | None = None,
-        dynamics: ErrorDynamics | None = None,
-    ) -> Matrix | None:
-        if dynamics is None and (point or gains):
-            dynamics = error_dynamics(self.problem, point.gains if point is not None else gains)
-        S = dynamics.S if dynamics is not None else None
+        point, dynamics = step.point, step.dynamics
+        gains = point.gains if point is not None else step.gains
+        if dynamics is None and gains is not None:
+            dynamics = error_dynamics(self.problem, gains)
         entry = IterationRecord(
-            index=index,
-            program=program,
-            objective=objective,
+            index=len(self.history),
+            program=step.program.value,
+            objective=step.objective,
             complementarity_gap=complementarity_gap(point.Q, point.P) if point is not None else None,
             spectral_radius=dynamics.spectral_radius if dynamics is not None else None,
-            nmi_max_eigenvalue=nmi_max_eigenvalue(S, point.Q) if point is not None else None,
-            solver_status=report.status,
-            seconds=time.perf_counter() - started,
+            nmi_max_eigenvalue=nmi_max_eigenvalue(dynamics.S, point.Q) if point is not None else None,
+            solver_status=step.report.status,
+            seconds=time.perf_counter() - self._step_started,
         )
-        self.result.history.append(entry)
+        self.history.append(entry)
         if self.on_iteration is not None:
             self.on_iteration(entry)
-        return S
+        self._step_started = time.perf_counter()
+        return dynamics
 
-    def end(self, outcome: Outcome, message: str) -> DesignResult:
-        self.result.outcome = outcome
-        self.result.message = message
-        self.result.seconds = time.perf_counter() - self.started
-        return self.result
+    def end(
+        self,
+        outcome: Outcome,
+        message: str,
+        verification: Verification | None = None,
+        feasible: FeasibleFigures | None = None,
+    ) -> DesignResult:
+        """The result: how the run ended, its history, the last verification and, when feasible, its figures."""
+        return DesignResult(
+            outcome=outcome,
+            message=message,
+            iterations=self.iterations,
+            seconds=time.perf_counter() - self.started,
+            stop_reason=self.stop_reason,
+            start=self.start,
+            objective_lower_bound=2.0 * self.problem.stacked_states,
+            history=list(self.history),
+            verification=verification,
+            **(feasible or {}),
+        )
 
     def cancelled(self) -> DesignResult:
-        return self.end(Outcome.CANCELLED, f"Cancelled after {self.result.iterations} iteration(s).")
+        return self.end(Outcome.CANCELLED, f"Cancelled after {self.iterations} iteration(s).")
 
     def conclude(
         self, point: Iterate, how: str, lyapunov: str = "block_diagonal", check: GainsCheck | None = None
@@ -140,13 +161,10 @@ class DesignRun:
         point = Iterate(point.Q, point.P, reweight(self.problem, point.gains, self.problem.options.weights))
         check = final_check(self.problem, point.gains, check)
         verification = check.verification
-        self.result.verification = verification
         if not verification.passed:
-            return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {'; '.join(verification.reasons)}.")
-        self.result.gains = point.gains.to_document(self.problem)
+            reasons = "; ".join(verification.reasons)
+            return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {reasons}.", verification)
         proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov, check.S)
-        self.result.certificate = proof
-        self.result.performance = performance(self.problem, point.gains, check.dynamics)
         message = f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g}"
         if proof.rate_bound is not None:
             message += f", certified rate λ = {proof.rate_bound:.8g}"
@@ -154,4 +172,13 @@ class DesignRun:
             message += f", certified MSE ≤ {proof.mse_bound:.6g}"
         if notes:
             message += " (" + "; ".join(notes) + ")"
-        return self.end(Outcome.FEASIBLE, message + ".")
+        return self.end(
+            Outcome.FEASIBLE,
+            message + ".",
+            verification,
+            {
+                "gains": point.gains.to_document(self.problem),
+                "certificate": proof,
+                "performance": performance(self.problem, point.gains, check.dynamics),
+            },
+        )

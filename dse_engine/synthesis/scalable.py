@@ -15,14 +15,12 @@ block-diagonal program comes next, so a verified design is still returned, and s
 
 from __future__ import annotations
 
-import time
-
+from dse_engine.checks.performance import rate_floor
 from dse_engine.model.problem import Limits
 from dse_engine.synthesis.factor_width import CERTIFICATE, FactorWidthDesign, design_factor_width, fastest_factor_width
+from dse_engine.synthesis.ladder import FACTOR_WIDTH_SOLVES, FACTOR_WIDTH_TOLERANCE
 from dse_engine.synthesis.result import DesignResult, Outcome
-from dse_engine.synthesis.run import DesignRun
-
-FASTEST_TOLERANCE = 0.05  # width of the final bracket on λ: every step is one large SDP
+from dse_engine.synthesis.run import DesignRun, Step
 
 
 def design_scalable(run: DesignRun, limits: Limits, final: bool) -> DesignResult | None:
@@ -31,19 +29,21 @@ def design_scalable(run: DesignRun, limits: Limits, final: bool) -> DesignResult
     ``final``: no block-diagonal program comes after (the plan's only stage), so the answer is the design's.
     """
     problem, options = run.problem, run.problem.options
-    run.result.start = CERTIFICATE
-    started = time.perf_counter()  # of the solve being recorded
+    run.start = CERTIFICATE
 
     def record(attempt: FactorWidthDesign) -> None:
-        nonlocal started
         dynamics = attempt.check.dynamics if attempt.check is not None else None
-        run.record(len(run.result.history), attempt.report, attempt.iterate, started, attempt.program, dynamics)
-        started = time.perf_counter()
+        run.record(Step.solved(attempt.program, attempt.report, attempt.iterate, dynamics))
 
     note = ""
     if options.objective == "fastest":
         search = fastest_factor_width(
-            problem, tolerance=FASTEST_TOLERANCE, on_solve=record, should_stop=run.stop_requested
+            problem,
+            floor=rate_floor(problem),
+            tolerance=FACTOR_WIDTH_TOLERANCE,
+            max_solves=FACTOR_WIDTH_SOLVES,
+            on_solve=record,
+            should_stop=run.stop_requested,
         )
         chosen = search.best or (search.tried[-1] if search.tried else None)
     else:
@@ -65,7 +65,6 @@ def design_scalable(run: DesignRun, limits: Limits, final: bool) -> DesignResult
         return None
     if chosen is None:
         return run.end(Outcome.SOLVER_FAILED, "The block factor-width-two SDP was not solved.")
-    run.result.verification = chosen.verification
     if chosen.report.infeasible:
         outcome = Outcome.LMI_INFEASIBLE
     elif chosen.iterate is None:
@@ -78,4 +77,4 @@ def design_scalable(run: DesignRun, limits: Limits, final: bool) -> DesignResult
         if problem.options.lyapunov == "auto"
         else ""
     )
-    return run.end(outcome, chosen.message + note + beyond)
+    return run.end(outcome, chosen.message + note + beyond, chosen.verification)

@@ -16,72 +16,14 @@ dense parameter tensor.
 
 from __future__ import annotations
 
-import time
-import warnings
-from dataclasses import dataclass
-
 import cvxpy as cp
 import numpy as np
 
 from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
-
-USABLE_STATUSES = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
-INFEASIBLE_STATUSES = (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
-# SCS is a first-order method: tighter than its defaults, bounded in iterations; its answers are verified anyway.
-SOLVER_SETTINGS = {"SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 5_000}}
-
-
-@dataclass(frozen=True)
-class SolveReport:
-    """What one SDP solve returned. ``status`` is cvxpy's, or ``"error"``."""
-
-    status: str
-    objective: float | None
-    seconds: float
-    error: str | None = None
-
-    @property
-    def usable(self) -> bool:
-        return self.status in USABLE_STATUSES
-
-    @property
-    def infeasible(self) -> bool:
-        return self.status in INFEASIBLE_STATUSES
-
-
-def solve(program: cp.Problem, solver: str = "CLARABEL") -> SolveReport:
-    """Solve with Clarabel (or ``solver``); solver trouble becomes a status, never an exception."""
-    started = time.perf_counter()
-    try:
-        with warnings.catch_warnings():
-            # "Solution may be inaccurate" is kept as the status optimal_inaccurate.
-            warnings.simplefilter("ignore", UserWarning)
-            program.solve(solver=solver, **SOLVER_SETTINGS.get(solver, {}))
-    except cp.error.SolverError as error:
-        return SolveReport("error", None, time.perf_counter() - started, solver_reason(error))
-    seconds = time.perf_counter() - started
-    objective = float(program.value) if program.status in USABLE_STATUSES else None
-    return SolveReport(program.status, objective, seconds)
-
-
-def solver_reason(error: Exception) -> str:
-    """The solver's own reason, without cvxpy's advice to its programmer ("Try another solver, or solve
-    with verbose=True"), which a user of dse cannot follow; dse says itself what it tried."""
-    text = str(error)
-    for advice in ("Try another solver", "try another solver", "Solve with verbose=True", "solve with verbose=True"):
-        text = text.split(advice)[0]
-    return text.strip().rstrip(".,;") or type(error).__name__
-
-
-@dataclass(frozen=True)
-class Iterate:
-    """One point of Algorithm 1: the Lyapunov pair (Q, P) and the gains."""
-
-    Q: Matrix
-    P: Matrix
-    gains: Gains
+from dse_engine.synthesis.blocks import assemble
+from dse_engine.synthesis.solver import Iterate, SolveReport, solve
 
 
 class CCLProgram:
@@ -114,26 +56,21 @@ class CCLProgram:
     def _error_matrix(self) -> cp.Expression:
         """S block by block: S_ii = ϖ_ii A + L_i C_i − Σ_j M_ij, S_ij = ϖ_ij A + M_ij (edge j → i)."""
         problem = self.problem
-        A, n, N = problem.A, problem.n_states, problem.n_nodes
-        zero = np.zeros((n, n))
-        edge_index = {(t, s): k for k, (s, t) in enumerate(problem.edges)}
-        rows = []
-        for i in range(N):
-            row = []
-            for j in range(N):
-                if i == j:
-                    block = self.weights[(i, i)] * A
-                    if self.L[i] is not None:
-                        block = block + self.L[i] @ problem.C[i]
-                    for q in problem.in_neighbours[i]:
-                        block = block - self.M[edge_index[(i, q)]]
-                elif (i, j) in edge_index:
-                    block = self.weights[(i, j)] * A + self.M[edge_index[(i, j)]]
-                else:
-                    block = zero
-                row.append(block)
-            rows.append(row)
-        return cp.bmat(rows)
+        A, edges = problem.A, problem.edges
+
+        def diagonal(i: int) -> cp.Expression:
+            block = self.weights[(i, i)] * A
+            if self.L[i] is not None:
+                block = block + self.L[i] @ problem.C[i]
+            for k in problem.in_edges[i]:
+                block = block - self.M[k]
+            return block
+
+        def edge(k: int) -> cp.Expression:
+            source, target = edges[k]
+            return self.weights[(target, source)] * A + self.M[k]
+
+        return assemble(problem, diagonal, edge)
 
     def solve_start(self) -> SolveReport:
         """The LMI feasibility problem that gives Q_0, P_0 (Algorithm 1, line 2)."""
