@@ -18,6 +18,7 @@ from dse_cli.output import EXIT_OK, ending, print_iteration, write_bytes, write_
 from dse_engine.errors import FieldError, GainsError, ProblemError
 from dse_engine.examples import PAPER_CASES, paper_document, paper_problem
 from dse_engine.model.options import DesignOptions
+from service.status import Status
 
 if TYPE_CHECKING:
     from dse_engine import DesignResult, Gains, Problem, StochasticOptions
@@ -78,7 +79,7 @@ def cmd_design(args: argparse.Namespace) -> int:
         return EXIT_OK
     progress = None if args.quiet else (lambda record: print_iteration(record.to_dict()))
     result = design(problem, on_iteration=progress)
-    code, closing = ending("succeeded", result.outcome.value, result.message)
+    code, closing = ending(Status.SUCCEEDED, result.outcome.value, result.message)
     print(f"{closing} ({result.seconds:.1f} s)", file=sys.stderr)
     write_json(result.to_document(), args.output)
     return code

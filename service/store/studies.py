@@ -17,7 +17,15 @@ from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from dse_engine import CandidateResult, Problem, ProblemDocument, StudyDocument, apply_change, candidate_changes
+from dse_engine import (
+    CandidateResult,
+    Outcome,
+    Problem,
+    ProblemDocument,
+    StudyDocument,
+    apply_change,
+    candidate_changes,
+)
 from dse_engine.model.document import problem_to_document
 from dse_engine.studies.changes import CHANGE
 from dse_engine.studies.study import Figures, figures, prepare, study_document
@@ -138,7 +146,7 @@ def status(study: Study, rows: list[Design]) -> Status:
 def _figures_document(row: Design) -> dict[str, Any]:
     """What the ranking needs of a finished design: its outcome, message and figures (no gains)."""
     return {
-        "outcome": row.outcome or "cancelled",
+        "outcome": row.outcome or Outcome.CANCELLED.value,
         "message": row.message or row.error or "",
         "verification": row.verification,
         "performance": row.performance,
@@ -152,7 +160,7 @@ def answer(session: Session, study: Study) -> tuple[StudyDocument, Status, list[
     base = None
     if Status(base_row.status).is_final() and base_row.status != Status.FAILED:
         rho, mse = figures(_figures_document(base_row))
-        base = Figures(outcome=base_row.outcome or "cancelled", spectral_radius=rho, mse=mse)
+        base = Figures(outcome=base_row.outcome or Outcome.CANCELLED.value, spectral_radius=rho, mse=mse)
     results, failed = [], []
     for row in candidates:
         if not Status(row.status).is_final():
