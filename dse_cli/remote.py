@@ -19,6 +19,7 @@ from dse_cli.output import (
     print_iteration,
     write_json,
 )
+from dse_engine.synthesis.outcomes import Outcome
 from service.status import Status
 
 if TYPE_CHECKING:
@@ -186,8 +187,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
 
     listing = commands.add_parser("designs", help="list the designs of a dse service, newest first")
     listing.add_argument("--status", choices=[status.value for status in Status], help="only designs with this status")
-    # The outcomes are the engine's Outcome, which the service checks: importing it here would load the numerics.
-    listing.add_argument("--outcome", help="only designs that succeeded with this outcome, e.g. feasible or not_found")
+    outcomes = [outcome.value for outcome in Outcome]
+    listing.add_argument("--outcome", choices=outcomes, help="only designs that succeeded with this outcome")
     listing.add_argument("--limit", type=int, default=20, help="at most this many (1..100, default 20)")
     listing.add_argument("--offset", type=int, default=0, help="skip this many (default 0)")
     listing.add_argument("--json", action="store_true", help="print the page as JSON instead of a table")

@@ -48,7 +48,8 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ im
     from dse_engine.studies.study import CandidateResult, StudyDocument, study
     from dse_engine.synthesis.algorithm import design
     from dse_engine.synthesis.ladder import Plan, Rung, plan
-    from dse_engine.synthesis.result import DesignResult, IterationRecord, Outcome, StopReason
+    from dse_engine.synthesis.outcomes import Outcome, StopReason
+    from dse_engine.synthesis.result import DesignResult, IterationRecord
 
 # The submodule that defines each public name: importing the package loads none of them (PEP 562), so that
 # `import dse_engine` (and the `dse` command line) does not pay for cvxpy, scipy and matplotlib until used.
@@ -68,7 +69,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "io.plots": ("comparison_plot", "convergence_plot", "error_plot", "ranking_plot"),
     "model.problem": ("Limits", "Problem"),
     "checks.quality": ("Certificate", "Performance"),
-    "synthesis.result": ("DesignResult", "IterationRecord", "Outcome", "StopReason"),
+    "synthesis.result": ("DesignResult", "IterationRecord"),
+    "synthesis.outcomes": ("Outcome", "StopReason"),
     "simulation.deterministic": ("SimulationDocument", "SimulationResult", "simulate"),
     "simulation.stochastic": ("StochasticLimits", "StochasticOptions", "StochasticResult", "simulate_stochastic"),
     "studies.study": ("CandidateResult", "StudyDocument", "study"),

@@ -7,7 +7,6 @@ the service stores; ``DesignResult.model_validate`` reads any of them back.
 
 from __future__ import annotations
 
-from enum import StrEnum
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -16,21 +15,7 @@ from dse_engine.checks.quality import Certificate, Performance
 from dse_engine.checks.verification import Verification
 from dse_engine.model.gains import Gains, GainsDocument
 from dse_engine.model.problem import Problem
-
-
-class Outcome(StrEnum):
-    FEASIBLE = "feasible"  # gains found and independently verified
-    NOT_FOUND = "not_found"  # Algorithm 1 ran to its end without verified gains
-    LMI_INFEASIBLE = "lmi_infeasible"  # the starting LMI (iter_LMI) has no solution
-    SOLVER_FAILED = "solver_failed"  # the conic solver failed; ``message`` says how
-    NOT_DETECTABLE = "not_detectable"  # no observer of eq. (observer) can exist
-    CANCELLED = "cancelled"  # the caller asked to stop
-
-
-class StopReason(StrEnum):
-    TOLERANCE = "tolerance"  # ‖Q_k P_k − I‖ < tolerance
-    NMI = "nmi"  # the nonlinear matrix inequality (nonlinearMI) holds with Q_k
-    MAX_ITERATIONS = "max_iterations"
+from dse_engine.synthesis.outcomes import Outcome, StopReason
 
 
 class IterationRecord(BaseModel):

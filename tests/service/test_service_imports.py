@@ -1,4 +1,4 @@
-"""The modules of service/ and dse_cli/ import each other without a circle (module-level imports,
+"""The modules of service/, dse_cli/ and dse_engine/ import each other without a circle (module-level imports,
 read with ast: what runs when a module is first imported, ``if TYPE_CHECKING:`` blocks left out)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ("service", "dse_cli")
+PACKAGES = ("service", "dse_cli", "dse_engine")
 
 
 def module_name(path: Path) -> str:
@@ -85,9 +85,10 @@ def test_the_graph_is_read_from_the_sources() -> None:
     assert {"service.app", "service.store.repository", "dse_cli.main"} <= set(graph)
     assert "service.store.repository" in graph["service.jobs.worker"]
     assert "service.jobs.backends" in graph["service.app"]
+    assert "dse_engine.synthesis.blocks" in graph["dse_engine.synthesis.block_program"]
 
 
-def test_no_module_of_service_or_dse_cli_imports_itself_in_a_circle() -> None:
+def test_no_module_imports_itself_in_a_circle() -> None:
     assert cycle(import_graph()) is None
 
 
