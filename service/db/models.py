@@ -117,3 +117,58 @@ class GainMatrix(Base):
     rows: Mapped[int] = mapped_column(Integer)
     columns: Mapped[int] = mapped_column(Integer)
     values: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class WebhookEndpoint(Base):
+    """A URL that receives signed event messages (:mod:`service.webhooks`); the secret signs them."""
+
+    __tablename__ = "webhook_endpoints"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    url: Mapped[str] = mapped_column(Text)
+    events: Mapped[list[str]] = mapped_column(JSON)  # event types, e.g. ["design.finished"]
+    secret: Mapped[str] = mapped_column(String(128))  # "whsec_" + base64; the HMAC key is its decoded bytes
+    # The SHA-256 (hex) of the API key that made it, like designs.owner; NULL when the service has no keys.
+    owner: Mapped[str | None] = mapped_column(String(64), index=True)
+    enabled: Mapped[bool] = mapped_column(Boolean, default=True)
+    disabled_reason: Mapped[str | None] = mapped_column(Text)  # why it stopped receiving (a 410 Gone)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime)
+
+
+class WebhookMessage(Base):
+    """The outbox: one event for one endpoint, written in the transaction that made the event happen.
+
+    ``id`` is the ``webhook-id`` header, the same on every attempt. ``body`` is the JSON sent,
+    fixed when the event happened so that every attempt signs the same bytes. A pending message
+    is due at ``next_attempt_at``; a claim moves that time past the attempt's timeout and
+    records ``claim``, so that a process that died mid-send leaves it due again.
+    """
+
+    __tablename__ = "webhook_messages"
+    __table_args__ = (Index("ix_webhook_messages_status_next_attempt_at", "status", "next_attempt_at"),)
+
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    endpoint_id: Mapped[int] = mapped_column(ForeignKey("webhook_endpoints.id", ondelete="CASCADE"), index=True)
+    type: Mapped[str] = mapped_column(String(32))
+    body: Mapped[str] = mapped_column(Text)
+    status: Mapped[str] = mapped_column(String(16))  # a service.webhooks.outbox.MessageStatus
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    next_attempt_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    claim: Mapped[str | None] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    error: Mapped[str | None] = mapped_column(Text)  # why it failed for good
+
+
+class WebhookAttempt(Base):
+    """One POST of a message: its HTTP status or the transport error, and when the next one is due."""
+
+    __tablename__ = "webhook_attempts"
+
+    message_id: Mapped[str] = mapped_column(ForeignKey("webhook_messages.id", ondelete="CASCADE"), primary_key=True)
+    number: Mapped[int] = mapped_column(Integer, primary_key=True)
+    attempted_at: Mapped[datetime] = mapped_column(UTCDateTime)
+    status_code: Mapped[int | None] = mapped_column(Integer)
+    error: Mapped[str | None] = mapped_column(Text)
+    seconds: Mapped[float] = mapped_column(Float)
+    next_retry_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
