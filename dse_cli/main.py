@@ -8,7 +8,24 @@ import sys
 
 import httpx
 
-from dse_cli import advise, files, local, remote, service_commands
+from dse_cli.commands import (
+    advise,
+    analyze,
+    cancel,
+    compare,
+    db,
+    design,
+    designs,
+    example,
+    export,
+    gains,
+    history,
+    plot,
+    serve,
+    simulate,
+    status,
+    submit,
+)
 from dse_cli.output import EXIT_INVALID, EXIT_UNAVAILABLE, fail
 from dse_engine import DseError
 from service.client import DseError as ServiceError
@@ -19,8 +36,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="dse", description="Design, verify and simulate distributed state observers, locally or on a service."
     )
     commands = parser.add_subparsers(dest="command", required=True)
-    for module in (local, files, advise, service_commands, remote):
-        module.add_commands(commands)
+    # In the order `dse --help` lists them: the local verbs, the service itself, then the remote verbs.
+    for verb in (analyze, design, simulate, compare, example, plot, export, advise, serve, db):
+        verb.add_command(commands)
+    for verb in (submit, status, gains, cancel, designs, history):
+        verb.add_command(commands)
     return parser
 
 

@@ -312,10 +312,10 @@ class StudyService:
 
 
 def test_advise_on_a_service_prints_the_lines_a_local_study_prints(tmp_path, capsys, monkeypatch):
-    import dse_cli.advise
+    import dse_cli.commands.advise
 
     service = StudyService()
-    monkeypatch.setattr(dse_cli.advise, "client", lambda args: service)
+    monkeypatch.setattr(dse_cli.commands.advise, "client", lambda args: service)
     problem = write_json(tmp_path / "ga.json", paper_document("ga"))
     argv = ["advise", str(problem), "--changes", "add-edge,add_sensor", "--server", service.base_url, "--wait"]
     assert main([*argv, "--poll", "0", "-o", str(tmp_path / "study.json")]) == EXIT_OK

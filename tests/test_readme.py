@@ -472,7 +472,7 @@ def check_comparison_table(
 
 
 def gains_as_dse_compare_reads_them(problem: Problem, result: DesignResult) -> Gains:
-    """The gains of a RESULT.json as `dse compare` loads them (`dse_cli.local.load_gains`)."""
+    """The gains of a RESULT.json as `dse compare` loads them (`dse_cli.inputs.load_gains`)."""
     assert result.gains is not None, f"the design has no gains: {result.outcome.value}: {result.message}"
     return DesignResult.model_validate_json(json.dumps(result.to_document())).gains.to_gains(problem)
 

@@ -1,8 +1,7 @@
 """``dse advise``: which edge or sensor to add, and which may go — a study of many designs.
 
 Locally the candidates run in a process pool over the cores; with ``--server`` they are
-ordinary designs on the service's queue (``POST /studies``), and ``--wait`` follows them.
-"""
+ordinary designs on the service's queue (``POST /studies``), and ``--wait`` follows them."""
 
 from __future__ import annotations
 
@@ -14,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dse_cli.local import option_choices, with_overrides
+from dse_cli.inputs import option_choices, with_overrides
 from dse_cli.output import EXIT_OK, EXIT_UNAVAILABLE, fail, write_json
 from dse_cli.remote import client
 from dse_engine.studies.wording import progress_line
@@ -34,7 +33,7 @@ def _closing(document: dict[str, Any]) -> int:
     return EXIT_OK
 
 
-def cmd_advise(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     changes = _changes(args.changes)
     if args.server is not None:
         return _remote(args, changes)
@@ -79,7 +78,7 @@ def _remote(args: argparse.Namespace, changes: list[Any]) -> int:
     return _closing(document)
 
 
-def add_commands(commands: argparse._SubParsersAction) -> None:
+def add_command(commands: argparse._SubParsersAction) -> None:
     advise = commands.add_parser(
         "advise", help="which edge or sensor to add (or may go): one design per candidate change, ranked"
     )
@@ -105,4 +104,4 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     advise.add_argument("--poll", type=float, default=1.0, help="seconds between polls (default 1)")
     advise.add_argument("--timeout", type=float, help="give up waiting after this many seconds (exit 3)")
     advise.add_argument("--idempotency-key", help="a retry with the same key and body returns the same study")
-    advise.set_defaults(run=cmd_advise)
+    advise.set_defaults(run=run)

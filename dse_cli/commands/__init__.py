@@ -1,0 +1,1 @@
+"""One module per ``dse`` verb, each with ``add_command`` (its parser) and ``run`` (what it does)."""
