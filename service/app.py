@@ -18,6 +18,7 @@ from service.db import migrate
 from service.db.database import Database
 from service.errors import install_error_handlers
 from service.jobs.backends import make_backend
+from service.webhooks.delivery import DeliveryLoop
 
 logger = logging.getLogger(__name__)
 
@@ -38,11 +39,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         database = Database(settings.database_url)
         pool = make_backend(settings, database)
         pool.start()
+        deliveries = DeliveryLoop(database, settings)  # webhooks: sends the outbox's due messages
+        deliveries.start()
         app.state.database = database
         app.state.pool = pool
         try:
             yield
         finally:
+            await deliveries.stop()
             pool.stop()
             database.dispose()
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from dataclasses import fields
 from functools import lru_cache
+from ipaddress import IPv4Network, IPv6Network, ip_network
 
 from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -78,6 +79,29 @@ class Settings(BaseSettings):
         " there are no keys; 429 beyond it.",
     )
 
+    # Webhooks (service.webhooks): off until an operator names the hosts they may reach.
+    webhook_allowed_hosts: str = Field(
+        "",
+        description="Comma-separated hosts (names or literal addresses) that webhook URLs may name; empty: webhooks"
+        " are off. A listed name must resolve to global addresses only, unless DSE_WEBHOOK_ALLOWED_NETWORKS lists"
+        " the address's network; a listed literal address is allowed as it is.",
+    )
+    webhook_allowed_networks: str = Field(
+        "",
+        description="Comma-separated networks (CIDR, e.g. 10.1.0.0/16) that an allowed host name may resolve to"
+        " even though they are not global (loopback, private, link-local).",
+    )
+    webhook_timeout_seconds: float = Field(5.0, gt=0, description="How long one delivery attempt may take.")
+    webhook_max_attempts: int = Field(8, ge=1, description="Attempts of a message before it is marked failed.")
+    webhook_backoff_seconds: float = Field(
+        5.0, gt=0, description="The wait before the first retry; it doubles on each retry (with jitter)."
+    )
+    webhook_max_backoff_seconds: float = Field(
+        3600.0, gt=0, description="The longest wait between two attempts, a Retry-After answer included."
+    )
+    webhook_delay_seconds: float = Field(0.0, ge=0, description="The wait before a message's first attempt.")
+    webhook_poll_seconds: float = Field(1.0, gt=0, description="How often the delivery loop looks for due messages.")
+
     max_attempts: int = Field(3, ge=1, description="Runs of a design whose worker died before it is marked failed.")
     heartbeat_seconds: float = Field(5.0, gt=0, description="How often the server renews its running designs.")
     lease_seconds: float = Field(
@@ -95,11 +119,27 @@ class Settings(BaseSettings):
             )
         return self
 
+    @model_validator(mode="after")
+    def _webhook_networks_parse(self) -> Settings:
+        try:
+            self.webhook_allowed_network_list  # noqa: B018 -- parsed for its errors
+        except ValueError as error:
+            raise ValueError(f"DSE_WEBHOOK_ALLOWED_NETWORKS: {error}") from None
+        return self
+
     @property
     def api_key_list(self) -> tuple[str, ...]:
         if self.api_keys is None:
             return ()
         return tuple(key.strip() for key in self.api_keys.get_secret_value().split(",") if key.strip())
+
+    @property
+    def webhook_allowed_host_list(self) -> tuple[str, ...]:
+        return tuple(host.strip().lower() for host in self.webhook_allowed_hosts.split(",") if host.strip())
+
+    @property
+    def webhook_allowed_network_list(self) -> tuple[IPv4Network | IPv6Network, ...]:
+        return tuple(ip_network(net.strip()) for net in self.webhook_allowed_networks.split(",") if net.strip())
 
     @property
     def stochastic_limits(self) -> StochasticLimits:

@@ -4,7 +4,7 @@ from fastapi import APIRouter, Depends
 
 from service.api import docs
 from service.api.deps import authenticate, known_query_only
-from service.api.routes import analyses, comparisons, designs, health, studies
+from service.api.routes import analyses, comparisons, designs, health, studies, webhooks
 from service.errors import problem_responses
 
 # Every route needs the caller's API key when the service has keys; only /health and the
@@ -18,6 +18,7 @@ authenticated.include_router(designs.plots_router)
 authenticated.include_router(comparisons.router)
 authenticated.include_router(studies.router)
 authenticated.include_router(analyses.router)
+authenticated.include_router(webhooks.router)
 authenticated.include_router(health.ready_router)
 
 api_router = APIRouter()

@@ -33,6 +33,7 @@ from service.db.database import Database
 from service.db.models import Design, DesignIteration, GainMatrix
 from service.status import ALLOWED, UNFINISHED, Status
 from service.store import rows
+from service.store import webhooks as outbox
 from service.store.gains import gain_rows, gains_from_rows
 from service.store.problems import stored_problem
 
@@ -133,6 +134,8 @@ def compare_and_set(
     ``to`` is the new status (``None`` keeps it); ``values`` are further columns,
     ``attempt`` among them when a run is requeued. A change :data:`ALLOWED` does not
     list is a bug in the caller and raises ``ValueError`` before anything is written.
+    A change to a final status (which sets ``finished_at``) also writes the design's
+    webhook messages (:func:`service.store.webhooks.enqueue_final`).
     """
     target = to or expected_status
     if target not in ALLOWED[expected_status]:
@@ -148,6 +151,9 @@ def compare_and_set(
             f"design {design_id} is no longer {expected_status.value} in attempt"
             f" {expected_attempt}; the change to {target.value} was not made"
         )
+    if target.is_final():
+        # In the same transaction: a design's webhook messages exist exactly when it has ended.
+        outbox.enqueue_final(session, design_id, values["finished_at"])
 
 
 class DesignRepository:

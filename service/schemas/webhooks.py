@@ -1,0 +1,111 @@
+"""/webhooks: an endpoint's request, the endpoint as listed (never its secret), and its deliveries."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from service.db.models import WebhookAttempt, WebhookEndpoint, WebhookMessage
+from service.store.webhooks import MessageStatus
+
+Event = Literal["design.finished", "study.finished"]
+
+
+class WebhookRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    url: str = Field(
+        max_length=2048,
+        description="An http(s) URL whose host is one of DSE_WEBHOOK_ALLOWED_HOSTS; it receives a signed POST"
+        " per event.",
+    )
+    events: list[Event] = Field(min_length=1, description="The events to receive.")
+
+    @field_validator("events")
+    @classmethod
+    def _once_each(cls, events: list[Event]) -> list[Event]:
+        return list(dict.fromkeys(events))
+
+
+class WebhookLinks(BaseModel):
+    self: str
+    deliveries: str
+
+
+class WebhookSummary(BaseModel):
+    id: int
+    url: str
+    events: list[Event]
+    enabled: bool = Field(description="False once the endpoint answered 410 Gone: it receives nothing more.")
+    disabled_reason: str | None = None
+    created_at: datetime
+    links: WebhookLinks
+
+    @classmethod
+    def from_row(cls, endpoint: WebhookEndpoint) -> WebhookSummary:
+        base = f"/webhooks/{endpoint.id}"
+        return cls(
+            id=endpoint.id,
+            url=endpoint.url,
+            events=endpoint.events,  # type: ignore[arg-type]
+            enabled=endpoint.enabled,
+            disabled_reason=endpoint.disabled_reason,
+            created_at=endpoint.created_at,
+            links=WebhookLinks(self=base, deliveries=f"{base}/deliveries"),
+        )
+
+
+class WebhookCreated(WebhookSummary):
+    secret: str = Field(
+        description="`whsec_` + base64 of the signing key; shown in this answer only. Verify deliveries with it"
+        " (e.g. `standardwebhooks.Webhook(secret).verify(body, headers)`)."
+    )
+
+
+class WebhookList(BaseModel):
+    items: list[WebhookSummary]
+
+
+class DeliveryAttempt(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    number: int
+    attempted_at: datetime
+    status_code: int | None = Field(None, description="The endpoint's HTTP status; None when no answer came.")
+    error: str | None = Field(None, description="Why no answer came: a timeout, a connection error, a refused address.")
+    seconds: float
+    next_retry_at: datetime | None = Field(None, description="When the next attempt is due; None after the last one.")
+
+
+class Delivery(BaseModel):
+    id: str = Field(description="The message's `webhook-id`, the same on every attempt.")
+    type: Event
+    status: MessageStatus = Field(description="pending (retried at next_attempt_at), delivered or failed.")
+    created_at: datetime
+    next_attempt_at: datetime | None
+    finished_at: datetime | None
+    error: str | None = Field(None, description="Why the message failed for good.")
+    attempts: list[DeliveryAttempt]
+
+    @classmethod
+    def from_rows(cls, message: WebhookMessage, attempts: list[WebhookAttempt]) -> Delivery:
+        pending = message.status == MessageStatus.PENDING
+        return cls(
+            id=message.id,
+            type=message.type,  # type: ignore[arg-type]
+            status=MessageStatus(message.status),
+            created_at=message.created_at,
+            next_attempt_at=message.next_attempt_at if pending else None,
+            finished_at=message.finished_at,
+            error=message.error,
+            attempts=[DeliveryAttempt.model_validate(attempt) for attempt in attempts],
+        )
+
+
+class DeliveryPage(BaseModel):
+    items: list[Delivery]
+    total: int
+    limit: int
+    offset: int
