@@ -15,7 +15,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
-from scipy.linalg import block_diag, solve_discrete_lyapunov
+from scipy.linalg import block_diag, expm, solve_discrete_lyapunov
 
 from dse_engine import DesignOptions, Gains, Outcome, Problem, ProblemError, design, error_matrix, verify
 from dse_engine.baselines.kalman import steady_state_predictor
@@ -32,7 +32,7 @@ from dse_engine.checks.performance import (
 from dse_engine.checks.verification import MIN_DECREASE, certified_rate, spectral_radius
 from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.polish import full_certificate, polish
-from dse_engine.synthesis.solver import USABLE_STATUSES
+from dse_engine.synthesis.solver import USABLE_STATUSES, SolveReport
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from problems import hard_ring_problem, ring_problem
@@ -415,3 +415,48 @@ def test_a_ring_of_ten_nodes_with_ten_states_designs_with_default_options():
     result = design(problem)
     assert_certified(problem, result)
     assert result.certificate.lyapunov == "factor_width"  # N·n_x = 100: the scalable rung comes first
+
+
+# --- fastest is never slower than the default design ------------------------------------------------------------
+
+
+def stiff_sampled_plant() -> Problem:
+    """A stiff plant sampled fast (h·max|λ(A_c)| = 0.3): its slow modes sit at 1 and 0.9999 after sampling."""
+    h = 0.1
+    A = expm(np.diag([0.0, -0.001, -3.0]) * h)
+    C = [[[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]]]
+    return Problem.build(A, C, [("1", "2"), ("2", "3"), ("3", "1")], node_ids=["1", "2", "3"])
+
+
+@pytest.mark.parametrize("case", ["gb", "ga_c4prime", "ga", "stiff", "hard_ring_5"])
+def test_fastest_is_never_slower_than_the_default_design(paper_designs, case):
+    """The plain block-diagonal SDP (the default design's first rung) is one of fastest's candidates."""
+    if case == "stiff":
+        problem, default = stiff_sampled_plant(), None
+    elif case == "hard_ring_5":
+        problem, default = hard_ring_problem(5), None
+    else:
+        problem, default = paper_designs(case)
+    default = default or design(problem)
+    fastest = design(problem.with_options(DesignOptions(objective="fastest")))
+    assert default.feasible and fastest.feasible
+    assert fastest.history[0].program == "block_diagonal"
+    assert fastest.verification.spectral_radius <= default.verification.spectral_radius * (1 + 1e-9)
+    assert_certified(problem, fastest, rate_bound_required=False)
+
+
+def test_fastest_returns_the_default_design_when_nothing_faster_verifies(paper_designs, monkeypatch):
+    """Every rate program made to fail: the plain SDP's verified gains are the answer, and it says so."""
+    problem, default = paper_designs("gb")
+    solve = BlockProgram.solve
+
+    def rate_programs_fail(program: BlockProgram, *args, **kwargs):
+        if program.blocks.scale != 1.0:  # the rate programs are scaled by ρ(A) = 10; the plain SDP is not
+            return SolveReport("error", None, 0.0, "made to fail")
+        return solve(program, *args, **kwargs)
+
+    monkeypatch.setattr(BlockProgram, "solve", rate_programs_fail)
+    fastest = design(problem.with_options(DesignOptions(objective="fastest")))
+    assert fastest.feasible and "the default design's" in fastest.message
+    assert fastest.verification.spectral_radius == pytest.approx(default.verification.spectral_radius, rel=1e-12)
+    assert [row.program for row in fastest.history][:2] == ["block_diagonal", "rate_retry"]

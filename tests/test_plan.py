@@ -33,7 +33,7 @@ PROBLEMS = {
 # (problem, objective, lyapunov) → the programs of the plan, in order.
 TABLE = {
     ("gb", "feasible", "auto"): [*PLAIN, "lmi_start", "ccl"],
-    ("gb", "fastest", "auto"): [*START, *BISECTION, "polish"],
+    ("gb", "fastest", "auto"): ["block_diagonal", *START, *BISECTION, "polish"],  # the default design: a candidate
     ("gb", "min_variance", "auto"): MIN_VARIANCE,
     ("ring400", "feasible", "auto"): ["factor_width", *PLAIN],
     ("ring400", "fastest", "auto"): [*START, *BISECTION],  # no polish above N·n_x = 100
@@ -44,7 +44,7 @@ TABLE = {
     ("gb", "feasible", "block_diagonal"): PLAIN,
     ("gb", "feasible", "full"): [*PLAIN, "lmi_start", "ccl"],
     ("gb", "feasible", "factor_width"): ["factor_width"],
-    ("gb", "fastest", "block_diagonal"): [*START, *BISECTION, "polish"],
+    ("gb", "fastest", "block_diagonal"): ["block_diagonal", *START, *BISECTION, "polish"],
     ("gb", "min_variance", "factor_width"): ["factor_width_min_variance", "factor_width"],
     ("ring400", "feasible", "block_diagonal"): PLAIN,
     ("ring400", "feasible", "factor_width"): ["factor_width"],

@@ -102,7 +102,9 @@ def _run_stage(stage: Stage, run: DesignRun, ladder: Plan, limits: Limits) -> De
     if stage is Stage.FACTOR_WIDTH:
         return design_scalable(run, limits, final=ladder.factor_width_final)
     if stage is Stage.FASTEST:
-        return design_fastest(run, with_polish=ladder.has(Program.POLISH))
+        return design_fastest(
+            run, with_polish=ladder.has(Program.POLISH), with_default=ladder.has(Program.BLOCK_DIAGONAL)
+        )
     if stage is Stage.MIN_VARIANCE:
         return design_min_variance(run)
     if stage is Stage.FEASIBLE:

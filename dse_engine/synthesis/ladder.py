@@ -259,7 +259,18 @@ def _feasible(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
 def _fastest(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
     stacked = problem.stacked_states
     tolerance, steps = bisection_bracket(stacked)
-    rungs = _robust_start(Stage.FASTEST, 1.0, False, _after(previous))
+    rungs = []
+    if stacked < COARSE_FROM and problem.options.rate is None:
+        rungs.append(
+            Rung(
+                Program.BLOCK_DIAGONAL,
+                "block_diagonal",
+                _after(previous) + "the block-diagonal SDP (λ = 1, unscaled), the default design's first rung: its"
+                f" verified gains are returned if nothing faster verifies (N·n_x < {COARSE_FROM})",
+                Stage.FASTEST,
+            )
+        )
+    rungs += _robust_start(Stage.FASTEST, 1.0, False, _after(previous))
     rungs += [
         Rung(
             Program.BISECTION,

@@ -56,11 +56,7 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
     """The documented sequence of formulations (module docstring) until one gives a verified point."""
     problem = run.problem
     if target >= 1 and accept_plain:
-        program = BlockProgram(problem)
-        report = program.solve()
-        point = program.iterate() if report.usable else None
-        check = verify_gains(problem, point.gains) if point is not None else None
-        run.record(Step.solved(Program.BLOCK_DIAGONAL, report, point, check.dynamics if check else None))
+        report, point, check = plain_design(run)
         if check is not None and check.passed:
             return Start(point, "from the block-diagonal SDP", check=check)
         if report.infeasible:
@@ -120,6 +116,16 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
     )
 
 
+def plain_design(run: DesignRun) -> tuple[SolveReport, Iterate | None, GainsCheck | None]:
+    """The block-diagonal SDP as it always was (λ = 1, unscaled), recorded: its report, point and the point's check."""
+    program = BlockProgram(run.problem)
+    report = program.solve()
+    point = program.iterate() if report.usable else None
+    check = verify_gains(run.problem, point.gains) if point is not None else None
+    run.record(Step.solved(Program.BLOCK_DIAGONAL, report, point, check.dynamics if check else None))
+    return report, point, check
+
+
 def _failed(run: DesignRun, start: Start) -> DesignResult:
     if start.outcome is Outcome.CANCELLED:
         return run.cancelled()
@@ -136,14 +142,24 @@ def design_feasible(run: DesignRun) -> DesignResult:
     return run.conclude(start.point, start.how, check=start.check)
 
 
-def design_fastest(run: DesignRun, with_polish: bool) -> DesignResult:
+def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> DesignResult:
     """Bisection on the certified rate λ, then (if ``with_polish``, the plan's choice by size) a polish of ρ(S)
-    kept only if verified and better."""
+    kept only if verified and better.
+
+    ``with_default`` (the plan's choice by size): the plain block-diagonal SDP first, the default design's first
+    rung; its verified gains are returned if nothing faster verifies, so that fastest is never slower than it.
+    """
     problem, options = run.problem, run.problem.options
     run.start = "block_diagonal"
+    default = None
+    if with_default and options.rate is None:
+        _, plain, plain_check = plain_design(run)
+        default = (plain, plain_check) if plain_check is not None and plain_check.passed else None
     search = new_search(run)
     start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
     if start.point is None:
+        if default is not None and start.outcome is not Outcome.CANCELLED:
+            return run.conclude(default[0], _DEFAULT_HOW, check=default[1])
         return _failed(run, start)
     search.bisect(rate_floor(problem), *bisection_bracket(problem.stacked_states))
     if run.stop_requested():
@@ -163,7 +179,12 @@ def design_fastest(run: DesignRun, with_polish: bool) -> DesignResult:
         polished = _polish(run, check, rate)
         if polished is not None:
             (point, check), lyapunov, how = polished, "full", how + ", then polished (BFGS on ρ(S))"
+    if default is not None and default[1].dynamics.spectral_radius < check.dynamics.spectral_radius:
+        (point, check), lyapunov, how = default, "block_diagonal", _DEFAULT_HOW
     return run.conclude(point, how, lyapunov, check)
+
+
+_DEFAULT_HOW = "from the block-diagonal SDP, the default design's: no faster gains verified"
 
 
 def _polish(run: DesignRun, check: GainsCheck, rate: float) -> tuple[Iterate, GainsCheck] | None:
