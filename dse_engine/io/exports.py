@@ -9,12 +9,17 @@ name                     shape       content
 ``L_<node>``             n×p_i       output-injection gain of each node (n×0 for a relay)
 ``M_<source>_<target>``  n×n         gain M_ij of each edge j → i (source j, target i)
 ``S``                    Nn×Nn       error matrix W⊗A + LC − M̄ of eq. (error_dynamics)
-``A``, ``B``             n×n, n×m    the plant
+``A``, ``B``             n×n, n×m    the discrete plant the gains are for
 ``C_<node>``             p_i×n       each node's output matrix
 ``node_ids``             1×N / N     node ids in the order of W's rows (cell array of
                                      char in ``.mat``, string array in ``.npz``)
 ``edges``                E×2         (source, target) ids of each edge, same types
 =======================  ==========  ===============================================
+
+For a continuous-time plant (``system.time`` ``"continuous"``), ``A`` and ``B`` are its
+zero-order-hold discretisation e^{A_c h} and ∫₀ʰ e^{A_c s} ds B_c, and three more are written:
+``A_continuous`` (n×n) and ``B_continuous`` (n×m), the plant as given, and
+``sample_period``, h (1×1 in ``.mat``, a 0-d array in ``.npz``).
 
 Variable names. MATLAB names may hold only ASCII letters, digits and ``_``, start
 with a letter and have at most 63 characters. Each node id is therefore
@@ -121,6 +126,9 @@ def _matrices(problem: Problem, gains: GainsLike) -> dict[str, np.ndarray]:
     _check_fit(problem, gains)
     names = variable_names(problem)
     arrays: dict[str, np.ndarray] = {"W": gains.W, "S": error_matrix(problem, gains), "A": problem.A, "B": problem.B}
+    if problem.sampling is not None:
+        sampling = problem.sampling
+        arrays.update(A_continuous=sampling.A, B_continuous=sampling.B, sample_period=np.asarray(sampling.period))
     arrays.update(zip(names.L, gains.L, strict=True))
     arrays.update(zip(names.C, problem.C, strict=True))
     arrays.update(zip(names.M, gains.M, strict=True))

@@ -7,10 +7,15 @@
  "options": {"max_iterations": 100, "tolerance": 1e-6, "margin": 1e-6}}
 ```
 
-The communication graph may come in one of three forms: ``edges`` as above,
-``graph`` (networkx node-link JSON, ``networkx.node_link_data(G)`` of a
-``DiGraph``), or ``adjacency`` (the paper's matrix 𝒜 = [a_ij], a_ij = 1 iff node j
-receives from node i). :func:`problem_to_document` always writes ``edges``.
+The plant is discrete-time unless ``system.time`` is ``"continuous"``; then A and B are
+those of ẋ = A x + B u and ``system.sample_period`` h says how it is sampled
+(:mod:`dse_engine.model.sampling`).
+
+The communication graph comes in exactly one of three forms (a single node needs none):
+``edges`` as above (``"edges": []`` for nodes that do not communicate), ``graph`` (networkx node-link
+JSON, ``networkx.node_link_data(G)`` of a ``DiGraph``), or ``adjacency`` (the
+paper's matrix 𝒜 = [a_ij], a_ij = 1 iff node j receives from node i).
+:func:`problem_to_document` always writes ``edges``.
 
 Pydantic checks the types; :meth:`ProblemDocument.to_problem` turns ``graph`` or
 ``adjacency`` into edges and :meth:`Problem.build` checks the shapes, the graph and
@@ -37,19 +42,35 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from dse_engine.errors import FieldError, ProblemError, field_path
-from dse_engine.model.document_checks import with_raw_errors
+from dse_engine.model.document_checks import GRAPH_FORMS, explained, missing_graph, with_raw_errors
 from dse_engine.model.matrices import count
-from dse_engine.model.problem import DesignOptions, Limits, Problem
+from dse_engine.model.options import Integer, Number
+from dse_engine.model.problem import DesignOptions, Limits, Problem, Time
 
-MatrixRows = list[list[float]]
-GRAPH_FORMS = ("edges", "graph", "adjacency")
+MatrixRows = list[list[Number]]
 MAX_ENTRY_ERRORS = 10  # adjacency entries that are not 0 or 1 reported one by one
 
 
 class SystemSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    A: MatrixRows = Field(description="State matrix, n×n, as a list of rows.")
+    A: MatrixRows = Field(description="State matrix, n×n, as a list of rows (A_c of ẋ = A_c x + B_c u if continuous).")
     B: MatrixRows | None = Field(None, description="Input matrix, n×m; omit for a plant without input.")
+    # Left out of a dump when discrete, so that a discrete document dumps (and hashes) as it always has.
+    time: Time = Field(
+        "discrete",
+        exclude_if=lambda time: time == "discrete",
+        description=(
+            "discrete: x(t+1) = A x(t) + B u(t). continuous: ẋ = A x + B u, designed on its zero-order-hold"
+            " discretisation e^{A h}, ∫₀ʰ e^{A s} ds B with h = sample_period; options.noise.process is then"
+            " the intensity Q_c of continuous white noise (sampled by Van Loan's method) and"
+            " options.noise.measurement the covariance of each sample y_i(t_k)."
+        ),
+    )
+    sample_period: Number | None = Field(
+        None,
+        exclude_if=lambda period: period is None,
+        description="h > 0, the sample period of a continuous-time plant; required for it, refused otherwise.",
+    )
 
 
 def _node_link_id(value: Any) -> str:
@@ -129,8 +150,8 @@ class NodeLinkGraph(BaseModel):
 class ProblemDocument(BaseModel):
     """The problem document as it arrives, before shape and graph checks.
 
-    The communication graph is given by one of edges, graph and adjacency; with none
-    of them the nodes do not communicate.
+    The communication graph is given by exactly one of edges, graph and adjacency
+    (``"edges": []`` says that the nodes do not communicate); a single node needs none.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -138,7 +159,10 @@ class ProblemDocument(BaseModel):
     nodes: list[NodeSpec]
     edges: list[EdgeSpec] = Field(
         default_factory=list,
-        description="The directed communication edges; leave empty when graph or adjacency is given.",
+        description=(
+            "The directed communication edges; [] when the nodes do not communicate. Leave out, or empty,"
+            " when graph or adjacency is given."
+        ),
     )
     graph: NodeLinkGraph | None = Field(
         None,
@@ -147,7 +171,7 @@ class ProblemDocument(BaseModel):
             " node ids must be those of nodes, compared as text. Edges are taken in the order listed."
         ),
     )
-    adjacency: list[list[int]] | None = Field(
+    adjacency: list[list[Integer]] | None = Field(
         None,
         description=(
             "The communication graph as the paper's N×N adjacency matrix 𝒜 in the order of nodes:"
@@ -165,7 +189,7 @@ class ProblemDocument(BaseModel):
         try:
             return handler(data)
         except ValidationError as error:
-            raise with_raw_errors(error, data) from None
+            raise with_raw_errors(error, data, cls) from None
 
     def given_graph_forms(self) -> list[str]:
         """Which of edges, graph and adjacency the document uses (an empty edge list counts as absent)."""
@@ -179,7 +203,9 @@ class ProblemDocument(BaseModel):
         errors: list[FieldError] = []
         forms = self.given_graph_forms()
         edges: list[tuple[str, str]] = []
-        if len(forms) > 1:
+        if not forms and "edges" not in self.model_fields_set:
+            errors += missing_graph(len(ids))
+        elif len(forms) > 1:
             errors.append(
                 FieldError(
                     forms[1], f"give only one of edges, graph, adjacency; the document has {' and '.join(forms)}"
@@ -200,6 +226,8 @@ class ProblemDocument(BaseModel):
                 node_ids=ids,
                 options=self.options,
                 limits=limits,
+                time=self.system.time,
+                sample_period=self.system.sample_period,
             )
         except ProblemError as error:
             raise ProblemError(errors + error.errors) from None
@@ -319,11 +347,13 @@ def _adjacency_edges(
     return edges
 
 
-def errors_from_validation(error: ValidationError) -> list[FieldError]:
+def errors_from_validation(error: ValidationError, model: type[BaseModel] | None = None) -> list[FieldError]:
+    """Each error of ``error`` named by its path; with ``model``, the one validated, a field it does not
+    know gets the nearest one it does ("did you mean 'edges'?")."""
     result = []
     for item in error.errors(include_url=False):
         path = field_path(tuple(item["loc"]))
-        message = item["msg"]
+        message = item["msg"] if model is None else explained(item, model)
         result.append(FieldError(path, message if message.startswith(path) else f"{path}: {message}"))
     return result
 
@@ -351,10 +381,13 @@ def load_problem(path: str | Path, limits: Limits | None = None) -> Problem:
 
 
 def problem_to_document(problem: Problem) -> dict[str, Any]:
-    """The inverse of :func:`parse_problem`."""
-    system: dict[str, Any] = {"A": problem.A.tolist()}
-    if problem.n_inputs:
-        system["B"] = problem.B.tolist()
+    """The inverse of :func:`parse_problem`: a sampled plant is written as it was given, continuous."""
+    plant = problem.given_plant()
+    system: dict[str, Any] = {"A": plant["A"].tolist()}
+    if plant["B"] is not None:
+        system["B"] = plant["B"].tolist()
+    if problem.sampling is not None:
+        system.update(time=problem.time, sample_period=problem.sample_period)
     return {
         "system": system,
         "nodes": [{"id": node_id, "C": c.tolist()} for node_id, c in zip(problem.node_ids, problem.C, strict=True)],

@@ -8,11 +8,38 @@ against a problem's sizes and :mod:`dse_engine.model.noise` turns the covariance
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag
+from pydantic_core import PydanticCustomError
 
-CovarianceSpec = float | list[list[float]]
+
+def _number(value: Any) -> Any:
+    """A matrix entry is a number as JSON writes one: text ("1.5") and booleans are refused, not
+    converted, as a misquoted or mistyped entry is more likely a mistake than a number."""
+    if isinstance(value, str | bytes):
+        raise PydanticCustomError(
+            "float_type", "Input should be a valid number, not the text {text}", {"text": repr(value)}
+        )
+    if isinstance(value, bool):
+        raise PydanticCustomError(
+            "float_type", "Input should be a valid number, not {value}", {"value": str(value).lower()}
+        )
+    return value
+
+
+def _covariance_form(value: Any) -> str:
+    return "matrix" if isinstance(value, list) else "variance"
+
+
+# A matrix entry or a variance: an int or a float (JSON numbers), never a string or a boolean.
+Number = Annotated[float, BeforeValidator(_number)]
+Integer = Annotated[int, BeforeValidator(_number)]
+# A variance σ² (σ²I) or a matrix; an error's path says which form it was read as (…process.variance).
+CovarianceSpec = Annotated[
+    Annotated[Number, Tag("variance")] | Annotated[list[list[Number]], Tag("matrix")],
+    Discriminator(_covariance_form),
+]
 
 
 class NoiseSpec(BaseModel):

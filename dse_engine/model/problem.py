@@ -5,6 +5,11 @@ that; everything downstream (analysis, Algorithm 1, verification, simulation)
 may rely on its shapes. The notation follows the paper's section "Problem
 Statement": x(t+1) = A x(t) + B u(t), y_i(t) = C_i x(t), and an edge
 (source, target) means that ``target`` receives ``source``'s estimate each step.
+
+A continuous-time plant (``time="continuous"``) is sampled once, here: the problem's
+A, B and process noise are those of its zero-order-hold discretisation
+(:mod:`dse_engine.model.sampling`), so that every later step works on the discrete
+plant unchanged, and :attr:`Problem.sampling` keeps the continuous A_c, B_c and h.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -19,7 +25,11 @@ from numpy.typing import ArrayLike
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.matrices import Matrix, as_matrix, count
 from dse_engine.model.noise import Noise, build_noise
-from dse_engine.model.options import DesignOptions
+from dse_engine.model.options import DesignOptions, NoiseSpec
+from dse_engine.model.sampling import Sampling, van_loan, zero_order_hold
+
+Time = Literal["discrete", "continuous"]
+TIMES: tuple[Time, ...] = ("discrete", "continuous")
 
 
 @dataclass(frozen=True)
@@ -46,12 +56,14 @@ class Problem:
 
     Attributes
     ----------
-    A : (n, n) array
-    B : (n, m) array, ``m`` may be 0
+    A : (n, n) array, of the discrete plant (for a continuous one, e^{A_c h})
+    B : (n, m) array, ``m`` may be 0 (for a continuous plant, ∫₀ʰ e^{A_c s} ds B_c)
     C : tuple of (p_i, n) arrays, one per node; ``p_i = 0`` for a relay node
     node_ids : tuple of str, in the order of ``C``
     edges : tuple of (source index, target index) pairs into ``node_ids``
     options : DesignOptions
+    noise : Noise or None, the discrete covariances (a continuous plant's process noise sampled)
+    sampling : Sampling or None, the continuous plant and h when ``time="continuous"`` was given
     """
 
     A: Matrix
@@ -61,6 +73,7 @@ class Problem:
     edges: tuple[tuple[int, int], ...]
     options: DesignOptions = field(default_factory=DesignOptions)
     noise: Noise | None = None  # options.noise, checked against the sizes
+    sampling: Sampling | None = None
 
     @classmethod
     def build(
@@ -73,8 +86,14 @@ class Problem:
         node_ids: Sequence[str] | None = None,
         options: DesignOptions | None = None,
         limits: Limits | None = None,
+        time: Time = "discrete",
+        sample_period: float | None = None,
     ) -> Problem:
         """Validate arrays and ids and return a :class:`Problem`.
+
+        With ``time="continuous"``, A and B are A_c and B_c of ẋ = A_c x + B_c u,
+        ``sample_period`` h > 0 is required, and the problem is their zero-order-hold
+        discretisation, ``options.noise.process`` being the intensity Q_c (Van Loan).
 
         Raises
         ------
@@ -98,6 +117,7 @@ class Problem:
                         FieldError("system.A", f"system.A is {n}×{n}; at most {limits.max_states} states are allowed")
                     )
         shape = f"A is {n}×{n}" if n is not None else ""
+        period = _sample_period(time, sample_period, errors)
 
         b = np.zeros((n or 0, 0))
         if B is not None and n is not None:
@@ -146,9 +166,20 @@ class Problem:
             cs.append(checked)
 
         edge_list = _check_edges(edges, ids, limits, errors)
+        sampling = None
+        if not errors and period is not None:
+            sampling = Sampling(A=a, B=b, period=period)
+            a, b = zero_order_hold(a, b, period)
+            if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+                errors.append(
+                    FieldError(
+                        "system.sample_period",
+                        f"e^(A·h) overflows for system.sample_period = {period:g}; take a shorter sample period",
+                    )
+                )
         noise = None
         if not errors and chosen.noise is not None:
-            noise = build_noise(chosen.noise, n, tuple(ids), tuple(c.shape[0] for c in cs), errors)
+            noise = _noise(chosen.noise, n, tuple(ids), tuple(c.shape[0] for c in cs), sampling, errors)
         if errors:
             raise ProblemError(errors)
         return cls(
@@ -159,7 +190,30 @@ class Problem:
             edges=tuple(edge_list),
             options=chosen,
             noise=noise,
+            sampling=sampling,
         )
+
+    @property
+    def time(self) -> Time:
+        """How the plant was given: "continuous" when this problem is a sampled continuous-time plant."""
+        return "discrete" if self.sampling is None else "continuous"
+
+    @property
+    def sample_period(self) -> float | None:
+        """h of a sampled continuous-time plant; None for a discrete one."""
+        return None if self.sampling is None else self.sampling.period
+
+    def given_plant(self) -> dict[str, Any]:
+        """The plant as :meth:`build` was given it (``A``, ``B``, ``time``, ``sample_period``): for a sampled
+        plant A_c and B_c, so that a problem rebuilt from it is sampled as this one was."""
+        a, b = (self.A, self.B) if self.sampling is None else (self.sampling.A, self.sampling.B)
+        return {"A": a, "B": b if self.n_inputs else None, "time": self.time, "sample_period": self.sample_period}
+
+    def noise_of(self, spec: NoiseSpec, errors: list[FieldError], field: str = "options.noise") -> Noise | None:
+        """``spec`` as this problem's covariances, violations appended to ``errors`` under ``field``; for a
+        sampled plant ``spec.process`` is the intensity Q_c and the result holds its Van Loan sample."""
+        outputs = tuple(c.shape[0] for c in self.C)
+        return _noise(spec, self.n_states, self.node_ids, outputs, self.sampling, errors, field)
 
     @property
     def n_states(self) -> int:
@@ -216,19 +270,64 @@ class Problem:
     def with_options(self, options: DesignOptions) -> Problem:
         """The same problem with other options, checked as :meth:`build` checks them."""
         errors: list[FieldError] = []
-        noise = None
-        if options.noise is not None:
-            outputs = tuple(c.shape[0] for c in self.C)
-            noise = build_noise(options.noise, self.n_states, self.node_ids, outputs, errors)
+        noise = None if options.noise is None else self.noise_of(options.noise, errors)
         if errors:
             raise ProblemError(errors)
-        return Problem(self.A, self.B, self.C, self.node_ids, self.edges, options, noise)
+        return Problem(self.A, self.B, self.C, self.node_ids, self.edges, options, noise, self.sampling)
 
     def design_errors(self, limits: Limits | None = None) -> list[FieldError]:
         """What stops :func:`dse_engine.design` from running these options; other commands ignore them."""
         from dse_engine.synthesis.ladder import refusals  # the ladder's rules; it imports this module
 
         return refusals(self, limits)
+
+
+def _sample_period(time: str, sample_period: float | None, errors: list[FieldError]) -> float | None:
+    """h of a continuous-time plant; None for a discrete one, or when ``time`` and ``sample_period`` are wrong."""
+    if time not in TIMES:
+        errors.append(FieldError("system.time", f"system.time is '{time}'; it must be 'discrete' or 'continuous'"))
+        return None
+    if time == "discrete":
+        if sample_period is not None:
+            errors.append(
+                FieldError(
+                    "system.sample_period",
+                    "system.sample_period is given but system.time is 'discrete' (the default): for a plant"
+                    ' ẋ = A x + B u give "time": "continuous", else leave sample_period out',
+                )
+            )
+        return None
+    if sample_period is None:
+        errors.append(
+            FieldError(
+                "system.sample_period",
+                "system.sample_period is required when system.time is 'continuous': the period h > 0 of the"
+                " zero-order-hold sampling",
+            )
+        )
+        return None
+    if not (np.isfinite(sample_period) and sample_period > 0):
+        errors.append(
+            FieldError("system.sample_period", f"system.sample_period is {sample_period}; it must be a number > 0")
+        )
+        return None
+    return float(sample_period)
+
+
+def _noise(
+    spec: NoiseSpec,
+    n_states: int,
+    node_ids: tuple[str, ...],
+    outputs: tuple[int, ...],
+    sampling: Sampling | None,
+    errors: list[FieldError],
+    field: str = "options.noise",
+) -> Noise | None:
+    """The covariances of ``spec``; for a sampled plant the process noise Σ_w = ∫₀ʰ e^{A_c s} Q_c e^{A_cᵀ s} ds."""
+    noise = build_noise(spec, n_states, node_ids, outputs, errors, field)
+    if noise is None or sampling is None:
+        return noise
+    return Noise(process=van_loan(sampling.A, noise.process, sampling.period), measurement=noise.measurement)
 
 
 def _check_node_ids(node_ids: Sequence[str] | None, n_nodes: int, errors: list[FieldError]) -> list[str]:

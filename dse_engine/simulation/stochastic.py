@@ -31,7 +31,7 @@ from dse_engine.checks.verification import spectral_radius
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
 from dse_engine.model.matrices import Matrix
-from dse_engine.model.noise import Noise, NoiseSpec, build_noise
+from dse_engine.model.noise import Noise, NoiseSpec
 from dse_engine.model.problem import Problem
 from dse_engine.simulation.deterministic import MAX_STEPS, _initial_states, _input_sequence
 from dse_engine.simulation.draws import Draws
@@ -143,8 +143,7 @@ def prepare(
         errors.append(FieldError("seed", f"seed must be ≥ 0, got {options.seed}"))
     noise = problem.noise
     if options.noise is not None:
-        outputs = tuple(c.shape[0] for c in problem.C)
-        noise = build_noise(options.noise, problem.n_states, problem.node_ids, outputs, errors, field="noise")
+        noise = problem.noise_of(options.noise, errors, field="noise")
     loss = _link_loss(options.link_loss, problem, errors)
     if errors:
         raise ProblemError(errors)

@@ -245,6 +245,4 @@ def apply_change(problem: Problem, change: EdgeChange | SensorChange, limits: Li
         noise = _noise_after(options.noise, problem, node, change)
         if noise is not options.noise:
             options = options.model_copy(update={"noise": noise})
-    return Problem.build(
-        problem.A, C, edges, B=problem.B if problem.n_inputs else None, node_ids=ids, options=options, limits=limits
-    )
+    return Problem.build(C=C, edges=edges, node_ids=ids, options=options, limits=limits, **problem.given_plant())

@@ -131,6 +131,9 @@ class DesignRun:
         feasible: FeasibleFigures | None = None,
     ) -> DesignResult:
         """The result: how the run ended, its history, the last verification and, when feasible, its figures."""
+        if self.problem.sampling is not None:
+            h = self.problem.sample_period
+            message += f" Designed on the zero-order-hold sampling of the continuous-time plant, h = {h:g}."
         return DesignResult(
             outcome=outcome,
             message=message,
