@@ -21,6 +21,7 @@ from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
 from dse_engine.baselines.kalman import KalmanError, steady_state_predictor
 from dse_engine.checks.detectability import unobservable_subspace
+from dse_engine.checks.loss import loss_figures
 from dse_engine.checks.quality import Certificate, Performance
 from dse_engine.checks.verification import (
     ErrorDynamics,
@@ -183,4 +184,5 @@ def performance(problem: Problem, gains: Gains, dynamics: ErrorDynamics | None =
         rate_floor=rate_floor(problem),
         steady_state_mse=mse,
         centralized_kalman_mse=centralized_kalman_mse(problem),
+        **loss_figures(problem, gains, S),
     )

@@ -46,3 +46,26 @@ class Performance(BaseModel):
     centralized_kalman_mse: dict[str, float] | None = Field(
         None, description="The same for the centralised steady-state Kalman predictor with all sensors: the floor."
     )
+    loss_margin: float | None = Field(
+        None,
+        description=(
+            "The largest probability p, to 10⁻³, with which every message may be lost (independently per edge and"
+            " step) while the errors stay mean-square stable on all of [0, p]; 1 if stable at p = 1. Null with"
+            " loss_note saying why."
+        ),
+    )
+    loss_floor: float | None = Field(
+        None,
+        description=(
+            "min over nodes i and unstable modes λ that node i cannot detect alone of |λ|^(−2/|N_i|), capped at 1:"
+            " no gains are mean-square stable at this uniform loss probability or above (loss_margin ≤ loss_floor)."
+        ),
+    )
+    lossy_steady_state_mse: dict[str, float] | None = Field(
+        None,
+        description=(
+            "E‖x − x̂_i‖² in steady state per node with noise and options.link_loss (exact, second moment); null"
+            " without that option."
+        ),
+    )
+    loss_note: str | None = Field(None, description="Why a loss figure is null, or how to read loss_margin.")

@@ -11,13 +11,24 @@ a linear map T of Σ. The errors are mean-square stable iff ρ(T) < 1; the stati
 Σ then solves (I − T) vec Σ = vec(F Ψ Fᵀ). T maps positive semidefinite matrices to
 positive semidefinite ones, so ρ(T) < 1 iff X − T(X) = I has a positive definite
 solution X (a Lyapunov theorem for positive maps): one linear solve, no eigenvalues.
-T is (N·n)² × (N·n)², so this is done densely for small networks only.
+T is (N·n)² × (N·n)², so it is formed densely for small networks only
+(``MAX_STACKED_STATES``). Beyond, :class:`SecondMoment` applies T without forming it:
+G_k = E_i K_k (E_i − E_j)ᵀ changes block row i only, so G_k X G_kᵀ is the single
+block (i, i) = K_k (X_ii − X_ij − X_ji + X_jj) K_kᵀ and one application of T costs one
+S̄ X S̄ᵀ plus n³ per edge. ρ(T) is then found by Arnoldi (ARPACK) on vec X, and the
+stationary Σ by GMRES on (I − T) vec Σ = vec V preconditioned by the Stein solve with S̄.
+T is positive, so ρ(T) is itself an eigenvalue with a positive semidefinite
+eigenvector (Krein–Rutman); the power method on X ⪰ 0 is the fallback.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
-from scipy.linalg import block_diag
+import scipy.sparse
+import scipy.sparse.linalg
+from scipy.linalg import block_diag, solve_discrete_lyapunov
 
 from dse_engine.model.gains import Gains, error_matrix
 from dse_engine.model.matrices import Matrix
@@ -25,6 +36,12 @@ from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
 
 MAX_STACKED_STATES = 30  # N·n_x; T is then 900 × 900
+MAX_STRUCTURED_STATES = 1_000  # N·n_x for the matrix-free T: 10⁶ unknowns in vec X
+EIGEN_TOLERANCE = 1e-9  # relative accuracy of ρ(T) asked of ARPACK
+POWER_STEPS = 2_000  # the power method's budget when ARPACK fails
+SPARSE_STATES = 100  # N·n_x from which S̄ X S̄ᵀ uses S̄'s block sparsity
+SOLVE_TOLERANCE = 1e-10  # GMRES's relative residual for the stationary Σ
+SOLVE_STEPS = 200  # and its budget of applications of T
 
 
 def loss_operators(problem: Problem, gains: Gains) -> tuple[Matrix, list[Matrix]]:
@@ -52,24 +69,184 @@ def second_moment_map(problem: Problem, gains: Gains, loss: Matrix) -> Matrix:
     return T
 
 
+@dataclass(frozen=True, eq=False)
+class Radius:
+    """ρ(T) and its eigenvector (vec X, X ⪰ 0) to warm-start the next one; value None: no convergence."""
+
+    value: float | None
+    vector: Matrix | None = None
+
+
+class SecondMoment:
+    """The second-moment map T of one set of gains, applied without forming it.
+
+    ``loss`` is always one probability per edge of ``problem.edges``. The loss of
+    edge k = (j → i) changes block row i of S only (G_k = E_i K_k (E_i − E_j)ᵀ with
+    K_k = S_ij), so G_k X G_kᵀ is zero outside block (i, i).
+    """
+
+    def __init__(self, problem: Problem, gains: Gains, S: Matrix | None = None):
+        n = problem.n_states
+        self.n, self.N = n, problem.n_nodes
+        self.S = error_matrix(problem, gains) if S is None else S
+        self.sources = np.array([j for j, _ in problem.edges], dtype=int)
+        self.targets = np.array([i for _, i in problem.edges], dtype=int)
+        blocks = self.S.reshape(self.N, n, self.N, n)
+        self.couplings = blocks[self.targets, :, self.sources, :]  # (E, n, n): K_k
+
+    @property
+    def size(self) -> int:
+        return self.n * self.N
+
+    def operator_mean(self, loss: Matrix) -> Matrix | scipy.sparse.csr_array:
+        """S̄, sparse on large networks (S̄ has the graph's block sparsity), for repeated :meth:`apply`."""
+        mean = self.mean(loss)
+        return scipy.sparse.csr_array(mean) if self.size > SPARSE_STATES else mean
+
+    def mean(self, loss: Matrix) -> Matrix:
+        """S̄ = S + Σ_k p_k G_k."""
+        n, N = self.n, self.N
+        mean = self.S.copy()
+        blocks = mean.reshape(N, n, N, n)
+        for k, (j, i) in enumerate(zip(self.sources, self.targets, strict=True)):
+            change = loss[k] * self.couplings[k]
+            blocks[i, :, i, :] += change
+            blocks[i, :, j, :] -= change
+        return mean
+
+    def apply(self, X: Matrix, loss: Matrix, mean: Matrix | None = None) -> Matrix:
+        """T(X) = S̄ X S̄ᵀ + Σ_k p_k (1 − p_k) G_k X G_kᵀ; ``mean`` is S̄ if already built."""
+        mean = self.mean(loss) if mean is None else mean
+        if scipy.sparse.issparse(mean):
+            return (mean @ (mean @ X).T).T + self.spread(X, loss)
+        return mean @ X @ mean.T + self.spread(X, loss)
+
+    def spread(self, X: Matrix, loss: Matrix) -> Matrix:
+        """Σ_k p_k (1 − p_k) G_k X G_kᵀ: block diagonal."""
+        n, N = self.n, self.N
+        result = np.zeros((N * n, N * n), dtype=X.dtype)
+        if not len(self.targets):
+            return result
+        s, t = self.sources, self.targets
+        X4 = X.reshape(N, n, N, n)
+        difference = X4[t, :, t, :] - X4[t, :, s, :] - X4[s, :, t, :] + X4[s, :, s, :]
+        weight = (loss * (1 - loss))[:, None, None]
+        terms = weight * (self.couplings @ difference @ self.couplings.transpose(0, 2, 1))
+        diagonal = np.zeros((N, n, n), dtype=terms.dtype)
+        np.add.at(diagonal, t, terms)
+        nodes = np.arange(N)
+        result.reshape(N, n, N, n)[nodes, :, nodes, :] = diagonal
+        return result
+
+    def spectral_radius(self, loss: Matrix, start: Matrix | None = None) -> Radius:
+        """ρ(T) by ARPACK from ``start`` (a previous Radius.vector), the power method if ARPACK fails."""
+        d = self.size
+        mean = self.operator_mean(loss)
+        if start is None:
+            start = np.eye(d).ravel()  # symmetric: T keeps the Krylov space in the symmetric matrices
+        if d * d <= 64:  # ARPACK needs k < dimension − 1; tiny maps are formed
+            T = np.column_stack([self.apply(E.reshape(d, d), loss, mean).ravel() for E in np.eye(d * d)])
+            return Radius(float(np.max(np.abs(np.linalg.eigvals(T)))))
+        operator = scipy.sparse.linalg.LinearOperator(
+            (d * d, d * d), matvec=lambda v: self.apply(v.reshape(d, d), loss, mean).ravel(), dtype=float
+        )
+        try:
+            # k = 2: the leading eigenvalue is often in a cluster (ρ(S)² sits there with multiplicity), where
+            # k = 1 stops on a neighbour; measured on G_b, k = 2 matches the dense eigenvalues to 10⁻⁸.
+            values, vectors = scipy.sparse.linalg.eigs(
+                operator, k=2, which="LM", v0=start, tol=EIGEN_TOLERANCE, ncv=min(d * d - 1, 30), maxiter=5_000
+            )
+        except scipy.sparse.linalg.ArpackError:  # ArpackNoConvergence among them
+            return self._power(loss, mean, start)
+        top = int(np.argmax(np.abs(values)))
+        vector = vectors[:, top]
+        vector = vector.real if np.linalg.norm(vector.real) >= np.linalg.norm(vector.imag) else vector.imag
+        return Radius(float(np.abs(values[top])), vector)
+
+    def _power(self, loss: Matrix, mean: Matrix, start: Matrix) -> Radius:
+        """Collatz–Wielandt bounds β X ⪯ T(X) ⪯ α X along the power iterates X ≻ 0: β ≤ ρ(T) ≤ α."""
+        d = self.size
+        X = start.reshape(d, d)
+        X = (X + X.T) / 2
+        X = X + max(0.0, -np.linalg.eigvalsh(X)[0]) * np.eye(d) + 1e-12 * np.trace(np.abs(X)) * np.eye(d)
+        for _ in range(POWER_STEPS):
+            Y = self.apply(X, loss, mean)
+            Y = (Y + Y.T) / 2
+            try:
+                root = np.linalg.cholesky(X)
+            except np.linalg.LinAlgError:
+                break
+            inverse = np.linalg.inv(root)
+            ratios = np.linalg.eigvalsh(inverse @ Y @ inverse.T)
+            low, high = ratios[0], ratios[-1]
+            if high - low <= EIGEN_TOLERANCE * high:
+                return Radius(float((low + high) / 2), X.ravel())
+            X = (X + Y / high) / 2  # the averaged step damps equal-modulus complex pairs
+            X /= np.linalg.norm(X)
+        return Radius(None)
+
+    def stationary(self, loss: Matrix, V: Matrix) -> Matrix | None:
+        """Σ = T(Σ) + V (requires ρ(T) < 1), by GMRES preconditioned with the Stein solve of S̄; None if it fails."""
+        d = self.size
+        mean = self.mean(loss)
+        if not np.max(np.abs(np.linalg.eigvals(mean))) < 1:
+            return None
+
+        def stein(Y: Matrix) -> Matrix:  # Z = S̄ Z S̄ᵀ + Y
+            return solve_discrete_lyapunov(mean, (Y + Y.T) / 2)
+
+        first = stein(V)
+        operator = scipy.sparse.linalg.LinearOperator(
+            (d * d, d * d),
+            matvec=lambda v: v - stein(self.spread(v.reshape(d, d), loss)).ravel(),
+            dtype=float,
+        )
+        solution, info = scipy.sparse.linalg.gmres(
+            operator, first.ravel(), x0=first.ravel(), rtol=SOLVE_TOLERANCE, restart=50, maxiter=SOLVE_STEPS // 50
+        )
+        if info != 0 or not np.all(np.isfinite(solution)):
+            return None
+        sigma = solution.reshape(d, d)
+        return (sigma + sigma.T) / 2
+
+
+def noise_input(problem: Problem, gains: Gains, noise: Noise) -> Matrix:
+    """F Ψ Fᵀ with F ξ = (1⊗I) w + blkdiag(L_i) v: the covariance of the noise driving e."""
+    n, N = problem.n_states, problem.n_nodes
+    F = np.hstack([np.tile(np.eye(n), (N, 1)), block_diag(*gains.L)])
+    return F @ block_diag(noise.process, noise.stacked_measurement()) @ F.T
+
+
 def lossy_steady_state_mse(problem: Problem, gains: Gains, noise: Noise | None, loss: Matrix) -> Matrix | None:
     """E‖x − x̂_i‖² in steady state with loss probabilities ``loss`` (one per edge), per node.
 
-    None when the errors are not mean-square stable, or when N·n_x exceeds
-    MAX_STACKED_STATES (the dense map would be too large).
+    Exact by a dense solve up to N·n_x = MAX_STACKED_STATES, by :class:`SecondMoment`
+    (to SOLVE_TOLERANCE) up to MAX_STRUCTURED_STATES. None when the errors are not
+    mean-square stable, when N·n_x exceeds MAX_STRUCTURED_STATES, or when the
+    iterative solvers do not converge within their budgets.
     """
     n, N = problem.n_states, problem.n_nodes
     d = n * N
+    loss = np.asarray(loss, dtype=float)
+    if d > MAX_STRUCTURED_STATES:
+        return None
     if d > MAX_STACKED_STATES:
-        return None
-    T = second_moment_map(problem, gains, np.asarray(loss, dtype=float))
-    if not _stable(T, d):
-        return None
-    if noise is None:
-        return np.zeros(N)
-    F = np.hstack([np.tile(np.eye(n), (N, 1)), block_diag(*gains.L)])
-    Q = F @ block_diag(noise.process, noise.stacked_measurement()) @ F.T
-    sigma = np.linalg.solve(np.eye(d * d) - T, Q.reshape(-1)).reshape(d, d)
+        moment = SecondMoment(problem, gains)
+        radius = moment.spectral_radius(loss)
+        if radius.value is None or not radius.value < 1:
+            return None
+        if noise is None:
+            return np.zeros(N)
+        sigma = moment.stationary(loss, noise_input(problem, gains, noise))
+        if sigma is None:
+            return None
+    else:
+        T = second_moment_map(problem, gains, loss)
+        if not _stable(T, d):
+            return None
+        if noise is None:
+            return np.zeros(N)
+        sigma = np.linalg.solve(np.eye(d * d) - T, noise_input(problem, gains, noise).reshape(-1)).reshape(d, d)
     return np.array([np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(N)])
 
 
