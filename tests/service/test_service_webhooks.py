@@ -103,6 +103,7 @@ def verified(secret: str, request: dict[str, Any]) -> dict[str, Any]:
     return Webhook(secret).verify(request["body"], request["headers"])
 
 
+@pytest.mark.slow  # the paper's G_b
 def test_a_finished_design_is_delivered_signed_and_a_failed_attempt_is_retried_with_the_same_id(
     server: Server, receiver: Receiver
 ) -> None:
