@@ -11,6 +11,7 @@ from importlib.metadata import version
 from fastapi import FastAPI
 
 from service.api.body_limit import BodySizeLimit, document_body_limit
+from service.api.docs import document_links
 from service.api.main import api_router
 from service.api.methods import HeadAsGet
 from service.config import Settings, get_settings
@@ -64,4 +65,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(HeadAsGet)
     app.include_router(api_router)
     document_body_limit(app)
+    document_links(app)
     return app

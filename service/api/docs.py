@@ -1,12 +1,14 @@
 """The interactive API docs (/docs, Swagger UI; /redoc), served with the assets that the
-``fastapi-offline`` package ships, so that they work on a machine without internet access."""
+``fastapi-offline`` package ships, so that they work on a machine without internet access;
+and what the OpenAPI document says beyond what the routes declare (:func:`document_links`)."""
 
 from __future__ import annotations
 
 from importlib.resources import files
 from pathlib import Path
+from typing import Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, FastAPI, Request
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html, get_swagger_ui_oauth2_redirect_html
 from fastapi.responses import FileResponse, HTMLResponse
 
@@ -61,3 +63,32 @@ def asset(name: str) -> FileResponse:
     if name not in shipped:
         raise ApiError(404, f"There is no docs asset {name}; /docs loads the ones it needs.")
     return FileResponse(shipped[name])
+
+
+def document_links(app: FastAPI) -> None:
+    """OpenAPI links from the 202 of ``POST /designs`` and ``POST /studies`` to every operation that
+    takes the new id (its path's ``{design_id}`` or ``{study_id}``), so that a stateful tester or
+    a client generator can chain them; derived from the document itself, so none is missed."""
+    build = app.openapi
+    origins = {"/designs": "design_id", "/studies": "study_id"}
+
+    def openapi() -> dict[str, Any]:
+        schema = build()
+        paths = schema["paths"]
+        for origin, parameter in origins.items():
+            accepted = paths[origin]["post"]["responses"]["202"]
+            if "links" in accepted:
+                continue  # built before: the document is cached
+            accepted["links"] = {
+                operation["operationId"]: {
+                    "operationId": operation["operationId"],
+                    "parameters": {parameter: "$response.body#/id"},
+                    "description": operation.get("summary", ""),
+                }
+                for path, operations in paths.items()
+                if path.startswith(f"{origin}/{{{parameter}}}")
+                for operation in operations.values()
+            }
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
