@@ -108,6 +108,18 @@ class Settings(BaseSettings):
         30.0, gt=0, description="A running design whose heartbeat is older than this is requeued."
     )
     poll_seconds: float = Field(0.5, gt=0, description="How often an idle worker looks for a queued design.")
+    retry_after_seconds: int = Field(
+        2,
+        ge=1,
+        description="The poll interval the API suggests (Retry-After) on a 202 and on a poll of an unfinished"
+        " design or study.",
+    )
+    events_poll_seconds: float = Field(
+        0.5, gt=0, description="How often an event stream (GET /designs/{id}/events) reads the database."
+    )
+    events_keepalive_seconds: float = Field(
+        15.0, gt=0, description="An event stream with nothing new sends a keep-alive comment this often."
+    )
 
     @model_validator(mode="after")
     def _lease_outlasts_heartbeats(self) -> Settings:

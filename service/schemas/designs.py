@@ -46,20 +46,34 @@ def has_gains(design: Design) -> bool:
 
 
 class Links(BaseModel):
+    """Where everything about a design is: each a path of this API."""
+
     self: str
     problem: str
     result: str
-    gains: str
+    gains: str = Field(description="The gains as JSON.")
+    gains_npz: str = Field(description="The gains as a NumPy .npz download.")
+    gains_mat: str = Field(description="The gains as a MATLAB .mat download.")
     history: str
+    events: str = Field(description="Progress as server-sent events (text/event-stream).")
+    convergence_plot: str
+    errors_plot: str
     cancel: str
     simulations: str
+    comparisons: str
 
     @classmethod
     def of(cls, design_id: int) -> Links:
         base = f"/designs/{design_id}"
         return cls(
             self=base,
-            **{name: f"{base}/{name}" for name in ("problem", "result", "gains", "history", "cancel", "simulations")},
+            **{name: f"{base}/{name}" for name in ("problem", "result", "gains", "history", "events", "cancel")},
+            gains_npz=f"{base}/gains?format=npz",
+            gains_mat=f"{base}/gains?format=mat",
+            convergence_plot=f"{base}/plots/convergence.png",
+            errors_plot=f"{base}/plots/errors.png",
+            simulations=f"{base}/simulations",
+            comparisons=f"{base}/comparisons",
         )
 
 
@@ -119,6 +133,32 @@ class DesignDetail(DesignSummary, ReportedResult):
             cancel_requested=design.cancel_requested,
             heartbeat_at=design.heartbeat_at,
             max_attempts=max_attempts,
+            error=design.error,
+        )
+
+
+class StatusEvent(BaseModel):
+    """The data of a ``status`` event of ``GET /designs/{id}/events``: the design's status as it changed."""
+
+    id: int
+    status: Status
+    outcome: Outcome | None
+    attempt: int
+    has_gains: bool
+    cancel_requested: bool
+    message: str | None = Field(description="How the run ended, once it has.")
+    error: str | None = Field(description="Why the design failed, or why an earlier attempt was run again.")
+
+    @classmethod
+    def from_row(cls, design: Design) -> StatusEvent:
+        return cls(
+            id=design.id,
+            status=Status(design.status),
+            outcome=design.outcome,
+            attempt=design.attempt,
+            has_gains=has_gains(design),
+            cancel_requested=design.cancel_requested,
+            message=design.message,
             error=design.error,
         )
 

@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from dse_engine import ProblemDocument, StudyDocument
 from dse_engine.studies.changes import canonical
+from service.schemas.designs import DesignSummary
 from service.status import Status
 
 
@@ -35,6 +36,7 @@ class StudyLinks(BaseModel):
     self: str
     cancel: str
     ranking: str
+    events: str = Field(description="Progress as server-sent events (text/event-stream).")
 
 
 class StudyDetail(StudyDocument):
@@ -60,3 +62,19 @@ class StudyPage(BaseModel):
     total: int
     limit: int
     offset: int
+
+
+class StudyStatusEvent(BaseModel):
+    """The data of a ``status`` event of ``GET /studies/{id}/events``: the study's status as it changed."""
+
+    id: int
+    status: Status
+    objective: str
+    designs: int = Field(description="The study's designs: the base problem's and one per candidate.")
+    finished: int = Field(description="How many of them have ended.")
+
+
+class StudyDesignEvent(DesignSummary):
+    """The data of a ``design`` event of ``GET /studies/{id}/events``: one of the study's designs has ended."""
+
+    change: dict[str, Any] | None = Field(description="The candidate's change; null for the base problem.")

@@ -268,8 +268,14 @@ class DesignRepository:
         offset: int,
         owner: str | None = None,
         outcome: str | None = None,
+        *,
+        idempotency_key: str | None = None,
+        study_id: int | None = None,
+        created_after: datetime | None = None,
+        created_before: datetime | None = None,
     ) -> tuple[list[Design], int]:
-        """Designs newest first (only ``owner``'s, ``status`` and ``outcome`` when given), and how many match."""
+        """Designs newest first, and how many match: only ``owner``'s, and of each filter given
+        the designs that pass it (``created_after`` and ``created_before`` exclusive, aware times)."""
         conditions = []
         if owner is not None:
             conditions.append(Design.owner == owner)
@@ -277,6 +283,14 @@ class DesignRepository:
             conditions.append(Design.status == status.value)
         if outcome is not None:
             conditions.append(Design.outcome == outcome)
+        if idempotency_key is not None:
+            conditions.append(Design.idempotency_key == idempotency_key)
+        if study_id is not None:
+            conditions.append(Design.study_id == study_id)
+        if created_after is not None:
+            conditions.append(Design.created_at > created_after)
+        if created_before is not None:
+            conditions.append(Design.created_at < created_before)
         query = select(Design).where(*conditions).order_by(Design.id.desc()).limit(limit).offset(offset)
         count = select(func.count()).select_from(Design).where(*conditions)
         return list(session.scalars(query).all()), session.scalar(count) or 0

@@ -3,9 +3,12 @@ simulations and pictures (convergence, errors). Its comparisons are a resource o
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
+from functools import partial
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query, Response
+from fastapi import APIRouter, Header, Query, Request, Response
+from fastapi.responses import StreamingResponse
 
 from dse_engine import (
     FieldError,
@@ -19,10 +22,20 @@ from dse_engine import (
 )
 from dse_engine.io import plots
 from dse_engine.simulation.noisy_trajectories import stochastic_trajectories
-from service.api import files
-from service.api.deps import CallerDep, ReadSession, RepositoryDep, SettingsDep
+from service.api import events, files
+from service.api.deps import OWNER, CallerDep, DatabaseDep, ReadSession, RepositoryDep, SettingsDep
 from service.api.files import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
 from service.api.lookups import find_design, refusal, stored_gains, stored_result
+from service.api.polling import (
+    ETAG_HEADER,
+    LINK_HEADER,
+    NOT_MODIFIED,
+    RETRY_AFTER_HEADER,
+    IfNoneMatch,
+    conditional,
+    page_links,
+    retry_after,
+)
 from service.db.models import Design
 from service.db.types import utc_now
 from service.errors import ApiError, problem_responses
@@ -57,8 +70,8 @@ def _detail(repository: DesignRepository, design: Design, max_attempts: int) -> 
     "",
     status_code=202,
     summary="Queue a design",
-    response_description="Accepted; `Location` names the design to poll.",
-    responses=problem_responses(429),
+    response_description="Accepted; `Location` names the design to poll, `Retry-After` when to.",
+    responses={**problem_responses(429), 202: {"headers": RETRY_AFTER_HEADER}},
 )
 def submit_design(
     document: ProblemDocument,
@@ -93,27 +106,98 @@ def submit_design(
     response.headers["Location"] = f"/designs/{design.id}"
     if not submission.created:
         response.headers["Idempotent-Replayed"] = "true"
+    response.headers.update(retry_after(Status(design.status).is_final(), settings.retry_after_seconds))
     return _detail(repository, design, settings.max_attempts)
 
 
-@router.get("", summary="List designs, newest first")
+def _utc(moment: datetime | None) -> datetime | None:
+    """A query's time; one without an offset is UTC."""
+    if moment is None or moment.tzinfo is not None:
+        return moment
+    return moment.replace(tzinfo=UTC)
+
+
+CreatedQuery = Annotated[
+    datetime | None,
+    Query(description="ISO-8601 (UTC when it has no offset); the bound itself is excluded."),
+]
+
+
+@router.get("", summary="List designs, newest first", responses={200: {"headers": LINK_HEADER}})
 def list_designs(
+    request: Request,
+    response: Response,
     session: ReadSession,
     caller: CallerDep,
     status: Status | None = None,
     outcome: Annotated[Outcome | None, Query(description="Only designs that succeeded with this outcome.")] = None,
+    idempotency_key: Annotated[
+        str | None, Query(min_length=1, max_length=255, description="Only the design submitted with this key.")
+    ] = None,
+    study_id: Annotated[
+        int | None, Query(ge=1, le=MAX_DESIGN_ID, description="Only the designs of this study.")
+    ] = None,
+    created_after: CreatedQuery = None,
+    created_before: CreatedQuery = None,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
     offset: Annotated[int, Query(ge=0, le=MAX_DESIGN_ID)] = 0,
 ) -> DesignPage:
-    outcome_value = outcome.value if outcome is not None else None
-    rows, total = DesignRepository.page(session, status, limit, offset, caller.only_own, outcome_value)
+    rows, total = DesignRepository.page(
+        session,
+        status,
+        limit,
+        offset,
+        caller.only_own,
+        outcome.value if outcome is not None else None,
+        idempotency_key=idempotency_key,
+        study_id=study_id,
+        created_after=_utc(created_after),
+        created_before=_utc(created_before),
+    )
+    response.headers.update(page_links(request, limit, offset, total))
     return DesignPage(items=[DesignSummary.from_row(row) for row in rows], total=total, limit=limit, offset=offset)
 
 
-@router.get("/{design_id}", summary="Status, outcome and live progress", responses=problem_responses(404))
-def get_design(design_id: int, session: ReadSession, settings: SettingsDep) -> DesignDetail:
+@router.get(
+    "/{design_id}",
+    summary="Status, outcome and live progress",
+    response_model=DesignDetail,
+    responses={
+        **problem_responses(404),
+        **NOT_MODIFIED,
+        200: {"headers": {**ETAG_HEADER, **RETRY_AFTER_HEADER}},
+    },
+)
+def get_design(
+    design_id: int, session: ReadSession, settings: SettingsDep, if_none_match: IfNoneMatch = None
+) -> Response:
     design = find_design(session, design_id)
-    return DesignDetail.from_row(design, DesignRepository.latest_iteration(session, design), settings.max_attempts)
+    detail = DesignDetail.from_row(design, DesignRepository.latest_iteration(session, design), settings.max_attempts)
+    waiting = retry_after(Status(design.status).is_final(), settings.retry_after_seconds)
+    return conditional(detail, if_none_match, waiting)
+
+
+@router.get(
+    "/{design_id}/events",
+    summary="Progress as server-sent events: each history row and each status change, until the design ends",
+    description="`Last-Event-ID` (sent by an EventSource when it reconnects) resumes after that event. The"
+    " stream reads the database every `DSE_EVENTS_POLL_SECONDS` and ends after the final `status` event.",
+    response_class=StreamingResponse,
+    responses={**events.EVENTS_RESPONSE, **problem_responses(404)},
+)
+def design_events(
+    design_id: int,
+    database: DatabaseDep,
+    caller: CallerDep,
+    settings: SettingsDep,
+    last_event_id: events.LastEventId = None,
+) -> StreamingResponse:
+    # Its own short read, not the request's session, which would stay open as long as the stream.
+    with database.reading() as session:
+        session.info[OWNER] = caller.only_own
+        find_design(session, design_id)
+    snapshot = partial(events.design_snapshot, database, design_id, caller.only_own)
+    return events.event_stream(snapshot, last_event_id, settings)
 
 
 @router.get(
@@ -130,11 +214,14 @@ def get_problem(design_id: int, session: ReadSession) -> ProblemDocument:
     summary="RESULT.json: outcome, history, verification, certificate, performance and gains",
     description="Exactly what `dse design` writes for the same problem. 409 while the design is queued or"
     " running, and when it failed.",
-    responses=problem_responses(404, 409),
+    response_model=DesignResultDocument,
+    responses={**problem_responses(404, 409), **NOT_MODIFIED, 200: {"headers": ETAG_HEADER}},
 )
-def get_result(design_id: int, session: ReadSession, repository: RepositoryDep) -> DesignResultDocument:
+def get_result(
+    design_id: int, session: ReadSession, repository: RepositoryDep, if_none_match: IfNoneMatch = None
+) -> Response:
     stored = stored_result(repository, session, find_design(session, design_id))
-    return DesignResultDocument.model_validate(stored.model_dump())
+    return conditional(DesignResultDocument.model_validate(stored.model_dump()), if_none_match)
 
 
 @router.get(

@@ -2,20 +2,25 @@
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query, Response
+from fastapi import APIRouter, Header, Query, Request, Response
+from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session
 
 from dse_engine import FieldError, ProblemError
 from dse_engine.io import plots
-from service.api.deps import OWNER, CallerDep, ReadSession, RepositoryDep, SettingsDep
+from service.api import events
+from service.api.deps import OWNER, CallerDep, DatabaseDep, ReadSession, RepositoryDep, SettingsDep
 from service.api.files import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
 from service.api.lookups import refusal
+from service.api.polling import LINK_HEADER, RETRY_AFTER_HEADER, page_links, retry_after
 from service.db.models import Study
 from service.db.types import utc_now
 from service.errors import ApiError, problem_responses, summary
 from service.schemas.studies import StudyDetail, StudyLinks, StudyPage, StudyRequest, StudySummary
+from service.status import Status
 from service.store import studies
 from service.store.repository import MAX_DESIGN_ID, DesignRepository, IdempotencyConflict, QueueFull
 
@@ -29,7 +34,7 @@ def _of_the_request(field: str) -> bool:
 
 def _links(study_id: int) -> StudyLinks:
     base = f"/studies/{study_id}"
-    return StudyLinks(self=base, cancel=f"{base}/cancel", ranking=f"{base}/plots/ranking.png")
+    return StudyLinks(self=base, cancel=f"{base}/cancel", ranking=f"{base}/plots/ranking.png", events=f"{base}/events")
 
 
 def _detail(session: Session, study: Study) -> StudyDetail:
@@ -50,8 +55,8 @@ def _find(session: Session, study_id: int) -> Study:
     "",
     status_code=202,
     summary="Queue a study: one design of the problem and one per candidate change",
-    response_description="Accepted; `Location` names the study to poll.",
-    responses=problem_responses(429),
+    response_description="Accepted; `Location` names the study to poll, `Retry-After` when to.",
+    responses={**problem_responses(429), 202: {"headers": RETRY_AFTER_HEADER}},
 )
 def submit_study(
     request: StudyRequest,
@@ -102,11 +107,15 @@ def submit_study(
     if not submission.created:
         response.headers["Idempotent-Replayed"] = "true"
     with repository.database.reading() as session:
-        return _detail(session, session.get(Study, study.id))
+        detail = _detail(session, session.get(Study, study.id))
+    response.headers.update(retry_after(Status(detail.status).is_final(), settings.retry_after_seconds))
+    return detail
 
 
-@router.get("", summary="List studies, newest first")
+@router.get("", summary="List studies, newest first", responses={200: {"headers": LINK_HEADER}})
 def list_studies(
+    request: Request,
+    response: Response,
     session: ReadSession,
     caller: CallerDep,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
@@ -124,12 +133,42 @@ def list_studies(
         )
         for row in rows
     ]
+    response.headers.update(page_links(request, limit, offset, total))
     return StudyPage(items=items, total=total, limit=limit, offset=offset)
 
 
-@router.get("/{study_id}", summary="Status, progress and the ranked results so far", responses=problem_responses(404))
-def get_study(study_id: int, session: ReadSession) -> StudyDetail:
-    return _detail(session, _find(session, study_id))
+@router.get(
+    "/{study_id}",
+    summary="Status, progress and the ranked results so far",
+    responses={**problem_responses(404), 200: {"headers": RETRY_AFTER_HEADER}},
+)
+def get_study(study_id: int, response: Response, session: ReadSession, settings: SettingsDep) -> StudyDetail:
+    detail = _detail(session, _find(session, study_id))
+    response.headers.update(retry_after(Status(detail.status).is_final(), settings.retry_after_seconds))
+    return detail
+
+
+@router.get(
+    "/{study_id}/events",
+    summary="Progress as server-sent events: each design of the study that ends and each status change",
+    description="`Last-Event-ID` (sent by an EventSource when it reconnects) resumes after that event. The"
+    " stream reads the database every `DSE_EVENTS_POLL_SECONDS` and ends after the final `status` event.",
+    response_class=StreamingResponse,
+    responses={**events.EVENTS_RESPONSE, **problem_responses(404)},
+)
+def study_events(
+    study_id: int,
+    database: DatabaseDep,
+    caller: CallerDep,
+    settings: SettingsDep,
+    last_event_id: events.LastEventId = None,
+) -> StreamingResponse:
+    # Its own short read, not the request's session, which would stay open as long as the stream.
+    with database.reading() as session:
+        session.info[OWNER] = caller.only_own
+        _find(session, study_id)
+    snapshot = partial(events.study_snapshot, database, study_id, caller.only_own)
+    return events.event_stream(snapshot, last_event_id, settings)
 
 
 @router.post(
