@@ -12,6 +12,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PATH="$PWD/.venv/bin:$PATH"
 export PYTHONPATH=.
+# The AVX2 OpenBLAS kernels wherever the CPU has them, as the tests use (tests/conftest.py): the paper's
+# ill-conditioned SDPs end at different gains with other kernels.
+if grep -q ' avx2' /proc/cpuinfo 2>/dev/null; then export OPENBLAS_CORETYPE=${OPENBLAS_CORETYPE:-Haswell}; fi
 OUT=scratch/figures
 mkdir -p "$OUT" docs/images
 dse example paper --write-dir scratch > /dev/null  # the paper's cases as problem files, for every part

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 # One OpenBLAS thread per process, as the README advises for a loaded machine: the suite
 # runs designs in two processes at once on two cores (a study's pool, a server and its
@@ -11,9 +12,24 @@ import os
 # start; a value already in the environment is kept.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+
+def _has_avx2() -> bool:
+    try:
+        return " avx2" in Path("/proc/cpuinfo").read_text(encoding="utf-8")
+    except OSError:
+        return False
+
+
+# OpenBLAS picks its kernels by CPU (Clarabel's PSD cones go through it, by scipy's LAPACK), and the paper's
+# ill-conditioned SDPs (G_a's Q spans nine decades) end at visibly different gains with different kernels: G_a's
+# default ρ(S) is 0.6627 with the AVX2 kernels and 0.6463 with the Sandy Bridge ones on one AMD EPYC machine, and
+# was 0.6399 on an earlier machine. Where the CPU has AVX2, the AVX2 (Haswell) kernels are used, as
+# benchmarks/readme_figures.sh does, so that the README's figures are measured again with the kernels that made them.
+if _has_avx2():
+    os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")
+
 import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
 
