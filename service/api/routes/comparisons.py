@@ -2,20 +2,23 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+import json
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Depends, Query, Response
+from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
 from dse_engine import ComparisonOptions, ComparisonResult, FieldError, Gains, ProblemError, compare
 from dse_engine.baselines.comparison import BUILT_IN
 from dse_engine.io import plots
+from dse_engine.model.document import errors_from_validation
 from service.api.deps import OWNER, ReadSession, SettingsDep
 from service.api.files import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
 from service.api.lookups import find_design, stored_gains
 from service.config import Settings
 from service.db.models import Design
-from service.errors import ApiError, problem_responses
+from service.errors import ApiError, problem_responses, summary
 from service.schemas.comparisons import Comparison, ComparisonRequest
 from service.schemas.designs import has_gains
 from service.store.repository import DesignRepository
@@ -90,11 +93,64 @@ def compare_design(
     return Comparison(design_id=design.id, **dict(result))
 
 
+# The plot's own defaults: a picture wants a short horizon and enough runs for its 5–95 % band.
+PLOT_STEPS, PLOT_RUNS = 200, 20
+
+
+def _described(name: str, more: str = "") -> str:
+    """The description of the POST body's field ``name``, for the query parameter of the same name."""
+    return f"{ComparisonRequest.model_fields[name].description}{more}"
+
+
+def comparison_query(
+    steps: Annotated[int, Query(description=_described("steps", f" Default {PLOT_STEPS}."))] = PLOT_STEPS,
+    runs: Annotated[int, Query(description=_described("runs", f" Default {PLOT_RUNS}."))] = PLOT_RUNS,
+    seed: Annotated[int, Query(description=_described("seed"))] = 0,
+    estimators: Annotated[
+        list[str] | None, Query(description=_described("estimators", " Repeat for each estimator."))
+    ] = None,
+    link_loss: Annotated[
+        str | None,
+        Query(description=_described("link_loss", ' In JSON: `0.1` or `{"1->2": 0.1}`.')),
+    ] = None,
+    consensus_gain: Annotated[float | None, Query(description=_described("consensus_gain"))] = None,
+    noise: Annotated[
+        str | None,
+        Query(description=_described("noise", ' In JSON, as in the body: `{"process": 0.01, "measurement": 0.1}`.')),
+    ] = None,
+) -> ComparisonOptions:
+    """The parameters of ``POST /designs/{id}/comparisons`` from the query string, checked as the body is:
+    the same names, and ``noise`` and ``link_loss``, which may be objects in the body, as JSON. What the
+    body's model refuses is a 422 naming ``query.<field>``; what the comparison refuses, named as for the body."""
+    given = {"steps": steps, "runs": runs, "seed": seed, "estimators": estimators, "consensus_gain": consensus_gain}
+    values: dict[str, Any] = {name: value for name, value in given.items() if value is not None}
+    errors = []
+    for name, text in (("noise", noise), ("link_loss", link_loss)):
+        if text is None:
+            continue
+        try:
+            values[name] = json.loads(text)
+        except json.JSONDecodeError as error:
+            errors.append(FieldError(f"query.{name}", f"query.{name} is not JSON ({error}): {_described(name)}"))
+    try:
+        request = ComparisonRequest.model_validate(values)
+    except ValidationError as error:
+        errors += [
+            FieldError(f"query.{item.field}", f"query.{item.message}")
+            for item in errors_from_validation(error, ComparisonRequest)
+        ]
+    if errors:
+        detail = f"The comparison parameters are invalid: {summary(errors)}."
+        raise ApiError(422, detail, title="Invalid comparison request", errors=errors)
+    return ComparisonOptions.model_validate(request.model_dump())
+
+
 @router.get(
     "/{design_id}/plots/comparison.{format}",
     summary="RMSE against time of each estimator (worst node, 5–95 % band), log scale",
-    description="The comparison of `POST /designs/{id}/comparisons` with these parameters and the design's"
-    " own noise (or `process_noise` and `measurement_noise`, each a variance σ² meaning σ²I).",
+    description="The comparison of `POST /designs/{id}/comparisons` with the same parameters, named and"
+    " checked as in its body; `noise` and `link_loss` are JSON here. Only the defaults differ:"
+    f" `steps` {PLOT_STEPS} and `runs` {PLOT_RUNS}. `noise` defaults to the design's `options.noise`.",
     response_class=Response,
     responses=IMAGE_RESPONSE,
 )
@@ -103,30 +159,12 @@ def comparison_plot(
     format: Format,
     session: ReadSession,
     settings: SettingsDep,
-    steps: Annotated[int, Query(ge=0)] = 200,
-    runs: Annotated[int, Query(ge=1)] = 20,
-    seed: Annotated[int, Query(ge=0)] = 0,
-    estimators: Annotated[list[str] | None, Query(description="Repeat for each estimator.")] = None,
-    link_loss: Annotated[float, Query(ge=0, lt=1)] = 0.0,
-    consensus_gain: Annotated[float | None, Query(gt=0)] = None,
-    process_noise: Annotated[float | None, Query(ge=0)] = None,
-    measurement_noise: Annotated[float | None, Query(ge=0)] = None,
+    options: Annotated[ComparisonOptions, Depends(comparison_query)],
     width: Width = plots.DEFAULT_WIDTH,
     height: Height = plots.DEFAULT_HEIGHT,
 ) -> Response:
     design = find_design(session, design_id)
-    values: dict = {
-        "steps": steps,
-        "runs": runs,
-        "seed": seed,
-        "link_loss": link_loss,
-        "consensus_gain": consensus_gain,
-    }
-    if estimators:
-        values["estimators"] = estimators
-    if process_noise is not None or measurement_noise is not None:
-        values["noise"] = {"process": process_noise or 0.0, "measurement": measurement_noise or 0.0}
-    result = run_comparison(session, design, ComparisonOptions.model_validate(values), settings)
+    result = run_comparison(session, design, options, settings)
     title = f"Design {design.id} against the Kalman baselines"
     image = plots.comparison_plot(result, format=format.value, width=width, height=height, title=title)
     return Response(image, media_type=IMAGE_MEDIA_TYPES[format])
