@@ -21,6 +21,7 @@ from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
 from dse_engine.baselines.kalman import KalmanError, steady_state_predictor
 from dse_engine.checks.detectability import unobservable_subspace
+from dse_engine.checks.information_floor import InformationFloorError, information_floor_mse
 from dse_engine.checks.loss import loss_figures
 from dse_engine.checks.quality import Certificate, Performance
 from dse_engine.checks.verification import (
@@ -184,5 +185,16 @@ def performance(problem: Problem, gains: Gains, dynamics: ErrorDynamics | None =
         rate_floor=rate_floor(problem),
         steady_state_mse=mse,
         centralized_kalman_mse=centralized_kalman_mse(problem),
+        information_floor_mse=_information_floor(problem),
         **loss_figures(problem, gains, S),
     )
+
+
+def _information_floor(problem: Problem) -> dict[str, float] | None:
+    """The information floor per node; None where :func:`information_floor_mse` gives a reason instead."""
+    if problem.noise is None:
+        return None
+    try:
+        return information_floor_mse(problem)
+    except InformationFloorError:
+        return None

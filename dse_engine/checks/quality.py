@@ -46,6 +46,16 @@ class Performance(BaseModel):
     centralized_kalman_mse: dict[str, float] | None = Field(
         None, description="The same for the centralised steady-state Kalman predictor with all sensors: the floor."
     )
+    information_floor_mse: dict[str, float] | None = Field(
+        None,
+        description=(
+            "Per node i, tr Cov(x(t) | y_j(τ), τ ≤ t − 1 − d(j, i)), d the hop distance from j to i: the least"
+            " steady-state MSE of any estimator, linear or not, with eq. (observer)'s timing (one message per edge"
+            " per step, each computed from measurements up to the step before). Where the design meets it, only a"
+            " change of network or sensors lowers the MSE. Null without noise, above"
+            " dse_engine.checks.information_floor.MAX_FLOOR_STEPS, or when some node has no finite floor."
+        ),
+    )
     loss_margin: float | None = Field(
         None,
         description=(
