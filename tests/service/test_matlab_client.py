@@ -163,7 +163,7 @@ def test_paper_gb_from_octave(server: Server, tmp_path: Path) -> None:
         lengths = cellfun(@numel, struct2cell(s.error_norms));
         summary = struct('by_path', by_path, 'by_struct', by_struct, 'first', first.status, ...
             'second', second.status, 'outcome', r.outcome, 'steps', s.steps, 'lengths', lengths(:)', ...
-            'early', early);
+            'early', early, 'rho', max(abs(eig(g.S))), 'verified_rho', r.verification.spectral_radius);
         """
         + write_json("summary"),
         tmp_path,
@@ -194,6 +194,8 @@ def test_paper_gb_from_octave(server: Server, tmp_path: Path) -> None:
     for edge in gains["M"]:
         np.testing.assert_array_equal(loaded[f"M_{edge['source']}_{edge['target']}"], np.array(edge["M"]))
     assert loaded["S"].shape == (25, 25)
+    # In Octave, max(abs(eig(c.gains(id).S))) is the design's verified ρ(S).
+    assert summary["rho"] == pytest.approx(summary["verified_rho"], rel=1e-9)
 
     simulation = client.post(f"/designs/{by_path}/simulations", json={"steps": 40}).json()
     assert summary["steps"] == 40 and summary["lengths"] == [41] * 5
