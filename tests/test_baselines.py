@@ -168,12 +168,18 @@ def test_on_the_paper_plant_the_distributed_estimators_are_far_from_the_floor(pa
     assert rows["kalman_consensus"].mean_mse is None
 
     data = json.loads(json.dumps(comparison.model_dump(mode="json")))
-    assert set(data) == {"estimators", "summary"}
+    assert set(data) == {"estimators", "summary", "information_floor"}
     assert set(data["estimators"]["design"]) == {"status", "message", "rmse", "steady_state_mse"}
     assert data["estimators"]["kalman_consensus"]["rmse"] is None
     assert list(data["estimators"]["design"]["rmse"]) == list(problem.node_ids)
     assert len(data["estimators"]["design"]["rmse"]["1"]) == 501
-    assert set(data["summary"][0]) == {"estimator", "mean_mse", "worst_mse", "ratio_to_centralized"}
+    assert set(data["summary"][0]) == {
+        "estimator",
+        "mean_mse",
+        "worst_mse",
+        "ratio_to_centralized",
+        "ratio_to_information_floor",
+    }
 
     png = comparison_plot(comparison, width=400, height=300)
     assert png.startswith(b"\x89PNG")

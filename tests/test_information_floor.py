@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from dse_engine import DesignOptions, Problem, design, paper_problem
+from dse_engine import ComparisonOptions, DesignOptions, Problem, compare, design, paper_problem
 from dse_engine.checks import information_floor as floor_module
 from dse_engine.checks.information_floor import InformationFloorError, hop_distances, information_floor_mse
 from dse_engine.checks.performance import centralized_kalman_mse, performance
@@ -251,3 +251,27 @@ def test_fast_and_cached_on_a_hundred_stacked_states():
     assert information_floor_mse(problem) == floor
     central = centralized_kalman_mse(problem)
     assert all(floor[k] >= central[k] * (1 - 1e-9) for k in problem.node_ids)
+
+
+def test_a_comparison_shows_the_floor_beside_the_centralised_one():
+    problem = paper_problem("gb")
+    result = design(problem.with_options(DesignOptions(objective="min_variance", noise=NOISE)))
+    options = ComparisonOptions(runs=20, steps=300, seed=1, noise=NOISE, estimators=["design", "centralized_kalman"])
+    comparison = compare(problem, {"design": result.gains}, options)
+    floor = comparison.information_floor
+    assert floor.per_node == information_floor_mse(_paper("gb")) and floor.message is None
+    assert floor.mean == pytest.approx(np.mean(list(floor.per_node.values())), rel=1e-12)
+    rows = {row.estimator: row for row in comparison.summary}
+    assert rows["design"].ratio_to_information_floor == pytest.approx(rows["design"].mean_mse / floor.mean)
+    assert rows["centralized_kalman"].ratio_to_information_floor < 1  # it has every measurement at once
+    data = comparison.model_dump(mode="json")
+    assert set(data["information_floor"]) == {"per_node", "mean", "message"}
+
+
+def test_a_comparison_says_why_there_is_no_floor():
+    problem = Problem.build(
+        np.diag([1.5, 0.5]), [np.eye(2)[[0]], np.eye(2)[[1]]], [("2", "1")], options=DesignOptions(noise=NOISE)
+    )
+    options = ComparisonOptions(runs=2, steps=20, estimators=["centralized_kalman"])
+    floor = compare(problem, {}, options).information_floor
+    assert floor.per_node is None and floor.mean is None and "node '2' has no finite floor" in floor.message

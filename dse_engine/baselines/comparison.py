@@ -13,6 +13,10 @@ the Kalman-type filters.
 - ``kalman_consensus``: Olfati-Saber's Kalman consensus filter over the same graph (:mod:`dse_engine.baselines.kcf`).
 
 The centralised and local filters need no messages, so link_loss does not touch them.
+
+Beside the estimators, ``information_floor`` is the least steady-state MSE at each node of any estimator with
+eq. (observer)'s timing (:mod:`dse_engine.checks.information_floor`): an estimator at it can only be beaten by
+changing the network or the sensors.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from scipy.linalg import block_diag
 from dse_engine.baselines.kalman import KalmanError, steady_state_predictor
 from dse_engine.baselines.kcf import COVARIANCE_LIMIT, KalmanConsensus, default_consensus_gain
 from dse_engine.checks.detectability import is_detectable
+from dse_engine.checks.information_floor import InformationFloorError, information_floor_mse
 from dse_engine.checks.second_moment import mean_square_stable
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains
@@ -88,6 +93,27 @@ class SummaryRow(BaseModel):
     mean_mse: float | None = Field(description="Mean over nodes of the steady-state MSE.")
     worst_mse: float | None = Field(description="Largest steady-state MSE of any node.")
     ratio_to_centralized: float | None = Field(description="mean_mse over centralized_kalman's, when both ran.")
+    ratio_to_information_floor: float | None = Field(
+        None,
+        description="mean_mse over the information floor's mean, when both exist; near 1, only the network can help.",
+    )
+
+
+class InformationFloor(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+    per_node: dict[str, float] | None = Field(
+        None,
+        description=(
+            "Per node i, tr Cov(x(t) | y_j(τ), τ ≤ t − 1 − d(j, i)), d the hop distance from j to i: the least"
+            " steady-state MSE of any estimator with eq. (observer)'s timing, one message per edge per step"
+            " computed from measurements up to the step before. Lost messages only remove information, so it"
+            " bounds the lossy MSE too. A filter that forwards a measurement in the step it is taken (the Kalman"
+            " consensus filter) gains one hop and may go below it."
+        ),
+    )
+    mean: float | None = Field(None, description="Mean over nodes of per_node.")
+    message: str | None = Field(None, description="Why the floor is null, when it is.")
 
 
 class ComparisonResult(BaseModel):
@@ -97,6 +123,7 @@ class ComparisonResult(BaseModel):
 
     estimators: dict[str, EstimatorResult]
     summary: list[SummaryRow]
+    information_floor: InformationFloor
     steps: int = Field(exclude=True)
     consensus_gain: float = Field(exclude=True)
 
@@ -247,7 +274,15 @@ def _consensus(problem: Problem, setup: Setup, x0: Matrix, gain: float) -> Estim
     return result.model_copy(update={"message": message})
 
 
-def _summary(results: dict[str, EstimatorResult]) -> list[SummaryRow]:
+def _information_floor(problem: Problem, setup: Setup) -> InformationFloor:
+    try:
+        per_node = information_floor_mse(problem, setup.noise)
+    except InformationFloorError as error:
+        return InformationFloor(message=str(error))
+    return InformationFloor(per_node=per_node, mean=float(np.mean(list(per_node.values()))))
+
+
+def _summary(results: dict[str, EstimatorResult], information_floor: InformationFloor) -> list[SummaryRow]:
     def mean_and_worst(result: EstimatorResult) -> tuple[float | None, float | None]:
         if result.status != "ok":
             return None, None
@@ -260,7 +295,16 @@ def _summary(results: dict[str, EstimatorResult]) -> list[SummaryRow]:
     for name, result in results.items():
         mean, worst = mean_and_worst(result)
         ratio = None if mean is None or not floor else mean / floor
-        rows.append(SummaryRow(estimator=name, mean_mse=mean, worst_mse=worst, ratio_to_centralized=ratio))
+        to_information = None if mean is None or not information_floor.mean else mean / information_floor.mean
+        rows.append(
+            SummaryRow(
+                estimator=name,
+                mean_mse=mean,
+                worst_mse=worst,
+                ratio_to_centralized=ratio,
+                ratio_to_information_floor=to_information,
+            )
+        )
     return rows
 
 
@@ -302,4 +346,11 @@ def compare(
             results[name] = _consensus(problem, setup, x0, gain)
         else:
             results[name] = _design(problem, as_gains(problem, gain_sets[name]), setup, x0)
-    return ComparisonResult(estimators=results, summary=_summary(results), steps=setup.steps, consensus_gain=gain)
+    information_floor = _information_floor(problem, setup)
+    return ComparisonResult(
+        estimators=results,
+        summary=_summary(results, information_floor),
+        information_floor=information_floor,
+        steps=setup.steps,
+        consensus_gain=gain,
+    )

@@ -28,13 +28,14 @@ import numpy as np
 from dse_engine.baselines.kalman import KalmanError, steady_state_predictor
 from dse_engine.model.graph import digraph
 from dse_engine.model.matrices import Matrix
+from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
 
 # Largest Σ_i (D_i + 1), the Kalman steps of every node together (D_i: node i's largest hop distance to a
 # sensor), for which the floor is computed: 10⁴ steps take 0.5–3 s. Above it the floor is null.
 MAX_FLOOR_STEPS = 20_000
 
-_cache: weakref.WeakKeyDictionary[Problem, dict[int, dict[str, float]]] = weakref.WeakKeyDictionary()
+_cache: weakref.WeakKeyDictionary[Problem, dict[tuple[Noise, int], dict[str, float]]] = weakref.WeakKeyDictionary()
 
 
 class InformationFloorError(ValueError):
@@ -104,30 +105,29 @@ def delayed_prediction(
     return P
 
 
-def information_floor_mse(problem: Problem, *, hops_saved: int = 0) -> dict[str, float]:
+def information_floor_mse(problem: Problem, noise: Noise | None = None, *, hops_saved: int = 0) -> dict[str, float]:
     """Per node i, the least steady-state E‖x(t) − x̂_i(t)‖² of any estimator with the observer's timing.
 
     Node i knows y_j(τ) for τ ≤ t − 1 − max(d(j, i) − hops_saved, 0). ``hops_saved = 0`` is eq. (observer)'s
     timing; ``hops_saved = 1`` is that of a scheme that forwards a measurement in the step it is taken (the
-    Kalman consensus filter). Cached per problem.
+    Kalman consensus filter). ``noise``: the covariances, ``problem.noise`` by default. Cached per problem and noise.
 
     Raises
     ------
     InformationFloorError
-        Without ``problem.noise``; above :data:`MAX_FLOOR_STEPS`; when the floor does not exist at some node
+        Without noise; above :data:`MAX_FLOOR_STEPS`; when the floor does not exist at some node
         (the sensors that reach it cannot detect an unstable mode of A, or one of them is noise-free).
     """
-    noise = problem.noise
+    noise = problem.noise if noise is None else noise
     if noise is None:
         raise InformationFloorError("the information floor needs noise (options.noise)")
     cached = _cache.setdefault(problem, {})
-    if hops_saved not in cached:
-        cached[hops_saved] = _floor(problem, hops_saved)
-    return dict(cached[hops_saved])
+    if (noise, hops_saved) not in cached:
+        cached[noise, hops_saved] = _floor(problem, noise, hops_saved)
+    return dict(cached[noise, hops_saved])
 
 
-def _floor(problem: Problem, hops_saved: int) -> dict[str, float]:
-    noise = problem.noise
+def _floor(problem: Problem, noise: Noise, hops_saved: int) -> dict[str, float]:
     n = problem.n_states
     floor = {}
     try:
