@@ -11,7 +11,7 @@ from importlib.metadata import version
 from fastapi import FastAPI
 
 from service.api.body_limit import BodySizeLimit, document_body_limit
-from service.api.docs import document_links
+from service.api.docs import document_constraints, document_links
 from service.api.main import api_router
 from service.api.methods import HeadAsGet
 from service.config import Settings, get_settings
@@ -66,4 +66,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(api_router)
     document_body_limit(app)
     document_links(app)
+    document_constraints(app)
     return app

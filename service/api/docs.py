@@ -92,3 +92,46 @@ def document_links(app: FastAPI) -> None:
         return schema
 
     app.openapi = openapi  # type: ignore[method-assign]
+
+
+# What the problem document's checks require beyond its pydantic types, in JSON Schema where it can be said (the
+# rest is in the descriptions): so that generated clients and property-based testers send what is accepted.
+# (schema, property): keywords for the property's array (a nullable one's array variant), and for its rows.
+PROBLEM_CONSTRAINTS: dict[tuple[str, str], tuple[dict[str, Any], dict[str, Any]]] = {
+    ("SystemSpec", "A"): ({"minItems": 1}, {"minItems": 1}),
+    ("SystemSpec", "B"): ({"minItems": 1}, {"minItems": 1}),
+    ("NodeSpec", "C"): ({}, {"minItems": 1}),
+    ("ProblemDocument", "nodes"): ({"minItems": 1}, {}),
+    ("ProblemDocument", "adjacency"): ({"minItems": 1}, {"minItems": 1, "items": {"type": "integer", "enum": [0, 1]}}),
+}
+PROBLEM_RULES = {
+    ("SystemSpec", "A"): "A is square, n×n with n ≥ 1; every entry a finite number.",
+    ("SystemSpec", "B"): "B has n rows of equal length m ≥ 1.",
+    ("NodeSpec", "C"): "Each row has n entries (the number of states).",
+    ("ProblemDocument", "nodes"): "Node ids are unique (compared as text).",
+    ("ProblemDocument", "edges"): "Each edge names two different nodes of nodes; no edge twice.",
+    ("ProblemDocument", "adjacency"): "N×N for the N nodes, entries 0 or 1, zero diagonal.",
+}
+
+
+def document_constraints(app: FastAPI) -> None:
+    """Add :data:`PROBLEM_CONSTRAINTS` and :data:`PROBLEM_RULES` to the OpenAPI components of the problem document."""
+    build = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        schema = build()
+        components = schema.get("components", {}).get("schemas", {})
+        for (name, field), rule in PROBLEM_RULES.items():
+            prop = components.get(name, {}).get("properties", {}).get(field)
+            if prop is None or rule in prop.get("description", ""):
+                continue  # not in this document, or added before: the document is cached
+            prop["description"] = f"{prop.get('description', '')} {rule}".strip()
+            outer, rows = PROBLEM_CONSTRAINTS.get((name, field), ({}, {}))
+            for array in [prop, *prop.get("anyOf", [])]:
+                if array.get("type") == "array":
+                    array.update(outer)
+                    if rows and array.get("items", {}).get("type") == "array":
+                        array["items"].update(rows)
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
