@@ -95,7 +95,10 @@ class SummaryRow(BaseModel):
     ratio_to_centralized: float | None = Field(description="mean_mse over centralized_kalman's, when both ran.")
     ratio_to_information_floor: float | None = Field(
         None,
-        description="mean_mse over the information floor's mean, when both exist; near 1, only the network can help.",
+        description=(
+            "mean_mse over the information floor's mean, when both exist; near 1, only the network can help."
+            " mean_mse is a Monte Carlo estimate, so a design at the floor may show a little below 1."
+        ),
     )
 
 
