@@ -99,7 +99,7 @@ def document_links(app: FastAPI) -> None:
 # (schema, property): keywords for the property's array (a nullable one's array variant), and for its rows.
 PROBLEM_CONSTRAINTS: dict[tuple[str, str], tuple[dict[str, Any], dict[str, Any]]] = {
     ("SystemSpec", "A"): ({"minItems": 1}, {"minItems": 1}),
-    ("SystemSpec", "B"): ({"minItems": 1}, {"minItems": 1}),
+    ("SystemSpec", "B"): ({"minItems": 1}, {}),  # a row may be empty: B = [[]] is a plant without input
     ("NodeSpec", "C"): ({}, {"minItems": 1}),
     ("ProblemDocument", "nodes"): ({"minItems": 1}, {}),
     ("ProblemDocument", "adjacency"): ({"minItems": 1}, {"minItems": 1, "items": {"type": "integer", "enum": [0, 1]}}),

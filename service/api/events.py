@@ -52,7 +52,20 @@ EVENTS_RESPONSE: dict[int | str, dict[str, Any]] = {
         " cancel_requested, message, error}` (for a study `{id, status, objective, designs, finished}`);"
         " a study also sends `event: design` with the summary of each of its designs that ends. Comments"
         " (`: keep-alive`) keep an idle connection open; the stream ends after the final `status` event.",
-        "content": {EVENT_STREAM: {"schema": {"type": "string"}}},
+        # Before OpenAPI 3.2 the schema of an event stream describes each event.
+        "content": {
+            EVENT_STREAM: {
+                "schema": {
+                    "type": "object",
+                    "required": ["id", "event", "data"],
+                    "properties": {
+                        "id": {"type": "string", "pattern": "^[0-9]+$"},
+                        "event": {"type": "string", "enum": ["status", "iteration", "design"]},
+                        "data": {"type": "string", "description": "The event's JSON document."},
+                    },
+                }
+            }
+        },
     }
 }
 

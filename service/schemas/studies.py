@@ -38,6 +38,11 @@ class StudyLinks(BaseModel):
     ranking: str
     events: str = Field(description="Progress as server-sent events (text/event-stream).")
 
+    @classmethod
+    def of(cls, study_id: int) -> StudyLinks:
+        base = f"/studies/{study_id}"
+        return cls(self=base, cancel=f"{base}/cancel", ranking=f"{base}/plots/ranking.png", events=f"{base}/events")
+
 
 class StudyDetail(StudyDocument):
     """The study document: ranked results so far, the best, and what it buys in a sentence."""

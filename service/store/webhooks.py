@@ -162,8 +162,7 @@ def enqueue_final(session: Session, design_id: int, now: datetime) -> None:
     if study is None or unfinished:
         return
     status = Status.CANCELLED if study.cancel_requested else Status.SUCCEEDED  # as service.store.studies.status
-    base = f"/studies/{study.id}"
-    links = StudyLinks(self=base, cancel=f"{base}/cancel", ranking=f"{base}/plots/ranking.png")
+    links = StudyLinks.of(study.id)
     _add_messages(
         session, STUDY_FINISHED, study.owner, _jsonable({"id": study.id, "status": status, "links": links}), now, now
     )

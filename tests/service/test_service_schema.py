@@ -38,6 +38,8 @@ SMALL = {
     "max_body_bytes": 20_000,
 }
 EXAMPLES_PER_OPERATION = 25
+# What refuses a schema-violating request: schemathesis's list, and 413 for a generated body above max_body_bytes.
+REJECTIONS = ["400", "401", "403", "404", "405", "406", "409", "413", "415", "422", "428", "429", "5xx"]
 KEY = "schemathesis-key"
 
 statuses: Counter[tuple[str, int]] = Counter()
@@ -64,7 +66,12 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 # leaves it out, or garbles it, in the cases that test the authentication itself.
 schema = schemathesis.openapi.from_dict(
     create_app(Settings(database_url="sqlite://", **SMALL)).openapi(),
-    config=SchemathesisConfig.from_dict({"auth": {"openapi": {"HTTPBearer": {"bearer": KEY}}}}),
+    config=SchemathesisConfig.from_dict(
+        {
+            "auth": {"openapi": {"HTTPBearer": {"bearer": KEY}}},
+            "checks": {"negative_data_rejection": {"expected-statuses": REJECTIONS}},
+        }
+    ),
 )
 
 

@@ -173,16 +173,10 @@ def test_a_finished_study_is_delivered_once(server: Server, receiver: Receiver) 
     (request,) = wait_for(lambda: receiver.at("/studies") or None, "the study's message")
     message = verified(endpoint["secret"], request)
     assert message["type"] == "study.finished"
-    assert message["data"] == {
-        "id": study["id"],
-        "status": "succeeded",
-        "links": {
-            "self": f"/studies/{study['id']}",
-            "cancel": f"/studies/{study['id']}/cancel",
-            "ranking": f"/studies/{study['id']}/plots/ranking.png",
-        },
-    }
-    assert server.client.get(f"/studies/{study['id']}").json()["status"] == "succeeded"
+    finished = server.client.get(f"/studies/{study['id']}").json()
+    assert finished["status"] == "succeeded"
+    # the message's links are the study document's own
+    assert message["data"] == {"id": study["id"], "status": "succeeded", "links": finished["links"]}
     assert len(deliveries(server.client, endpoint["id"])) == 1  # not one per design of the study
 
 

@@ -9,6 +9,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import StreamingResponse
+from pydantic import BeforeValidator
 
 from dse_engine import (
     FieldError,
@@ -117,8 +118,20 @@ def _utc(moment: datetime | None) -> datetime | None:
     return moment.replace(tzinfo=UTC)
 
 
+def _iso_8601(value: object) -> object:
+    """pydantic takes a number as a Unix time; a query's time is ISO-8601 text only, as its schema says."""
+    if isinstance(value, str):
+        try:
+            float(value)
+        except ValueError:
+            return value
+        raise ValueError(f"expected an ISO-8601 date and time such as 2026-12-16T20:00:00Z, got the number {value}")
+    return value
+
+
 CreatedQuery = Annotated[
     datetime | None,
+    BeforeValidator(_iso_8601),
     Query(description="ISO-8601 (UTC when it has no offset); the bound itself is excluded."),
 ]
 

@@ -32,15 +32,10 @@ def _of_the_request(field: str) -> bool:
     return field.split("[", 1)[0].split(".", 1)[0] in ("changes", "objective")
 
 
-def _links(study_id: int) -> StudyLinks:
-    base = f"/studies/{study_id}"
-    return StudyLinks(self=base, cancel=f"{base}/cancel", ranking=f"{base}/plots/ranking.png", events=f"{base}/events")
-
-
 def _detail(session: Session, study: Study) -> StudyDetail:
     document, _, failed = studies.answer(session, study)
     return StudyDetail(
-        **dict(document), id=study.id, created_at=study.created_at, failed_designs=failed, links=_links(study.id)
+        **dict(document), id=study.id, created_at=study.created_at, failed_designs=failed, links=StudyLinks.of(study.id)
     )
 
 
@@ -129,7 +124,7 @@ def list_studies(
             objective=row.objective,
             total=row.total,
             created_at=row.created_at,
-            links=_links(row.id),
+            links=StudyLinks.of(row.id),
         )
         for row in rows
     ]
