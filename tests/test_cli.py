@@ -338,7 +338,8 @@ def test_design_plan_lists_the_programs_without_solving(tmp_path, capsys):
     problem = write_json(tmp_path / "gb.json", paper_document("gb"))
     assert main(["design", str(problem), "--plan", "--objective", "fastest"]) == EXIT_OK
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0] == "N·n_x = 25, objective fastest, lyapunov auto:" and "1. rate_retry" in lines[1]
+    assert lines[0] == "N·n_x = 25, objective fastest, lyapunov auto:" and "1. block_diagonal" in lines[1]
+    assert "2. rate_retry" in lines[2]
     output = tmp_path / "plan.json"
     assert main(["design", str(problem), "--plan", "--lyapunov", "factor_width", "-o", str(output)]) == EXIT_OK
     rungs = json.loads(output.read_text(encoding="utf-8"))["rungs"]

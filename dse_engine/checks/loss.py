@@ -92,14 +92,22 @@ def gains_loss_bound(problem: Problem, gains: Gains) -> float:
     return bound
 
 
-def loss_margin(problem: Problem, gains: Gains, S: Matrix | None = None, tolerance: float = MARGIN_TOLERANCE) -> Margin:
+def loss_margin(
+    problem: Problem,
+    gains: Gains,
+    S: Matrix | None = None,
+    tolerance: float = MARGIN_TOLERANCE,
+    radius: float | None = None,
+) -> Margin:
     """The largest uniform loss probability p with mean-square stable errors on all of [0, p].
 
-    ``S``: the gains' error matrix, if already built. None (with a note) when the
-    errors are not stable without loss or ρ(T) could not be computed.
+    ``S`` and ``radius``: the gains' error matrix and ρ(S), if already computed (the verification's). None
+    (with a note) when the errors are not stable without loss or ρ(T) could not be computed.
     """
     moment = SecondMoment(problem, gains, S)
-    if not spectral_radius(moment.S) < 1:
+    if radius is None:
+        radius = spectral_radius(moment.S)
+    if not radius < 1:
         return Margin(None, "the errors are not stable without loss (ρ(S) ≥ 1); loss_margin is null")
     edges = len(problem.edges)
     if edges == 0:
@@ -118,7 +126,7 @@ def loss_margin(problem: Problem, gains: Gains, S: Matrix | None = None, toleran
 
     bound = gains_loss_bound(problem, gains)
     grid = [bound * k / GRID_POINTS for k in range(1, GRID_POINTS + 1)]
-    lo, f_lo = 0.0, spectral_radius(moment.S) ** 2 - 1
+    lo, f_lo = 0.0, radius**2 - 1
     seen = [(lo, f_lo)]
     for p in grid:
         value = excess(p)  # at the gains' bound, when below 1, T is unstable by the floor's argument
@@ -229,7 +237,7 @@ def lossy_mse(
     return np.array([np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(N)]), None
 
 
-def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None) -> dict:
+def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius: float | None = None) -> dict:
     """Performance's loss fields: loss_margin, loss_floor, lossy_steady_state_mse and loss_note.
 
     lossy_steady_state_mse only when the problem's options carry a ``link_loss``.
@@ -243,7 +251,7 @@ def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None) -> dic
         reason = f"N·n_x = {size} exceeds {MAX_LOSS_STATES}, the limit of the loss figures of every design"
         notes.append(f"{reason}; loss_margin is null (dse_engine.checks.loss.loss_margin computes it)")
     else:
-        margin = loss_margin(problem, gains, S)
+        margin = loss_margin(problem, gains, S, radius=radius)
         figures["loss_margin"] = margin.value
         if margin.note:
             notes.append(margin.note)

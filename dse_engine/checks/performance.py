@@ -186,7 +186,7 @@ def performance(problem: Problem, gains: Gains, dynamics: ErrorDynamics | None =
         steady_state_mse=mse,
         centralized_kalman_mse=centralized_kalman_mse(problem),
         information_floor_mse=_information_floor(problem),
-        **loss_figures(problem, gains, S),
+        **loss_figures(problem, gains, S, radius),
     )
 
 

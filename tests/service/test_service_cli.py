@@ -11,6 +11,8 @@ from pathlib import Path
 
 from service_problems import quick
 
+from service.db import migrate
+
 DSE = str(Path(sys.executable).with_name("dse"))
 
 
@@ -27,7 +29,7 @@ def test_db_upgrade_creates_the_schema_with_alembic(tmp_path: Path) -> None:
         (revision,) = connection.execute("SELECT version_num FROM alembic_version").fetchone()
         (journal,) = connection.execute("PRAGMA journal_mode").fetchone()
     assert {"designs", "design_iterations", "gain_matrices"} <= tables
-    assert revision == "0004" and journal == "wal"
+    assert revision == migrate.head_revision() and journal == "wal"
     assert run("db", "upgrade", DSE_DATABASE_URL=f"sqlite:///{path}").returncode == 0
 
 

@@ -44,7 +44,7 @@ def test_the_migrations_give_exact_column_types(postgres_url: str) -> None:
             revision = session.scalar(text("SELECT version_num FROM alembic_version"))
     finally:
         database.dispose()
-    assert revision == "0004"
+    assert revision == migrate.head_revision()
     # Gains are raw float64 bytes; iteration figures are IEEE doubles, not numeric text or float4.
     assert types["gain_matrices.values"] == "bytea"
     for column in ("objective", "complementarity_gap", "spectral_radius", "nmi_max_eigenvalue", "seconds"):
