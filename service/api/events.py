@@ -44,6 +44,10 @@ LastEventId = Annotated[
     int | None,
     Header(ge=0, description="The id of the last event received: the stream resumes after it."),
 ]
+EVENTS_DESCRIPTION = (
+    "`Last-Event-ID` (sent by an EventSource when it reconnects) resumes after that event. The stream reads the"
+    " database every `DSE_EVENTS_POLL_SECONDS` and ends after the final `status` event."
+)
 EVENTS_RESPONSE: dict[int | str, dict[str, Any]] = {
     200: {
         "description": "Server-sent events, one per history row and one per status change, each with an `id`"

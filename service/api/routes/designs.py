@@ -193,8 +193,7 @@ def get_design(
 @router.get(
     "/{design_id}/events",
     summary="Progress as server-sent events: each history row and each status change, until the design ends",
-    description="`Last-Event-ID` (sent by an EventSource when it reconnects) resumes after that event. The"
-    " stream reads the database every `DSE_EVENTS_POLL_SECONDS` and ends after the final `status` event.",
+    description=events.EVENTS_DESCRIPTION,
     response_class=StreamingResponse,
     responses={**events.EVENTS_RESPONSE, **problem_responses(404)},
 )

@@ -146,8 +146,7 @@ def get_study(study_id: int, response: Response, session: ReadSession, settings:
 @router.get(
     "/{study_id}/events",
     summary="Progress as server-sent events: each design of the study that ends and each status change",
-    description="`Last-Event-ID` (sent by an EventSource when it reconnects) resumes after that event. The"
-    " stream reads the database every `DSE_EVENTS_POLL_SECONDS` and ends after the final `status` event.",
+    description=events.EVENTS_DESCRIPTION,
     response_class=StreamingResponse,
     responses={**events.EVENTS_RESPONSE, **problem_responses(404)},
 )
