@@ -160,41 +160,33 @@ def _narrow(
     closes in a few steps where ρ(T_p) is smooth; a step that shrinks it by less than
     half falls back to bisection.
     """
-    while hi - lo > tolerance:
+    bracket = [lo, f_lo, hi, f_hi]
+
+    def move(point: float) -> float | None:
+        """ρ(T) − 1 at ``point``, recorded, and the end of the bracket on its side moved there."""
+        value = excess(point)
+        if value is not None:
+            seen.append((point, value))
+            bracket[0:2] = (point, value) if value < 0 else bracket[0:2]
+            bracket[2:4] = (point, value) if value >= 0 else bracket[2:4]
+        return value
+
+    while bracket[2] - bracket[0] > tolerance:
+        lo, f_lo, hi, f_hi = bracket
         width = hi - lo
         secant = lo + (hi - lo) * (-f_lo) / (f_hi - f_lo) if f_hi > f_lo else (lo + hi) / 2
         guard = min(tolerance, width) / 8  # keeps the secant point inside the bracket
         p = min(max(secant, lo + guard), hi - guard)
-        value = excess(p)
+        value = move(p)
         if value is None:
             return None
-        seen.append((p, value))
-        if value < 0:
-            lo, f_lo = p, value
-            probe = min(p + tolerance / 2, hi)
-        else:
-            hi, f_hi = p, value
-            probe = max(p - tolerance / 2, lo)
-        if hi - lo > tolerance and lo < probe < hi:
-            value = excess(probe)
-            if value is None:
-                return None
-            seen.append((probe, value))
-            if value < 0:
-                lo, f_lo = probe, value
-            else:
-                hi, f_hi = probe, value
-        if hi - lo > width / 2 and hi - lo > tolerance:
-            middle = (lo + hi) / 2
-            value = excess(middle)
-            if value is None:
-                return None
-            seen.append((middle, value))
-            if value < 0:
-                lo, f_lo = middle, value
-            else:
-                hi, f_hi = middle, value
-    return lo
+        probe = min(p + tolerance / 2, hi) if value < 0 else max(p - tolerance / 2, lo)
+        if bracket[2] - bracket[0] > tolerance and bracket[0] < probe < bracket[2] and move(probe) is None:
+            return None
+        wide = bracket[2] - bracket[0] > max(width / 2, tolerance)  # the secant gained too little: bisect
+        if wide and move((bracket[0] + bracket[2]) / 2) is None:
+            return None
+    return bracket[0]
 
 
 def _monotone_note(seen: list[tuple[float, float]]) -> str | None:
