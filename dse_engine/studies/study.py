@@ -7,8 +7,12 @@ or with observability (a sensor row). :func:`study` tries each change of a list
 1. the candidate first goes through :func:`dse_engine.analyze`; one that cannot work
    (a source component not jointly detectable) is answered at once, with no SDP;
 2. the others are designed with the study's objective and verified as usual;
-3. results are ranked (:func:`rank`) and summed up in words (:func:`summarise`); each
-   finished candidate makes a line for a terminal (:func:`dse_engine.studies.wording.progress_line`).
+3. every answer carries the candidate's design-independent :func:`floors` (information floor
+   with noise, rate floor, loss floor), screened-out candidates too;
+4. results are ranked (:func:`rank`: verified gains first, then the objective's own figure —
+   none for ``feasible``, whose ρ(S) is an artefact of the solver — then the floors) and summed
+   up in words (:func:`summarise`); each finished candidate makes a line for a terminal
+   (:func:`dse_engine.studies.wording.progress_line`).
 
 The pieces are separate so that a service can run each candidate as an ordinary
 queued design and rebuild the document as results arrive::
@@ -18,8 +22,8 @@ queued design and rebuild the document as results arrive::
         candidate = apply_change(problem, change)
         answer = screen(candidate, change)  # a CandidateResult, or None: design it
         ...
-    CandidateResult.from_document(change, result_json, design_id=...)
-    study_document(objective, base, results, total=len(changes), status="running")
+    CandidateResult.from_document(change, result_json, floors(candidate), design_id=...)
+    study_document(objective, base, results, total=len(changes), status="running", lossy=is_lossy(problem))
 
 :func:`study` does it all in this process, or over a process pool.
 """
@@ -35,12 +39,15 @@ from typing import Any, Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, model_serializer
 
 from dse_engine.checks.analysis import analyze
+from dse_engine.checks.information_floor import InformationFloorError, information_floor_mse
+from dse_engine.checks.loss import loss_floor
+from dse_engine.checks.performance import rate_floor
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.document import parse_problem, problem_to_document
 from dse_engine.model.options import Objective
 from dse_engine.model.problem import Limits, Problem
 from dse_engine.studies.changes import CHANGE, Change, ChangeRequest, apply_change, candidate_changes
-from dse_engine.studies.wording import describe
+from dse_engine.studies.wording import describe, floors_text, number, times
 from dse_engine.synthesis.algorithm import design
 from dse_engine.synthesis.result import Outcome
 
@@ -58,37 +65,90 @@ OUTCOME_ORDER = {
 }
 
 
-def figures(document: dict[str, Any]) -> tuple[float | None, float | None]:
-    """(ρ(S), total steady-state MSE) of a RESULT.json; None where the document has no such figure.
-
-    ρ(S) is the verified one (for not_found too: how far the last gains got). The MSE
-    is Σ_i E‖x − x̂_i‖² from ``performance.steady_state_mse``, present with noise only.
-    """
-    verification = document.get("verification") or {}
-    performance = document.get("performance") or {}
-    rho = verification.get("spectral_radius", performance.get("spectral_radius"))
-    per_node = performance.get("steady_state_mse")
-    mse = float(sum(per_node.values())) if per_node else None
-    return rho, mse
-
-
-class Figures(BaseModel):
-    """The base problem's answer in a study."""
-
-    outcome: Outcome
-    spectral_radius: float | None = None
-    mse: float | None = None
-
-
-class CandidateResult(BaseModel):
-    """One candidate's answer. ``design_id`` (service) and ``result`` (local RESULT.json) appear when set."""
+class Floors(BaseModel):
+    """What the candidate's network and sensors allow, whatever the gains: no design can do better."""
 
     model_config = ConfigDict(frozen=True)
 
-    change: Change
+    information_floor: float | None = Field(
+        None,
+        description="Σ_i of information_floor_mse, the least total steady-state MSE (summed over nodes, as `mse`)"
+        " of any estimator with the observer's timing; null without noise or with no finite floor (see `note`).",
+    )
+    information_floor_mse: dict[str, float] | None = Field(
+        None, description="Per node, as a design's performance.information_floor_mse."
+    )
+    rate_floor: float = Field(
+        description="Largest |λ| of the modes no sensor observes (0 when observable): no error decays faster."
+    )
+    loss_floor: float = Field(
+        description="No gains are mean-square stable at this uniform loss probability per edge or above (1: none)."
+    )
+    note: str | None = Field(None, description="Why information_floor is null.")
+
+
+def floors(problem: Problem) -> Floors:
+    """The design-independent floors of ``problem``: one DARE per node for the information floor, with noise."""
+    per_node, note = None, None
+    if problem.noise is None:
+        note = "no noise is given (options.noise)"
+    else:
+        try:
+            per_node = information_floor_mse(problem)
+        except InformationFloorError as error:
+            note = str(error)
+    return Floors(
+        information_floor=None if per_node is None else float(sum(per_node.values())),
+        information_floor_mse=per_node,
+        rate_floor=rate_floor(problem),
+        loss_floor=loss_floor(problem),
+        note=note,
+    )
+
+
+def _total(per_node: dict[str, float] | None) -> float | None:
+    return float(sum(per_node.values())) if per_node else None
+
+
+class Figures(BaseModel):
+    """A problem's answer in a study: the outcome, its design's figures and the problem's floors.
+
+    ρ(S) is the verified one (for not_found too: how far the last gains got).
+    """
+
+    model_config = ConfigDict(frozen=True)
+
     outcome: Outcome
     spectral_radius: float | None = None
-    mse: float | None = None
+    mse: float | None = Field(None, description="Σ_i E‖x − x̂_i‖² in steady state (exact); with noise only.")
+    loss_margin: float | None = Field(
+        None, description="The design's performance.loss_margin: the largest uniform loss rate it stays stable at."
+    )
+    lossy_mse: float | None = Field(
+        None, description="Σ_i of performance.lossy_steady_state_mse; with noise and options.link_loss only."
+    )
+    floors: Floors | None = Field(None, description="Design-independent; null only where a service could not tell.")
+
+    @classmethod
+    def read(cls, document: dict[str, Any], problem_floors: Floors | None, **fields: Any) -> Any:
+        """The figures of a RESULT.json (None where it has none) with the problem's floors."""
+        verification = document.get("verification") or {}
+        performance = document.get("performance") or {}
+        return cls(
+            outcome=Outcome(document["outcome"]),
+            spectral_radius=verification.get("spectral_radius", performance.get("spectral_radius")),
+            mse=_total(performance.get("steady_state_mse")),
+            loss_margin=performance.get("loss_margin"),
+            lossy_mse=_total(performance.get("lossy_steady_state_mse")),
+            floors=problem_floors,
+            **fields,
+        )
+
+
+class CandidateResult(Figures):
+    """One candidate's answer. ``design_id`` (service) and ``result`` (local RESULT.json) appear when set."""
+
+    change: Change
     message: str
     design_id: int | None = None
     result: dict[str, Any] | None = None
@@ -103,15 +163,19 @@ class CandidateResult(BaseModel):
 
     @classmethod
     def from_document(
-        cls, change: Change, document: dict[str, Any], *, design_id: int | None = None, keep: bool = False
+        cls,
+        change: Change,
+        document: dict[str, Any],
+        problem_floors: Floors | None,
+        *,
+        design_id: int | None = None,
+        keep: bool = False,
     ) -> CandidateResult:
         """The answer read from the candidate's RESULT.json; ``keep`` stores that document in ``result``."""
-        rho, mse = figures(document)
-        return cls(
+        return cls.read(
+            document,
+            problem_floors,
             change=change,
-            outcome=Outcome(document["outcome"]),
-            spectral_radius=rho,
-            mse=mse,
             message=document.get("message", ""),
             design_id=design_id,
             result=document if keep else None,
@@ -126,6 +190,7 @@ class Progress(BaseModel):
 class StudyDocument(BaseModel):
     status: Status
     objective: Objective
+    ranked_by: str = Field(description="What orders the results, in words.")
     progress: Progress
     base: Figures | None = None
     results: list[CandidateResult] = Field(description="Ranked: best first.")
@@ -133,27 +198,70 @@ class StudyDocument(BaseModel):
     summary: str
 
 
-def figure_of(result: CandidateResult | Figures, objective: Objective) -> float | None:
-    """The number the objective ranks by: the MSE for min_variance, else ρ(S)."""
-    return result.mse if objective == "min_variance" else result.spectral_radius
+# --- ranking -------------------------------------------------------------------------
 
 
-def rank(results: Iterable[CandidateResult], objective: Objective) -> list[CandidateResult]:
-    """Outcome first (verified gains above everything), then the objective's figure; ties keep input order."""
+def objective_figure(result: Figures, objective: Objective, lossy: bool) -> tuple[str, float | None, bool]:
+    """(name, value, larger is better) of the figure the objective ranks by; no figure for feasible.
 
-    def key(result: CandidateResult) -> tuple[int, float]:
-        figure = figure_of(result, objective)
-        return OUTCOME_ORDER[result.outcome], math.inf if figure is None else figure
+    ``lossy``: the problem's options carry a link_loss, which every design is made for; then
+    min_variance ranks by the lossy MSE and fastest by the loss margin (a mean-square decay rate
+    is certified, but ρ(S) is the lossless one).
+    """
+    if objective == "min_variance":
+        if lossy:
+            return "the lossy steady-state MSE", result.lossy_mse, False
+        return "the steady-state MSE", result.mse, False
+    if objective == "fastest":
+        return ("the loss margin", result.loss_margin, True) if lossy else ("ρ(S)", result.spectral_radius, False)
+    return ("", None, False)
+
+
+def floor_key(result: Figures) -> tuple[float, float, float]:
+    """The floors as a key, best first: information floor (none: last), rate floor, loss floor (higher is better).
+
+    Without noise no candidate has an information floor, so the rate floor decides.
+    """
+    floor = result.floors
+    if floor is None:
+        return math.inf, math.inf, math.inf
+    information = math.inf if floor.information_floor is None else floor.information_floor
+    return information, floor.rate_floor, -floor.loss_floor
+
+
+def ranked_by(objective: Objective, lossy: bool) -> str:
+    """The ranking in words, for the document."""
+    name, _, larger = objective_figure(Figures(outcome=Outcome.FEASIBLE), objective, lossy)
+    figure = f"{name} ({'largest' if larger else 'smallest'} first), then " if name else ""
+    return (
+        f"verified gains first, then {figure}the design-independent floors: the information floor (with noise),"
+        " the rate floor, the loss floor (largest first); ties in the order asked"
+    )
+
+
+def rank(results: Iterable[CandidateResult], objective: Objective, *, lossy: bool = False) -> list[CandidateResult]:
+    """Outcome first (verified gains above everything), then the objective's figure, then the floors.
+
+    ``feasible`` ranks by the floors alone: the ρ(S) of a feasibility design is whatever the
+    solver returned, not something the change buys. Ties keep input order.
+    """
+
+    def key(result: CandidateResult) -> tuple[float, ...]:
+        _, figure, larger = objective_figure(result, objective, lossy)
+        value = math.inf if figure is None else -figure if larger else figure
+        return OUTCOME_ORDER[result.outcome], value, *floor_key(result)
 
     return sorted(results, key=key)  # sorted is stable
 
 
 def screen(candidate: Problem, change: Change) -> CandidateResult | None:
-    """The answer without any SDP when the analysis shows no observer can exist, else None."""
+    """The answer without any SDP when the analysis shows no observer can exist, else None; floors included."""
     analysis = analyze(candidate)
     if analysis.necessary_conditions_hold:
         return None
-    return CandidateResult(change=change, outcome=Outcome.NOT_DETECTABLE, message=analysis.findings[0])
+    return CandidateResult(
+        change=change, outcome=Outcome.NOT_DETECTABLE, message=analysis.findings[0], floors=floors(candidate)
+    )
 
 
 def result_document(result: Any, problem: Problem) -> dict[str, Any]:
@@ -177,7 +285,7 @@ def run_candidate(
     if screened is not None:
         return screened
     result = design(candidate, should_stop=should_stop, limits=limits)
-    return CandidateResult.from_document(change, result_document(result, candidate), keep=keep)
+    return CandidateResult.from_document(change, result_document(result, candidate), floors(candidate), keep=keep)
 
 
 def design_base(
@@ -185,13 +293,44 @@ def design_base(
 ) -> Figures:
     """The base problem's figures, from a design like any candidate's."""
     result = design(problem, should_stop=should_stop, limits=limits)
-    rho, mse = figures(result_document(result, problem))
-    return Figures(outcome=result.outcome, spectral_radius=rho, mse=mse)
+    return Figures.read(result_document(result, problem), floors(problem))
 
 
-def _number(objective: Objective, value: float | None) -> str:
-    name = "the steady-state MSE" if objective == "min_variance" else "ρ(S)"
-    return f"{name} = {value:.3g}" if value is not None else f"{name} unknown"
+def _changed(before: float, after: float) -> bool:
+    return abs(after - before) > NOTABLE * max(abs(before), abs(after))
+
+
+def floor_changes(base: Floors | None, top: Floors | None) -> tuple[list[str], list[str]]:
+    """What a change does to the floors, in words: (what gets better, what gets worse).
+
+    Lower information and rate floors are better, a higher loss floor is; changes within NOTABLE are left out.
+    """
+    if base is None or top is None:
+        return [], []
+    better: list[str] = []
+    worse: list[str] = []
+    before, after = base.information_floor, top.information_floor
+    if before is not None and after is not None and _changed(before, after):
+        span = f"({number(before)} → {number(after)})"
+        if after < before:
+            better.append(f"lowers the information floor {times(before / after)} {span}")
+        else:
+            worse.append(f"raises the information floor {times(after / before)} {span}")
+    elif before is not None and after is None:
+        worse.append("leaves no finite information floor")
+    elif before is None and after is not None:
+        better.append(f"gives a finite information floor ({number(after)})")
+    span = f"from {number(base.rate_floor)} to {number(top.rate_floor)}"
+    if _changed(base.rate_floor, top.rate_floor):
+        (better if top.rate_floor < base.rate_floor else worse).append(
+            f"{'lowers' if top.rate_floor < base.rate_floor else 'raises'} the rate floor {span}"
+        )
+    span = f"from {number(base.loss_floor)} to {number(top.loss_floor)}"
+    if _changed(base.loss_floor, top.loss_floor):
+        (better if top.loss_floor > base.loss_floor else worse).append(
+            f"{'raises' if top.loss_floor > base.loss_floor else 'lowers'} the loss floor {span}"
+        )
+    return better, worse
 
 
 def _essential_sentence(removals: list[CandidateResult]) -> str:
@@ -205,36 +344,62 @@ def _essential_sentence(removals: list[CandidateResult]) -> str:
     return f" Essential (removing it loses the design): {names(essential)}. Not essential: {names(spare)}."
 
 
-def summarise(base: Figures | None, results: list[CandidateResult], objective: Objective) -> str:
-    """The best single change and what it buys against the base, then, for removals, what is essential.
+def summarise(
+    base: Figures | None, results: list[CandidateResult], objective: Objective, *, lossy: bool = False
+) -> str:
+    """The best single change, what it buys against the base and what it does to the floors; then, for removals,
+    what is essential.
 
-    ``results`` must be ranked (:func:`rank`).
+    ``results`` must be ranked (:func:`rank`). For ``feasible`` what a change buys is a lower floor: the ρ(S)
+    of a feasibility design says nothing about the change.
     """
     if not results:
         return "No candidate has finished yet."
     top = results[0]
     feasible = [r for r in results if r.outcome is Outcome.FEASIBLE]
     base_feasible = base is not None and base.outcome is Outcome.FEASIBLE
-    base_figure = figure_of(base, objective) if base is not None else None
     of = f"{len(feasible)} of {len(results)} candidate(s) give verified gains."
     if top.outcome is not Outcome.FEASIBLE:
         base_text = f" (the base: {base.outcome.value})" if base is not None else ""
-        sentence = f"No single change among the {len(results)} gives verified gains{base_text}."
+        sentence = f"No single change among the {len(results)} gives verified gains{base_text}. {of}"
     else:
-        what, figure = describe(top.change), figure_of(top, objective)
+        what = describe(top.change)
         what = what[0].upper() + what[1:]
+        name, figure, larger = objective_figure(top, objective, lossy)
+        figure_text = (f": {name} = {number(figure)}" if figure is not None else f": {name} unknown") if name else ""
+        better, worse = floor_changes(base.floors if base is not None else None, top.floors)
         if base is None:
-            sentence = f"{what} ranks first: {_number(objective, figure)}. {of}"
+            sentence = f"{what} ranks first{figure_text}"
         elif not base_feasible:
-            base_text = f"the base: {base.outcome.value}"
-            sentence = f"{what} makes the design feasible: {_number(objective, figure)} ({base_text}). {of}"
-        elif figure is not None and base_figure is not None and figure < base_figure * (1 - NOTABLE):
-            before = _number(objective, base_figure).replace(" = ", " from ")
-            sentence = f"{what} improves {before} to {figure:.3g}. {of}"
-        elif top.change.kind.startswith("remove"):
-            sentence = f"{what} keeps the design feasible: {_number(objective, figure)}. {of}"
+            sentence = f"{what} makes the design feasible{figure_text} (the base: {base.outcome.value})"
         else:
-            sentence = f"No single change improves notably on the base ({_number(objective, base_figure)}). {of}"
+            _, base_figure, _ = objective_figure(base, objective, lossy)
+            improves = (
+                figure is not None
+                and base_figure is not None
+                and (figure > base_figure if larger else figure < base_figure)
+                and _changed(base_figure, figure)
+            )
+            if improves:
+                sentence = f"{what} improves {name} from {number(base_figure)} to {number(figure)}"  # type: ignore[arg-type]
+            elif objective == "feasible" and better:  # the floors are what a feasible study ranks by
+                sentence, better = f"{what} " + " and ".join(better), []
+            elif top.change.kind.startswith("remove"):
+                kept = f" ({name} = {number(figure)})" if figure is not None else ""
+                if figure is not None and base_figure is not None:
+                    kept = f" ({name} {number(base_figure)} → {number(figure)})"
+                sentence = f"{what} keeps a verified design{kept}"
+            else:
+                if name:
+                    base_text = f"{name} = {number(base_figure)}" if base_figure is not None else f"{name} unknown"
+                else:
+                    base_text = ", ".join(floors_text(base.floors)) or "no floors known"
+                sentence, better, worse = f"No single change improves notably on the base ({base_text})", [], []
+        if better:
+            sentence += " and " + " and ".join(better)
+        if worse:
+            sentence += " but " + " and ".join(worse)
+        sentence += f". {of}"
     removals = [r for r in results if r.change.kind.startswith("remove")]
     if removals:
         if base_feasible:
@@ -251,22 +416,30 @@ def study_document(
     *,
     total: int,
     status: Status,
+    lossy: bool = False,
 ) -> StudyDocument:
     """Rank the results so far and write the document; a service may call it after every candidate.
 
-    ``results`` must come in the order of the changes requested: ties keep that order.
+    ``results`` must come in the order of the changes requested: ties keep that order. ``lossy``: the
+    problem's options carry a link_loss (:func:`is_lossy`).
     """
-    ranked = rank(results, objective)
+    ranked = rank(results, objective, lossy=lossy)
     best = ranked[0] if ranked and ranked[0].outcome is Outcome.FEASIBLE else None
     return StudyDocument(
         status=status,
         objective=objective,
+        ranked_by=ranked_by(objective, lossy),
         progress=Progress(done=len(ranked), total=total),
         base=base,
         results=ranked,
         best=best,
-        summary=summarise(base, ranked, objective),
+        summary=summarise(base, ranked, objective, lossy=lossy),
     )
+
+
+def is_lossy(problem: Problem) -> bool:
+    """Whether the problem's designs are made for lossy links (options.link_loss)."""
+    return getattr(problem.options, "link_loss", None) is not None
 
 
 def prepare(problem: Problem, objective: Objective, limits: Limits | None = None) -> Problem:
@@ -382,7 +555,9 @@ def study(
         Kind names ("add_edge", "add_sensor", "remove_edge", "remove_sensor"; "add-edge"
         and the like too) and/or explicit changes (:mod:`dse_engine.studies.changes`).
     objective : "feasible", "fastest" or "min_variance"
-        Also what candidates are ranked by: ρ(S), or the total steady-state MSE.
+        Also what candidates are ranked by (:func:`rank`): the floors for feasible, ρ(S) for
+        fastest, the total steady-state MSE for min_variance (with options.link_loss: the
+        loss margin, the lossy MSE).
     workers : int
         1 designs in this process; more use a process pool of that size (forkserver:
         as with spawn, a calling script needs its ``if __name__ == "__main__":`` guard).
@@ -411,7 +586,7 @@ def study(
     base: Figures | None = None
     finished: dict[int, CandidateResult] = {}
     for index, answer in answers:
-        if isinstance(answer, Figures):
+        if not isinstance(answer, CandidateResult):  # index BASE
             base = answer
             continue
         finished[index] = answer
@@ -419,4 +594,5 @@ def study(
             on_result(answer, Progress(done=len(finished), total=len(chosen)))
     results = [finished[index] for index in sorted(finished)]  # input order, which breaks ties in rank
     stopped = len(results) < len(chosen) or any(r.outcome is Outcome.CANCELLED for r in results)
-    return study_document(objective, base, results, total=len(chosen), status="cancelled" if stopped else "succeeded")
+    status: Status = "cancelled" if stopped else "succeeded"
+    return study_document(objective, base, results, total=len(chosen), status=status, lossy=is_lossy(base_problem))

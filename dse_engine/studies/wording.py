@@ -14,8 +14,8 @@ from typing import Any
 
 
 def _get(item: Any, name: str) -> Any:
-    """A field of a model or of its JSON form."""
-    return item[name] if isinstance(item, Mapping) else getattr(item, name)
+    """A field of a model or of its JSON form (None where that form leaves it out)."""
+    return item.get(name) if isinstance(item, Mapping) else getattr(item, name)
 
 
 def _row_text(row: Sequence[float]) -> str:
@@ -53,11 +53,41 @@ def label(change: Any) -> str:
     return f"{verb} {_row_text(_get(change, 'row'))} at {_get(change, 'node')}"
 
 
+SUPERSCRIPTS = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def number(value: float) -> str:
+    """A figure to 3 digits, '1.0·10⁷' beyond [10⁻³, 10⁴): floors span many decades."""
+    if value == 0 or 1e-3 <= abs(value) < 1e4:
+        return f"{value:.3g}"
+    mantissa, exponent = f"{value:.1e}".split("e")
+    return f"{mantissa}·10{str(int(exponent)).translate(SUPERSCRIPTS)}"
+
+
+def times(ratio: float) -> str:
+    """A ratio to 2 digits: '100×', '3.2×'."""
+    return f"{float(f'{ratio:.2g}'):g}×"
+
+
+def floors_text(floors: Any) -> list[str]:
+    """The design-independent floors in words: the information floor with noise, else the rate floor; the loss floor."""
+    if floors is None:
+        return []
+    information = _get(floors, "information_floor")
+    first = (
+        f"information floor {number(information)}"
+        if information is not None
+        else f"rate floor {number(_get(floors, 'rate_floor'))}"
+    )
+    return [first, f"loss floor {number(_get(floors, 'loss_floor'))}"]
+
+
 def progress_line(result: Any, progress: Any) -> str:
-    """One line per finished candidate, for a terminal: '[3/35] adding edge 2→4: feasible, ρ(S) = 0.67'."""
+    """One line per finished candidate, for a terminal:
+    '[3/35] adding edge 2→4: feasible, ρ(S) = 0.67, rate floor 0, loss floor 0.01'."""
     rho, mse = _get(result, "spectral_radius"), _get(result, "mse")
     figures_text = [f"ρ(S) = {rho:.3g}"] if rho is not None else []
     if mse is not None:
-        figures_text.append(f"MSE = {mse:.3g}")
-    tail = ", ".join([str(_get(result, "outcome")), *figures_text])
+        figures_text.append(f"MSE = {number(mse)}")
+    tail = ", ".join([str(_get(result, "outcome")), *figures_text, *floors_text(_get(result, "floors"))])
     return f"[{_get(progress, 'done')}/{_get(progress, 'total')}] {describe(_get(result, 'change'))}: {tail}"

@@ -9,6 +9,9 @@ candidate's outcome is stored twice.
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
@@ -28,7 +31,7 @@ from dse_engine import (
 )
 from dse_engine.model.document import problem_to_document
 from dse_engine.studies.changes import CHANGE
-from dse_engine.studies.study import Figures, figures, prepare, study_document
+from dse_engine.studies.study import Figures, Floors, floors, is_lossy, prepare, study_document
 from service.db.models import Design, Study
 from service.status import Status
 from service.store.problems import accepted_problem
@@ -153,14 +156,40 @@ def _figures_document(row: Design) -> dict[str, Any]:
     }
 
 
+MAX_CACHED_FLOORS = 4096  # candidates' floors kept between reads; each is a few numbers per node
+_floors_cache: OrderedDict[tuple[int, int], Floors] = OrderedDict()
+_floors_lock = threading.Lock()
+
+
+def _cached_floors(study_id: int, design_id: int, problem: Callable[[], Problem]) -> Floors:
+    """The floors of a study's design problem, computed once per process: they depend on the problem alone,
+    and a study's document is rebuilt on every read."""
+    key = (study_id, design_id)
+    with _floors_lock:
+        if key in _floors_cache:
+            _floors_cache.move_to_end(key)
+            return _floors_cache[key]
+    value = floors(problem())
+    with _floors_lock:
+        _floors_cache[key] = value
+        while len(_floors_cache) > MAX_CACHED_FLOORS:
+            _floors_cache.popitem(last=False)
+    return value
+
+
 def answer(session: Session, study: Study) -> tuple[StudyDocument, Status, list[int]]:
-    """The study document from its designs so far, its status, and the ids of candidates that failed."""
+    """The study document from its designs so far, its status, and the ids of candidates that failed.
+
+    The floors are computed here from the study's problem and each change, as a local study
+    computes them: a candidate the analysis refuses, or whose design finds no gains, still has them.
+    """
     rows = DesignRepository.of_study(session, study.id)
     base_row, candidates = rows[0], rows[1:]
+    problem = base_problem(study)
     base = None
     if Status(base_row.status).is_final() and base_row.status != Status.FAILED:
-        rho, mse = figures(_figures_document(base_row))
-        base = Figures(outcome=base_row.outcome or Outcome.CANCELLED.value, spectral_radius=rho, mse=mse)
+        base_floors = _cached_floors(study.id, base_row.id, lambda: problem)
+        base = Figures.read(_figures_document(base_row), base_floors)
     results, failed = [], []
     for row in candidates:
         if not Status(row.status).is_final():
@@ -169,9 +198,19 @@ def answer(session: Session, study: Study) -> tuple[StudyDocument, Status, list[
             failed.append(row.id)
             continue
         change = CHANGE.validate_python(row.study_change)
-        results.append(CandidateResult.from_document(change, _figures_document(row), design_id=row.id))
+        candidate_floors = _cached_floors(study.id, row.id, lambda change=change: apply_change(problem, change))
+        results.append(
+            CandidateResult.from_document(change, _figures_document(row), candidate_floors, design_id=row.id)
+        )
     state = status(study, rows)
-    ranked = study_document(study.objective, base, results, total=study.total, status=state.value)  # type: ignore[arg-type]
+    ranked = study_document(
+        study.objective,  # type: ignore[arg-type]
+        base,
+        results,
+        total=study.total,
+        status=state.value,  # type: ignore[arg-type]
+        lossy=is_lossy(problem),
+    )
     return ranked, state, failed
 
 
