@@ -1,4 +1,4 @@
-"""Studies over HTTP: candidates are ordinary queued designs, survive a restart, and are ranked."""
+"""Studies over HTTP: candidates are ordinary queued designs, survive a restart, and are ranked as locally."""
 
 from __future__ import annotations
 
@@ -6,6 +6,10 @@ from service_support import PATIENCE, wait_for
 from test_service_api import assert_problem
 
 from dse_engine import paper_document
+from dse_engine import study as local_study
+from dse_engine.model.document import parse_problem
+
+NOISE = {"process": 0.01, "measurement": 0.1}
 
 
 def finished_study(client, study_id: int) -> dict:
@@ -18,7 +22,8 @@ def finished_study(client, study_id: int) -> dict:
 
 def test_a_study_survives_a_restart_loses_no_candidate_and_runs_none_twice(start_server) -> None:
     server = start_server(workers=1)
-    body = {"problem": paper_document("gb"), "changes": ["remove_edge"]}
+    problem = {**paper_document("gb"), "options": {"noise": NOISE}}
+    body = {"problem": problem, "changes": ["remove_edge"]}
     submitted = server.client.post("/studies", json=body, headers={"Idempotency-Key": "gb-removals"})
     assert submitted.status_code == 202 and submitted.headers["location"] == f"/studies/{submitted.json()['id']}"
     study_id = submitted.json()["id"]
@@ -45,6 +50,12 @@ def test_a_study_survives_a_restart_loses_no_candidate_and_runs_none_twice(start
     # The paper's story: with every eigenvalue of A outside the unit circle, only 2→4 may go.
     assert study["best"]["change"] == {"kind": "remove_edge", "source": "2", "target": "4"}
     assert "Not essential: edge 2→4" in study["summary"]
+    # The document a local study writes, floors and ranking included (the not-detectable candidates too).
+    local = local_study(parse_problem(problem), ["remove_edge"], keep_results=False).model_dump(mode="json")
+    served = {key: study[key] for key in local}
+    served["results"] = [{k: v for k, v in r.items() if k != "design_id"} for r in study["results"]]
+    served["best"] = {k: v for k, v in study["best"].items() if k != "design_id"}
+    assert served == local
     assert server.client.get(f"/studies/{study_id}/plots/ranking.svg").status_code == 200
     listing = server.client.get("/studies").json()
     assert [item["id"] for item in listing["items"]] == [study_id]
