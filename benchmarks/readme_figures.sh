@@ -51,7 +51,8 @@ quick() {
         -o scratch/hard_ring_comparison.json
     dse plot errors scratch/paper_gb.json scratch/gb.json --steps 60 --width 800 --height 450 \
         --output docs/images/paper_gb_errors.png
-    record ga_study dse advise scratch/paper_ga.json --changes add-edge,add-sensor --workers 1 -o scratch/STUDY.json
+    record ga_study dse advise scratch/paper_ga.json --changes add-edge,add-sensor --noise "$NOISE" --workers 1 \
+        -o scratch/STUDY.json
     record fuzz pytest tests/service/test_service_schema.py -s -q -p no:cacheprovider
     record simulation python benchmarks/simulation_benchmark.py
     record study python benchmarks/study_benchmark.py --workers 1 2

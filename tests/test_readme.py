@@ -34,6 +34,7 @@ import pytest
 from dse_engine import (
     ComparisonOptions,
     ComparisonResult,
+    DesignOptions,
     DesignResult,
     EdgeChange,
     Gains,
@@ -337,7 +338,10 @@ def test_paper_example_ga_block_diagonal_spectral_radius(paper_designs):
 # --- 2. the G_a advice ranking -----------------------------------------------------------------------------------
 
 ADVICE_SECTION = "Which edge or sensor to add, and which may go"
-ADVICE_COMMAND = "dse advise paper_ga.json --changes add-edge,add-sensor --workers 1"
+ADVICE_NOISE = {"process": 0.01, "measurement": 0.1}
+ADVICE_COMMAND = (
+    "dse advise paper_ga.json --changes add-edge,add-sensor --noise '" + json.dumps(ADVICE_NOISE) + "' --workers 1"
+)
 PAPER_CHANGES = {"the paper's C4′": C4_PRIME, "the paper's G_b": EDGE_24}  # the notes marking their rows
 
 
@@ -348,12 +352,13 @@ def without_note(cell: str) -> str:
 
 @pytest.fixture(scope="module")
 def ga_advice() -> StudyDocument:
-    """`dse advise paper_ga.json --changes add-edge,add-sensor --workers 1`: the study that command runs.
+    """`dse advise paper_ga.json --changes add-edge,add-sensor --noise … --workers 1`: the study that command runs.
 
     In this process, as `--workers 1` runs it: on the loaded 2-core machine this took 27 s against 35 s for a pool
     of 2 (whose workers each import the solver stack first), with a bit-for-bit identical ranking and summary.
     """
-    return study(paper_problem("ga"), ["add_edge", "add_sensor"], "feasible", workers=1)
+    problem = paper_problem("ga").with_options(DesignOptions(noise=ADVICE_NOISE))
+    return study(problem, ["add_edge", "add_sensor"], "feasible", workers=1)
 
 
 def readme_wording(change: EdgeChange | SensorChange) -> str:
@@ -373,11 +378,12 @@ def advice_table() -> Table:
 
 @pytest.mark.slow
 def test_ga_advice_ranking_table(ga_advice):
-    """README "Which edge or sensor to add": the table `| rank | change | outcome | ρ(S) |` of the G_a study.
+    """README "Which edge or sensor to add": the table `| rank | change | outcome | information floor | ρ(S) |`
+    of the G_a study with noise.
 
-    Produced by `dse advise paper_ga.json --changes add-edge,add-sensor --workers 1`. Checks every row the README
-    shows, and that it shows ranks 1 to 5, the paper's C4′ and G_b and the base problem: each change at its rank,
-    its outcome and ρ(S); the base's outcome and ρ(S).
+    Produced by `dse advise paper_ga.json --changes add-edge,add-sensor --noise … --workers 1`. Checks every row the
+    README shows, and that it shows ranks 1 to 5, the paper's C4′ and G_b and the base problem: each change at its
+    rank, its outcome, information floor and ρ(S); the base's outcome, information floor and ρ(S).
     """
     table = advice_table()
     assert ga_advice.base is not None, "the study designs its base problem"
@@ -399,10 +405,16 @@ def test_ga_advice_ranking_table(ga_advice):
         measured = ga_advice.results[rank - 1]
         found.equal(f"rank {rank} change", without_note(row["change"]), readme_wording(measured.change))
         found.equal(f"rank {rank} outcome", row["outcome"], measured.outcome.value)
+        found.figure(
+            f"rank {rank} information floor", table.column(row, "information floor"), measured.floors.information_floor
+        )
         found.figure(f"rank {rank} ρ(S)", table.column(row, "ρ(S)"), measured.spectral_radius)
     base = table.row({"rank": "—"})
     found.equal("base row", without_note(base["change"]), "base problem")
     found.equal("base outcome", base["outcome"], ga_advice.base.outcome.value)
+    found.figure(
+        "base information floor", table.column(base, "information floor"), ga_advice.base.floors.information_floor
+    )
     found.figure("base ρ(S)", table.column(base, "ρ(S)"), ga_advice.base.spectral_radius)
     found.assert_none()
 
@@ -415,10 +427,10 @@ def figures_and_words(sentence: str) -> tuple[str, list[str]]:
 
 @pytest.mark.slow
 def test_ga_advice_summary_sentence(ga_advice):
-    """README "Which edge or sensor to add": `Summary: "Adding a sensor of … improves ρ(S) from … to …. …"`.
+    """README "Which edge or sensor to add": `Summary: "Adding a sensor of … lowers the information floor …"`.
 
-    Produced by `dse advise paper_ga.json --changes add-edge,add-sensor --workers 1` (its last line, the study's
-    `summary`). The words and counts must be the same; each decimal figure within the tolerance.
+    Produced by `dse advise paper_ga.json --changes add-edge,add-sensor --noise … --workers 1` (its last line, the
+    study's `summary`). The words and counts must be the same; each decimal figure within the tolerance.
     """
     quoted = find_sentence(readme_section(ADVICE_SECTION), r'Summary: "(?P<summary>[^"]+)"', 'the study\'s "Summary:"')
     readme_words, readme_figures = figures_and_words(quoted["summary"])
@@ -427,7 +439,7 @@ def test_ga_advice_summary_sentence(ga_advice):
     found.equal("summary (figures as #)", readme_words, measured_words)
     if len(readme_figures) == len(measured_figures):
         for k, (readme, measured) in enumerate(zip(readme_figures, measured_figures, strict=True)):
-            found.figure(f"summary figure {k + 1}", readme, float(measured))
+            found.figure(f"summary figure {k + 1}", readme, parse_figure(measured).value)
     found.assert_none()
 
 

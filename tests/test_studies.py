@@ -5,7 +5,7 @@ the unit circle and one sensor per state, so removing a sensor, or an edge of th
 ring, leaves some mode unseen by a source component: the analysis alone decides those
 candidates. Only removing 2→4 from G_b (which gives G_a) needs a design, and with noise
 it costs the information floor a factor 100: the λ = 10 mode, seen by node 2 only, then
-reaches node 1 four hops later instead of two.
+reaches node 1 in four hops instead of three, one more step of |λ|² = 100.
 """
 
 from __future__ import annotations
@@ -275,7 +275,7 @@ def test_removing_2_to_4_keeps_a_design_but_raises_the_information_floor_100_tim
     ga = apply_change(problem, NOT_24)
     before = sum(delayed_kalman_floor(problem, i) for i in range(problem.n_nodes))
     after = sum(delayed_kalman_floor(ga, i) for i in range(ga.n_nodes))
-    assert after / before >= 50  # node 1 hears of λ = 10 four hops after node 2, not two: 10⁴ ≈ 100 × 10²
+    assert after / before >= 50  # node 1 hears of λ = 10 four hops after node 2, not three: one more step of |λ|² = 100
     assert document.base.floors.information_floor == pytest.approx(before, rel=1e-6)
     assert document.best.floors.information_floor == pytest.approx(after, rel=1e-6)
     assert document.summary.startswith(

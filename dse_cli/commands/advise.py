@@ -28,6 +28,14 @@ def _changes(text: str) -> list[Any]:
     return [kind.strip() for kind in text.split(",") if kind.strip()]
 
 
+def _with_noise(args: argparse.Namespace, problem: Any) -> Any:
+    """The problem with ``--noise`` as its options.noise: a study with noise ranks by the information floor."""
+    if args.noise is None:
+        return problem
+    options = problem.options.model_validate({**problem.options.model_dump(), "noise": json.loads(args.noise)})
+    return problem.with_options(options)
+
+
 def _closing(document: dict[str, Any]) -> int:
     print(document["summary"], file=sys.stderr)
     return EXIT_OK
@@ -39,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         return _remote(args, changes)
     from dse_engine import load_problem, study
 
-    problem = with_overrides(args, load_problem(args.problem))
+    problem = _with_noise(args, with_overrides(args, load_problem(args.problem)))
     progress = None if args.quiet else (lambda result, done: print(progress_line(result, done), file=sys.stderr))
     document = study(problem, changes, args.objective, workers=args.workers or os.cpu_count() or 1, on_result=progress)
     data = document.model_dump(mode="json")
@@ -48,8 +56,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _remote(args: argparse.Namespace, changes: list[Any]) -> int:
+    problem = json.loads(Path(args.problem).read_text(encoding="utf-8"))
+    if args.noise is not None:
+        problem["options"] = {**problem.get("options", {}), "noise": json.loads(args.noise)}
     body = {
-        "problem": json.loads(Path(args.problem).read_text(encoding="utf-8")),
+        "problem": problem,
         "changes": changes,
         "objective": args.objective,
     }
@@ -93,6 +104,11 @@ def add_command(commands: argparse._SubParsersAction) -> None:
         "--objective", choices=option_choices("objective"), default="feasible", help="what ranks the candidates"
     )
     advise.add_argument("--start", choices=option_choices("start"), help="override options.start of every design")
+    advise.add_argument(
+        "--noise",
+        help='options.noise of every design as JSON, e.g. \'{"process": 0.01, "measurement": 0.1}\':'
+        " candidates then report their information floor",
+    )
     advise.add_argument("--workers", type=int, help="local processes (default: the number of cores)")
     advise.add_argument("--output", "-o", help="write the study document (STUDY.json) here")
     advise.add_argument("--quiet", "-q", action="store_true", help="no progress line per candidate")
