@@ -318,11 +318,13 @@ def test_advise_on_a_service_prints_the_lines_a_local_study_prints(tmp_path, cap
     monkeypatch.setattr(dse_cli.commands.advise, "client", lambda args: service)
     problem = write_json(tmp_path / "ga.json", paper_document("ga"))
     argv = ["advise", str(problem), "--changes", "add-edge,add_sensor", "--server", service.base_url, "--wait"]
+    argv += ["--noise", '{"process": 0.01, "measurement": 0.1}']
     assert main([*argv, "--poll", "0", "-o", str(tmp_path / "study.json")]) == EXIT_OK
     lines = capsys.readouterr().err.splitlines()
     assert "[1/2] adding edge 1→3: feasible, ρ(S) = 0.665" in lines
     assert "[2/2] adding a sensor of x_2 at node 4: not_detectable" in lines
     assert service.body is not None and service.body["changes"] == ["add-edge", "add_sensor"]  # the service takes both
+    assert service.body["problem"]["options"]["noise"] == {"process": 0.01, "measurement": 0.1}
 
 
 def test_design_with_objective_fastest_writes_its_certificate(tmp_path, capsys):

@@ -205,6 +205,15 @@ def test_a_feasible_study_ranks_by_the_floors_never_by_the_rho_of_a_feasibility_
     assert [r.change.target for r in rank(graded, "feasible")] == ["5", "1", "3"]
 
 
+def test_with_lossy_links_fastest_ranks_by_the_loss_margin_and_min_variance_by_the_lossy_mse():
+    quick = answer("feasible", 0.1, 1.0, target="1").model_copy(update={"loss_margin": 0.05, "lossy_mse": 9.0})
+    tolerant = answer("feasible", 0.6, 2.0, target="3").model_copy(update={"loss_margin": 0.4, "lossy_mse": 3.0})
+    assert [r.change.target for r in rank([quick, tolerant], "fastest")] == ["1", "3"]
+    assert [r.change.target for r in rank([quick, tolerant], "fastest", lossy=True)] == ["3", "1"]
+    assert [r.change.target for r in rank([quick, tolerant], "min_variance")] == ["1", "3"]
+    assert [r.change.target for r in rank([quick, tolerant], "min_variance", lossy=True)] == ["3", "1"]
+
+
 def test_the_sentence_names_the_change_and_what_it_buys():
     base = Figures(outcome=Outcome.NOT_FOUND, spectral_radius=1.2)
     sentence = summarise(base, [answer("feasible", 0.6712), answer("not_found", 1.1)], "fastest")

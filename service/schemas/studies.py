@@ -45,7 +45,8 @@ class StudyLinks(BaseModel):
 
 
 class StudyDetail(StudyDocument):
-    """The study document: ranked results so far, the best, and what it buys in a sentence."""
+    """The study document: ranked results so far (each with the floors its network and sensors allow), the best,
+    and what it buys in a sentence."""
 
     id: int
     created_at: datetime

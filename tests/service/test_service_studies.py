@@ -120,3 +120,6 @@ def test_kinds_may_be_spelled_with_hyphens_and_are_stored_with_underscores(make_
         in schema["StudyRequest"]["properties"]["changes"]["description"]
     )
     assert schema["EdgeChange"]["properties"]["kind"]["enum"] == ["add_edge", "remove_edge"]
+    floors = schema["Floors"]["properties"]
+    assert "summed over nodes" in floors["information_floor"]["description"]
+    assert {"rate_floor", "loss_floor", "note"} <= set(floors)
