@@ -311,19 +311,35 @@ def ranking_figure(
     height: int = DEFAULT_HEIGHT,
     dpi: float = DEFAULT_DPI,
 ) -> Figure:
-    """A bar per candidate of a study, best at the top: ρ(S), or the total MSE for objective min_variance.
+    """A bar per candidate of a study, best at the top: what it is ranked by.
 
-    ``study`` is a :class:`dse_engine.studies.study.StudyDocument` or its JSON form (a dict),
-    with ``results`` ranked. Candidates with verified gains are green; the others
-    grey, with their outcome written when they have no figure. The base problem's
-    figure is a dashed line.
+    ρ(S) for objective fastest, the total MSE for min_variance, the information floor for feasible
+    (a logarithmic axis; without noise there is none, and the bars show each feasibility design's
+    ρ(S), which the ranking does not use). ``study`` is a :class:`dse_engine.studies.study.StudyDocument`
+    or its JSON form (a dict), with ``results`` ranked. Candidates with verified gains are green; the
+    others grey, with their outcome written when they have no figure. The base problem's figure is a
+    dashed line.
     """
     from dse_engine.studies.wording import label
 
     document = study.model_dump(mode="json") if hasattr(study, "model_dump") else dict(study)  # type: ignore[attr-defined]
-    key = "mse" if document.get("objective") == "min_variance" else "spectral_radius"
-    name = "total steady-state MSE" if key == "mse" else r"$\rho(S)$"
     results = list(document.get("results") or [])
+    objective = document.get("objective")
+
+    def floor_of(result: dict) -> float | None:
+        return (result.get("floors") or {}).get("information_floor")
+
+    def figure_of(result: dict) -> float | None:
+        return result.get("mse" if objective == "min_variance" else "spectral_radius")
+
+    floored = objective == "feasible" and any(floor_of(r) is not None for r in results)
+    value_of = floor_of if floored else figure_of
+    if floored:
+        name = "information floor (total over nodes)"
+    elif objective == "min_variance":
+        name = "total steady-state MSE"
+    else:
+        name = r"$\rho(S)$" + (" (not what feasible ranks by)" if objective == "feasible" else "")
     shown = results[:MAX_RANKING_BARS]
     figure = _figure(width, height, dpi)
     axes = figure.subplots()
@@ -331,23 +347,30 @@ def ranking_figure(
         _note(axes, "no candidate has finished yet")
         axes.set_title("Study ranking")
         return figure
-    values = [r.get(key) for r in shown]
+    values = [value_of(r) for r in shown]
     positions = np.arange(len(shown))[::-1]  # the best at the top
     colors = ["C2" if r["outcome"] == "feasible" else "0.6" for r in shown]
-    axes.barh(positions, [0.0 if v is None else v for v in values], color=colors)
     finite = [v for v in values if v is not None]
     base = document.get("base") or {}
-    reference = [*finite, *([base[key]] if base.get(key) is not None else [])]
+    base_value = value_of(base) if base else None
+    reference = [*finite, *([base_value] if base_value is not None else [])]
     right = max(reference, default=1.0) * 1.15 or 1.0
+    # floors span decades (G_a's candidates 10⁵ to 10⁹): a logarithmic axis, bars from its left end
+    left = min(reference, default=1.0) / 2 if floored else 0.0
+    widths = [0.0 if v is None else v - left for v in values]
+    axes.barh(positions, widths, left=left, color=colors)
     for y, r, v in zip(positions, shown, values, strict=True):
         if v is None:
-            axes.text(right * 0.01, y, r["outcome"], va="center", fontsize="x-small", color="0.3")
-    if base.get(key) is not None:
-        axes.axvline(base[key], color="C0", linestyle="--", label=f"base ({base['outcome']})")
+            axes.text(left + (right - left) * 0.01, y, r["outcome"], va="center", fontsize="x-small", color="0.3")
+    if base_value is not None:
+        axes.axvline(base_value, color="C0", linestyle="--", label=f"base ({base['outcome']})")
         axes.legend(fontsize="small", loc="lower right")
-    if key == "spectral_radius" and right > 1:
-        axes.axvline(1.0, color="C3", linewidth=0.8)
-    axes.set_xlim(0, right)
+    if not floored and objective != "min_variance" and right > 1:
+        axes.axvline(1.0, color="C3", linewidth=0.8)  # ρ(S) = 1: stability
+    if floored:
+        axes.set_xscale("log")
+        right *= 2
+    axes.set_xlim(left, right)
     size = "small" if len(shown) <= 15 else "x-small" if len(shown) <= 30 else 5
     axes.set_yticks(positions, [label(r["change"]) for r in shown], fontsize=size)
     axes.set_xlabel(name)
