@@ -30,7 +30,7 @@ from dse_engine import (
     candidate_changes,
 )
 from dse_engine.model.document import problem_to_document
-from dse_engine.studies.changes import CHANGE
+from dse_engine.studies.changes import CHANGE, Change
 from dse_engine.studies.study import Figures, Floors, floors, is_lossy, prepare, study_document
 from service.db.models import Design, Study
 from service.status import Status
@@ -157,14 +157,18 @@ def _figures_document(row: Design) -> dict[str, Any]:
 
 
 MAX_CACHED_FLOORS = 4096  # candidates' floors kept between reads; each is a few numbers per node
-_floors_cache: OrderedDict[tuple[int, int], Floors] = OrderedDict()
+_floors_cache: OrderedDict[tuple[str, str], Floors] = OrderedDict()
 _floors_lock = threading.Lock()
 
 
-def _cached_floors(study_id: int, design_id: int, problem: Callable[[], Problem]) -> Floors:
-    """The floors of a study's design problem, computed once per process: they depend on the problem alone,
-    and a study's document is rebuilt on every read."""
-    key = (study_id, design_id)
+def _cached_floors(study: Study, change: Change | None, problem: Callable[[], Problem]) -> Floors:
+    """The floors of the study's problem (``change`` None) or of a candidate, computed once per process.
+
+    They depend on the problem and the change alone, and a study's document is rebuilt on every read.
+    The key is the request's hash (its problem among it) and the change, not database ids, which
+    another database served by the same process may repeat.
+    """
+    key = (study.request_hash, "" if change is None else change.model_dump_json())
     with _floors_lock:
         if key in _floors_cache:
             _floors_cache.move_to_end(key)
@@ -188,7 +192,7 @@ def answer(session: Session, study: Study) -> tuple[StudyDocument, Status, list[
     problem = base_problem(study)
     base = None
     if Status(base_row.status).is_final() and base_row.status != Status.FAILED:
-        base_floors = _cached_floors(study.id, base_row.id, lambda: problem)
+        base_floors = _cached_floors(study, None, lambda: problem)
         base = Figures.read(_figures_document(base_row), base_floors)
     results, failed = [], []
     for row in candidates:
@@ -198,7 +202,7 @@ def answer(session: Session, study: Study) -> tuple[StudyDocument, Status, list[
             failed.append(row.id)
             continue
         change = CHANGE.validate_python(row.study_change)
-        candidate_floors = _cached_floors(study.id, row.id, lambda change=change: apply_change(problem, change))
+        candidate_floors = _cached_floors(study, change, lambda change=change: apply_change(problem, change))
         results.append(
             CandidateResult.from_document(change, _figures_document(row), candidate_floors, design_id=row.id)
         )
