@@ -101,7 +101,11 @@ def add_command(commands: argparse._SubParsersAction) -> None:
         " or a JSON list of changes",
     )
     advise.add_argument(
-        "--objective", choices=option_choices("objective"), default="feasible", help="what ranks the candidates"
+        "--objective",
+        choices=option_choices("objective"),
+        default="feasible",
+        help="the designs' objective, and what ranks the candidates: the floors for feasible, ρ(S) for fastest, the MSE"
+        " for min_variance",
     )
     advise.add_argument("--start", choices=option_choices("start"), help="override options.start of every design")
     advise.add_argument(

@@ -34,7 +34,7 @@ import math
 import multiprocessing
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from typing import Any, Literal, get_args
+from typing import Any, Literal, Self, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, model_serializer
 
@@ -127,10 +127,10 @@ class Figures(BaseModel):
     lossy_mse: float | None = Field(
         None, description="Σ_i of performance.lossy_steady_state_mse; with noise and options.link_loss only."
     )
-    floors: Floors | None = Field(None, description="Design-independent; null only where a service could not tell.")
+    floors: Floors | None = Field(None, description="What the problem allows whatever the gains; null if not computed.")
 
     @classmethod
-    def read(cls, document: dict[str, Any], problem_floors: Floors | None, **fields: Any) -> Any:
+    def read(cls, document: dict[str, Any], problem_floors: Floors | None, **fields: Any) -> Self:
         """The figures of a RESULT.json (None where it has none) with the problem's floors."""
         verification = document.get("verification") or {}
         performance = document.get("performance") or {}
