@@ -238,6 +238,10 @@ def test_a_feasible_studys_sentence_speaks_of_the_floors_not_of_rho():
     assert summarise(floored, [unchanged], "feasible").startswith(
         "No single change improves notably on the base (rate floor 0, loss floor 0.01)."
     )
+    removal = unchanged.model_copy(update={"change": NOT_24})
+    assert summarise(floored, [removal], "feasible").startswith(
+        "Removing edge 2→4 keeps a verified design and the base's floors (rate floor 0, loss floor 0.01)."
+    )
 
 
 def test_candidate_json_carries_design_id_or_result_only_when_set():

@@ -389,6 +389,8 @@ def summarise(
                 if figure is not None and base_figure is not None:
                     kept = f" ({name} {number(base_figure)} → {number(figure)})"
                 sentence = f"{what} keeps a verified design{kept}"
+                if not better and not worse and top.floors is not None:
+                    sentence += f" and the base's floors ({', '.join(floors_text(top.floors))})"
             else:
                 if name:
                     base_text = f"{name} = {number(base_figure)}" if base_figure is not None else f"{name} unknown"
