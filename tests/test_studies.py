@@ -234,6 +234,8 @@ def test_a_feasible_studys_sentence_speaks_of_the_floors_not_of_rho():
     lowered = summarise(with_noise, [answer("feasible", 0.9, floor=2.5e6)], "feasible")
     assert lowered.startswith("Adding edge 2→4 lowers the information floor 4× (1.0·10⁷ → 2.5·10⁶).")
     assert "ρ(S)" not in lowered
+    slightly = summarise(with_noise, [answer("feasible", 0.9, floor=9.5e6)], "feasible")
+    assert slightly.startswith("Adding edge 2→4 lowers the information floor by 5 % (1.0·10⁷ → 9.5·10⁶).")
     unchanged = answer("feasible", 0.1).model_copy(update={"floors": floored.floors})
     assert summarise(floored, [unchanged], "feasible").startswith(
         "No single change improves notably on the base (rate floor 0, loss floor 0.01)."

@@ -311,11 +311,14 @@ def floor_changes(base: Floors | None, top: Floors | None) -> tuple[list[str], l
     worse: list[str] = []
     before, after = base.information_floor, top.information_floor
     if before is not None and after is not None and _changed(before, after):
+        ratio = max(before, after) / min(before, after)
+        # a factor from 2 on, a percentage below: '1×' would hide a change that is there
+        by = times(ratio) if ratio >= 2 else f"by {number(100 * abs(after - before) / before)} %"
         span = f"({number(before)} → {number(after)})"
         if after < before:
-            better.append(f"lowers the information floor {times(before / after)} {span}")
+            better.append(f"lowers the information floor {by} {span}")
         else:
-            worse.append(f"raises the information floor {times(after / before)} {span}")
+            worse.append(f"raises the information floor {by} {span}")
     elif before is not None and after is None:
         worse.append("leaves no finite information floor")
     elif before is None and after is not None:
