@@ -57,18 +57,32 @@ def _number(value: float | None, spec: str) -> str:
 
 def print_iteration(row: dict[str, Any]) -> None:
     """One history row on stderr, named as the API names its fields: ``index``, the program, its objective,
-    ‖QP−I‖, ρ(S), λmax(SᵀQS−Q), status."""
-    seconds = row.get("seconds")
+    ‖QP−I‖, ρ(S), whether the row's own Q meets the NMI, status, and the row's note.
+
+    The NMI column judges that Q alone: λmax(SᵀQS−Q) < 0 means this Q already proves the row's gains
+    stable. "not met" is no verdict on the design, which is the independent check of the closing line
+    (a start's gains are often stable although its Q is not yet a Lyapunov matrix of them).
+    """
+    seconds, note = row.get("seconds"), row.get("note")
     print(
         f"index {row['index']:3d}  {row.get('program', 'ccl'):<14}"
         f" objective = {_number(row['objective'], '.6g'):>10}"
         f"  ‖QP−I‖ = {_number(row['complementarity_gap'], '.3e')}"
         f"  ρ(S) = {_number(row['spectral_radius'], '.6f')}"
-        f"  λmax(SᵀQS−Q) = {_number(row['nmi_max_eigenvalue'], '+.3e')}  {row['solver_status']}"
-        + (f"  {seconds:.2f} s" if seconds is not None else ""),
+        f"  {_nmi(row['nmi_max_eigenvalue'])}  {row['solver_status']}"
+        + (f"  {seconds:.2f} s" if seconds is not None else "")
+        + (f"  ({note})" if note else ""),
         file=sys.stderr,
         flush=True,
     )
+
+
+def _nmi(residual: float | None) -> str:
+    """The NMI column: whether the row's Q proves its gains stable, with λmax(SᵀQS−Q); a row without Q has none."""
+    if residual is None:
+        return "NMI of Q: —      "
+    verdict = "holds  " if residual < 0 else "not met"
+    return f"NMI of Q: {verdict} (λmax(SᵀQS−Q) = {residual:+.3e})"
 
 
 def ending(status: str, outcome: str | None, message: str | None, error: str | None = None) -> tuple[int, str]:

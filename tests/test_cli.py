@@ -162,6 +162,10 @@ def test_the_progress_line_names_the_row_index_as_the_api_does(tmp_path, capsys)
     rows = json.loads((tmp_path / "result.json").read_text(encoding="utf-8"))["history"]
     lines = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("feasible")]
     assert [line.split()[:2] for line in lines] == [["index", str(row["index"])] for row in rows]
+    # The NMI column judges the row's own Q, in words and by its sign.
+    for line, row in zip(lines, rows, strict=True):
+        verdict = "holds" if row["nmi_max_eigenvalue"] < 0 else "not met"
+        assert f"NMI of Q: {verdict}" in line and f"λmax(SᵀQS−Q) = {row['nmi_max_eigenvalue']:+.3e}" in line
 
 
 def test_simulate_a_result_without_gains_exits_2(tmp_path, capsys):
@@ -328,10 +332,18 @@ def test_advise_on_a_service_prints_the_lines_a_local_study_prints(tmp_path, cap
 def test_design_with_objective_fastest_writes_its_certificate(tmp_path, capsys):
     problem = write_json(tmp_path / "gb.json", paper_document("gb"))
     output = tmp_path / "fast.json"
-    assert main(["design", str(problem), "--objective", "fastest", "-q", "-o", str(output)]) == EXIT_OK
+    assert main(["design", str(problem), "--objective", "fastest", "-o", str(output)]) == EXIT_OK
     result = json.loads(output.read_text(encoding="utf-8"))
     assert result["certificate"]["rate_bound"] < 0.4 and result["performance"]["spectral_radius"] < 0.4
-    assert "certified rate λ" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "The design's Q certifies the decay rate λ" in err
+    # A bisection's solver failures and the polish's uncertified rounds are expected: each row says why.
+    for row in result["history"]:
+        expected = row["program"] == "polish" or (row["solver_status"] == "error" and "bisection" in row["program"])
+        assert bool(row["note"]) == expected, row
+        if expected:
+            assert f"({row['note']})" in err
+    assert any(row["program"] == "polish" for row in result["history"])
 
 
 def test_design_plan_lists_the_programs_without_solving(tmp_path, capsys):

@@ -140,20 +140,25 @@ def mse_bound(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None
 def certificate(
     problem: Problem, gains: Gains, Q: Matrix, lyapunov: str, S: Matrix | None = None
 ) -> tuple[Certificate, list[str]]:
-    """The bounds ``Q`` proves for these gains, each recomputed; notes say which re-check failed.
+    """The bounds ``Q`` proves for these gains, each recomputed; notes say which bound ``Q`` does not give.
 
+    A note is no failure: the gains are verified from S alone, and a note only says that the design's own
+    ``Q`` proves less than they do (a Q of the start is often not a Lyapunov matrix of the final S).
     ``S``: the gains' error matrix, if already built (by their verification).
     """
     notes = []
     S = error_matrix(problem, gains) if S is None else S
     rate = certified_rate(S, Q)
     if rate is None or not rate < 1:
-        detail = "Q is not positive definite" if rate is None else f"it only gives λ = {rate:.6g}"
-        notes.append(f"the Lyapunov matrix does not certify a decay rate below 1 ({detail}); rate_bound is null")
+        detail = "is not positive definite" if rate is None else f"gives λ = {rate:.6g}"
+        notes.append(f"the design's own Q does not bound the decay rate below 1 (it {detail}), so rate_bound is null")
         rate = None
     bound = mse_bound(problem, gains, Q, S)
     if problem.noise is not None and bound is None:
-        notes.append("Q − SᵀQS is not positive definite in floating point; mse_bound is null")
+        notes.append(
+            "the design's own Q does not bound the MSE (Q − SᵀQS is not positive definite in floating point),"
+            " so mse_bound is null; steady_state_mse is the exact MSE"
+        )
     return Certificate(lyapunov=lyapunov, rate_bound=rate, mse_bound=bound), notes
 
 

@@ -184,6 +184,11 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
     return run.conclude(point, how, lyapunov, check)
 
 
+POLISH_NOTE = (
+    "a BFGS step on ρ(S) without an SDP, so not certified yet; the polished gains are kept only if they verify"
+    " and a full Q certifies their rate"
+)
+
 _DEFAULT_HOW = "from the block-diagonal SDP, the default design's: no faster gains verified"
 
 
@@ -194,7 +199,8 @@ def _polish(run: DesignRun, check: GainsCheck, rate: float) -> tuple[Iterate, Ga
 
     def on_round(k: int, candidate: Gains, value: float) -> None:
         # gains found without an SDP and not yet certified: no Q, the row's objective is the round's ρ(S)
-        run.record(Step(Program.POLISH, SolveReport("uncertified", value, 0.0), value, gains=candidate))
+        report = SolveReport("uncertified", value, 0.0)
+        run.record(Step(Program.POLISH, report, value, gains=candidate, note=POLISH_NOTE))
 
     candidate = polish(problem, check.dynamics.gains, on_round=on_round, stop=run.stop_requested)
     dynamics = error_dynamics(problem, candidate)

@@ -41,6 +41,24 @@ def node_scalings(Q: Matrix, problem: Problem) -> list[Matrix]:
     return [np.linalg.cholesky((b + b.T) / (2 * smallest)).T for b in blocks]
 
 
+# What the bisection does after a numerical failure of the solver, by the rung that failed.
+AFTER_FAILURE = {
+    Program.BISECTION: "retried in the best Q's coordinates",
+    Program.BISECTION_RETRY: "this λ counts as not reached",
+}
+
+
+def failure_note(program: Program, report: SolveReport) -> str | None:
+    """The note of a bisection solve that failed numerically (neither a point nor a proof of infeasibility):
+    the bisection probes ever closer to the smallest feasible λ, where such failures are expected."""
+    if report.usable or report.infeasible or program not in AFTER_FAILURE:
+        return None
+    return (
+        f"{report.error or 'the solver failed'}: expected near the smallest feasible λ, where the wanted Q"
+        f" degenerates; {AFTER_FAILURE[program]}"
+    )
+
+
 @dataclass(frozen=True)
 class RateStep:
     """One solve of the rate program: what was asked, what came back, what the returned Q proves."""
@@ -89,7 +107,7 @@ class RateSearch:
             self.best = step
         elif not report.usable and self.best is not None:
             self.program = None  # a failure in these coordinates: retry in those of the best Q
-        self.record(Step(program, report, attempt.rate, point, dynamics))
+        self.record(Step(program, report, attempt.rate, point, dynamics, note=failure_note(program, report)))
         return step
 
     def descend(self, target: float, ceiling: float, ratio: float = 1.5) -> RateStep | None:

@@ -26,7 +26,9 @@ class IterationRecord(BaseModel):
     feasibility LMI, no objective), ``ccl`` (a step 𝒫_k, objective J_k);
     ``objective`` is that SDP's own optimal value;
     ``complementarity_gap`` is the spectral norm ‖Q_k P_k − I‖;
-    ``nmi_max_eigenvalue`` is λ_max(S_kᵀ Q_k S_k − Q_k), negative once the NMI holds.
+    ``nmi_max_eigenvalue`` is λ_max(S_kᵀ Q_k S_k − Q_k), negative once the NMI holds;
+    ``note`` says why a status that looks like trouble is expected (a rate bisection's solver failure
+    near the feasibility boundary, a polish round not yet certified); null on ordinary rows.
     The figures are nullable because a database may store NaN as NULL.
     """
 
@@ -40,6 +42,7 @@ class IterationRecord(BaseModel):
     nmi_max_eigenvalue: float | None = Field(description="λ_max(S_kᵀQ_kS_k − Q_k); < 0 once the NMI holds.")
     solver_status: str
     seconds: float
+    note: str | None = Field(None, description="Why this row's status is expected, where that needs saying.")
 
     def to_dict(self) -> dict[str, Any]:
         return self.model_dump(mode="json")

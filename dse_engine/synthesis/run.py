@@ -57,6 +57,7 @@ class Step:
     reports instead (the rate λ asked of a rate program, nothing for the paper's feasibility LMI).
     ``dynamics`` are the point's S and ρ(S) when already computed (by the verification of its gains);
     ``gains`` stand for a point found without an SDP (the polish), which has no Q.
+    ``note`` is the row's note: why its status is expected.
     """
 
     program: Program
@@ -65,6 +66,7 @@ class Step:
     point: Iterate | None = None
     dynamics: ErrorDynamics | None = None
     gains: Gains | None = None
+    note: str | None = None
 
     @classmethod
     def solved(
@@ -116,6 +118,7 @@ class DesignRun:
             nmi_max_eigenvalue=nmi_max_eigenvalue(dynamics.S, point.Q) if point is not None else None,
             solver_status=step.report.status,
             seconds=time.perf_counter() - self._step_started,
+            note=step.note,
         )
         self.history.append(entry)
         if self.on_iteration is not None:
@@ -168,16 +171,22 @@ class DesignRun:
             reasons = "; ".join(verification.reasons)
             return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {reasons}.", verification)
         proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov, check.S)
-        message = f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g}"
+        # What is proven first (the independent check, then the bounds Q gives), then what is not.
+        message = (
+            f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g} < 1, and a Lyapunov matrix of S"
+            " proves stability (independent check)."
+        )
+        bounds = []
         if proof.rate_bound is not None:
-            message += f", certified rate λ = {proof.rate_bound:.8g}"
+            bounds.append(f"the decay rate λ = {proof.rate_bound:.8g}")
         if proof.mse_bound is not None:
-            message += f", certified MSE ≤ {proof.mse_bound:.6g}"
-        if notes:
-            message += " (" + "; ".join(notes) + ")"
+            bounds.append(f"MSE ≤ {proof.mse_bound:.6g}")
+        if bounds:
+            message += " The design's Q certifies " + " and ".join(bounds) + "."
+        message += "".join(f" {note[0].upper()}{note[1:]}." for note in notes)
         return self.end(
             Outcome.FEASIBLE,
-            message + ".",
+            message,
             verification,
             {
                 "gains": point.gains.to_document(self.problem),

@@ -97,6 +97,7 @@ class DesignIteration(Base):
     nmi_max_eigenvalue: Mapped[float | None] = mapped_column(Float)
     solver_status: Mapped[str] = mapped_column(String(64))
     seconds: Mapped[float] = mapped_column(Float)
+    note: Mapped[str | None] = mapped_column(Text)
     recorded_at: Mapped[datetime] = mapped_column(UTCDateTime)
 
 
