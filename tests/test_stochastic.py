@@ -212,6 +212,9 @@ def test_the_answer_has_the_documented_keys():
         "steady_state_mse",
         "exact_steady_state_mse",
         "realised_loss_rate",
+        "steady_state_stderr",
+        "exact_lossy_steady_state_mse",
+        "trust_note",
     }
     for key in ("rmse", "rmse_p05", "rmse_p95", "error_norms"):
         assert list(data[key]) == ["1", "2", "3"] and all(len(v) == 7 for v in data[key].values())
@@ -378,3 +381,104 @@ def test_mean_square_stability_is_the_spectral_radius_of_the_second_moment_map(p
             np.abs(np.linalg.eigvals(second_moment_map(problem, design.numeric_gains(problem), np.full(edges, p))))
         )
         assert (radius < 1) == stable
+
+
+# --- when the Monte Carlo mean can be trusted ---------------------------------------------------------------------
+
+
+def all_loss_patterns_map(problem: Problem, gains: Gains, loss: np.ndarray) -> np.ndarray:
+    """E[A_θ^{⊗4}] summed over every pattern of lost messages with its probability: the definition itself."""
+    import itertools
+
+    from dse_engine.checks.second_moment import loss_operators
+
+    S, changes = loss_operators(problem, gains)
+    total = np.zeros((S.shape[0] ** 4,) * 2)
+    for pattern in itertools.product((0, 1), repeat=len(changes)):
+        probability = np.prod([p if lost else 1 - p for p, lost in zip(loss, pattern, strict=True)])
+        A = S + sum((lost * G for lost, G in zip(pattern, changes, strict=True)), np.zeros_like(S))
+        total += probability * np.kron(np.kron(A, A), np.kron(A, A))
+    return total
+
+
+def scalar_ring() -> tuple[Problem, Gains]:
+    """Three scalar nodes (N·n_x = 3, so the fourth-moment map is 81 × 81), an unstable plant, four edges."""
+    problem = Problem.build([[1.1]], [[[1.0]], [[0.0]], [[0.5]]], [("1", "2"), ("2", "3"), ("3", "1"), ("1", "3")])
+    W = np.array([[0.6, 0.0, 0.4], [0.5, 0.5, 0.0], [0.3, 0.3, 0.4]])
+    gains = Gains(
+        W, (np.array([[-0.8]]), np.zeros((1, 1)), np.array([[-0.9]])), tuple(np.zeros((1, 1)) for _ in range(4))
+    )
+    assert max(abs(np.linalg.eigvals(error_matrix(problem, gains)))) < 1
+    return problem, gains
+
+
+def test_the_fourth_moment_map_is_the_mean_over_every_loss_pattern():
+    from dse_engine.checks.fourth_moment import fourth_moment_map
+
+    problem, gains = scalar_ring()
+    loss = np.array([0.3, 0.1, 0.5, 0.2])
+    assert_allclose(fourth_moment_map(problem, gains, loss), all_loss_patterns_map(problem, gains, loss), atol=1e-14)
+
+
+def test_the_fourth_moment_test_follows_the_spectral_radius_and_its_bounds():
+    from dse_engine.checks.fourth_moment import fourth_moment, fourth_moment_map, necessary_bound, symmetric_part
+    from dse_engine.checks.second_moment import second_moment_map
+
+    problem, gains = scalar_ring()
+    seen = set()
+    for p in (0.0, 0.2, 0.4, 0.6, 0.8):
+        loss = np.full(4, p)
+        radius = max(abs(np.linalg.eigvals(symmetric_part(fourth_moment_map(problem, gains, loss), 3))))
+        second = max(abs(np.linalg.eigvals(second_moment_map(problem, gains, loss))))
+        assert second**2 <= radius * (1 + 1e-9)  # Jensen: (E‖e‖²)² ≤ E‖e‖⁴
+        assert necessary_bound(problem, gains, loss)[0] <= radius * (1 + 1e-9)
+        answer = fourth_moment(problem, gains, loss)
+        assert answer.bounded is bool(radius < 1), (p, radius)
+        seen.add(answer.bounded)
+    assert seen == {True, False}  # both answers were met
+
+
+def test_a_mean_square_stable_design_can_have_an_unbounded_fourth_moment(paper_designs):
+    problem, design = paper_designs("gb")
+    gains = design.numeric_gains(problem)
+    noise = {"process": 0.01, "measurement": 0.1}
+    lossy = simulate_stochastic(problem, gains, 200, StochasticOptions(noise=noise, link_loss=0.001, runs=20))
+    data = lossy.model_dump(mode="json")
+    # Mean-square stable at 0.1 %: the exact lossy MSE is given, and it exceeds the lossless one.
+    assert lossy.precision_note is None
+    exact, lossless = data["exact_lossy_steady_state_mse"], data["exact_steady_state_mse"]
+    assert all(exact[node] > lossless[node] for node in problem.node_ids)
+    # Node 1 hears only node 5 and cannot see λ = 10: 0.001 · 10⁴ ≥ 1, E‖e‖⁴ grows without bound.
+    assert (
+        "E‖e‖⁴ is unbounded: node '1'" in data["trust_note"]
+        and "Trust exact_lossy_steady_state_mse" in data["trust_note"]
+    )
+    assert all(value > 0 for value in data["steady_state_stderr"].values())
+    # At 10⁻⁵ the necessary condition holds (q·ρ⁴ = 0.1) and N·n_x = 25 is beyond the exact test: only a gap
+    # beyond four standard errors gives a note.
+    calm = simulate_stochastic(problem, gains, 200, StochasticOptions(noise=noise, link_loss=1e-5, runs=20))
+    gaps = [
+        abs(calm.steady_state_mse[node] - calm.exact_lossy_steady_state_mse[node]) / calm.steady_state_stderr[node]
+        for node in problem.node_ids
+    ]
+    assert (calm.trust_note is None) == (max(gaps) <= 4)
+
+
+def test_a_mean_far_from_the_exact_value_is_flagged_with_its_standard_errors():
+    problem = small_network()
+    gains = random_gains(problem, seed=7)
+    # A large start and a short horizon: the window t = 10..20 still holds the transient, far above the stationary MSE.
+    options = StochasticOptions(noise=NOISE, runs=20, seed=3)
+    result = simulate_stochastic(problem, gains, 20, options, x0=[300.0, -300.0], xhat0=np.zeros((3, 2)))
+    gaps = {
+        node: (result.steady_state_mse[node] - result.exact_steady_state_mse[node]) / result.steady_state_stderr[node]
+        for node in problem.node_ids
+    }
+    far = [node for node, gap in gaps.items() if gap > 4]
+    assert far and result.trust_note is not None
+    for node in far:
+        assert f"'{node}' ({gaps[node]:.3g})" in result.trust_note
+    assert "Trust exact_steady_state_mse" in result.trust_note
+    # The same runs long enough: within four standard errors, no note.
+    settled = simulate_stochastic(problem, gains, 2000, options.model_copy(update={"runs": 50}))
+    assert settled.trust_note is None

@@ -26,7 +26,8 @@ from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.linalg import block_diag, solve_discrete_lyapunov
 
-from dse_engine.checks.second_moment import MAX_STACKED_STATES, lossy_steady_state_mse
+from dse_engine.checks.fourth_moment import fourth_moment
+from dse_engine.checks.second_moment import MAX_STACKED_STATES, SecondMoment, lossy_steady_state_mse, noise_input
 from dse_engine.checks.verification import spectral_radius
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
@@ -148,6 +149,12 @@ def prepare(
     if errors:
         raise ProblemError(errors)
     return Setup(steps=steps, runs=options.runs, seed=options.seed, noise=noise, loss=loss)
+
+
+EXACT_LOSSY_STATES = 100  # N·n_x up to which a simulation computes the exact lossy MSE (as performance() does)
+TRUST_STANDARD_ERRORS = 4.0  # a Monte Carlo mean further than this from the exact value is not to be trusted
+TRUST_MIN_RUNS = 10  # below, the standard error is itself too rough to judge the mean by
+UNSTABLE = "not mean-square stable with these loss probabilities"
 
 
 class LinearErrorSystem:
@@ -278,13 +285,19 @@ class StochasticResult(BaseModel):
     )
     realised_loss_rate: float | None = Field(description="Lost messages over messages sent; null without edges.")
     steady_state_stderr: dict[str, float | None] = Field(
-        exclude=True, description="Standard error of steady_state_mse from the spread of the per-run means."
+        description="Standard error of steady_state_mse from the spread of the per-run means; null with one run."
     )
     exact_lossy_steady_state_mse: dict[str, float | None] | None = Field(
         None,
-        exclude=True,
-        description="Stationary E‖x − x̂_i‖² with the loss probabilities (second moment, N·n_x ≤ 30); null"
-        " if not mean-square stable.",
+        description="Stationary E‖x − x̂_i‖² with the loss probabilities (exact second moment, N·n_x ≤"
+        f" {EXACT_LOSSY_STATES}); exact_steady_state_mse without loss; null if not mean-square stable or not"
+        " computed (trust_note says why).",
+    )
+    trust_note: str | None = Field(
+        None,
+        description="Why steady_state_mse is not to be trusted as an estimate of the exact value: an unbounded"
+        " fourth moment (its variance is infinite) or a gap beyond"
+        f" {TRUST_STANDARD_ERRORS:g} standard errors; null when neither is found.",
     )
     diverged_at: int | None = Field(None, exclude=True)
 
@@ -337,12 +350,77 @@ def initial_errors(
     return (xs[:, None, :] - x_hats).reshape(runs, -1), errors
 
 
-def _lossy_exact(problem: Problem, gains: Gains, setup: Setup, exact: Matrix | None) -> dict | None:
+def _lossy_exact(
+    problem: Problem, gains: Gains, setup: Setup, exact: Matrix | None
+) -> tuple[Matrix | None, str | None]:
+    """The stationary E‖x − x̂_i‖² per node with the request's loss probabilities, or None and why not.
+
+    Dense up to MAX_STACKED_STATES, by the matrix-free second-moment map up to EXACT_LOSSY_STATES.
+    """
     if not np.any(setup.loss > 0):
-        return _per_node(exact, problem.node_ids)
-    if problem.stacked_states > MAX_STACKED_STATES:
+        return exact, None if exact is not None else "ρ(S) ≥ 1"
+    size = problem.stacked_states
+    if size <= MAX_STACKED_STATES:
+        values = lossy_steady_state_mse(problem, gains, setup.noise, setup.loss)
+        return values, None if values is not None else UNSTABLE  # dense: None only when unstable
+    if size > EXACT_LOSSY_STATES:
+        return None, f"N·n_x = {size} exceeds {EXACT_LOSSY_STATES}, the size of a simulation's exact lossy MSE"
+    moment = SecondMoment(problem, gains)
+    radius = moment.spectral_radius(setup.loss)
+    if radius.value is None:
+        return None, "the spectral radius of the second-moment map did not converge"
+    if not radius.value < 1:
+        return None, UNSTABLE
+    if setup.noise is None:
+        return np.zeros(problem.n_nodes), None
+    sigma = moment.stationary(setup.loss, noise_input(problem, gains, setup.noise))
+    if sigma is None:
+        return None, "the stationary second moment did not converge"
+    n = problem.n_states
+    return np.array([np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(problem.n_nodes)]), None
+
+
+def trust_note(
+    problem: Problem, gains: Gains, setup: Setup, stats: Statistics, exact: Matrix | None, reason: str | None
+) -> str | None:
+    """Why the Monte Carlo steady_state_mse is not to be trusted, or None.
+
+    ``exact`` is the stationary MSE with the request's loss (``reason`` why it is missing). Two findings:
+    E‖e‖⁴ unbounded (:func:`~dse_engine.checks.fourth_moment.fourth_moment`: the mean then has infinite
+    variance and its standard error measures nothing), and, with at least TRUST_MIN_RUNS runs, a node
+    whose mean lies more than TRUST_STANDARD_ERRORS standard errors from the exact value.
+    """
+    if stats.steady_state_mse is None:  # diverged: precision_note says where, there is no mean to judge
         return None
-    return _per_node(lossy_steady_state_mse(problem, gains, setup.noise, setup.loss), problem.node_ids)
+    if reason == UNSTABLE:
+        return f"{UNSTABLE[0].upper()}{UNSTABLE[1:]}: steady_state_mse estimates no stationary value."
+    notes = []
+    if np.any(setup.loss > 0):
+        moment = fourth_moment(problem, gains, setup.loss)
+        if moment.bounded is False:
+            notes.append(
+                f"{moment.note}, so steady_state_mse has infinite variance and its standard error does not bound"
+                " its error"
+            )
+    stderr = stats.steady_state_stderr
+    if exact is not None and stderr is not None and setup.runs >= TRUST_MIN_RUNS:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            gaps = np.abs(stats.steady_state_mse - exact) / stderr
+        far = [
+            (node_id, gap) for node_id, gap in zip(problem.node_ids, gaps, strict=True) if gap > TRUST_STANDARD_ERRORS
+        ]
+        if far:
+            listed = ", ".join(f"'{node_id}' ({gap:.3g})" for node_id, gap in far)
+            notes.append(
+                f"steady_state_mse is more than {TRUST_STANDARD_ERRORS:g} standard errors from the exact value at"
+                f" node(s) {listed}: too few runs or steps (the mean starts at step {stats.window_start}), or"
+                " heavy tails"
+            )
+    if not notes:
+        return None
+    exact_name = "exact_lossy_steady_state_mse" if np.any(setup.loss > 0) else "exact_steady_state_mse"
+    text = "; ".join(notes)
+    return f"{text[0].upper()}{text[1:]}." + (f" Trust {exact_name}." if exact is not None else "")
 
 
 def simulate_stochastic(
@@ -384,9 +462,9 @@ def simulate_stochastic(
     stats = monte_carlo(system.advance, e0, squared0, draws, threshold)
     ids = problem.node_ids
     # model_construct: the engine's own numbers need no validation (it costs ~0.2 s for 10⁴ steps).
-    lossy = _lossy_exact(problem, gains, setup, exact)
+    lossy, reason = _lossy_exact(problem, gains, setup, exact)
     note = divergence_note(stats, threshold)
-    if note is None and lossy is not None and np.any(setup.loss > 0) and None in lossy.values():
+    if note is None and reason == UNSTABLE:
         note = (
             "With these loss probabilities the errors are not mean-square stable: E‖x − x̂_i‖² grows without"
             " bound, so steady_state_mse is the mean over the last half of this horizon, not a stationary value."
@@ -396,7 +474,8 @@ def simulate_stochastic(
         error_norms=_series(stats.first_run, ids),
         precision_note=note,
         exact_steady_state_mse=_per_node(exact, ids),
-        exact_lossy_steady_state_mse=lossy,
+        exact_lossy_steady_state_mse=_per_node(lossy, ids),
+        trust_note=trust_note(problem, gains, setup, stats, lossy, reason),
         realised_loss_rate=draws.realised_loss_rate(),
         **statistics_fields(stats, ids),
     )

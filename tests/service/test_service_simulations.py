@@ -41,6 +41,19 @@ def test_a_noisy_lossy_simulation_reports_the_monte_carlo_statistics(gb) -> None
     assert set(data["exact_steady_state_mse"]) == set(data["steady_state_mse"]) == {"1", "2", "3", "4", "5"}
     assert 0 <= data["realised_loss_rate"] < 0.05
     assert client.post(f"/designs/{design_id}/simulations", json=body).json() == data  # same seed, same numbers
+    # G_b is not mean-square stable at 1 % loss: no exact lossy value, and the answer says why its mean means little.
+    assert set(data["steady_state_stderr"]) == {"1", "2", "3", "4", "5"}
+    assert set(data["exact_lossy_steady_state_mse"].values()) == {None}
+    assert data["trust_note"].startswith("Not mean-square stable")
+
+
+def test_a_lossy_simulation_gives_the_exact_lossy_mse_and_says_when_its_mean_cannot_be_trusted(gb) -> None:
+    client, design_id = gb
+    body = {"steps": 60, "runs": 10, "seed": 4, "link_loss": 0.001}
+    data = client.post(f"/designs/{design_id}/simulations", json=body).json()
+    exact, lossless = data["exact_lossy_steady_state_mse"], data["exact_steady_state_mse"]
+    assert all(exact[node] > lossless[node] for node in exact)  # mean-square stable at 0.1 %, and loss costs
+    assert "E‖e‖⁴ is unbounded" in data["trust_note"]  # node 1 hears one neighbour and cannot see λ = 10
 
 
 def test_without_noise_or_loss_a_simulation_is_the_exact_noise_free_one(gb) -> None:
