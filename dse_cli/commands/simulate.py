@@ -36,6 +36,8 @@ def run(args: argparse.Namespace) -> int:
             note = note or trajectories.precision_note
     if note:
         print(f"note: {note}", file=sys.stderr)
+    if document.get("trust_note"):
+        print(f"note: {document['trust_note']}", file=sys.stderr)
     write_json(document, args.output)
     return EXIT_OK
 
