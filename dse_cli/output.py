@@ -69,7 +69,7 @@ def print_iteration(row: dict[str, Any]) -> None:
         f" objective = {_number(row['objective'], '.6g'):>10}"
         f"  ‖QP−I‖ = {_number(row['complementarity_gap'], '.3e')}"
         f"  ρ(S) = {_number(row['spectral_radius'], '.6f')}"
-        f"  {_nmi(row['nmi_max_eigenvalue'])}  {row['solver_status']}"
+        f"  {_nmi(row['nmi_max_eigenvalue'], row['spectral_radius'])}  {row['solver_status']}"
         + (f"  {seconds:.2f} s" if seconds is not None else "")
         + (f"  ({note})" if note else ""),
         file=sys.stderr,
@@ -77,11 +77,14 @@ def print_iteration(row: dict[str, Any]) -> None:
     )
 
 
-def _nmi(residual: float | None) -> str:
-    """The NMI column: whether the row's Q proves its gains stable, with λmax(SᵀQS−Q); a row without Q has none."""
+def _nmi(residual: float | None, radius: float | None) -> str:
+    """The NMI column: whether the row's Q proves its gains stable, with λmax(SᵀQS−Q); a row without Q has none.
+
+    The NMI is Q ≻ 0 and SᵀQS − Q ≺ 0; given the latter, Q ≻ 0 holds exactly when ρ(S) < 1 (Lyapunov).
+    """
     if residual is None:
         return "NMI of Q: —      "
-    verdict = "holds  " if residual < 0 else "not met"
+    verdict = "holds  " if residual < 0 and radius is not None and radius < 1 else "not met"
     return f"NMI of Q: {verdict} (λmax(SᵀQS−Q) = {residual:+.3e})"
 
 

@@ -164,7 +164,7 @@ def test_the_progress_line_names_the_row_index_as_the_api_does(tmp_path, capsys)
     assert [line.split()[:2] for line in lines] == [["index", str(row["index"])] for row in rows]
     # The NMI column judges the row's own Q, in words and by its sign.
     for line, row in zip(lines, rows, strict=True):
-        verdict = "holds" if row["nmi_max_eigenvalue"] < 0 else "not met"
+        verdict = "holds" if row["nmi_max_eigenvalue"] < 0 and row["spectral_radius"] < 1 else "not met"
         assert f"NMI of Q: {verdict}" in line and f"λmax(SᵀQS−Q) = {row['nmi_max_eigenvalue']:+.3e}" in line
 
 

@@ -302,7 +302,8 @@ def cancel_design(
     " messages lost with probability `link_loss`: a lost message makes the receiver use its own estimate in place"
     " of the neighbour's in every term of eq. (observer) for that step. The answer then adds, per node, the RMSE"
     " over runs and its 5th/95th percentiles for t = 0..T, the empirical steady-state MSE (mean over the last half"
-    " of the horizon), the exact steady-state MSE without loss and the realised loss rate.",
+    " of the horizon) and its standard error, the exact steady-state MSE without and with the loss, the realised"
+    " loss rate, and a trust_note when the Monte Carlo mean cannot be trusted.",
     response_model=Simulation | StochasticSimulation,
     responses=problem_responses(404, 409),
 )
