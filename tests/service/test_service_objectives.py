@@ -29,8 +29,13 @@ def test_the_fastest_design_of_g_b_is_certified_and_reported(make_client) -> Non
     assert design["verification"]["spectral_radius"] == rho
     assert set(design["performance"]["steady_state_mse"]) == {"1", "2", "3", "4", "5"}
     assert design["performance"]["rate_floor"] == 0.0  # (C, A) is observable
-    programs = {row["program"] for row in client.get(f"/designs/{design_id}/history").json()["iterations"]}
-    assert "bisection" in programs
+    rows = client.get(f"/designs/{design_id}/history").json()["iterations"]
+    assert "bisection" in {row["program"] for row in rows}
+    # the polish's rounds are uncertified by nature, and their stored rows say so
+    polish = [row for row in rows if row["program"] == "polish"]
+    assert polish and all(
+        row["solver_status"] == "uncertified" and "not certified yet" in row["note"] for row in polish
+    )
     result = client.get(f"/designs/{design_id}/result").json()
     assert result["certificate"] == design["certificate"] and result["performance"] == design["performance"]
 
