@@ -482,3 +482,23 @@ def test_a_mean_far_from_the_exact_value_is_flagged_with_its_standard_errors():
     # The same runs long enough: within four standard errors, no note.
     settled = simulate_stochastic(problem, gains, 2000, options.model_copy(update={"runs": 50}))
     assert settled.trust_note is None
+
+
+def test_the_exact_lossy_mse_beyond_the_dense_size_matches_the_dense_second_moment():
+    from dse_engine.checks.second_moment import MAX_STACKED_STATES, noise_input, second_moment_map
+
+    # A ring of 32 scalar nodes (N·n_x = 32 > 30): the simulation takes the matrix-free second-moment map.
+    N = 32
+    ids = [str(i + 1) for i in range(N)]
+    edges = [(ids[i], ids[(i + 1) % N]) for i in range(N)]
+    problem = Problem.build([[0.9]], [[[1.0]]] * N, edges, node_ids=ids)
+    assert problem.stacked_states > MAX_STACKED_STATES
+    W = 0.5 * np.eye(N) + 0.5 * np.roll(np.eye(N), -1, axis=1)  # node i averages itself and its predecessor
+    gains = Gains(W, tuple(np.array([[-0.3]]) for _ in range(N)), tuple(np.zeros((1, 1)) for _ in range(N)))
+    options = StochasticOptions(noise={"process": 0.01, "measurement": 0.1}, link_loss=0.3, runs=2)
+    result = simulate_stochastic(problem, gains, 20, options)
+    setup = prepare(problem, options, 20)
+    T = second_moment_map(problem, gains, setup.loss)
+    sigma = np.linalg.solve(np.eye(N * N) - T, noise_input(problem, gains, setup.noise).ravel()).reshape(N, N)
+    assert_allclose(list(result.exact_lossy_steady_state_mse.values()), np.diag(sigma), rtol=1e-8)
+    assert min(np.diag(sigma)) > max(result.exact_steady_state_mse.values())  # the loss shows
