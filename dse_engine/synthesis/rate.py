@@ -50,12 +50,12 @@ AFTER_FAILURE = {
 
 def failure_note(program: Program, report: SolveReport) -> str | None:
     """The note of a bisection solve that failed numerically (neither a point nor a proof of infeasibility):
-    the bisection probes ever closer to the smallest feasible λ, where such failures are expected."""
+    the bisection probes ever closer to the smallest feasible rate, where such failures are expected."""
     if report.usable or report.infeasible or program not in AFTER_FAILURE:
         return None
     return (
-        f"{report.error or 'the solver failed'}: expected near the smallest feasible λ, where the wanted Q"
-        f" degenerates; {AFTER_FAILURE[program]}"
+        f"{report.error or 'the solver failed'}: expected as λ approaches the smallest feasible rate, where the"
+        f" wanted Q grows ill-conditioned; {AFTER_FAILURE[program]}"
     )
 
 
