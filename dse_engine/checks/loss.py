@@ -41,7 +41,7 @@ import numpy as np
 
 from dse_engine.checks.detectability import undetectable_modes
 from dse_engine.checks.second_moment import Radius, SecondMoment, noise_input
-from dse_engine.checks.verification import spectral_radius
+from dse_engine.checks.verification import ROUNDING_SAFETY, spectral_radius
 from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
@@ -207,9 +207,9 @@ def _unconverged(p: float | None, evaluations: int) -> Margin:
 
 
 def lossy_mse(
-    problem: Problem, gains: Gains, link_loss: float, S: Matrix | None = None
+    problem: Problem, gains: Gains, loss: Matrix, S: Matrix | None = None
 ) -> tuple[Matrix | None, str | None]:
-    """E‖x − x̂_i‖² per node under problem.noise with every message lost with probability ``link_loss``.
+    """E‖x − x̂_i‖² per node under problem.noise with edge k's messages lost with probability ``loss[k]``.
 
     Returns the values and None, or None and the reason.
     """
@@ -217,28 +217,91 @@ def lossy_mse(
         return None, "no noise is given; lossy_steady_state_mse is null"
     n, N = problem.n_states, problem.n_nodes
     moment = SecondMoment(problem, gains, S)
-    loss = np.full(len(problem.edges), float(link_loss))
+    loss = np.asarray(loss, dtype=float)
     radius = moment.spectral_radius(loss)
     if radius.value is None:
         return None, "the spectral radius of the second-moment map did not converge; lossy_steady_state_mse is null"
     if not radius.value < 1:
-        return None, f"not mean-square stable at link_loss = {link_loss:g}; lossy_steady_state_mse is null"
+        return None, "not mean-square stable at options.link_loss; lossy_steady_state_mse is null"
     sigma = moment.stationary(loss, noise_input(problem, gains, problem.noise))
     if sigma is None:
         return None, "the stationary second moment did not converge; lossy_steady_state_mse is null"
     return np.array([np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(N)]), None
 
 
-def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius: float | None = None) -> dict:
-    """Performance's loss fields: loss_margin, loss_floor, lossy_steady_state_mse and loss_note.
+def mean_square_radius(problem: Problem, gains: Gains, S: Matrix | None = None) -> float | None:
+    """ρ(T_p) at the problem's options.link_loss, exact (from the gains alone); None if it did not converge."""
+    return SecondMoment(problem, gains, S).spectral_radius(problem.link_loss).value
 
-    lossy_steady_state_mse only when the problem's options carry a ``link_loss``.
+
+def mean_square_refusal(problem: Problem, gains: Gains, S: Matrix | None = None) -> str | None:
+    """Why these gains are not mean-square stable at options.link_loss (by the exact test); None when they are
+    or when the problem loses no message."""
+    if not problem.lossy:
+        return None
+    radius = mean_square_radius(problem, gains, S)
+    if radius is None:
+        return "the spectral radius of their second-moment map did not converge, so mean-square stability is unproven"
+    if not radius < 1:
+        return f"they are not mean-square stable at options.link_loss: ρ(T_p) = {radius:.6g} ≥ 1"
+    return None
+
+
+def mean_square_decrease(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> tuple[Matrix, float]:
+    """T*(Q) = S̄ᵀQS̄ + Σ_k p_k(1 − p_k) G_kᵀQG_k at options.link_loss and a bound on its rounding error."""
+    moment = SecondMoment(problem, gains, S)
+    loss = problem.link_loss
+    Q = (Q + Q.T) / 2
+    image = moment.adjoint(Q, loss)
+    weights = loss * (1 - loss)
+    spread = 4 * sum(w * np.linalg.norm(K, 2) ** 2 for w, K in zip(weights, moment.couplings, strict=True))
+    scale = np.linalg.norm(Q, 2) * (1 + np.linalg.norm(moment.mean(loss), 2) ** 2 + spread)
+    return image, ROUNDING_SAFETY * moment.size * np.finfo(float).eps * scale
+
+
+def certified_mean_square_rate(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> float | None:
+    """The smallest λ with T*(Q) ⪯ λ²Q at options.link_loss, plus its rounding, recomputed from Q and the gains;
+    None when Q is not positive definite. It proves E‖e(t)‖² ≤ c·λ^{2t}: ρ(T_p) ≤ λ²."""
+    Q = (Q + Q.T) / 2
+    try:
+        R = np.linalg.cholesky(Q).T  # Q = RᵀR
+    except np.linalg.LinAlgError:
+        return None
+    image, rounding = mean_square_decrease(problem, gains, Q, S)
+    left = np.linalg.solve(R.T, image)  # R⁻ᵀ T*(Q)
+    similar = np.linalg.solve(R.T, left.T).T  # R⁻ᵀ T*(Q) R⁻¹
+    smallest = float(np.linalg.eigvalsh(Q)[0])
+    squared = float(np.linalg.eigvalsh((similar + similar.T) / 2)[-1]) + rounding / smallest
+    return float(np.sqrt(max(squared, 0.0)))
+
+
+def lossy_mse_bound(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> float | None:
+    """tr(V Q)/δ with δ = λ_min(Q − T*(Q)) less its rounding: a bound on Σ_i E‖e_i‖² in steady state at
+    options.link_loss (X − T*(X) = I gives tr Σ = tr(V X), and Q/δ ⪰ X as T* is positive); None without noise
+    or when δ ≤ 0."""
+    if problem.noise is None:
+        return None
+    Q = (Q + Q.T) / 2
+    image, rounding = mean_square_decrease(problem, gains, Q, S)
+    decrease = float(np.linalg.eigvalsh(Q - image)[0]) - rounding
+    if not decrease > 0:
+        return None
+    return float(np.trace(noise_input(problem, gains, problem.noise) @ Q)) / decrease
+
+
+def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius: float | None = None) -> dict:
+    """Performance's loss fields: loss_margin, loss_floor, mean_square_spectral_radius, lossy_steady_state_mse
+    and loss_note.
+
+    mean_square_spectral_radius and lossy_steady_state_mse only when options.link_loss is given.
     Above MAX_LOSS_STATES the margin and the lossy MSE are null (loss_floor never is).
     """
     figures: dict = {"loss_floor": loss_floor(problem)}
     notes = []
     size = problem.stacked_states
-    link_loss = getattr(problem.options, "link_loss", None)
+    loss = problem.link_loss
+    if loss is not None:  # SecondMoment is matrix-free: this exact test is not limited by MAX_LOSS_STATES
+        figures["mean_square_spectral_radius"] = mean_square_radius(problem, gains, S)
     if size > MAX_LOSS_STATES:
         reason = f"N·n_x = {size} exceeds {MAX_LOSS_STATES}, the limit of the loss figures of every design"
         notes.append(f"{reason}; loss_margin is null (dse_engine.checks.loss.loss_margin computes it)")
@@ -247,8 +310,8 @@ def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius
         figures["loss_margin"] = margin.value
         if margin.note:
             notes.append(margin.note)
-        if link_loss is not None:
-            mse, note = lossy_mse(problem, gains, float(link_loss), S)
+        if loss is not None:
+            mse, note = lossy_mse(problem, gains, loss, S)
             if mse is not None:
                 figures["lossy_steady_state_mse"] = dict(zip(problem.node_ids, map(float, mse), strict=True))
             else:

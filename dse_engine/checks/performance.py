@@ -22,7 +22,7 @@ from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 from dse_engine.baselines.kalman import KalmanError, steady_state_predictor
 from dse_engine.checks.detectability import unobservable_subspace
 from dse_engine.checks.information_floor import InformationFloorError, information_floor_mse
-from dse_engine.checks.loss import loss_figures
+from dse_engine.checks.loss import certified_mean_square_rate, loss_figures, lossy_mse_bound
 from dse_engine.checks.quality import Certificate, Performance
 from dse_engine.checks.verification import (
     ErrorDynamics,
@@ -154,7 +154,26 @@ def certificate(
     bound = mse_bound(problem, gains, Q, S)
     if problem.noise is not None and bound is None:
         notes.append("Q − SᵀQS is not positive definite in floating point; mse_bound is null")
-    return Certificate(lyapunov=lyapunov, rate_bound=rate, mse_bound=bound), notes
+    lossy: dict = {}
+    if problem.link_loss is not None:
+        lossy = _lossy_certificate(problem, gains, Q, S, notes)
+    return Certificate(lyapunov=lyapunov, rate_bound=rate, mse_bound=bound, **lossy), notes
+
+
+def _lossy_certificate(problem: Problem, gains: Gains, Q: Matrix, S: Matrix, notes: list[str]) -> dict:
+    """mean_square_rate and lossy_mse_bound that Q proves at options.link_loss, recomputed; notes when it does not."""
+    rate = certified_mean_square_rate(problem, gains, Q, S)
+    if rate is None or not rate < 1:
+        detail = "Q is not positive definite" if rate is None else f"it only gives λ = {rate:.6g}"
+        notes.append(
+            f"the Lyapunov matrix does not certify mean-square decay at options.link_loss ({detail});"
+            " mean_square_rate is null (performance.mean_square_spectral_radius is the exact test)"
+        )
+        rate = None
+    bound = lossy_mse_bound(problem, gains, Q, S)
+    if problem.noise is not None and bound is None:
+        notes.append("Q does not prove a bound on the lossy steady-state MSE; lossy_mse_bound is null")
+    return {"mean_square_rate": rate, "lossy_mse_bound": bound}
 
 
 def centralized_kalman_mse(problem: Problem) -> dict[str, float] | None:

@@ -24,6 +24,22 @@ class Certificate(BaseModel):
     mse_bound: float | None = Field(
         None, description="A bound on Σ_i E‖e_i‖² in steady state under options.noise, re-checked; null without noise."
     )
+    mean_square_rate: float | None = Field(
+        None,
+        description=(
+            "With options.link_loss: λ with S̄ᵀQS̄ + Σ_k p_k(1 − p_k) G_kᵀQG_k ⪯ λ²Q (S̄ the mean error matrix, G_k"
+            " the change a lost message k makes), re-checked from Q and the gains: E‖e(t)‖² ≤ c·λ^{2t}‖e(0)‖², so"
+            " the errors are mean-square stable at that loss when λ < 1. Null without link_loss or when Q does"
+            " not certify λ < 1."
+        ),
+    )
+    lossy_mse_bound: float | None = Field(
+        None,
+        description=(
+            "With options.link_loss and noise: a bound on Σ_i E‖e_i‖² in steady state at that loss, re-checked from"
+            " Q and the gains (tr(VQ)/λ_min(Q − S̄ᵀQS̄ − Σ_k p_k(1 − p_k) G_kᵀQG_k)); null when Q does not prove one."
+        ),
+    )
 
 
 class Performance(BaseModel):
@@ -69,6 +85,14 @@ class Performance(BaseModel):
         description=(
             "min over nodes i and unstable modes λ that node i cannot detect alone of |λ|^(−2/|N_i|), capped at 1:"
             " no gains are mean-square stable at this uniform loss probability or above (loss_margin ≤ loss_floor)."
+        ),
+    )
+    mean_square_spectral_radius: float | None = Field(
+        None,
+        description=(
+            "With options.link_loss: ρ(T_p) of the error's second-moment map at that loss, computed exactly from"
+            " the gains (not from the solver): mean-square stable iff < 1; E‖e(t)‖² decays like ρ(T_p)^t. Null"
+            " without link_loss or when it did not converge."
         ),
     )
     lossy_steady_state_mse: dict[str, float] | None = Field(

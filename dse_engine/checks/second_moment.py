@@ -121,6 +121,25 @@ class SecondMoment:
             return (mean @ (mean @ X).T).T + self.spread(X, loss)
         return mean @ X @ mean.T + self.spread(X, loss)
 
+    def adjoint(self, Y: Matrix, loss: Matrix) -> Matrix:
+        """T*(Y) = S̄ᵀ Y S̄ + Σ_k p_k (1 − p_k) G_kᵀ Y G_k, the map whose Lyapunov inequalities the lossy design LMI
+        imposes (λ²Q ⪰ T*(Q)); G_kᵀ Y G_k = (E_i − E_j) K_kᵀ Y_ii K_k (E_i − E_j)ᵀ needs block (i, i) of Y only."""
+        n, N = self.n, self.N
+        mean = self.mean(loss)
+        result = mean.T @ Y @ mean
+        blocks = result.reshape(N, n, N, n)
+        Y4 = Y.reshape(N, n, N, n)
+        for k, (j, i) in enumerate(zip(self.sources, self.targets, strict=True)):
+            weight = loss[k] * (1 - loss[k])
+            if weight == 0:
+                continue
+            term = weight * (self.couplings[k].T @ Y4[i, :, i, :] @ self.couplings[k])
+            blocks[i, :, i, :] += term
+            blocks[j, :, j, :] += term
+            blocks[i, :, j, :] -= term
+            blocks[j, :, i, :] -= term
+        return (result + result.T) / 2
+
     def spread(self, X: Matrix, loss: Matrix) -> Matrix:
         """Σ_k p_k (1 − p_k) G_k X G_kᵀ: block diagonal."""
         n, N = self.n, self.N

@@ -126,3 +126,14 @@ class DesignOptions(BaseModel):
             " j ∈ 𝒩_i and ϖ_ii = 1 − Σ_j ϖ_ij (𝒩_i: the nodes that node i receives from)."
         ),
     )
+    link_loss: Number | dict[str, Number] | None = Field(
+        None,
+        description=(
+            "Design for lost messages: the probability p ∈ [0, 1) that a message is lost in a step, independently"
+            " per edge and step, for every edge; or {'<source>-><target>': p} per edge (edges not listed lose"
+            " nothing), as a simulation's link_loss. The receiver of a lost message uses its own estimate in place"
+            " of the neighbour's. Every objective then designs for that loss: a feasible design is mean-square"
+            " stable at it (checked exactly from the gains), fastest certifies a mean-square decay rate,"
+            " min_variance minimises a bound on the lossy steady-state MSE. Block-diagonal programs only."
+        ),
+    )

@@ -180,6 +180,8 @@ class Problem:
         noise = None
         if not errors and chosen.noise is not None:
             noise = _noise(chosen.noise, n, tuple(ids), tuple(c.shape[0] for c in cs), sampling, errors)
+        if not errors and chosen.link_loss is not None:
+            loss_probabilities(chosen.link_loss, ids, edge_list, errors, "options.link_loss")
         if errors:
             raise ProblemError(errors)
         return cls(
@@ -259,6 +261,22 @@ class Problem:
         """The index k of the edge j → i that block (i, j) of the error matrix S belongs to."""
         return {(target, source): k for k, (source, target) in enumerate(self.edges)}
 
+    @cached_property
+    def link_loss(self) -> Matrix | None:
+        """options.link_loss as one loss probability per edge of :attr:`edges`; None when it is not given."""
+        if self.options.link_loss is None:
+            return None
+        errors: list[FieldError] = []
+        loss = loss_probabilities(self.options.link_loss, self.node_ids, self.edges, errors, "options.link_loss")
+        if errors:  # only for a Problem made without build() or with_options(), which check it
+            raise ProblemError(errors)
+        return loss
+
+    @property
+    def lossy(self) -> bool:
+        """Whether some message may be lost (options.link_loss gives some edge a probability above 0)."""
+        return self.link_loss is not None and bool(np.any(self.link_loss > 0))
+
     def stacked_C(self, nodes: Iterable[int] | None = None) -> Matrix:
         """col(C_i) over ``nodes`` (all nodes by default); shape (Σ p_i, n)."""
         chosen = range(self.n_nodes) if nodes is None else nodes
@@ -271,6 +289,8 @@ class Problem:
         """The same problem with other options, checked as :meth:`build` checks them."""
         errors: list[FieldError] = []
         noise = None if options.noise is None else self.noise_of(options.noise, errors)
+        if options.link_loss is not None:
+            loss_probabilities(options.link_loss, self.node_ids, self.edges, errors, "options.link_loss")
         if errors:
             raise ProblemError(errors)
         return Problem(self.A, self.B, self.C, self.node_ids, self.edges, options, noise, self.sampling)
@@ -280,6 +300,37 @@ class Problem:
         from dse_engine.synthesis.ladder import refusals  # the ladder's rules; it imports this module
 
         return refusals(self, limits)
+
+
+def loss_probabilities(
+    value: float | dict[str, float],
+    node_ids: Sequence[str],
+    edges: Sequence[tuple[int, int]],
+    errors: list[FieldError],
+    field: str,
+) -> Matrix:
+    """A link_loss (p for every edge, or {'<source>-><target>': p}; edges not listed: 0) as one probability
+    per edge of ``edges``; violations appended to ``errors`` under ``field`` or ``field['<source>-><target>']``."""
+    loss = np.zeros(len(edges))
+
+    def check(p: float, name: str) -> bool:
+        if not (np.isfinite(p) and 0 <= p < 1):
+            errors.append(FieldError(name, f"{name} is {p}; a loss probability must be in [0, 1)"))
+            return False
+        return True
+
+    if not isinstance(value, dict):
+        if check(float(value), field):
+            loss[:] = value
+        return loss
+    index = {f"{node_ids[s]}->{node_ids[t]}": k for k, (s, t) in enumerate(edges)}
+    for key, p in value.items():
+        name = f"{field}['{key}']"
+        if key not in index:
+            errors.append(FieldError(name, f"{name}: '{key}' is not an edge '<source>-><target>' of the graph"))
+        elif check(float(p), name):
+            loss[index[key]] = p
+    return loss
 
 
 def _sample_period(time: str, sample_period: float | None, errors: list[FieldError]) -> float | None:

@@ -32,7 +32,7 @@ from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise, NoiseSpec
-from dse_engine.model.problem import Problem
+from dse_engine.model.problem import Problem, loss_probabilities
 from dse_engine.simulation.deterministic import MAX_STEPS, _initial_states, _input_sequence
 from dse_engine.simulation.draws import Draws
 from dse_engine.simulation.montecarlo import Statistics, divergence_threshold, monte_carlo
@@ -82,30 +82,6 @@ class Setup:
         return Draws(self.noise, self.loss, self.runs, self.steps, self.seed, width)
 
 
-def _link_loss(value: float | dict[str, float], problem: Problem, errors: list[FieldError]) -> Matrix:
-    loss = np.zeros(len(problem.edges))
-
-    def check(p: float, field: str) -> bool:
-        if not (np.isfinite(p) and 0 <= p < 1):
-            errors.append(FieldError(field, f"{field} is {p}; a loss probability must be in [0, 1)"))
-            return False
-        return True
-
-    if not isinstance(value, dict):
-        if check(float(value), "link_loss"):
-            loss[:] = value
-        return loss
-    ids = problem.node_ids
-    index = {f"{ids[s]}->{ids[t]}": k for k, (s, t) in enumerate(problem.edges)}
-    for key, p in value.items():
-        field = f"link_loss['{key}']"
-        if key not in index:
-            errors.append(FieldError(field, f"{field}: '{key}' is not an edge '<source>-><target>' of the graph"))
-        elif check(float(p), field):
-            loss[index[key]] = p
-    return loss
-
-
 def prepare(
     problem: Problem,
     options: StochasticOptions,
@@ -144,7 +120,7 @@ def prepare(
     noise = problem.noise
     if options.noise is not None:
         noise = problem.noise_of(options.noise, errors, field="noise")
-    loss = _link_loss(options.link_loss, problem, errors)
+    loss = loss_probabilities(options.link_loss, problem.node_ids, problem.edges, errors, "link_loss")
     if errors:
         raise ProblemError(errors)
     return Setup(steps=steps, runs=options.runs, seed=options.seed, noise=noise, loss=loss)

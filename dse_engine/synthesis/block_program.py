@@ -30,6 +30,18 @@ The cone (``cone``):
   PSD, so a solution satisfies the full LMI: a valid, more conservative certificate, with N + |edges|
   cones of size 2n whose cost grows linearly with the network.
 
+Lost messages (options.link_loss with some p_k > 0; :mod:`dse_engine.synthesis.blocks`): the mean-square
+decrease λ²Q − S̄ᵀQS̄ − Σ_k c_k G_kᵀQG_k ≻ 0, c_k = p_k(1 − p_k), is linear by a Schur complement with one
+n×n block Q_{i(k)} per lossy edge (G_kᵀQG_k = R_kᵀQ_i⁻¹R_k since R_k = QG_k lives in block row i)::
+
+    [[a·Q − D, c·(QS̄)ᵀ, c·√c_1 R_1ᵀ, …], [c·QS̄, Q − E, 0, …], [c·√c_k R_k, 0, Q_{i(k)} − E_{i(k)}], …] ⪰ 0
+
+with a, c, D, E as above: ``feasible`` certifies a mean-square rate λ (E‖e(t)‖² ≤ c·λ^{2t}), ``min_variance``
+gives Q − T*(Q) ⪰ I, T* the adjoint of the second-moment map, and so tr(VQ) bounds the lossy steady-state MSE
+(:func:`dse_engine.checks.loss.lossy_mse_bound`). The same Q must also decrease without loss (SᵀQS ⪯ λ²Q,
+a second cone): gains designed for the loss alone can be unstable when no message is lost, and a design must
+verify at p = 0 too. Full cone only. Without loss (None or every p_k = 0) the programs are exactly those above.
+
 For ``feasible``, λ and the margin are cvxpy Parameters: a program is compiled once and every
 bisection step only re-solves it. The min-variance program is built for one rate, with c a constant:
 as a Parameter its coefficients differ in the last bit, and on the paper's G_b (Q spanning seven
@@ -76,6 +88,9 @@ class BlockProgram:
         self.margin = cp.Parameter(nonneg=True, value=problem.options.margin, name="margin")
         self.inverse_rate = blocks.scale / self.rate  # c = s/λ of the min-variance program
         self.pieces: list[tuple[int, int, cp.Expression]] = []  # factor_width: (block row, block row, piece)
+        self.loss = problem.link_loss if problem.lossy else None
+        if self.loss is not None and cone != "full":
+            raise ValueError("the lossy block program is imposed as one full cone only")
         n = problem.n_states
         lower_bounds = [block >> np.eye(n) for block in blocks.Q_blocks]
         if goal == "min_variance":
@@ -83,8 +98,10 @@ class BlockProgram:
         else:
             cost, schur = sum(cp.trace(block) for block in blocks.Q_blocks), []
         if cone == "full":
-            # The cone first, then Q̃_i ⪰ I (implied, and left out, for min_variance).
-            constraints = [self._full_lmi(), *schur] if goal == "min_variance" else [self._full_lmi(), *lower_bounds]
+            # The cone first, then Q̃_i ⪰ I (implied, and left out, for min_variance). With loss, the lossy LMI and
+            # the same Q's decrease without loss: gains designed for loss alone can be unstable when none is lost.
+            cones = [self._full_lmi()] if self.loss is None else [self._lossy_lmi(), self._nominal_lmi()]
+            constraints = [*cones, *schur] if goal == "min_variance" else [*cones, *lower_bounds]
         else:
             # Q_i ⪰ I first: implied by the pieces of the min-variance program, yet without it (or in another
             # order) Clarabel fails on plants whose Q spans many decades, such as the paper's G_b at λ = 0.8.
@@ -99,6 +116,41 @@ class BlockProgram:
             return cp.bmat([[Q - blocks.offset(), c * QS.T], [c * QS, Q]]) >> 0
         lmi = cp.bmat([[self.rate_squared * Q, QS.T], [QS, Q]])
         return lmi - self.margin * np.eye(2 * self.problem.stacked_states) >> 0
+
+    def _nominal_lmi(self) -> cp.Constraint:
+        """With loss: SᵀQS ⪯ λ²Q strictly (margin·I), the same Q's decrease when no message is lost."""
+        Q, QS = self.blocks.Q(), self.blocks.QS()
+        if self.goal == "min_variance":
+            c = self.inverse_rate
+            lmi = cp.bmat([[Q, c * QS.T], [c * QS, Q]])
+        else:
+            lmi = cp.bmat([[self.rate_squared * Q, QS.T], [QS, Q]])
+        return lmi - self.margin * np.eye(2 * self.problem.stacked_states) >> 0
+
+    def _lossy_lmi(self) -> cp.Constraint:
+        """The mean-square LMI of lost messages (module docstring), one extra block row per lossy edge."""
+        blocks, problem, loss = self.blocks, self.problem, self.loss
+        n, d = problem.n_states, problem.stacked_states
+        Q, QS = blocks.Q(), blocks.QS_mean(loss)
+        lossy = [k for k in range(len(problem.edges)) if loss[k] > 0]
+        c = self.inverse_rate if self.goal == "min_variance" else 1.0
+        rows = [c * np.sqrt(loss[k] * (1 - loss[k])) * blocks.loss_row(k) for k in lossy]
+        top = Q - blocks.offset() if self.goal == "min_variance" else self.rate_squared * Q
+        diagonal = [blocks.Q_blocks[problem.edges[k][1]] for k in lossy]
+        zero = np.zeros((n, d))
+        lmi = cp.bmat(
+            [
+                [top, c * QS.T, *(row.T for row in rows)],
+                [c * QS, Q, *(zero.T for _ in lossy)],
+                *(
+                    [rows[a], zero, *(diagonal[a] if a == b else np.zeros((n, n)) for b in range(len(lossy)))]
+                    for a in range(len(lossy))
+                ),
+            ]
+        )
+        if self.goal == "min_variance":
+            return lmi >> 0
+        return lmi - self.margin * np.eye(2 * d + len(lossy) * n) >> 0
 
     def _pieces(self) -> list[cp.Expression]:
         """The 2n×2n pieces whose sum is 𝕄: one per edge, then one per node."""

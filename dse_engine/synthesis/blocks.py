@@ -13,6 +13,11 @@ stays free). The variables can be those of S̃ = T S T⁻¹/s with Q = Tᵀ Q̃ 
 fastest mode at 1 (the paper's A has an eigenvalue of 10); T_i = Q_i^{1/2} from an earlier solution
 makes the wanted Q̃ close to I where Q itself needs a condition number like |λ|^{2(N−1)} (a fast mode
 seen by one node of a ring). Without scalings T = I and s = 1: the variables are Q_i, G_i, H_ij.
+
+Lost messages (options.link_loss, probability p_k on edge k = j → i): a lost message makes node i use x̂_i
+for x̂_j, which changes S by G_k (K_ij added to block (i, i), subtracted from block (i, j)). Q G_k lives in
+block row i only: R_k = Q_iK_ij (e_i − e_j)ᵀ ⊗ I, linear in the variables like QS; so is Q S̄ with the mean
+S̄ = S + Σ_k p_k G_k (:meth:`BlockVariables.QS_mean`, :meth:`BlockVariables.loss_row`).
 """
 
 from __future__ import annotations
@@ -76,6 +81,33 @@ class BlockVariables:
             source = problem.edges[k][0]
             block = block - (self.H[k] if T is None else self.H[k] @ (T[source] @ T_inv[i]))
         return block
+
+    def edge_term(self, k: int) -> cp.Expression:
+        """Q̃_iK̃_ij T̃ for edge k = j → i in block (i, i): H̃_ij T_jT_i⁻¹ (H̃_ij unscaled), what a lost message adds."""
+        source, target = self.problem.edges[k]
+        H = self.H[k]
+        return H if self.T is None else H @ (self.T[source] @ self.T_inv[target])
+
+    def QS_mean(self, loss: np.ndarray) -> cp.Expression:
+        """Q̃S̄̃ with S̄ = S + Σ_k p_k G_k: (i, i) gains Σ_j p_ij·(edge term), (i, j) is (1 − p_ij)·H̃_ij."""
+        problem = self.problem
+
+        def diagonal(i: int) -> cp.Expression:
+            block = self.coupling(i)
+            for k in problem.in_edges[i]:
+                if loss[k] > 0:
+                    block = block + loss[k] * self.edge_term(k)
+            return block
+
+        return assemble(problem, diagonal, lambda k: (1 - loss[k]) * self.H[k])
+
+    def loss_row(self, k: int) -> cp.Expression:
+        """R̃_k = Q̃G̃_k restricted to its block row i (n × N·n): the edge term at column i, −H̃_ij at column j."""
+        n, N = self.problem.n_states, self.problem.n_nodes
+        source, target = self.problem.edges[k]
+        zero = np.zeros((n, n))
+        row = [self.edge_term(k) if c == target else -self.H[k] if c == source else zero for c in range(N)]
+        return cp.hstack(row)
 
     def QS(self) -> cp.Expression:
         """Q̃S̃, linear in (Q̃_i, G̃_i, H̃_ij): (Q̃S̃)_ii as :meth:`coupling` and (Q̃S̃)_ij = H̃_ij for an edge j → i."""

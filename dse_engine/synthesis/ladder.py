@@ -14,6 +14,9 @@ plan and the execution cannot disagree. Every routing rule and size threshold li
 - ``feasible`` otherwise: Algorithm 1 (full Q) where it is affordable (N·n_x ≤
   ``limits.max_full_stacked_states``), the block-diagonal design where not, or when asked for.
 
+- with lost messages (options.link_loss, some p > 0): the lossy block-diagonal programs of every objective
+  (full cone; no factor-width certificate, no Algorithm 1, no ρ(S) polish), each rung's reason saying so.
+
 A rung whose ``reason`` starts with "if" runs only when the rungs before it gave no answer.
 """
 
@@ -149,11 +152,21 @@ def plan(problem: Problem, options: DesignOptions | None = None, limits: Limits 
     rungs: list[Rung] = []
     for stage in _stages(problem, limits):
         rungs.extend(_STAGE_RUNGS[stage](problem, limits, bool(rungs)))
+    if problem.lossy:
+        rungs = [replace(rung, reason=rung.reason + LOSSY_REASON) for rung in rungs]
     return Plan(tuple(rungs), problem.stacked_states, problem.options.objective, problem.options.lyapunov)
+
+
+LOSSY_REASON = (
+    "; lossy: the mean-square LMI at options.link_loss, its gains accepted only if mean-square stable by the"
+    " exact second-moment test"
+)
 
 
 def _stages(problem: Problem, limits: Limits) -> tuple[Stage, ...]:
     options, stacked = problem.options, problem.stacked_states
+    if problem.lossy:  # only the block-diagonal programs have a lossy variant (refusals() keeps to their sizes)
+        return ({"fastest": Stage.FASTEST, "min_variance": Stage.MIN_VARIANCE}.get(options.objective, Stage.FEASIBLE),)
     if options.lyapunov == "factor_width":
         return (Stage.FACTOR_WIDTH,)
     first: tuple[Stage, ...] = ()
@@ -286,7 +299,7 @@ def _fastest(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
             Stage.FASTEST,
         ),
     ]
-    if stacked <= POLISH_MAX_STACKED:
+    if stacked <= POLISH_MAX_STACKED and not problem.lossy:  # the polish lowers ρ(S), not the lossy ρ(T_p)
         rungs.append(
             Rung(
                 Program.POLISH,
@@ -371,6 +384,7 @@ def refusals(problem: Problem, limits: Limits | None = None) -> list[FieldError]
                 " 'factor_width', which take networks up to N·n_x = " + str(limits.max_stacked_states),
             )
         )
+    errors += _lossy_refusals(problem, limits)
     if options.objective == "min_variance" and problem.noise is None:
         errors.append(
             FieldError(
@@ -380,6 +394,30 @@ def refusals(problem: Problem, limits: Limits | None = None) -> list[FieldError]
             )
         )
     return errors
+
+
+def _lossy_refusals(problem: Problem, limits: Limits) -> list[FieldError]:
+    """options.link_loss is designed by the full block-diagonal programs only."""
+    options, stacked = problem.options, problem.stacked_states
+    if not problem.lossy:
+        return []
+    if options.lyapunov in ("full", "factor_width"):
+        return [
+            FieldError(
+                "options.link_loss",
+                f"options.link_loss is designed with the block-diagonal programs, not options.lyapunov"
+                f" '{options.lyapunov}'; use options.lyapunov 'auto' or 'block_diagonal'",
+            )
+        ]
+    if stacked > limits.max_block_diagonal_stacked_states:
+        return [
+            FieldError(
+                "options.link_loss",
+                f"N·n_x = {stacked} is above {limits.max_block_diagonal_stacked_states}, the largest size the"
+                " block-diagonal SDP, the only program with a lossy variant, solves in reasonable time and memory",
+            )
+        ]
+    return []
 
 
 def run_limits(options: DesignOptions, default: Limits, accepted: Limits) -> Limits:

@@ -14,12 +14,25 @@ a rate λ ≤ the target (1, or options.rate):
    each step's Q (see :class:`dse_engine.synthesis.blocks.BlockVariables`);
 4. the same λ with a 100× smaller margin, in the best coordinates found;
 5. SCS instead of Clarabel, its answer verified like any other.
+
+Lost messages (options.link_loss): every program above is its lossy variant (the mean-square LMI of
+:mod:`dse_engine.synthesis.block_program`), λ is a certified mean-square rate, and gains are accepted only
+when they also pass the exact second-moment test at that loss (:meth:`RateSearch.accepts`). ``fastest``
+compares candidates by ρ(T_p) and is not polished (the polish lowers ρ(S), not ρ(T_p)); ``min_variance``
+compares them by the exact lossy MSE.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from dse_engine.checks.loss import (
+    certified_mean_square_rate,
+    loss_floor,
+    lossy_mse,
+    mean_square_radius,
+    mean_square_refusal,
+)
 from dse_engine.checks.performance import noise_covariance, rate_floor, steady_state_covariance
 from dse_engine.checks.verification import GainsCheck, certified_rate, error_dynamics, spectral_radius, verify_gains
 from dse_engine.model.gains import Gains
@@ -57,16 +70,10 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
     problem = run.problem
     if target >= 1 and accept_plain:
         report, point, check = plain_design(run)
-        if check is not None and check.passed:
+        if check is not None and check.passed and mean_square_refusal(problem, point.gains, check.S) is None:
             return Start(point, "from the block-diagonal SDP", check=check)
         if report.infeasible:
-            return Start(
-                None,
-                "",
-                Outcome.LMI_INFEASIBLE,
-                "The block-diagonal LMI is infeasible: no Lyapunov function Σ e_iᵀQ_ie_i exists;"
-                " lyapunov = 'full' (Algorithm 1) is less conservative.",
-            )
+            return Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(problem, None))
     goal = target * BELOW_TARGET
 
     def accepted() -> Start | None:
@@ -92,27 +99,61 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
             return start
     best = search.best_verified()
     if best:
+        return Start(None, "", Outcome.NOT_FOUND, _not_certified_message(problem, target, best.certified))
+    if problem.lossy and any(step.certified is not None for step in search.steps):
         return Start(
             None,
             "",
             Outcome.NOT_FOUND,
-            f"No design certifies ρ(S) ≤ {target:g}: the best rate certified is λ = {best.certified:.6g}.",
+            "No gains the programs returned are mean-square stable at options.link_loss by the exact"
+            f" second-moment test; {_loss_floor_clause(problem)}.",
         )
     infeasible = [step.attempt.rate for step in search.steps if step.report.infeasible]
     if infeasible:
-        return Start(
-            None,
-            "",
-            Outcome.LMI_INFEASIBLE,
-            f"The block-diagonal LMI is infeasible at λ = {max(infeasible):.6g}: no Lyapunov function"
-            " Σ e_iᵀQ_ie_i certifies that rate; lyapunov = 'full' (Algorithm 1) is less conservative.",
-        )
+        return Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(problem, max(infeasible)))
     return Start(
         None,
         "",
         Outcome.SOLVER_FAILED,
         f"The solver failed on the block-diagonal program in all {len(run.history)} formulations tried"
         " (history rows block_diagonal, rate_retry, continuation, margin_retry, scs_retry).",
+    )
+
+
+def _loss_floor_clause(problem) -> str:
+    floor = loss_floor(problem)
+    return (
+        f"the loss floor is {floor:.6g} (no gains are mean-square stable at a uniform loss at or above it)"
+        if floor < 1
+        else "the loss floor is 1 (no bound from the plant and graph)"
+    )
+
+
+def _not_certified_message(problem, target: float, certified: float) -> str:
+    if problem.lossy:
+        return (
+            f"No design certifies mean-square decay at options.link_loss with λ ≤ {target:g}: the best mean-square"
+            f" rate certified is λ = {certified:.6g}; {_loss_floor_clause(problem)}."
+        )
+    return f"No design certifies ρ(S) ≤ {target:g}: the best rate certified is λ = {certified:.6g}."
+
+
+def _infeasible_message(problem, rate: float | None) -> str:
+    """Why the block-diagonal LMI (at ``rate``; None: plain stability) has no solution."""
+    at = "" if rate is None else f" at λ = {rate:.6g}"
+    if problem.lossy:
+        return (
+            f"The lossy block-diagonal LMI is infeasible{at}: no Lyapunov function Σ e_iᵀQ_ie_i proves"
+            f" mean-square decay at options.link_loss; {_loss_floor_clause(problem)}."
+        )
+    if rate is None:
+        return (
+            "The block-diagonal LMI is infeasible: no Lyapunov function Σ e_iᵀQ_ie_i exists;"
+            " lyapunov = 'full' (Algorithm 1) is less conservative."
+        )
+    return (
+        f"The block-diagonal LMI is infeasible{at}: no Lyapunov function"
+        " Σ e_iᵀQ_ie_i certifies that rate; lyapunov = 'full' (Algorithm 1) is less conservative."
     )
 
 
@@ -154,7 +195,8 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
     default = None
     if with_default and options.rate is None:
         _, plain, plain_check = plain_design(run)
-        default = (plain, plain_check) if plain_check is not None and plain_check.passed else None
+        if plain_check is not None and plain_check.passed:
+            default = (plain, plain_check) if mean_square_refusal(problem, plain.gains, plain_check.S) is None else None
     search = new_search(run)
     start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
     if start.point is None:
@@ -168,23 +210,29 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
     point, how, check = (
         (best.point, "from the bisection on λ", search.check(best)) if best else (start.point, start.how, start.check)
     )
-    rate = best.certified if best else certified_rate(check.S, point.Q)
+    rate = best.certified if best else search.certified(check.dynamics, point)
     if options.rate is not None and (rate is None or rate > options.rate):
-        return run.end(
-            Outcome.NOT_FOUND,
-            f"No design certifies ρ(S) ≤ {options.rate:g}: the best rate certified is λ = {rate:.6g}.",
-        )
+        return run.end(Outcome.NOT_FOUND, _not_certified_message(problem, options.rate, rate))
     lyapunov = "block_diagonal"
     if with_polish:
         polished = _polish(run, check, rate)
         if polished is not None:
             (point, check), lyapunov, how = polished, "full", how + ", then polished (BFGS on ρ(S))"
-    if default is not None and default[1].dynamics.spectral_radius < check.dynamics.spectral_radius:
+    if default is not None and _speed(problem, default) < _speed(problem, (point, check)):
         (point, check), lyapunov, how = default, "block_diagonal", _DEFAULT_HOW
     return run.conclude(point, how, lyapunov, check)
 
 
 _DEFAULT_HOW = "from the block-diagonal SDP, the default design's: no faster gains verified"
+
+
+def _speed(problem, candidate: tuple[Iterate, GainsCheck]) -> float:
+    """What fastest compares: ρ(S), or with lost messages the exact ρ(T_p) (E‖e(t)‖² decays like ρ(T_p)^t)."""
+    point, check = candidate
+    if not problem.lossy:
+        return check.dynamics.spectral_radius
+    radius = mean_square_radius(problem, point.gains, check.S)
+    return np.inf if radius is None else radius
 
 
 def _polish(run: DesignRun, check: GainsCheck, rate: float) -> tuple[Iterate, GainsCheck] | None:
@@ -242,15 +290,24 @@ def design_min_variance(run: DesignRun) -> DesignResult:
 
 
 def _exact_mse(run: DesignRun, check: GainsCheck) -> float:
-    """tr Σ_e of the gains ``check`` verified, from its S and ρ(S)."""
+    """tr Σ_e of the gains ``check`` verified, from its S and ρ(S); with lost messages the exact lossy MSE."""
     dynamics = check.dynamics
+    if run.problem.lossy:
+        mse, _ = lossy_mse(run.problem, dynamics.gains, run.problem.link_loss, dynamics.S)
+        return float(np.sum(mse)) if mse is not None else np.inf
     V = noise_covariance(run.problem, dynamics.gains)
     covariance = steady_state_covariance(dynamics.S, V, dynamics.spectral_radius)
     return float(np.trace(covariance)) if covariance is not None else np.inf
 
 
 def _meets_rate(problem, point: Iterate, check: GainsCheck) -> bool:
-    """Whether the point's own Q certifies options.rate (always true without one); ``check`` is of its gains."""
+    """Whether the point's own Q certifies options.rate (always true without one) and, with lost messages, its
+    gains are mean-square stable at options.link_loss by the exact test; ``check`` is of its gains."""
+    if problem.lossy:
+        if mean_square_refusal(problem, point.gains, check.S) is not None:
+            return False
+        rate = certified_mean_square_rate(problem, point.gains, point.Q, check.S)
+        return problem.options.rate is None or (rate is not None and rate <= problem.options.rate)
     if problem.options.rate is None:
         return True
     rate = certified_rate(check.S, point.Q)

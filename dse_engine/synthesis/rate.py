@@ -5,6 +5,12 @@ each solve's Q rescales the coordinates of the next (:func:`node_scalings`) once
 out, or after a failure. :meth:`RateSearch.descend` walks λ down from a feasible ceiling and
 :meth:`RateSearch.bisect` runs :func:`dse_engine.synthesis.bisection.bisect`. Every certificate is
 recomputed from the matrices (:func:`certified_rate`), never read from the solver.
+
+With lost messages (options.link_loss) the program certifies a mean-square rate, recomputed by
+:func:`~dse_engine.checks.loss.certified_mean_square_rate`; a step's gains are accepted only when they also
+pass the exact second-moment test at that loss (:func:`~dse_engine.checks.loss.mean_square_refusal`). Near
+the boundary Clarabel rarely proves the lossy LMI infeasible (it fails instead), so there a failed
+bisection step counts as an answer: infeasible, not retried.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dse_engine.checks.loss import certified_mean_square_rate, mean_square_refusal
 from dse_engine.checks.verification import ErrorDynamics, GainsCheck, certified_rate, error_dynamics, verify_gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
@@ -69,6 +76,7 @@ class RateSearch:
         self.best: RateStep | None = None
         self.steps: list[RateStep] = []
         self._checks: dict[int, GainsCheck] = {}  # by id of a step in self.steps: each is verified once
+        self._refusals: dict[int, str | None] = {}  # the same for the exact mean-square test (lossy problems)
 
     def try_rate(self, attempt: Attempt, program: Program, rescale: bool = False) -> RateStep:
         """Solve at ``attempt`` as the rung ``program``; ``rescale`` forces coordinates from the best Q so far."""
@@ -80,7 +88,7 @@ class RateSearch:
         if report.usable:
             point = self.program.iterate()
             dynamics = error_dynamics(self.problem, point.gains)
-            certified = certified_rate(dynamics.S, point.Q)
+            certified = self.certified(dynamics, point)
             if self.program.blocks.condition() > self.CONDITION_LIMIT:
                 self.program = None  # rebuilt in the coordinates of this Q at the next step
         step = RateStep(attempt, report, point, certified, dynamics)
@@ -91,6 +99,12 @@ class RateSearch:
             self.program = None  # a failure in these coordinates: retry in those of the best Q
         self.record(Step(program, report, attempt.rate, point, dynamics))
         return step
+
+    def certified(self, dynamics: ErrorDynamics, point: Iterate) -> float | None:
+        """The rate the point's Q certifies for its gains; mean-square at options.link_loss when messages are lost."""
+        if self.problem.lossy:
+            return certified_mean_square_rate(self.problem, point.gains, point.Q, dynamics.S)
+        return certified_rate(dynamics.S, point.Q)
 
     def descend(self, target: float, ceiling: float, ratio: float = 1.5) -> RateStep | None:
         """Continuation from ``ceiling`` (feasible with zero gains) down to ``target``, λ falling by ``ratio``.
@@ -122,9 +136,12 @@ class RateSearch:
         """
         if self.best is None:
             return
+        lossy = self.problem.lossy
 
         def probe(rate: float) -> Probe:
             step = self.try_rate(Attempt(rate=rate), Program.BISECTION)
+            if lossy:
+                return Probe(step.certified, True)  # a failure near the lossy boundary: infeasible (module docstring)
             if not step.report.usable and not step.report.infeasible and not self.stop():
                 step = self.try_rate(Attempt(rate=rate), Program.BISECTION_RETRY)
             return Probe(step.certified, step.report.usable or step.report.infeasible)
@@ -137,8 +154,16 @@ class RateSearch:
             self._checks[id(step)] = verify_gains(self.problem, step.dynamics)
         return self._checks[id(step)]
 
+    def accepts(self, step: RateStep) -> bool:
+        """Whether a usable step's gains pass verify() and, with lost messages, the exact mean-square test."""
+        if not self.check(step).passed:
+            return False
+        if id(step) not in self._refusals:
+            self._refusals[id(step)] = mean_square_refusal(self.problem, step.point.gains, step.dynamics.S)
+        return self._refusals[id(step)] is None
+
     def best_verified(self, at_most: float = np.inf) -> RateStep | None:
-        """The step with the smallest certified rate ≤ ``at_most`` whose gains pass verify(), or None.
+        """The step with the smallest certified rate ≤ ``at_most`` whose gains are accepted (:meth:`accepts`), or None.
 
         Steps are verified lazily, best first, and each at most once (:meth:`check`): verify() solves a
         Stein equation of size N·n_x.
@@ -146,4 +171,4 @@ class RateSearch:
         certified = sorted(
             (s for s in self.steps if s.certified is not None and s.certified <= at_most), key=lambda s: s.certified
         )
-        return next((s for s in certified if self.check(s).passed), None)
+        return next((s for s in certified if self.accepts(s)), None)

@@ -9,6 +9,7 @@ from typing import TypedDict
 
 import numpy as np
 
+from dse_engine.checks.loss import mean_square_refusal
 from dse_engine.checks.performance import certificate, performance
 from dse_engine.checks.quality import Certificate, Performance
 from dse_engine.checks.verification import ErrorDynamics, GainsCheck, Verification, error_dynamics, final_check
@@ -167,6 +168,8 @@ class DesignRun:
         if not verification.passed:
             reasons = "; ".join(verification.reasons)
             return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {reasons}.", verification)
+        if (lossy := mean_square_refusal(self.problem, point.gains, check.S)) is not None:
+            return self.end(Outcome.NOT_FOUND, f"The gains {how} verify without loss, but {lossy}.", verification)
         proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov, check.S)
         message = f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g}"
         if proof.rate_bound is not None:
