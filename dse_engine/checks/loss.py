@@ -260,19 +260,36 @@ def mean_square_decrease(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | 
 
 
 def certified_mean_square_rate(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> float | None:
-    """The smallest λ with T*(Q) ⪯ λ²Q at options.link_loss, plus its rounding, recomputed from Q and the gains;
-    None when Q is not positive definite. It proves E‖e(t)‖² ≤ c·λ^{2t}: ρ(T_p) ≤ λ²."""
+    """The smallest λ with T*(Q) ⪯ λ²Q at options.link_loss, recomputed from Q and the gains; None when Q is not
+    positive definite. It proves E‖e(t)‖² ≤ c·λ^{2t}: ρ(T_p) ≤ λ².
+
+    With Q = RᵀR, R⁻ᵀT*(Q)R⁻¹ = BᵀB for B = [R S̄ R⁻¹; √c_k L_iᵀK_k(E_i − E_j)ᵀR⁻¹ per lossy edge k = j → i]
+    (Q_ii = L_iL_iᵀ), so λ = ‖B‖₂, with the rounding allowance of
+    :func:`~dse_engine.checks.verification.certified_rate`.
+    """
     Q = (Q + Q.T) / 2
     try:
         R = np.linalg.cholesky(Q).T  # Q = RᵀR
     except np.linalg.LinAlgError:
         return None
-    image, rounding = mean_square_decrease(problem, gains, Q, S)
-    left = np.linalg.solve(R.T, image)  # R⁻ᵀ T*(Q)
-    similar = np.linalg.solve(R.T, left.T).T  # R⁻ᵀ T*(Q) R⁻¹
-    smallest = float(np.linalg.eigvalsh(Q)[0])
-    squared = float(np.linalg.eigvalsh((similar + similar.T) / 2)[-1]) + rounding / smallest
-    return float(np.sqrt(max(squared, 0.0)))
+    moment = SecondMoment(problem, gains, S)
+    loss, n = problem.link_loss, problem.n_states
+
+    def right_inverse(X: Matrix) -> Matrix:  # X R⁻¹
+        return np.linalg.solve(R.T, X.T).T
+
+    rows = [R @ right_inverse(moment.mean(loss))]
+    for k, (j, i) in enumerate(problem.edges):
+        if not loss[k] > 0:
+            continue
+        block = Q[i * n : (i + 1) * n, i * n : (i + 1) * n]
+        difference = np.zeros((n, moment.size))
+        difference[:, i * n : (i + 1) * n] = moment.couplings[k]
+        difference[:, j * n : (j + 1) * n] = -moment.couplings[k]
+        lower = np.linalg.cholesky((block + block.T) / 2)
+        rows.append(np.sqrt(loss[k] * (1 - loss[k])) * lower.T @ right_inverse(difference))
+    rate = float(np.linalg.norm(np.vstack(rows), 2))
+    return rate * (1.0 + 100.0 * moment.size * np.finfo(float).eps * float(np.linalg.cond(R)))
 
 
 def lossy_mse_bound(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> float | None:

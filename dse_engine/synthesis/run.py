@@ -176,6 +176,8 @@ class DesignRun:
             message += f", certified rate λ = {proof.rate_bound:.8g}"
         if proof.mse_bound is not None:
             message += f", certified MSE ≤ {proof.mse_bound:.6g}"
+        if proof.mean_square_rate is not None:
+            message += f", certified mean-square rate λ = {proof.mean_square_rate:.8g} at options.link_loss"
         if notes:
             message += " (" + "; ".join(notes) + ")"
         return self.end(
