@@ -13,6 +13,7 @@ from dse_engine import ProblemError, design, paper_document, paper_problem, pars
 from dse_engine.checks.loss import loss_floor, loss_margin
 from dse_engine.model.options import DesignOptions, NoiseSpec
 from dse_engine.model.problem import Problem
+from dse_engine.studies.changes import EdgeChange, apply_change
 from dse_engine.synthesis.block_program import BlockProgram
 
 NOISE = NoiseSpec(process=1.0, measurement=0.1)
@@ -197,3 +198,10 @@ def test_lossy_rungs_and_refusals():
         with pytest.raises(ProblemError) as refused:
             plan(problem, DesignOptions(link_loss=0.6, lyapunov=lyapunov))
         assert [error.field for error in refused.value.errors] == ["options.link_loss"]
+
+
+def test_a_removed_edge_takes_its_link_loss_with_it():
+    problem = modal_ring().with_options(DesignOptions(link_loss={"1->2": 0.3, "3->1": 0.1}))
+    changed = apply_change(problem, EdgeChange(kind="remove_edge", source="1", target="2"))
+    assert changed.options.link_loss == {"3->1": 0.1}
+    assert changed.link_loss.tolist() == [0.0, 0.1, 0.0, 0.0, 0.0]

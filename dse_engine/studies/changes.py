@@ -224,7 +224,8 @@ def _noise_after(spec: NoiseSpec | None, problem: Problem, node: int, change: Se
 
 
 def apply_change(problem: Problem, change: EdgeChange | SensorChange, limits: Limits | None = None) -> Problem:
-    """The problem with ``change`` made; options are kept (a noise matrix follows the rows).
+    """The problem with ``change`` made; options are kept (a noise matrix follows the rows, a removed edge's
+    link_loss goes with it).
 
     ``change`` must come from :func:`candidate_changes` for this problem.
     """
@@ -235,6 +236,11 @@ def apply_change(problem: Problem, change: EdgeChange | SensorChange, limits: Li
     if isinstance(change, EdgeChange):
         pair = (change.source, change.target)
         edges = [*edges, pair] if change.kind == "add_edge" else [edge for edge in edges if edge != pair]
+        loss = options.link_loss
+        if change.kind == "remove_edge" and isinstance(loss, dict) and f"{pair[0]}->{pair[1]}" in loss:
+            # a removed edge's loss goes with it (an added edge, not listed, loses nothing)
+            kept = {key: p for key, p in loss.items() if key != f"{pair[0]}->{pair[1]}"}
+            options = options.model_copy(update={"link_loss": kept})
     else:
         node = ids.index(change.node)
         row = np.array(change.row, dtype=np.float64)

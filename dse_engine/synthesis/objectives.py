@@ -36,6 +36,7 @@ from dse_engine.checks.loss import (
 from dse_engine.checks.performance import noise_covariance, rate_floor, steady_state_covariance
 from dse_engine.checks.verification import GainsCheck, certified_rate, error_dynamics, spectral_radius, verify_gains
 from dse_engine.model.gains import Gains
+from dse_engine.model.problem import Problem
 from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.ladder import Program, bisection_bracket
 from dse_engine.synthesis.polish import full_certificate, polish
@@ -120,7 +121,7 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
     )
 
 
-def _loss_floor_clause(problem) -> str:
+def _loss_floor_clause(problem: Problem) -> str:
     floor = loss_floor(problem)
     return (
         f"the loss floor is {floor:.6g} (no gains are mean-square stable at a uniform loss at or above it)"
@@ -129,16 +130,17 @@ def _loss_floor_clause(problem) -> str:
     )
 
 
-def _not_certified_message(problem, target: float, certified: float) -> str:
+def _not_certified_message(problem: Problem, target: float, certified: float | None) -> str:
+    best = "no rate is certified" if certified is None else f"the best rate certified is λ = {certified:.6g}"
     if problem.lossy:
         return (
-            f"No design certifies mean-square decay at options.link_loss with λ ≤ {target:g}: the best mean-square"
-            f" rate certified is λ = {certified:.6g}; {_loss_floor_clause(problem)}."
+            f"No design certifies mean-square decay at options.link_loss with λ ≤ {target:g}: {best} (mean-square);"
+            f" {_loss_floor_clause(problem)}."
         )
-    return f"No design certifies ρ(S) ≤ {target:g}: the best rate certified is λ = {certified:.6g}."
+    return f"No design certifies ρ(S) ≤ {target:g}: {best}."
 
 
-def _infeasible_message(problem, rate: float | None) -> str:
+def _infeasible_message(problem: Problem, rate: float | None) -> str:
     """Why the block-diagonal LMI (at ``rate``; None: plain stability) has no solution."""
     at = "" if rate is None else f" at λ = {rate:.6g}"
     if problem.lossy:
@@ -195,8 +197,8 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
     default = None
     if with_default and options.rate is None:
         _, plain, plain_check = plain_design(run)
-        if plain_check is not None and plain_check.passed:
-            default = (plain, plain_check) if mean_square_refusal(problem, plain.gains, plain_check.S) is None else None
+        if plain_check is not None and plain_check.passed and mean_square_refusal(problem, plain.gains) is None:
+            default = (plain, plain_check)
     search = new_search(run)
     start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
     if start.point is None:
@@ -226,7 +228,7 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
 _DEFAULT_HOW = "from the block-diagonal SDP, the default design's: no faster gains verified"
 
 
-def _speed(problem, candidate: tuple[Iterate, GainsCheck]) -> float:
+def _speed(problem: Problem, candidate: tuple[Iterate, GainsCheck]) -> float:
     """What fastest compares: ρ(S), or with lost messages the exact ρ(T_p) (E‖e(t)‖² decays like ρ(T_p)^t)."""
     point, check = candidate
     if not problem.lossy:
