@@ -17,7 +17,7 @@ seen by one node of a ring). Without scalings T = I and s = 1: the variables are
 Lost messages (options.link_loss, probability p_k on edge k = j → i): a lost message makes node i use x̂_i
 for x̂_j, which changes S by G_k (K_ij added to block (i, i), subtracted from block (i, j)). Q G_k lives in
 block row i only: R_k = Q_iK_ij (e_i − e_j)ᵀ ⊗ I, linear in the variables like QS; so is Q S̄ with the mean
-S̄ = S + Σ_k p_k G_k (:meth:`BlockVariables.QS_mean`, :meth:`BlockVariables.loss_row`).
+S̄ = S + Σ_k p_k G_k (:meth:`BlockVariables.QS_mean`; the edge term of R_k is :meth:`BlockVariables.edge_term`).
 """
 
 from __future__ import annotations
@@ -100,14 +100,6 @@ class BlockVariables:
             return block
 
         return assemble(problem, diagonal, lambda k: (1 - loss[k]) * self.H[k])
-
-    def loss_row(self, k: int) -> cp.Expression:
-        """R̃_k = Q̃G̃_k restricted to its block row i (n × N·n): the edge term at column i, −H̃_ij at column j."""
-        n, N = self.problem.n_states, self.problem.n_nodes
-        source, target = self.problem.edges[k]
-        zero = np.zeros((n, n))
-        row = [self.edge_term(k) if c == target else -self.H[k] if c == source else zero for c in range(N)]
-        return cp.hstack(row)
 
     def QS(self) -> cp.Expression:
         """Q̃S̃, linear in (Q̃_i, G̃_i, H̃_ij): (Q̃S̃)_ii as :meth:`coupling` and (Q̃S̃)_ij = H̃_ij for an edge j → i."""
