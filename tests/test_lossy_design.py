@@ -15,6 +15,8 @@ from dse_engine.model.options import DesignOptions, NoiseSpec
 from dse_engine.model.problem import Problem
 from dse_engine.studies.changes import EdgeChange, apply_change
 from dse_engine.synthesis.block_program import BlockProgram
+from dse_engine.synthesis.run import DesignRun
+from dse_engine.synthesis.solver import Iterate
 
 NOISE = NoiseSpec(process=1.0, measurement=0.1)
 
@@ -205,3 +207,16 @@ def test_a_removed_edge_takes_its_link_loss_with_it():
     changed = apply_change(problem, EdgeChange(kind="remove_edge", source="1", target="2"))
     assert changed.options.link_loss == {"3->1": 0.1}
     assert changed.link_loss.tolist() == [0.0, 0.1, 0.0, 0.0, 0.0]
+
+
+def test_verified_gains_that_are_not_mean_square_stable_at_the_loss_end_not_found():
+    """The outcome rests on the exact test: the default design's gains (margin 0.16) offered at link_loss 0.6."""
+    problem = ring(3)
+    gains = design(problem).gains.to_gains(problem)
+    lossy = problem.with_options(DesignOptions(link_loss=0.6))
+    identity = np.eye(problem.stacked_states)
+    result = DesignRun(lossy, None, None).conclude(Iterate(identity, identity, gains), "offered")
+    assert result.outcome == "not_found" and result.gains is None
+    assert "not mean-square stable at options.link_loss" in result.message
+    S, changes = error_and_losses(problem, design(problem))
+    assert radius(dense_map(S, changes, 0.6)) >= 1  # the independent map agrees
