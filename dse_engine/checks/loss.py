@@ -29,6 +29,13 @@ there is none). The same argument with every eigenvalue of the designed A + L_iC
 gives a bound for these gains, min_i ρ(A + L_iC_i)^(−2/|N_i|) ≤ loss_floor, at which
 the margin search starts (the bound itself is unstable). On the paper's G_b the
 mode λ = 10 is seen by one node only, so loss_floor = 10⁻² for every design.
+
+At options.link_loss (one probability per edge, :attr:`Problem.link_loss`) a design's
+claims are re-checked here from its gains and Q, never taken from the solver: the
+exact ρ(T_p) (:func:`mean_square_radius`, which decides the outcome through
+:func:`mean_square_refusal`), the mean-square rate Q certifies
+(:func:`certified_mean_square_rate`) and the lossy MSE bound it proves
+(:func:`lossy_mse_bound`); see docs/lossy_design.md.
 """
 
 from __future__ import annotations
