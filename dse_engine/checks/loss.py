@@ -317,15 +317,13 @@ def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius
     """Performance's loss fields: loss_margin, loss_floor, mean_square_spectral_radius, lossy_steady_state_mse
     and loss_note.
 
-    mean_square_spectral_radius and lossy_steady_state_mse only when options.link_loss is given.
-    Above MAX_LOSS_STATES the margin and the lossy MSE are null (loss_floor never is).
+    mean_square_spectral_radius and lossy_steady_state_mse only when options.link_loss is given (the latter
+    with noise), at every size. Above MAX_LOSS_STATES the margin is null (loss_floor never is).
     """
     figures: dict = {"loss_floor": loss_floor(problem)}
     notes = []
     size = problem.stacked_states
     loss = problem.link_loss
-    if loss is not None:  # SecondMoment is matrix-free: this exact test is not limited by MAX_LOSS_STATES
-        figures["mean_square_spectral_radius"] = mean_square_radius(problem, gains, S)
     if size > MAX_LOSS_STATES:
         reason = f"N·n_x = {size} exceeds {MAX_LOSS_STATES}, the limit of the loss figures of every design"
         notes.append(f"{reason}; loss_margin is null (dse_engine.checks.loss.loss_margin computes it)")
@@ -334,11 +332,12 @@ def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius
         figures["loss_margin"] = margin.value
         if margin.note:
             notes.append(margin.note)
-        if loss is not None:
-            mse, note = lossy_mse(problem, gains, loss, S)
-            if mse is not None:
-                figures["lossy_steady_state_mse"] = dict(zip(problem.node_ids, map(float, mse), strict=True))
-            else:
-                notes.append(note)
+    if loss is not None:  # one ρ(T_p) and one stationary solve, matrix-free: at every size, unlike the margin
+        figures["mean_square_spectral_radius"] = mean_square_radius(problem, gains, S)
+        mse, note = lossy_mse(problem, gains, loss, S)
+        if mse is not None:
+            figures["lossy_steady_state_mse"] = dict(zip(problem.node_ids, map(float, mse), strict=True))
+        elif problem.noise is not None:
+            notes.append(note)
     figures["loss_note"] = "; ".join(notes) or None
     return figures
