@@ -334,6 +334,10 @@ def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius
             notes.append(margin.note)
     if loss is not None:  # one ρ(T_p) and one stationary solve, matrix-free: at every size, unlike the margin
         figures["mean_square_spectral_radius"] = mean_square_radius(problem, gains, S)
+        if figures["mean_square_spectral_radius"] is None:
+            notes.append(
+                "the spectral radius of the second-moment map did not converge; mean_square_spectral_radius is null"
+            )
         mse, note = lossy_mse(problem, gains, loss, S)
         if mse is not None:
             figures["lossy_steady_state_mse"] = dict(zip(problem.node_ids, map(float, mse), strict=True))
