@@ -29,6 +29,13 @@ there is none). The same argument with every eigenvalue of the designed A + L_iC
 gives a bound for these gains, min_i ρ(A + L_iC_i)^(−2/|N_i|) ≤ loss_floor, at which
 the margin search starts (the bound itself is unstable). On the paper's G_b the
 mode λ = 10 is seen by one node only, so loss_floor = 10⁻² for every design.
+
+At options.link_loss (one probability per edge, :attr:`Problem.link_loss`) a design's
+claims are re-checked here from its gains and Q, never taken from the solver: the
+exact ρ(T_p) (:func:`mean_square_radius`, which decides the outcome through
+:func:`mean_square_refusal`), the mean-square rate Q certifies
+(:func:`certified_mean_square_rate`) and the lossy MSE bound it proves
+(:func:`lossy_mse_bound`); see docs/lossy_design.md.
 """
 
 from __future__ import annotations
@@ -41,7 +48,7 @@ import numpy as np
 
 from dse_engine.checks.detectability import undetectable_modes
 from dse_engine.checks.second_moment import Radius, SecondMoment, noise_input
-from dse_engine.checks.verification import spectral_radius
+from dse_engine.checks.verification import ROUNDING_SAFETY, spectral_radius
 from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
@@ -207,9 +214,9 @@ def _unconverged(p: float | None, evaluations: int) -> Margin:
 
 
 def lossy_mse(
-    problem: Problem, gains: Gains, link_loss: float, S: Matrix | None = None
+    problem: Problem, gains: Gains, loss: Matrix, S: Matrix | None = None
 ) -> tuple[Matrix | None, str | None]:
-    """E‖x − x̂_i‖² per node under problem.noise with every message lost with probability ``link_loss``.
+    """E‖x − x̂_i‖² per node under problem.noise with edge k's messages lost with probability ``loss[k]``.
 
     Returns the values and None, or None and the reason.
     """
@@ -217,28 +224,106 @@ def lossy_mse(
         return None, "no noise is given; lossy_steady_state_mse is null"
     n, N = problem.n_states, problem.n_nodes
     moment = SecondMoment(problem, gains, S)
-    loss = np.full(len(problem.edges), float(link_loss))
+    loss = np.asarray(loss, dtype=float)
     radius = moment.spectral_radius(loss)
     if radius.value is None:
         return None, "the spectral radius of the second-moment map did not converge; lossy_steady_state_mse is null"
     if not radius.value < 1:
-        return None, f"not mean-square stable at link_loss = {link_loss:g}; lossy_steady_state_mse is null"
+        return None, "not mean-square stable at options.link_loss; lossy_steady_state_mse is null"
     sigma = moment.stationary(loss, noise_input(problem, gains, problem.noise))
     if sigma is None:
         return None, "the stationary second moment did not converge; lossy_steady_state_mse is null"
     return np.array([np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(N)]), None
 
 
-def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius: float | None = None) -> dict:
-    """Performance's loss fields: loss_margin, loss_floor, lossy_steady_state_mse and loss_note.
+def mean_square_radius(problem: Problem, gains: Gains, S: Matrix | None = None) -> float | None:
+    """ρ(T_p) at the problem's options.link_loss, exact (from the gains alone); None if it did not converge."""
+    return SecondMoment(problem, gains, S).spectral_radius(problem.link_loss).value
 
-    lossy_steady_state_mse only when the problem's options carry a ``link_loss``.
-    Above MAX_LOSS_STATES the margin and the lossy MSE are null (loss_floor never is).
+
+def mean_square_refusal(problem: Problem, gains: Gains, S: Matrix | None = None) -> str | None:
+    """Why these gains are not mean-square stable at options.link_loss (by the exact test); None when they are
+    or when the problem loses no message."""
+    if not problem.lossy:
+        return None
+    radius = mean_square_radius(problem, gains, S)
+    if radius is None:
+        return "the spectral radius of their second-moment map did not converge, so mean-square stability is unproven"
+    if not radius < 1:
+        return f"they are not mean-square stable at options.link_loss: ρ(T_p) = {radius:.6g} ≥ 1"
+    return None
+
+
+def mean_square_decrease(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> tuple[Matrix, float]:
+    """T*(Q) = S̄ᵀQS̄ + Σ_k p_k(1 − p_k) G_kᵀQG_k at options.link_loss and a bound on its rounding error."""
+    moment = SecondMoment(problem, gains, S)
+    loss = problem.link_loss
+    Q = (Q + Q.T) / 2
+    image = moment.adjoint(Q, loss)
+    weights = loss * (1 - loss)
+    spread = 4 * sum(w * np.linalg.norm(K, 2) ** 2 for w, K in zip(weights, moment.couplings, strict=True))
+    scale = np.linalg.norm(Q, 2) * (1 + np.linalg.norm(moment.mean(loss), 2) ** 2 + spread)
+    return image, ROUNDING_SAFETY * moment.size * np.finfo(float).eps * scale
+
+
+def certified_mean_square_rate(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> float | None:
+    """The smallest λ with T*(Q) ⪯ λ²Q at options.link_loss, recomputed from Q and the gains; None when Q is not
+    positive definite. It proves E‖e(t)‖² ≤ c·λ^{2t}: ρ(T_p) ≤ λ².
+
+    With Q = RᵀR, R⁻ᵀT*(Q)R⁻¹ = BᵀB for B = [R S̄ R⁻¹; √c_k L_iᵀK_k(E_i − E_j)ᵀR⁻¹ per lossy edge k = j → i]
+    (Q_ii = L_iL_iᵀ), so λ = ‖B‖₂, with the rounding allowance of
+    :func:`~dse_engine.checks.verification.certified_rate`.
+    """
+    Q = (Q + Q.T) / 2
+    try:
+        R = np.linalg.cholesky(Q).T  # Q = RᵀR
+    except np.linalg.LinAlgError:
+        return None
+    moment = SecondMoment(problem, gains, S)
+    loss, n = problem.link_loss, problem.n_states
+
+    def right_inverse(X: Matrix) -> Matrix:  # X R⁻¹
+        return np.linalg.solve(R.T, X.T).T
+
+    rows = [R @ right_inverse(moment.mean(loss))]
+    for k, (j, i) in enumerate(problem.edges):
+        if not loss[k] > 0:
+            continue
+        block = Q[i * n : (i + 1) * n, i * n : (i + 1) * n]
+        difference = np.zeros((n, moment.size))
+        difference[:, i * n : (i + 1) * n] = moment.couplings[k]
+        difference[:, j * n : (j + 1) * n] = -moment.couplings[k]
+        lower = np.linalg.cholesky((block + block.T) / 2)
+        rows.append(np.sqrt(loss[k] * (1 - loss[k])) * lower.T @ right_inverse(difference))
+    rate = float(np.linalg.norm(np.vstack(rows), 2))
+    return rate * (1.0 + 100.0 * moment.size * np.finfo(float).eps * float(np.linalg.cond(R)))
+
+
+def lossy_mse_bound(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> float | None:
+    """tr(V Q)/δ with δ = λ_min(Q − T*(Q)) less its rounding: a bound on Σ_i E‖e_i‖² in steady state at
+    options.link_loss (X − T*(X) = I gives tr Σ = tr(V X), and Q/δ ⪰ X as T* is positive); None without noise
+    or when δ ≤ 0."""
+    if problem.noise is None:
+        return None
+    Q = (Q + Q.T) / 2
+    image, rounding = mean_square_decrease(problem, gains, Q, S)
+    decrease = float(np.linalg.eigvalsh(Q - image)[0]) - rounding
+    if not decrease > 0:
+        return None
+    return float(np.trace(noise_input(problem, gains, problem.noise) @ Q)) / decrease
+
+
+def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius: float | None = None) -> dict:
+    """Performance's loss fields: loss_margin, loss_floor, mean_square_spectral_radius, lossy_steady_state_mse
+    and loss_note.
+
+    mean_square_spectral_radius and lossy_steady_state_mse only when options.link_loss is given (the latter
+    with noise), at every size. Above MAX_LOSS_STATES the margin is null (loss_floor never is).
     """
     figures: dict = {"loss_floor": loss_floor(problem)}
     notes = []
     size = problem.stacked_states
-    link_loss = getattr(problem.options, "link_loss", None)
+    loss = problem.link_loss
     if size > MAX_LOSS_STATES:
         reason = f"N·n_x = {size} exceeds {MAX_LOSS_STATES}, the limit of the loss figures of every design"
         notes.append(f"{reason}; loss_margin is null (dse_engine.checks.loss.loss_margin computes it)")
@@ -247,11 +332,16 @@ def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius
         figures["loss_margin"] = margin.value
         if margin.note:
             notes.append(margin.note)
-        if link_loss is not None:
-            mse, note = lossy_mse(problem, gains, float(link_loss), S)
-            if mse is not None:
-                figures["lossy_steady_state_mse"] = dict(zip(problem.node_ids, map(float, mse), strict=True))
-            else:
-                notes.append(note)
+    if loss is not None:  # one ρ(T_p) and one stationary solve, matrix-free: at every size, unlike the margin
+        figures["mean_square_spectral_radius"] = mean_square_radius(problem, gains, S)
+        if figures["mean_square_spectral_radius"] is None:
+            notes.append(
+                "the spectral radius of the second-moment map did not converge; mean_square_spectral_radius is null"
+            )
+        mse, note = lossy_mse(problem, gains, loss, S)
+        if mse is not None:
+            figures["lossy_steady_state_mse"] = dict(zip(problem.node_ids, map(float, mse), strict=True))
+        elif problem.noise is not None:
+            notes.append(note)
     figures["loss_note"] = "; ".join(notes) or None
     return figures

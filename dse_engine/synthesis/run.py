@@ -9,6 +9,7 @@ from typing import TypedDict
 
 import numpy as np
 
+from dse_engine.checks.loss import mean_square_refusal
 from dse_engine.checks.performance import certificate, performance
 from dse_engine.checks.quality import Certificate, Performance
 from dse_engine.checks.verification import ErrorDynamics, GainsCheck, Verification, error_dynamics, final_check
@@ -170,17 +171,23 @@ class DesignRun:
         if not verification.passed:
             reasons = "; ".join(verification.reasons)
             return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {reasons}.", verification)
+        if (lossy := mean_square_refusal(self.problem, point.gains, check.S)) is not None:
+            return self.end(Outcome.NOT_FOUND, f"The gains {how} verify without loss, but {lossy}.", verification)
         proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov, check.S)
         # What is proven first (the independent check, then the bounds Q gives), then what is not.
         message = (
             f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g} < 1, and a Lyapunov matrix of S"
             " proves stability (independent check)."
         )
+        if self.problem.lossy:
+            message += " The exact second-moment test proves them mean-square stable at options.link_loss."
         bounds = []
         if proof.rate_bound is not None:
             bounds.append(f"the decay rate λ = {proof.rate_bound:.8g}")
         if proof.mse_bound is not None:
             bounds.append(f"MSE ≤ {proof.mse_bound:.6g}")
+        if proof.mean_square_rate is not None:
+            bounds.append(f"the mean-square decay rate λ = {proof.mean_square_rate:.8g} at options.link_loss")
         if bounds:
             message += " The design's Q certifies " + " and ".join(bounds) + "."
         message += "".join(f" {note[0].upper()}{note[1:]}." for note in notes)
