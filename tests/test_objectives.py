@@ -53,6 +53,7 @@ PROGRAMS = {
     "min_variance",
     "min_variance_rescaled",
     "min_variance_scs",
+    "min_variance_descent",
 }
 
 

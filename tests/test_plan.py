@@ -21,6 +21,7 @@ NOISE = {"process": 0.01, "measurement": 0.1}
 START = ["rate_retry", "continuation", "margin_retry", "scs_retry"]  # the robust start after the plain SDP
 PLAIN = ["block_diagonal", *START]
 MIN_VARIANCE = [*PLAIN, "min_variance", "min_variance_rescaled", "min_variance_scs"]
+DESCENT = "min_variance_descent"  # up to N·n_x = 100
 BISECTION = ["bisection", "bisection_retry"]
 CONDITIONAL = {"continuation", "margin_retry", "scs_retry", "bisection_retry", "min_variance_rescaled", "ccl"}
 
@@ -34,7 +35,7 @@ PROBLEMS = {
 TABLE = {
     ("gb", "feasible", "auto"): [*PLAIN, "lmi_start", "ccl"],
     ("gb", "fastest", "auto"): ["block_diagonal", *START, *BISECTION, "polish"],  # the default design: a candidate
-    ("gb", "min_variance", "auto"): MIN_VARIANCE,
+    ("gb", "min_variance", "auto"): [*MIN_VARIANCE, DESCENT],
     ("ring400", "feasible", "auto"): ["factor_width", *PLAIN],
     ("ring400", "fastest", "auto"): [*START, *BISECTION],  # no polish above N·n_x = 100
     ("ring400", "min_variance", "auto"): MIN_VARIANCE,
@@ -162,6 +163,7 @@ def test_the_program_a_design_ran_first_is_the_plans_first_rung(paper_designs):
     assert result.history[0].program == plan(problem).rungs[0].program
     for small in (
         scalar_ring(6, DesignOptions(objective="fastest")),
+        scalar_ring(6, DesignOptions(objective="min_variance", noise=NOISE)),
         scalar_ring(6, DesignOptions(lyapunov="factor_width")),
         scalar_ring(100),
     ):

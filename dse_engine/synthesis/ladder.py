@@ -30,6 +30,7 @@ from dse_engine.model.problem import Limits, Problem
 FACTOR_WIDTH_FROM = 100  # N·n_x from which auto tries the factor-width certificate first (feasible)
 COARSE_FROM = 100  # N·n_x from which one SDP takes tens of seconds (80 s on the 10×10 ring): at most 4 steps
 POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs eigenvectors of S per step)
+DESCENT_MAX_STACKED = 100  # N·n_x up to which min_variance descends the exact MSE (two Stein solves per step)
 BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
 LARGE_TOLERANCE = 0.1  # the same from COARSE_FROM on
 BISECTION_STEPS = 8
@@ -52,6 +53,7 @@ class Program(StrEnum):
     MIN_VARIANCE = "min_variance"
     MIN_VARIANCE_RESCALED = "min_variance_rescaled"
     MIN_VARIANCE_SCS = "min_variance_scs"
+    MIN_VARIANCE_DESCENT = "min_variance_descent"
     LMI_START = "lmi_start"
     CCL = "ccl"
     FACTOR_WIDTH = "factor_width"
@@ -307,6 +309,18 @@ def _min_variance(problem: Problem, limits: Limits, previous: bool) -> list[Rung
         (Program.MIN_VARIANCE_SCS, "if still none: the same with SCS"),
     ):
         rungs.append(Rung(program, "block_diagonal", what, Stage.MIN_VARIANCE))
+    if problem.stacked_states <= DESCENT_MAX_STACKED:
+        rate = problem.options.rate
+        keeps = f"ρ(S) ≤ {rate:g} certified" if rate is not None else "ρ(S) < 1"
+        rungs.append(
+            Rung(
+                Program.MIN_VARIANCE_DESCENT,
+                "full",
+                f"BFGS on the exact MSE over the structured gains from the kept design (N·n_x ≤ {DESCENT_MAX_STACKED},"
+                f" {keeps}), certified afresh by a full Q; kept only if verified and of lower exact MSE",
+                Stage.MIN_VARIANCE,
+            )
+        )
     return rungs
 
 

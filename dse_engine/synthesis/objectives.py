@@ -24,14 +24,16 @@ from dse_engine.checks.performance import noise_covariance, rate_floor, steady_s
 from dse_engine.checks.verification import GainsCheck, certified_rate, error_dynamics, spectral_radius, verify_gains
 from dse_engine.model.gains import Gains
 from dse_engine.synthesis.block_program import BlockProgram
-from dse_engine.synthesis.ladder import Program, bisection_bracket
+from dse_engine.synthesis.ladder import DESCENT_MAX_STACKED, Program, bisection_bracket
 from dse_engine.synthesis.polish import full_certificate, polish
 from dse_engine.synthesis.rate import Attempt, RateSearch, node_scalings
 from dse_engine.synthesis.result import DesignResult, Outcome
 from dse_engine.synthesis.run import DesignRun, Step
 from dse_engine.synthesis.solver import Iterate, SolveReport
+from dse_engine.synthesis.variance_descent import certify, descend
 
 BELOW_TARGET = 1 - 1e-3
+DESCENT_GAIN = 1e-6  # relative MSE decrease below which the SDP's design (and its certificate) is kept
 
 
 class Start:
@@ -238,7 +240,33 @@ def design_min_variance(run: DesignRun) -> DesignResult:
             candidates.append((point, "from the min-variance SDP", check))
             break
     point, how, check = min(candidates, key=lambda c: _exact_mse(run, c[2]))
-    return run.conclude(point, how, check=check)
+    lyapunov = "block_diagonal"
+    if problem.stacked_states <= DESCENT_MAX_STACKED:
+        descended = _descend(run, check)
+        if descended is not None:
+            (point, check), lyapunov, how = descended, "full", how + ", then descended (BFGS on the exact MSE)"
+    return run.conclude(point, how, lyapunov, check)
+
+
+def _descend(run: DesignRun, check: GainsCheck) -> tuple[Iterate, GainsCheck] | None:
+    """The gains of a descent on the exact MSE from those ``check`` verified, with a full Q certifying them
+    (and options.rate), and their verification; None unless they verify and lower the exact MSE."""
+    problem, rate = run.problem, run.problem.options.rate
+    before = _exact_mse(run, check)
+    candidate, _ = descend(problem, check.dynamics.gains, limit=rate or 1.0, stop=run.stop_requested)
+    dynamics = error_dynamics(problem, candidate)
+    Q = certify(dynamics.S, rate) if dynamics.spectral_radius < (rate or 1.0) else None
+    point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate) if Q is not None else None
+    descended = verify_gains(problem, dynamics)
+    after = _exact_mse(run, descended)
+    # the row's objective is the exact MSE of the descended gains, the figure the descent minimises
+    status = "certified" if point is not None else "uncertified"
+    objective = after if np.isfinite(after) else None
+    report = SolveReport(status, objective, 0.0)
+    run.record(Step(Program.MIN_VARIANCE_DESCENT, report, objective, point, dynamics, candidate))
+    if point is None or not descended.passed or not after < before * (1 - DESCENT_GAIN):
+        return None
+    return point, descended
 
 
 def _exact_mse(run: DesignRun, check: GainsCheck) -> float:

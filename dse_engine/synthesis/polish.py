@@ -22,33 +22,18 @@ from dse_engine.checks.verification import certified_rate, lyapunov_certificate
 from dse_engine.model.gains import Gains, error_matrix
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
+from dse_engine.synthesis.structured_gains import StructuredGains
 
 
-class _Parametrisation:
-    """θ = (vec L_1, …, vec L_N, vec M_1, …, vec M_E); W stays as given."""
+class _RadiusSearch:
+    """ρ(S) and its gradient as functions of θ (:class:`StructuredGains`; W stays as given)."""
 
     def __init__(self, problem: Problem, gains: Gains):
         self.problem = problem
-        self.W = gains.W
-        self.shapes = [gain.shape for gain in gains.L] + [gain.shape for gain in gains.M]
-        self.base = np.kron(gains.W, problem.A)
-
-    def pack(self, gains: Gains) -> np.ndarray:
-        return np.concatenate([gain.ravel() for gain in (*gains.L, *gains.M)])
-
-    def unpack(self, theta: np.ndarray) -> Gains:
-        parts, start = [], 0
-        for shape in self.shapes:
-            size = shape[0] * shape[1]
-            parts.append(theta[start : start + size].reshape(shape))
-            start += size
-        N = self.problem.n_nodes
-        return Gains(W=self.W, L=tuple(parts[:N]), M=tuple(parts[N:]))
+        self.vector = StructuredGains(problem, gains.W)
 
     def radius_and_gradient(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
-        problem, n = self.problem, self.problem.n_states
-        gains = self.unpack(theta)
-        S = error_matrix(problem, gains)
+        S = error_matrix(self.problem, self.vector.unpack(theta))
         values, left, right = eig(S, left=True, right=True)
         k = int(np.argmax(np.abs(values)))
         value, u, v = values[k], left[:, k], right[:, k]
@@ -57,13 +42,7 @@ class _Parametrisation:
         if radius == 0 or abs(denominator) < 1e-14:
             return radius, np.zeros_like(theta)
         G = np.real(np.conj(value) / (radius * denominator) * np.outer(np.conj(u), v))  # dρ = ⟨G, dS⟩
-
-        def block(i: int, j: int) -> Matrix:
-            return G[i * n : (i + 1) * n, j * n : (j + 1) * n]
-
-        grads = [block(i, i) @ c.T for i, c in enumerate(problem.C)]
-        grads += [block(i, j) - block(i, i) for j, i in problem.edges]  # edge j → i: S_ij += M, S_ii −= M
-        return radius, np.concatenate([g.ravel() for g in grads])
+        return radius, self.vector.pull_back(G)
 
 
 def polish(
@@ -79,31 +58,31 @@ def polish(
 
     ``on_round(k, gains, ρ)`` reports each round so that progress is visible.
     """
-    parametrisation = _Parametrisation(problem, gains)
-    theta = parametrisation.pack(gains)
-    best_theta, best = theta, parametrisation.radius_and_gradient(theta)[0]
+    search = _RadiusSearch(problem, gains)
+    theta = search.vector.pack(gains)
+    best_theta, best = theta, search.radius_and_gradient(theta)[0]
     previous = best
     for k in range(rounds):
         if stop is not None and stop():
             break
         with np.errstate(all="ignore"):
             outcome = minimize(
-                parametrisation.radius_and_gradient,
+                search.radius_and_gradient,
                 theta,
                 jac=True,
                 method="BFGS",
                 options={"maxiter": iterations_per_round, "gtol": 1e-12},
             )
         theta = outcome.x
-        radius = parametrisation.radius_and_gradient(theta)[0]
+        radius = search.radius_and_gradient(theta)[0]
         if radius < best:
             best_theta, best = theta, radius
         if on_round is not None:
-            on_round(k, parametrisation.unpack(best_theta), best)
+            on_round(k, search.vector.unpack(best_theta), best)
         if not radius < previous * (1 - 1e-3):  # a fresh BFGS round (reset Hessian) no longer helps
             break
         previous = radius
-    return parametrisation.unpack(best_theta)
+    return search.vector.unpack(best_theta)
 
 
 def full_certificate(S: Matrix, radius: float | None = None) -> Matrix | None:
