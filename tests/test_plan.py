@@ -20,8 +20,7 @@ from problems import ring_problem
 NOISE = {"process": 0.01, "measurement": 0.1}
 START = ["rate_retry", "continuation", "margin_retry", "scs_retry"]  # the robust start after the plain SDP
 PLAIN = ["block_diagonal", *START]
-MIN_VARIANCE = [*PLAIN, "min_variance", "min_variance_rescaled", "min_variance_scs"]
-DESCENT = "min_variance_descent"  # up to N·n_x = 100
+MIN_VARIANCE = [*PLAIN, "min_variance", "min_variance_rescaled"]  # then the descent up to N·n_x = 100, else SCS
 BISECTION = ["bisection", "bisection_retry"]
 CONDITIONAL = {"continuation", "margin_retry", "scs_retry", "bisection_retry", "min_variance_rescaled", "ccl"}
 
@@ -35,10 +34,10 @@ PROBLEMS = {
 TABLE = {
     ("gb", "feasible", "auto"): [*PLAIN, "lmi_start", "ccl"],
     ("gb", "fastest", "auto"): ["block_diagonal", *START, *BISECTION, "polish"],  # the default design: a candidate
-    ("gb", "min_variance", "auto"): [*MIN_VARIANCE, DESCENT],
+    ("gb", "min_variance", "auto"): [*MIN_VARIANCE, "min_variance_descent"],
     ("ring400", "feasible", "auto"): ["factor_width", *PLAIN],
     ("ring400", "fastest", "auto"): [*START, *BISECTION],  # no polish above N·n_x = 100
-    ("ring400", "min_variance", "auto"): MIN_VARIANCE,
+    ("ring400", "min_variance", "auto"): [*MIN_VARIANCE, "min_variance_scs"],
     ("ring1000", "feasible", "auto"): ["factor_width"],
     ("ring1000", "fastest", "auto"): ["factor_width"],
     ("ring1000", "min_variance", "auto"): ["factor_width_min_variance", "factor_width"],

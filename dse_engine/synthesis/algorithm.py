@@ -106,7 +106,7 @@ def _run_stage(stage: Stage, run: DesignRun, ladder: Plan, limits: Limits) -> De
             run, with_polish=ladder.has(Program.POLISH), with_default=ladder.has(Program.BLOCK_DIAGONAL)
         )
     if stage is Stage.MIN_VARIANCE:
-        return design_min_variance(run)
+        return design_min_variance(run, with_descent=ladder.has(Program.MIN_VARIANCE_DESCENT))
     if stage is Stage.FEASIBLE:
         return design_feasible(run)
     return _algorithm_1(run, block_diagonal_start=ladder.has(Program.BLOCK_DIAGONAL))

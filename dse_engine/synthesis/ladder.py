@@ -31,6 +31,7 @@ FACTOR_WIDTH_FROM = 100  # N·n_x from which auto tries the factor-width certifi
 COARSE_FROM = 100  # N·n_x from which one SDP takes tens of seconds (80 s on the 10×10 ring): at most 4 steps
 POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs eigenvectors of S per step)
 DESCENT_MAX_STACKED = 100  # N·n_x up to which min_variance descends the exact MSE (two Stein solves per step)
+DESCENT_RADIUS = 0.99  # ρ(S) the descent may reach unless its start is above (variance_descent.descend)
 BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
 LARGE_TOLERANCE = 0.1  # the same from COARSE_FROM on
 BISECTION_STEPS = 8
@@ -303,25 +304,26 @@ def _fastest(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
 def _min_variance(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
     rungs = _robust_start(Stage.MIN_VARIANCE, problem.options.rate or 1.0, True, _after(previous))
     reason = "the min-variance SDP (the robust start's design stays a candidate; the lower exact MSE is kept)"
-    for program, what in (
-        (Program.MIN_VARIANCE, reason),
-        (Program.MIN_VARIANCE_RESCALED, "if it gave no verified design: the same, rescaled by the start's Q"),
-        (Program.MIN_VARIANCE_SCS, "if still none: the same with SCS"),
-    ):
-        rungs.append(Rung(program, "block_diagonal", what, Stage.MIN_VARIANCE))
-    if problem.stacked_states <= DESCENT_MAX_STACKED:
-        rate = problem.options.rate
-        keeps = f"ρ(S) ≤ {rate:g} certified" if rate is not None else "ρ(S) < 1"
-        rungs.append(
-            Rung(
-                Program.MIN_VARIANCE_DESCENT,
-                "full",
-                f"BFGS on the exact MSE over the structured gains from the kept design (N·n_x ≤ {DESCENT_MAX_STACKED},"
-                f" {keeps}), certified afresh by a full Q; kept only if verified and of lower exact MSE",
-                Stage.MIN_VARIANCE,
-            )
-        )
-    return rungs
+    rungs += [
+        Rung(Program.MIN_VARIANCE, "block_diagonal", reason, Stage.MIN_VARIANCE),
+        Rung(
+            Program.MIN_VARIANCE_RESCALED,
+            "block_diagonal",
+            "if it gave no verified design: the same, rescaled by the start's Q",
+            Stage.MIN_VARIANCE,
+        ),
+    ]
+    if problem.stacked_states > DESCENT_MAX_STACKED:
+        what = f"if still none: the same with SCS (N·n_x > {DESCENT_MAX_STACKED}: no descent on the exact MSE)"
+        return [*rungs, Rung(Program.MIN_VARIANCE_SCS, "block_diagonal", what, Stage.MIN_VARIANCE)]
+    rate = problem.options.rate
+    keeps = f"ρ(S) ≤ {rate:g}, certified" if rate is not None else f"ρ(S) ≤ max({DESCENT_RADIUS:g}, its start's)"
+    what = (
+        f"BFGS on the exact MSE over the structured gains from the kept design (N·n_x ≤ {DESCENT_MAX_STACKED},"
+        f" {keeps}; in place of the SCS retry), certified afresh by a full Q; kept only if verified and of"
+        " lower exact MSE"
+    )
+    return [*rungs, Rung(Program.MIN_VARIANCE_DESCENT, "full", what, Stage.MIN_VARIANCE)]
 
 
 def _algorithm_1(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:

@@ -24,7 +24,7 @@ from dse_engine.checks.performance import noise_covariance, rate_floor, steady_s
 from dse_engine.checks.verification import GainsCheck, certified_rate, error_dynamics, spectral_radius, verify_gains
 from dse_engine.model.gains import Gains
 from dse_engine.synthesis.block_program import BlockProgram
-from dse_engine.synthesis.ladder import DESCENT_MAX_STACKED, Program, bisection_bracket
+from dse_engine.synthesis.ladder import Program, bisection_bracket
 from dse_engine.synthesis.polish import full_certificate, polish
 from dse_engine.synthesis.rate import Attempt, RateSearch, node_scalings
 from dse_engine.synthesis.result import DesignResult, Outcome
@@ -212,10 +212,14 @@ def _polish(run: DesignRun, check: GainsCheck, rate: float) -> tuple[Iterate, Ga
     return Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate), polished
 
 
-def design_min_variance(run: DesignRun) -> DesignResult:
+def design_min_variance(run: DesignRun, with_descent: bool) -> DesignResult:
     """The min-variance SDP (retried rescaled, then with SCS); of its design and the robust start's, the lower
     exact MSE is kept: with Q spanning many decades (the paper's G_a: 1 to 10⁹) the gains recovered from
-    the SDP can be less accurate than the bound it proves, and the choice rests on exact figures only."""
+    the SDP can be less accurate than the bound it proves, and the choice rests on exact figures only.
+
+    ``with_descent`` (the plan's choice by size): instead of the SCS retry, a descent on the exact MSE from the
+    kept design, whose gains replace it if they verify and lower the exact MSE.
+    """
     problem, options = run.problem, run.problem.options
     run.start = "block_diagonal"
     search = new_search(run)
@@ -224,11 +228,13 @@ def design_min_variance(run: DesignRun) -> DesignResult:
     if start.point is None:
         return _failed(run, start)
     candidates = [(start.point, start.how, start.check)]
-    for label, scalings, solver in (
+    retries = [
         (Program.MIN_VARIANCE, None, "CLARABEL"),
         (Program.MIN_VARIANCE_RESCALED, node_scalings(start.point.Q, problem), "CLARABEL"),
-        (Program.MIN_VARIANCE_SCS, None, "SCS"),
-    ):
+    ]
+    if not with_descent:
+        retries.append((Program.MIN_VARIANCE_SCS, None, "SCS"))
+    for label, scalings, solver in retries:
         if run.stop_requested():
             return run.cancelled()
         program = BlockProgram(problem, "min_variance", scalings=scalings, plant_scaled=True, rate=options.rate)
@@ -241,7 +247,7 @@ def design_min_variance(run: DesignRun) -> DesignResult:
             break
     point, how, check = min(candidates, key=lambda c: _exact_mse(run, c[2]))
     lyapunov = "block_diagonal"
-    if problem.stacked_states <= DESCENT_MAX_STACKED:
+    if with_descent:
         descended = _descend(run, check)
         if descended is not None:
             (point, check), lyapunov, how = descended, "full", how + ", then descended (BFGS on the exact MSE)"
@@ -253,7 +259,7 @@ def _descend(run: DesignRun, check: GainsCheck) -> tuple[Iterate, GainsCheck] | 
     (and options.rate), and their verification; None unless they verify and lower the exact MSE."""
     problem, rate = run.problem, run.problem.options.rate
     before = _exact_mse(run, check)
-    candidate, _ = descend(problem, check.dynamics.gains, limit=rate or 1.0, stop=run.stop_requested)
+    candidate, _ = descend(problem, check.dynamics.gains, limit=rate, stop=run.stop_requested)
     dynamics = error_dynamics(problem, candidate)
     Q = certify(dynamics.S, rate) if dynamics.spectral_radius < (rate or 1.0) else None
     point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate) if Q is not None else None

@@ -24,6 +24,7 @@ class StructuredGains:
         self.W = W
         n = problem.n_states
         self.shapes = [(n, c.shape[0]) for c in problem.C] + [(n, n)] * len(problem.edges)
+        self.base = np.kron(W, problem.A)
 
     def pack(self, gains: Gains) -> np.ndarray:
         return np.concatenate([gain.ravel() for gain in (*gains.L, *gains.M)])
@@ -36,6 +37,18 @@ class StructuredGains:
             start += size
         N = self.problem.n_nodes
         return Gains(W=self.W, L=tuple(parts[:N]), M=tuple(parts[N:]))
+
+    def error_matrix(self, gains: Gains) -> Matrix:
+        """S = W⊗A + LC − M̄ as :func:`dse_engine.model.gains.error_matrix` gives it, assembled block by block:
+        a search builds it at every step, and this is several times faster."""
+        problem, n = self.problem, self.problem.n_states
+        S = self.base.copy()
+        for i, (gain, c) in enumerate(zip(gains.L, problem.C, strict=True)):
+            S[i * n : (i + 1) * n, i * n : (i + 1) * n] += gain @ c
+        for (j, i), gain in zip(problem.edges, gains.M, strict=True):
+            S[i * n : (i + 1) * n, j * n : (j + 1) * n] += gain
+            S[i * n : (i + 1) * n, i * n : (i + 1) * n] -= gain
+        return S
 
     def pull_back(self, G: Matrix) -> np.ndarray:
         """∂f/∂θ from G = ∂f/∂S (df = ⟨G, dS⟩, the Frobenius product)."""

@@ -8,10 +8,10 @@ J = tr(VX) and
     dJ = 2 tr(X S Σ_e dSᵀ) + tr(X dV),    dV_ii = d(L_iΣ_iL_iᵀ),
 
 so ∂J/∂S = 2XSΣ_e (pulled back to the gains by :class:`StructuredGains`) and ∂J/∂L_i gains
-2X_iiL_iΣ_i from the measurement noise. BFGS runs on log J (scale-free: the paper's G_b has
-J ≈ 10⁷); a step that leaves ρ(S) < ``limit`` is rejected (J = ∞ there), and J → ∞ as ρ(S) → 1,
-so the search stays stable. The gains it returns carry no Lyapunov matrix: :func:`certify` gives
-them one, X for S/μ, whose bound tr(VX)/δ is the exact MSE when μ = 1.
+2X_iiL_iΣ_i from the measurement noise. BFGS starts from a block-diagonal Hessian estimate
+(:func:`_metric`); a step that leaves ρ(S) < ``limit`` is rejected (J = ∞ there), and J → ∞ as
+ρ(S) → 1, so the search stays stable. The gains it returns carry no Lyapunov matrix: :func:`certify`
+gives them one, X for S/μ, whose bound tr(VX)/δ is the exact MSE when μ = 1.
 """
 
 from __future__ import annotations
@@ -21,16 +21,18 @@ from collections.abc import Callable
 
 import numpy as np
 from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
-from scipy.optimize import minimize
+from scipy.optimize import OptimizeResult, minimize
 
 from dse_engine.checks.performance import noise_covariance
 from dse_engine.checks.verification import certified_rate, lyapunov_certificate, spectral_radius
-from dse_engine.model.gains import Gains, error_matrix
+from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
+from dse_engine.synthesis.ladder import DESCENT_RADIUS
 from dse_engine.synthesis.structured_gains import StructuredGains
 
 ITERATIONS = 200  # BFGS iterations at most: each costs two Stein solves of size N·n_x
+STALL, STALL_GAIN = 10, 1e-6  # stop once STALL iterations together lowered the MSE by less than this fraction
 
 
 def exact_mse_and_gradient(problem: Problem, gains: Gains) -> tuple[float, Gains] | None:
@@ -42,6 +44,18 @@ def exact_mse_and_gradient(problem: Problem, gains: Gains) -> tuple[float, Gains
     return value, vector.unpack(gradient)
 
 
+def _stein_pair(problem: Problem, gains: Gains, S: Matrix) -> tuple[Matrix, Matrix] | None:
+    """Σ_e = SΣ_eSᵀ + V and X = SᵀXS + I (ρ(S) < 1 assumed); None when either is not finite or tr Σ_e ≤ 0."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LinAlgWarning)
+        covariance = solve_discrete_lyapunov(S, noise_covariance(problem, gains))
+    covariance = (covariance + covariance.T) / 2
+    adjoint = lyapunov_certificate(S)
+    if adjoint is None or not (np.all(np.isfinite(covariance)) and np.trace(covariance) > 0):
+        return None
+    return covariance, adjoint
+
+
 class _Objective:
     """J and ∂J/∂θ at θ, ∞ where ρ(S) ≥ ``limit``."""
 
@@ -51,17 +65,14 @@ class _Objective:
     def mse_and_gradient(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
         problem, n = self.problem, self.problem.n_states
         gains = self.vector.unpack(theta)
-        S = error_matrix(problem, gains)
+        S = self.vector.error_matrix(gains)
         if not spectral_radius(S) < self.limit:
             return np.inf, np.zeros_like(theta)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", LinAlgWarning)
-            covariance = solve_discrete_lyapunov(S, noise_covariance(problem, gains))  # Σ_e = SΣ_eSᵀ + V
-        covariance = (covariance + covariance.T) / 2
-        adjoint = lyapunov_certificate(S)  # X = SᵀXS + I
-        value = float(np.trace(covariance))
-        if adjoint is None or not (np.isfinite(value) and value > 0):
+        solutions = _stein_pair(problem, gains, S)
+        if solutions is None:
             return np.inf, np.zeros_like(theta)
+        covariance, adjoint = solutions
+        value = float(np.trace(covariance))
         gradient = self.vector.pull_back(2 * adjoint @ S @ covariance)
         start = 0
         for i, (gain, sigma) in enumerate(zip(gains.L, problem.noise.measurement, strict=True)):
@@ -71,42 +82,87 @@ class _Objective:
             start += size
         return value, gradient
 
-    def log_mse_and_gradient(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
-        value, gradient = self.mse_and_gradient(theta)
-        if not np.isfinite(value):
-            return np.inf, gradient
-        return float(np.log(value)), gradient / value
+
+def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> np.ndarray | None:
+    """An inverse Hessian estimate at θ for BFGS's first steps, block-diagonal by the rows of S.
+
+    Node i's gains K_i = (L_i, M_ij, …) move row i of S only, dS_i = dK_iE_i (E_i: C_i at block column i,
+    +I at column j and −I at column i for each M_ij). With Σ_e and X held fixed, J changes to second
+    order by tr(X_ii dK_i R_i dK_iᵀ), R_i = E_iΣ_eE_iᵀ + blkdiag(Σ_i, 0) (the second from dV): that
+    is the Hessian block X_ii ⊗ R_i in row-major order. Without it BFGS starts from the identity,
+    whose scale is wrong by orders of magnitude where the gains are (G_b: entries up to 10⁴).
+    """
+    n, N = problem.n_states, problem.n_nodes
+    gains = vector.unpack(theta)
+    solutions = _stein_pair(problem, gains, vector.error_matrix(gains))
+    if solutions is None:
+        return None
+    covariance, adjoint = solutions
+    offsets = np.cumsum([0] + [rows * columns for rows, columns in vector.shapes])
+    inverse = np.zeros((theta.size, theta.size))
+    for i, c in enumerate(problem.C):
+        p, in_edges = c.shape[0], problem.in_edges[i]
+        width = p + n * len(in_edges)
+        E = np.zeros((width, N * n))
+        E[:p, i * n : (i + 1) * n] = c
+        columns = [offsets[i] + a * p + np.arange(p) for a in range(n)]  # L_i[a, :]
+        for k_index, k in enumerate(in_edges):
+            j, rows = problem.edges[k][0], slice(p + k_index * n, p + (k_index + 1) * n)
+            E[rows, j * n : (j + 1) * n] += np.eye(n)
+            E[rows, i * n : (i + 1) * n] -= np.eye(n)
+            for a in range(n):
+                columns[a] = np.concatenate([columns[a], offsets[N + k] + a * n + np.arange(n)])
+        R = E @ covariance @ E.T
+        R[:p, :p] += problem.noise.measurement[i]
+        block = np.kron(adjoint[i * n : (i + 1) * n, i * n : (i + 1) * n], R)
+        index = np.concatenate(columns)
+        try:
+            block_inverse = np.linalg.inv((block + block.T) / 2)
+        except np.linalg.LinAlgError:
+            return None
+        inverse[np.ix_(index, index)] = (block_inverse + block_inverse.T) / 2
+    return inverse if np.all(np.isfinite(inverse)) else None
 
 
 def descend(
     problem: Problem,
     gains: Gains,
     *,
-    limit: float = 1.0,
+    limit: float | None = None,
     iterations: int = ITERATIONS,
     stop: Callable[[], bool] | None = None,
 ) -> tuple[Gains, float]:
-    """BFGS on log tr Σ_e from ``gains`` (ρ(S) < ``limit`` throughout); the best gains met and their MSE.
+    """BFGS on tr Σ_e from ``gains`` (ρ(S) < ``limit`` throughout); the best gains met and their MSE.
 
+    ``limit`` defaults to max(DESCENT_RADIUS, ρ(S) of ``gains``) (0.99, :mod:`dse_engine.synthesis.ladder`):
+    where a mode no sensor sees feeds little noise, the MSE keeps falling (by well under 1 %) as ρ(S) → 1,
+    towards gains whose errors never die out and whose verification cannot be resolved in floating point.
     Returns ``gains`` themselves when no step lowers the MSE.
     """
     vector = StructuredGains(problem, gains.W)
+    if limit is None:
+        limit = max(DESCENT_RADIUS, spectral_radius(vector.error_matrix(gains)) * (1 + 1e-9))
     objective = _Objective(problem, vector, limit)
     theta = vector.pack(gains)
     best = [theta, objective.mse_and_gradient(theta)[0]]
 
     def evaluate(point: np.ndarray) -> tuple[float, np.ndarray]:
-        value, gradient = objective.log_mse_and_gradient(point)
-        if np.isfinite(value) and np.exp(value) < best[1]:
-            best[:] = [point.copy(), float(np.exp(value))]
+        value, gradient = objective.mse_and_gradient(point)
+        if value < best[1]:
+            best[:] = [point.copy(), value]
         return value, gradient
 
-    def halt(_: np.ndarray) -> None:
-        if stop is not None and stop():
+    values: list[float] = []
+
+    def halt(intermediate_result: OptimizeResult) -> None:
+        values.append(float(intermediate_result.fun))
+        stalled = len(values) > STALL and values[-1 - STALL] - values[-1] < STALL_GAIN * values[-1]
+        if stalled or (stop is not None and stop()):
             raise StopIteration
 
+    options = {"maxiter": iterations, "hess_inv0": _metric(problem, vector, theta)}
     with np.errstate(all="ignore"):
-        minimize(evaluate, theta, jac=True, method="BFGS", callback=halt, options={"maxiter": iterations})
+        minimize(evaluate, theta, jac=True, method="BFGS", callback=halt, options=options)
     return vector.unpack(best[0]), best[1]
 
 
