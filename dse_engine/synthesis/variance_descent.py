@@ -32,6 +32,7 @@ from dse_engine.synthesis.ladder import DESCENT_RADIUS
 from dse_engine.synthesis.structured_gains import StructuredGains
 
 ITERATIONS = 200  # BFGS iterations at most: each costs two Stein solves of size N·n_x
+FRACTIONS = (1.0, 0.999, 0.99, 0.9, 0.5)  # certify(): μ = ρ + f·(target − ρ), tried in this order
 STALL, STALL_GAIN = 10, 1e-6  # stop once STALL iterations together lowered the MSE by less than this fraction
 
 
@@ -169,17 +170,21 @@ def descend(
 def certify(S: Matrix, rate: float | None = None) -> Matrix | None:
     """A full Q for the descended gains: X solving X − (S/μ)ᵀX(S/μ) = I, so that SᵀXS ⪯ μ²X.
 
-    Without a required ``rate``, μ = 1: then X − SᵀXS = I and the bound tr(VX)/δ is the exact MSE
-    (X = Σ_t (Sᵗ)ᵀSᵗ). With one, μ between ρ(S) and the rate, the largest that certifies it after the
-    rounding allowance of :func:`certified_rate`. None when no μ gives a certificate.
+    μ = ρ + f·(target − ρ), target the required ``rate`` or 1, for the first f of :data:`FRACTIONS` whose X
+    certifies a rate below 1 (at most ``rate``) after the rounding allowance of :func:`certified_rate`.
+    Without a rate, f = 1 is μ = 1: X − SᵀXS = I, and the bound tr(VX)/δ is the exact MSE
+    (X = Σ_t (Sᵗ)ᵀSᵗ); where that X's rate does not clear 1 in floating point (the paper's G_a: X up to
+    10¹⁰), a μ a little below 1 proves both at a slightly looser bound. None when no μ certifies the required
+    rate; without one, the μ = 1 solution whatever its rate (its MSE bound still holds).
     """
-    if rate is None:
-        return lyapunov_certificate(S)
-    radius = spectral_radius(S)
-    for fraction in (0.99, 0.9, 0.5):
-        mu = radius + fraction * (rate - radius)
-        X = lyapunov_certificate(S / mu)
-        certified = certified_rate(S, X) if X is not None else None
-        if certified is not None and certified <= rate:
+    radius, target = spectral_radius(S), rate or 1.0
+    first = None
+    for fraction in FRACTIONS:
+        X = lyapunov_certificate(S / (radius + fraction * (target - radius)))
+        if X is None:
+            continue
+        first = X if first is None else first
+        certified = certified_rate(S, X)
+        if certified is not None and certified < 1 and (rate is None or certified <= rate):
             return X
-    return None
+    return first if rate is None else None

@@ -1,0 +1,174 @@
+"""min_variance reaches a local optimum of the exact MSE: the descent after its SDP, its gradient, its certificate.
+
+Every figure is re-computed here from the returned gains (steady_state_covariance of their S and V), and
+the reference for "optimal" is the information floor, a Kalman computation independent of the design: no
+gains of any kind have a lower MSE, so a design within 1 % of it is within 1 % of every local optimum.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from dse_engine import DesignOptions, Problem, design, paper_problem
+from dse_engine.checks.information_floor import information_floor_mse
+from dse_engine.checks.performance import noise_covariance, steady_state_covariance
+from dse_engine.checks.verification import spectral_radius, verify
+from dse_engine.model.gains import Gains, error_matrix
+from dse_engine.synthesis.block_program import BlockProgram
+from dse_engine.synthesis.structured_gains import StructuredGains
+from dse_engine.synthesis.variance_descent import certify, descend, exact_mse_and_gradient
+
+NOISE = {"process": 0.01, "measurement": 0.1}
+
+
+def ring(A, C, options: DesignOptions | None = None) -> Problem:
+    ids = [str(i + 1) for i in range(len(C))]
+    edges = [(ids[i], ids[(i + 1) % len(C)]) for i in range(len(C))]
+    options = options or DesignOptions(objective="min_variance", noise=NOISE)
+    return Problem.build(np.asarray(A, float), [np.atleast_2d(c) for c in C], edges, options=options)
+
+
+def modal_ring(options: DesignOptions | None = None) -> Problem:
+    """5 nodes on a ring, node i measuring the i-th modal coordinate of a plant with modes 1.3, −1.1, 0.9, 0.5, 1.05."""
+    T = np.random.default_rng(0).normal(size=(5, 5))
+    modes = np.diag([1.3, -1.1, 0.9, 0.5, 1.05])
+    return ring(T @ modes @ np.linalg.inv(T), list(np.linalg.inv(T)), options)
+
+
+def hidden_mode_plant() -> Problem:
+    """3 nodes on a ring; an unstable 3-state part all sensors see in part, and a stable mode (0.8) none sees."""
+    rng = np.random.default_rng(1)
+    A = np.zeros((4, 4))
+    A[:3, :3] = rng.normal(size=(3, 3))
+    A[:3, :3] *= 1.2 / spectral_radius(A[:3, :3])
+    A[3, 3], A[3, :3] = 0.8, 0.5 * rng.normal(size=3)
+    return ring(A, [np.r_[rng.normal(size=3), 0.0] for _ in range(3)])
+
+
+def exact_mse(problem: Problem, gains: Gains) -> float:
+    S = error_matrix(problem, gains)
+    return float(np.trace(steady_state_covariance(S, noise_covariance(problem, gains))))
+
+
+def sdp_alone_mse(problem: Problem) -> float:
+    """The exact MSE of the min-variance SDP's own gains, as min_variance solves it first."""
+    program = BlockProgram(problem, "min_variance", plant_scaled=True)
+    assert program.solve().usable
+    return exact_mse(problem, program.iterate().gains)
+
+
+def random_stable_gains(rng: np.random.Generator, problem: Problem) -> Gains:
+    """Gains with a random W (rows summing to 1 on the graph) and random L, M, scaled until ρ(S) < 1."""
+    N, n = problem.n_nodes, problem.n_states
+    W = np.eye(N)
+    for j, i in problem.edges:
+        W[i, j] = rng.uniform(0.1, 0.4)
+        W[i, i] -= W[i, j]
+    L = [-0.5 * rng.normal(size=(n, c.shape[0])) for c in problem.C]
+    M = [0.1 * rng.normal(size=(n, n)) for _ in problem.edges]
+    while spectral_radius(error_matrix(problem, gains := Gains(W=W, L=tuple(L), M=tuple(M)))) >= 0.95:
+        L, M = [0.5 * gain for gain in L], [0.5 * gain for gain in M]  # towards W⊗A, whose ρ is ρ(A) = 0.8
+    return gains
+
+
+def small_random_problem(rng: np.random.Generator) -> Problem:
+    A = rng.normal(size=(2, 2))
+    A *= 0.8 / spectral_radius(A)
+    return ring(A, [rng.normal(size=(1, 2)) for _ in range(3)])
+
+
+def test_structured_gains_build_the_error_matrix_and_round_trip():
+    rng = np.random.default_rng(3)
+    problem = small_random_problem(rng)
+    gains = random_stable_gains(rng, problem)
+    vector = StructuredGains(problem, gains.W)
+    theta = vector.pack(gains)
+    assert theta.size == sum(c.shape[0] for c in problem.C) * 2 + 4 * len(problem.edges)
+    assert_allclose(vector.pack(vector.unpack(theta)), theta, rtol=0, atol=0)
+    assert_allclose(vector.error_matrix(gains), error_matrix(problem, gains), rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_adjoint_gradient_matches_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    problem = small_random_problem(rng)
+    gains = random_stable_gains(rng, problem)
+    assert spectral_radius(error_matrix(problem, gains)) < 1
+    value, gradient = exact_mse_and_gradient(problem, gains)
+    assert_allclose(value, exact_mse(problem, gains), rtol=1e-10)
+    vector = StructuredGains(problem, gains.W)
+    theta, analytic = vector.pack(gains), vector.pack(gradient)
+    numeric = np.empty_like(theta)
+    for k in range(theta.size):
+        step = np.zeros_like(theta)
+        step[k] = 1e-6 * max(1.0, abs(theta[k]))
+        numeric[k] = (
+            exact_mse(problem, vector.unpack(theta + step)) - exact_mse(problem, vector.unpack(theta - step))
+        ) / (2 * step[k])
+    assert_allclose(analytic, numeric, rtol=1e-5, atol=1e-7 * value)
+
+
+def test_the_descent_never_returns_a_higher_mse_and_stays_below_its_limit():
+    rng = np.random.default_rng(4)
+    problem = small_random_problem(rng)
+    gains = random_stable_gains(rng, problem)
+    start = exact_mse(problem, gains)
+    descended, mse = descend(problem, gains, limit=0.9)
+    assert_allclose(mse, exact_mse(problem, descended), rtol=1e-9)
+    assert mse < start
+    assert spectral_radius(error_matrix(problem, descended)) < 0.9
+    _, mse_again = descend(problem, descended, limit=0.9)  # from where it stopped: no worse
+    assert mse_again <= mse
+
+
+@pytest.mark.parametrize("build", [modal_ring, hidden_mode_plant], ids=["modal_ring", "hidden_mode"])
+def test_min_variance_reaches_the_optimum_where_the_sdp_alone_does_not(build):
+    problem = build()
+    result = design(problem)
+    gains = result.numeric_gains(problem)
+    assert verify(problem, gains).passed
+    mse = exact_mse(problem, gains)
+    floor = sum(information_floor_mse(problem).values())
+    # The case is one where the SDP alone is far from optimal …
+    assert sdp_alone_mse(problem) > 1.05 * mse
+    # … and the design is within 1 % of every estimator's floor, so of every local optimum, never below it.
+    assert floor * (1 - 1e-9) <= mse <= 1.01 * floor
+    assert_allclose(sum(result.performance.steady_state_mse.values()), mse, rtol=1e-6)
+    assert "min_variance_descent" in [row.program for row in result.history]
+    # The certificate is the descended gains' own, re-checked: a full Q whose bound is (nearly) the exact MSE.
+    certificate = result.certificate
+    assert certificate.lyapunov == "full"
+    assert mse <= certificate.mse_bound <= 1.02 * mse
+    assert spectral_radius(error_matrix(problem, gains)) <= certificate.rate_bound < 1
+
+
+@pytest.mark.parametrize("case", ["gb", "ga_c4prime"])
+def test_min_variance_is_at_the_information_floor_on_the_paper_cases(case):
+    problem = paper_problem(case).with_options(DesignOptions(objective="min_variance", noise=NOISE))
+    result = design(problem)
+    floor = information_floor_mse(problem)
+    mse = exact_mse(problem, result.numeric_gains(problem))
+    assert sum(floor.values()) * (1 - 1e-9) <= mse <= 1.001 * sum(floor.values())
+    assert mse <= result.certificate.mse_bound
+
+
+def test_a_required_rate_is_kept_by_the_descent():
+    problem = modal_ring(DesignOptions(objective="min_variance", noise=NOISE, rate=0.9))
+    result = design(problem)
+    gains = result.numeric_gains(problem)
+    assert verify(problem, gains).passed
+    assert spectral_radius(error_matrix(problem, gains)) <= result.certificate.rate_bound <= 0.9
+    assert exact_mse(problem, gains) <= result.certificate.mse_bound
+
+
+def test_certify_without_a_rate_gives_the_stein_solution_whose_bound_is_the_exact_mse():
+    rng = np.random.default_rng(5)
+    problem = small_random_problem(rng)
+    gains = random_stable_gains(rng, problem)
+    S = error_matrix(problem, gains)
+    X = certify(S)
+    assert_allclose(X - S.T @ X @ S, np.eye(S.shape[0]), atol=1e-9)
+    assert_allclose(np.trace(noise_covariance(problem, gains) @ X), exact_mse(problem, gains), rtol=1e-9)
+    assert certify(S, rate=spectral_radius(S) * 0.99) is None  # no Q certifies a rate below ρ(S)
