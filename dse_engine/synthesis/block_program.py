@@ -130,16 +130,22 @@ class BlockProgram:
             self.pieces.append((i, N + i, cp.bmat([[top, coupling.T], [coupling, bottom]])))
         return [piece for _, _, piece in self.pieces]
 
-    def solve(self, rate: float | None = None, margin_scale: float = 1.0, solver: str = "CLARABEL") -> SolveReport:
+    def solve(
+        self,
+        rate: float | None = None,
+        margin_scale: float = 1.0,
+        solver: str = "CLARABEL",
+        max_iterations: int | None = None,
+    ) -> SolveReport:
         """Solve, a feasibility program for decay rate ``rate`` (None: as before; 1 is plain stability),
-        with ``margin_scale`` × options.margin."""
+        with ``margin_scale`` × options.margin, in at most ``max_iterations`` (None: the solver's default)."""
         if rate is not None and rate != self.rate:
             if self.goal == "min_variance":
                 raise ValueError("a min-variance program's rate is fixed when it is built")
             self.rate = float(rate)
             self.rate_squared.value = (self.rate / self.blocks.scale) ** 2
         self.margin.value = self.problem.options.margin * margin_scale
-        return solve(self._program, solver)
+        return solve(self._program, solver, max_iterations)
 
     def iterate(self) -> Iterate:
         """Q, P = Q⁻¹ and the gains of the last usable solve."""

@@ -33,6 +33,9 @@ from dse_engine.synthesis.solver import Iterate, SolveReport
 from dse_engine.synthesis.variance_descent import certify, descend
 
 BELOW_TARGET = 1 - 1e-3
+# Clarabel iterations of a min-variance SDP that the descent follows: the paper's G_b and C4′ need 20–25,
+# G_a's runs to the default 200 (2.7 s) without an answer, and the descent from the start reaches its floor.
+MIN_VARIANCE_ITERATIONS = 60
 DESCENT_GAIN = 1e-6  # relative MSE decrease below which the SDP's design (and its certificate) is kept
 
 
@@ -238,7 +241,7 @@ def design_min_variance(run: DesignRun, with_descent: bool) -> DesignResult:
         if run.stop_requested():
             return run.cancelled()
         program = BlockProgram(problem, "min_variance", scalings=scalings, plant_scaled=True, rate=options.rate)
-        report = program.solve(solver=solver)
+        report = program.solve(solver=solver, max_iterations=MIN_VARIANCE_ITERATIONS if with_descent else None)
         point = program.iterate() if report.usable else None
         check = verify_gains(problem, point.gains) if point is not None else None
         run.record(Step.solved(label, report, point, check.dynamics if check else None))

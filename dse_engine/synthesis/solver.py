@@ -39,14 +39,20 @@ class SolveReport:
         return self.status in INFEASIBLE_STATUSES
 
 
-def solve(program: cp.Problem, solver: str = "CLARABEL") -> SolveReport:
-    """Solve with Clarabel (or ``solver``); solver trouble becomes a status, never an exception."""
+def solve(program: cp.Problem, solver: str = "CLARABEL", max_iterations: int | None = None) -> SolveReport:
+    """Solve with Clarabel (or ``solver``); solver trouble becomes a status, never an exception.
+
+    ``max_iterations`` (Clarabel's max_iter; its default is 200) ends a solve early with status user_limit.
+    """
+    settings = dict(SOLVER_SETTINGS.get(solver, {}))
+    if max_iterations is not None and solver == "CLARABEL":
+        settings["max_iter"] = max_iterations
     started = time.perf_counter()
     try:
         with warnings.catch_warnings():
             # "Solution may be inaccurate" is kept as the status optimal_inaccurate.
             warnings.simplefilter("ignore", UserWarning)
-            program.solve(solver=solver, **SOLVER_SETTINGS.get(solver, {}))
+            program.solve(solver=solver, **settings)
     except cp.error.SolverError as error:
         return SolveReport("error", None, time.perf_counter() - started, solver_reason(error))
     seconds = time.perf_counter() - started
