@@ -158,6 +158,7 @@ class GainsCheck:
     dynamics: ErrorDynamics
     rate: float | None  # the rate checked; None: plain stability
     verification: Verification
+    stein: Matrix | None = None  # the X it computed: X − (S/rate)ᵀX(S/rate) = I (S itself without a rate)
 
     @property
     def passed(self) -> bool:
@@ -221,7 +222,7 @@ def verify_gains(problem: Problem, gains: GainsLike | ErrorDynamics, rate: float
         structure_ok=structure_ok,
         reasons=tuple(reasons),
     )
-    return GainsCheck(dynamics, rate, verification)
+    return GainsCheck(dynamics, rate, verification, X)
 
 
 def final_check(problem: Problem, gains: Gains, check: GainsCheck | None = None) -> GainsCheck:

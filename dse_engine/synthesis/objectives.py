@@ -264,9 +264,9 @@ def _descend(run: DesignRun, check: GainsCheck) -> tuple[Iterate, GainsCheck] | 
     before = _exact_mse(run, check)
     candidate, _ = descend(problem, check.dynamics.gains, limit=rate, stop=run.stop_requested)
     dynamics = error_dynamics(problem, candidate)
-    Q = certify(dynamics.S, rate) if dynamics.spectral_radius < (rate or 1.0) else None
-    point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate) if Q is not None else None
     descended = verify_gains(problem, dynamics)
+    Q = certify(dynamics.S, rate, descended.stein) if dynamics.spectral_radius < (rate or 1.0) else None
+    point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate) if Q is not None else None
     after = _exact_mse(run, descended)
     # the row's objective is the exact MSE of the descended gains, the figure the descent minimises
     status = "certified" if point is not None else "uncertified"

@@ -50,11 +50,15 @@ def _stein_pair(problem: Problem, gains: Gains, S: Matrix) -> tuple[Matrix, Matr
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LinAlgWarning)
         covariance = solve_discrete_lyapunov(S, noise_covariance(problem, gains))
-    covariance = (covariance + covariance.T) / 2
-    adjoint = lyapunov_certificate(S)
-    if adjoint is None or not (np.all(np.isfinite(covariance)) and np.trace(covariance) > 0):
-        return None
-    return covariance, adjoint
+        adjoint = solve_discrete_lyapunov(S.T, np.eye(S.shape[0]))
+    covariance, adjoint = (covariance + covariance.T) / 2, (adjoint + adjoint.T) / 2
+    finite = np.all(np.isfinite(covariance)) and np.all(np.isfinite(adjoint))
+    return (covariance, adjoint) if finite and np.trace(covariance) > 0 else None
+
+
+def _radius(S: Matrix) -> float:
+    """ρ(S) at a point of the search (the search's own figure; the verification computes its own)."""
+    return float(np.max(np.abs(np.linalg.eigvals(S))))
 
 
 class _Objective:
@@ -67,7 +71,7 @@ class _Objective:
         problem, n = self.problem, self.problem.n_states
         gains = self.vector.unpack(theta)
         S = self.vector.error_matrix(gains)
-        if not spectral_radius(S) < self.limit:
+        if not _radius(S) < self.limit:
             return np.inf, np.zeros_like(theta)
         solutions = _stein_pair(problem, gains, S)
         if solutions is None:
@@ -142,7 +146,7 @@ def descend(
     """
     vector = StructuredGains(problem, gains.W)
     if limit is None:
-        limit = max(DESCENT_RADIUS, spectral_radius(vector.error_matrix(gains)) * (1 + 1e-9))
+        limit = max(DESCENT_RADIUS, _radius(vector.error_matrix(gains)) * (1 + 1e-9))
     objective = _Objective(problem, vector, limit)
     theta = vector.pack(gains)
     best = [theta, objective.mse_and_gradient(theta)[0]]
@@ -167,20 +171,22 @@ def descend(
     return vector.unpack(best[0]), best[1]
 
 
-def certify(S: Matrix, rate: float | None = None) -> Matrix | None:
+def certify(S: Matrix, rate: float | None = None, stein: Matrix | None = None) -> Matrix | None:
     """A full Q for the descended gains: X solving X − (S/μ)ᵀX(S/μ) = I, so that SᵀXS ⪯ μ²X.
 
     μ = ρ + f·(target − ρ), target the required ``rate`` or 1, for the first f of :data:`FRACTIONS` whose X
     certifies a rate below 1 (at most ``rate``) after the rounding allowance of :func:`certified_rate`.
-    Without a rate, f = 1 is μ = 1: X − SᵀXS = I, and the bound tr(VX)/δ is the exact MSE
-    (X = Σ_t (Sᵗ)ᵀSᵗ); where that X's rate does not clear 1 in floating point (the paper's G_a: X up to
-    10¹⁰), a μ a little below 1 proves both at a slightly looser bound. None when no μ certifies the required
-    rate; without one, the μ = 1 solution whatever its rate (its MSE bound still holds).
+    Without a rate, f = 1 is μ = 1: X − SᵀXS = I (``stein``, the verification's X, if given), and the bound
+    tr(VX)/δ is the exact MSE (X = Σ_t (Sᵗ)ᵀSᵗ); where that X's rate does not clear 1 in floating point
+    (the paper's G_a: X up to 10¹⁰), a μ a little below 1 proves both at a slightly looser bound. None when
+    no μ certifies the required rate; without one, the μ = 1 solution whatever its rate (its MSE bound
+    still holds).
     """
     radius, target = spectral_radius(S), rate or 1.0
     first = None
     for fraction in FRACTIONS:
-        X = lyapunov_certificate(S / (radius + fraction * (target - radius)))
+        mu = radius + fraction * (target - radius)
+        X = stein if mu == 1 and stein is not None else lyapunov_certificate(S / mu)
         if X is None:
             continue
         first = X if first is None else first
