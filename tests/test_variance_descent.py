@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from scipy.optimize import minimize
 
 from dse_engine import DesignOptions, Problem, design, paper_problem
 from dse_engine.checks.information_floor import information_floor_mse
@@ -142,6 +143,28 @@ def test_min_variance_reaches_the_optimum_where_the_sdp_alone_does_not(build):
     assert certificate.lyapunov == "full"
     assert mse <= certificate.mse_bound <= 1.02 * mse
     assert spectral_radius(error_matrix(problem, gains)) <= certificate.rate_bound < 1
+
+
+def test_where_the_floor_is_out_of_reach_no_independent_search_improves_by_one_percent():
+    """A 3-node ring (node k measures state k mod 2, ρ(A) = 1.4) whose min_variance design ends a few % above the
+    floor: BFGS with finite-difference gradients of the exact MSE (not the adjoint one), from the returned gains,
+    finds no gains 1 % better."""
+    A = np.random.default_rng(6).normal(size=(2, 2))
+    A *= 1.4 / spectral_radius(A)
+    problem = ring(A, [np.eye(2)[[k % 2]] for k in range(3)])
+    result = design(problem)
+    gains = result.numeric_gains(problem)
+    mse = exact_mse(problem, gains)
+    assert mse > 1.01 * sum(information_floor_mse(problem).values())
+    vector = StructuredGains(problem, gains.W)
+
+    def independent(theta: np.ndarray) -> float:
+        candidate = vector.unpack(theta)
+        S = error_matrix(problem, candidate)
+        return exact_mse(problem, candidate) if spectral_radius(S) < 1 else np.inf
+
+    found = minimize(independent, vector.pack(gains), method="BFGS", options={"maxiter": 200})
+    assert found.fun >= mse / 1.01
 
 
 @pytest.mark.parametrize("case", ["gb", "ga_c4prime"])

@@ -126,7 +126,13 @@ def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> np.
         except np.linalg.LinAlgError:
             return None
         inverse[np.ix_(index, index)] = (block_inverse + block_inverse.T) / 2
-    return inverse if np.all(np.isfinite(inverse)) else None
+    if not np.all(np.isfinite(inverse)):
+        return None
+    try:
+        np.linalg.cholesky(inverse)  # BFGS refuses an estimate that rounding left indefinite: then it starts from I
+    except np.linalg.LinAlgError:
+        return None
+    return inverse
 
 
 def descend(
