@@ -15,7 +15,7 @@ from scipy.optimize import minimize
 from dse_engine import DesignOptions, Problem, design, paper_problem
 from dse_engine.checks.information_floor import information_floor_mse
 from dse_engine.checks.performance import noise_covariance, steady_state_covariance
-from dse_engine.checks.verification import spectral_radius, verify
+from dse_engine.checks.verification import error_dynamics, spectral_radius, verify
 from dse_engine.model.gains import Gains, error_matrix
 from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.structured_gains import StructuredGains
@@ -190,8 +190,9 @@ def test_certify_without_a_rate_gives_the_stein_solution_whose_bound_is_the_exac
     rng = np.random.default_rng(5)
     problem = small_random_problem(rng)
     gains = random_stable_gains(rng, problem)
-    S = error_matrix(problem, gains)
-    X = certify(S)
+    dynamics = error_dynamics(problem, gains)
+    S = dynamics.S
+    X = certify(problem, dynamics)
     assert_allclose(X - S.T @ X @ S, np.eye(S.shape[0]), atol=1e-9)
     assert_allclose(np.trace(noise_covariance(problem, gains) @ X), exact_mse(problem, gains), rtol=1e-9)
-    assert certify(S, rate=spectral_radius(S) * 0.99) is None  # no Q certifies a rate below ρ(S)
+    assert certify(problem, dynamics, rate=spectral_radius(S) * 0.99) is None  # no Q certifies a rate below ρ(S)

@@ -265,7 +265,7 @@ def _descend(run: DesignRun, check: GainsCheck) -> tuple[Iterate, GainsCheck] | 
     candidate, _ = descend(problem, check.dynamics.gains, limit=rate, stop=run.stop_requested)
     dynamics = error_dynamics(problem, candidate)
     descended = verify_gains(problem, dynamics)
-    Q = certify(dynamics.S, rate, descended.stein) if dynamics.spectral_radius < (rate or 1.0) else None
+    Q = certify(problem, dynamics, rate, descended.stein) if dynamics.spectral_radius < (rate or 1.0) else None
     point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate) if Q is not None else None
     after = _exact_mse(run, descended)
     # the row's objective is the exact MSE of the descended gains, the figure the descent minimises

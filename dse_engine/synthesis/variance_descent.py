@@ -23,8 +23,8 @@ import numpy as np
 from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 from scipy.optimize import OptimizeResult, minimize
 
-from dse_engine.checks.performance import noise_covariance
-from dse_engine.checks.verification import certified_rate, lyapunov_certificate, spectral_radius
+from dse_engine.checks.performance import mse_bound, noise_covariance
+from dse_engine.checks.verification import ErrorDynamics, certified_rate, lyapunov_certificate
 from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
@@ -32,7 +32,8 @@ from dse_engine.synthesis.ladder import DESCENT_RADIUS
 from dse_engine.synthesis.structured_gains import StructuredGains
 
 ITERATIONS = 200  # BFGS iterations at most: each costs two Stein solves of size N·n_x
-FRACTIONS = (1.0, 0.999, 0.99, 0.9, 0.5)  # certify(): μ = ρ + f·(target − ρ), tried in this order
+FRACTIONS = (1.0, 0.999, 0.99, 0.9, 0.5)  # certify(): μ = ρ + f·(target − ρ)
+RATE_SLACK = 0.01  # certify(): how much looser an MSE bound may be to certify a rate below 1 as well
 STALL, STALL_GAIN = 10, 1e-6  # stop once STALL iterations together lowered the MSE by less than this fraction
 
 
@@ -79,7 +80,7 @@ class _Objective:
         covariance, adjoint = solutions
         value = float(np.trace(covariance))
         gradient = self.vector.pull_back(2 * adjoint @ S @ covariance)
-        start = 0
+        start = 0  # θ begins with vec L_1, …, vec L_N: their share of dV
         for i, (gain, sigma) in enumerate(zip(gains.L, problem.noise.measurement, strict=True)):
             size = gain.size
             block = adjoint[i * n : (i + 1) * n, i * n : (i + 1) * n]
@@ -94,7 +95,7 @@ def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> np.
     Node i's gains K_i = (L_i, M_ij, …) move row i of S only, dS_i = dK_iE_i (E_i: C_i at block column i,
     +I at column j and −I at column i for each M_ij). With Σ_e and X held fixed, J changes to second
     order by tr(X_ii dK_i R_i dK_iᵀ), R_i = E_iΣ_eE_iᵀ + blkdiag(Σ_i, 0) (the second from dV): that
-    is the Hessian block X_ii ⊗ R_i in row-major order. Without it BFGS starts from the identity,
+    is the Hessian block 2·X_ii ⊗ R_i in row-major order. Without it BFGS starts from the identity,
     whose scale is wrong by orders of magnitude where the gains are (G_b: entries up to 10⁴).
     """
     n, N = problem.n_states, problem.n_nodes
@@ -119,7 +120,7 @@ def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> np.
                 columns[a] = np.concatenate([columns[a], offsets[N + k] + a * n + np.arange(n)])
         R = E @ covariance @ E.T
         R[:p, :p] += problem.noise.measurement[i]
-        block = np.kron(adjoint[i * n : (i + 1) * n, i * n : (i + 1) * n], R)
+        block = 2 * np.kron(adjoint[i * n : (i + 1) * n, i * n : (i + 1) * n], R)
         index = np.concatenate(columns)
         try:
             block_inverse = np.linalg.inv((block + block.T) / 2)
@@ -177,26 +178,32 @@ def descend(
     return vector.unpack(best[0]), best[1]
 
 
-def certify(S: Matrix, rate: float | None = None, stein: Matrix | None = None) -> Matrix | None:
-    """A full Q for the descended gains: X solving X − (S/μ)ᵀX(S/μ) = I, so that SᵀXS ⪯ μ²X.
+def certify(
+    problem: Problem, dynamics: ErrorDynamics, rate: float | None = None, stein: Matrix | None = None
+) -> Matrix | None:
+    """A full Q for the descended gains (their S and ρ(S)): X solving X − (S/μ)ᵀX(S/μ) = I, so SᵀXS ⪯ μ²X.
 
-    μ = ρ + f·(target − ρ), target the required ``rate`` or 1, for the first f of :data:`FRACTIONS` whose X
-    certifies a rate below 1 (at most ``rate``) after the rounding allowance of :func:`certified_rate`.
-    Without a rate, f = 1 is μ = 1: X − SᵀXS = I (``stein``, the verification's X, if given), and the bound
-    tr(VX)/δ is the exact MSE (X = Σ_t (Sᵗ)ᵀSᵗ); where that X's rate does not clear 1 in floating point
-    (the paper's G_a: X up to 10¹⁰), a μ a little below 1 proves both at a slightly looser bound. None when
-    no μ certifies the required rate; without one, the μ = 1 solution whatever its rate (its MSE bound
-    still holds).
+    μ = ρ + f·(target − ρ) for f in :data:`FRACTIONS`, target the required ``rate`` or 1. Without a rate,
+    f = 1 is μ = 1: X − SᵀXS = I (``stein``, the verification's X, if given) and the bound tr(VX)/δ is the
+    exact MSE (X = Σ_t (Sᵗ)ᵀSᵗ), but that X may prove no rate below 1 in floating point (the paper's G_a:
+    X up to 10¹⁰). So: the X with the tightest MSE bound (:func:`mse_bound`) among those that certify the
+    required rate; without one, the first X that also certifies a rate below 1 at a bound within
+    :data:`RATE_SLACK` of the tightest, else the tightest. None when no μ certifies the required rate.
     """
-    radius, target = spectral_radius(S), rate or 1.0
-    first = None
+    S, radius, target = dynamics.S, dynamics.spectral_radius, rate or 1.0
+    found = []  # (MSE bound, whether it certifies a rate below 1, X)
     for fraction in FRACTIONS:
         mu = radius + fraction * (target - radius)
         X = stein if mu == 1 and stein is not None else lyapunov_certificate(S / mu)
         if X is None:
             continue
-        first = X if first is None else first
         certified = certified_rate(S, X)
-        if certified is not None and certified < 1 and (rate is None or certified <= rate):
-            return X
-    return first if rate is None else None
+        if rate is not None and (certified is None or certified > rate):
+            continue
+        bound = mse_bound(problem, dynamics.gains, X, S)
+        found.append((np.inf if bound is None else bound, certified is not None and certified < 1, X))
+    if not found:
+        return None
+    tightest = min(bound for bound, _, _ in found)
+    with_rate = [X for bound, proves, X in found if proves and bound <= tightest * (1 + RATE_SLACK)]
+    return with_rate[0] if with_rate else next(X for bound, _, X in found if bound == tightest)
