@@ -44,8 +44,13 @@ from dse_engine.synthesis.rate import Attempt, RateSearch, node_scalings
 from dse_engine.synthesis.result import DesignResult, Outcome
 from dse_engine.synthesis.run import DesignRun, Step
 from dse_engine.synthesis.solver import Iterate, SolveReport
+from dse_engine.synthesis.variance_descent import certify, descend
 
 BELOW_TARGET = 1 - 1e-3
+# Clarabel iterations of a min-variance SDP that the descent follows: the paper's G_b and C4′ need 20–25,
+# G_a's runs to the default 200 (2.7 s) without an answer, and the descent from the start reaches its floor.
+MIN_VARIANCE_ITERATIONS = 60
+DESCENT_GAIN = 1e-6  # relative MSE decrease below which the SDP's design (and its certificate) is kept
 
 
 class Start:
@@ -266,10 +271,14 @@ def _polish(run: DesignRun, check: GainsCheck, rate: float) -> tuple[Iterate, Ga
     return Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate), polished
 
 
-def design_min_variance(run: DesignRun) -> DesignResult:
+def design_min_variance(run: DesignRun, with_descent: bool) -> DesignResult:
     """The min-variance SDP (retried rescaled, then with SCS); of its design and the robust start's, the lower
     exact MSE is kept: with Q spanning many decades (the paper's G_a: 1 to 10⁹) the gains recovered from
-    the SDP can be less accurate than the bound it proves, and the choice rests on exact figures only."""
+    the SDP can be less accurate than the bound it proves, and the choice rests on exact figures only.
+
+    ``with_descent`` (the plan's choice by size): instead of the SCS retry, a descent on the exact MSE from the
+    kept design, whose gains replace it if they verify and lower the exact MSE.
+    """
     problem, options = run.problem, run.problem.options
     run.start = "block_diagonal"
     search = new_search(run)
@@ -278,15 +287,17 @@ def design_min_variance(run: DesignRun) -> DesignResult:
     if start.point is None:
         return _failed(run, start)
     candidates = [(start.point, start.how, start.check)]
-    for label, scalings, solver in (
+    retries = [
         (Program.MIN_VARIANCE, None, "CLARABEL"),
         (Program.MIN_VARIANCE_RESCALED, node_scalings(start.point.Q, problem), "CLARABEL"),
-        (Program.MIN_VARIANCE_SCS, None, "SCS"),
-    ):
+    ]
+    if not with_descent:
+        retries.append((Program.MIN_VARIANCE_SCS, None, "SCS"))
+    for label, scalings, solver in retries:
         if run.stop_requested():
             return run.cancelled()
         program = BlockProgram(problem, "min_variance", scalings=scalings, plant_scaled=True, rate=options.rate)
-        report = program.solve(solver=solver)
+        report = program.solve(solver=solver, max_iterations=MIN_VARIANCE_ITERATIONS if with_descent else None)
         point = program.iterate() if report.usable else None
         check = verify_gains(problem, point.gains) if point is not None else None
         run.record(Step.solved(label, report, point, check.dynamics if check else None))
@@ -294,7 +305,33 @@ def design_min_variance(run: DesignRun) -> DesignResult:
             candidates.append((point, "from the min-variance SDP", check))
             break
     point, how, check = min(candidates, key=lambda c: _exact_mse(run, c[2]))
-    return run.conclude(point, how, check=check)
+    lyapunov = "block_diagonal"
+    if with_descent:
+        descended = _descend(run, check)
+        if descended is not None:
+            (point, check), lyapunov, how = descended, "full", how + ", then descended (BFGS on the exact MSE)"
+    return run.conclude(point, how, lyapunov, check)
+
+
+def _descend(run: DesignRun, check: GainsCheck) -> tuple[Iterate, GainsCheck] | None:
+    """The gains of a descent on the exact MSE from those ``check`` verified, with a full Q certifying them
+    (and options.rate), and their verification; None unless they verify and lower the exact MSE."""
+    problem, rate = run.problem, run.problem.options.rate
+    before = _exact_mse(run, check)
+    candidate, _ = descend(problem, check.dynamics.gains, limit=rate, stop=run.stop_requested)
+    dynamics = error_dynamics(problem, candidate)
+    descended = verify_gains(problem, dynamics)
+    Q = certify(problem, dynamics, rate, descended.stein) if dynamics.spectral_radius < (rate or 1.0) else None
+    point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate) if Q is not None else None
+    after = _exact_mse(run, descended)
+    # the row's objective is the exact MSE of the descended gains, the figure the descent minimises
+    status = "certified" if point is not None else "uncertified"
+    objective = after if np.isfinite(after) else None
+    report = SolveReport(status, objective, 0.0)
+    run.record(Step(Program.MIN_VARIANCE_DESCENT, report, objective, point, dynamics, candidate))
+    if point is None or not descended.passed or not after < before * (1 - DESCENT_GAIN):
+        return None
+    return point, descended
 
 
 def _exact_mse(run: DesignRun, check: GainsCheck) -> float:

@@ -1,0 +1,209 @@
+"""Local descent of the exact steady-state MSE J = tr Σ_e over the structured gains (L_i, M_ij; W fixed).
+
+The min-variance SDP minimises a bound tr(VQ) with a block-diagonal Q; where the best Q for the
+exact MSE is far from block-diagonal, its gains are not a local optimum of J itself. J is smooth
+wherever ρ(S) < 1, with an adjoint gradient: Σ_e = SΣ_eSᵀ + V and X = SᵀXS + I give
+J = tr(VX) and
+
+    dJ = 2 tr(X S Σ_e dSᵀ) + tr(X dV),    dV_ii = d(L_iΣ_iL_iᵀ),
+
+so ∂J/∂S = 2XSΣ_e (pulled back to the gains by :class:`StructuredGains`) and ∂J/∂L_i gains
+2X_iiL_iΣ_i from the measurement noise. BFGS starts from a block-diagonal Hessian estimate
+(:func:`_metric`); a step that leaves ρ(S) < ``limit`` is rejected (J = ∞ there), and J → ∞ as
+ρ(S) → 1, so the search stays stable. The gains it returns carry no Lyapunov matrix: :func:`certify`
+gives them one, X for S/μ, whose bound tr(VX)/δ is the exact MSE when μ = 1.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+
+import numpy as np
+from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
+from scipy.optimize import OptimizeResult, minimize
+
+from dse_engine.checks.performance import mse_bound, noise_covariance
+from dse_engine.checks.verification import ErrorDynamics, certified_rate, lyapunov_certificate
+from dse_engine.model.gains import Gains
+from dse_engine.model.matrices import Matrix
+from dse_engine.model.problem import Problem
+from dse_engine.synthesis.ladder import DESCENT_RADIUS
+from dse_engine.synthesis.structured_gains import StructuredGains
+
+ITERATIONS = 200  # BFGS iterations at most: each costs two Stein solves of size N·n_x
+FRACTIONS = (1.0, 0.999, 0.99, 0.9, 0.5)  # certify(): μ = ρ + f·(target − ρ)
+RATE_SLACK = 0.01  # certify(): how much looser an MSE bound may be to certify a rate below 1 as well
+STALL, STALL_GAIN = 10, 1e-6  # stop once STALL iterations together lowered the MSE by less than this fraction
+
+
+def exact_mse_and_gradient(problem: Problem, gains: Gains) -> tuple[float, Gains] | None:
+    """J = tr Σ_e of ``gains`` and ∂J/∂(L_i, M_ij) as gains-shaped matrices; None unless ρ(S) < 1."""
+    vector = StructuredGains(problem, gains.W)
+    value, gradient = _Objective(problem, vector, limit=1.0).mse_and_gradient(vector.pack(gains))
+    if not np.isfinite(value):
+        return None
+    return value, vector.unpack(gradient)
+
+
+def _stein_pair(problem: Problem, gains: Gains, S: Matrix) -> tuple[Matrix, Matrix] | None:
+    """Σ_e = SΣ_eSᵀ + V and X = SᵀXS + I (ρ(S) < 1 assumed); None when either is not finite or tr Σ_e ≤ 0."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LinAlgWarning)
+        covariance = solve_discrete_lyapunov(S, noise_covariance(problem, gains))
+        adjoint = solve_discrete_lyapunov(S.T, np.eye(S.shape[0]))
+    covariance, adjoint = (covariance + covariance.T) / 2, (adjoint + adjoint.T) / 2
+    finite = np.all(np.isfinite(covariance)) and np.all(np.isfinite(adjoint))
+    return (covariance, adjoint) if finite and np.trace(covariance) > 0 else None
+
+
+def _radius(S: Matrix) -> float:
+    """ρ(S) at a point of the search (the search's own figure; the verification computes its own)."""
+    return float(np.max(np.abs(np.linalg.eigvals(S))))
+
+
+class _Objective:
+    """J and ∂J/∂θ at θ, ∞ where ρ(S) ≥ ``limit``."""
+
+    def __init__(self, problem: Problem, vector: StructuredGains, limit: float):
+        self.problem, self.vector, self.limit = problem, vector, limit
+
+    def mse_and_gradient(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
+        problem, n = self.problem, self.problem.n_states
+        gains = self.vector.unpack(theta)
+        S = self.vector.error_matrix(gains)
+        if not _radius(S) < self.limit:
+            return np.inf, np.zeros_like(theta)
+        solutions = _stein_pair(problem, gains, S)
+        if solutions is None:
+            return np.inf, np.zeros_like(theta)
+        covariance, adjoint = solutions
+        value = float(np.trace(covariance))
+        gradient = self.vector.pull_back(2 * adjoint @ S @ covariance)
+        start = 0  # θ begins with vec L_1, …, vec L_N: their share of dV
+        for i, (gain, sigma) in enumerate(zip(gains.L, problem.noise.measurement, strict=True)):
+            size = gain.size
+            block = adjoint[i * n : (i + 1) * n, i * n : (i + 1) * n]
+            gradient[start : start + size] += (2 * block @ gain @ sigma).ravel()
+            start += size
+        return value, gradient
+
+
+def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> np.ndarray | None:
+    """An inverse Hessian estimate at θ for BFGS's first steps, block-diagonal by the rows of S.
+
+    Node i's gains K_i = (L_i, M_ij, …) move row i of S only, dS_i = dK_iE_i (E_i: C_i at block column i,
+    +I at column j and −I at column i for each M_ij). With Σ_e and X held fixed, J changes to second
+    order by tr(X_ii dK_i R_i dK_iᵀ), R_i = E_iΣ_eE_iᵀ + blkdiag(Σ_i, 0) (the second from dV): that
+    is the Hessian block 2·X_ii ⊗ R_i in row-major order. Without it BFGS starts from the identity,
+    whose scale is wrong by orders of magnitude where the gains are (G_b: entries up to 10⁴).
+    """
+    n, N = problem.n_states, problem.n_nodes
+    gains = vector.unpack(theta)
+    solutions = _stein_pair(problem, gains, vector.error_matrix(gains))
+    if solutions is None:
+        return None
+    covariance, adjoint = solutions
+    offsets = np.cumsum([0] + [rows * columns for rows, columns in vector.shapes])
+    inverse = np.zeros((theta.size, theta.size))
+    for i, c in enumerate(problem.C):
+        p, in_edges = c.shape[0], problem.in_edges[i]
+        width = p + n * len(in_edges)
+        E = np.zeros((width, N * n))
+        E[:p, i * n : (i + 1) * n] = c
+        columns = [offsets[i] + a * p + np.arange(p) for a in range(n)]  # L_i[a, :]
+        for k_index, k in enumerate(in_edges):
+            j, rows = problem.edges[k][0], slice(p + k_index * n, p + (k_index + 1) * n)
+            E[rows, j * n : (j + 1) * n] += np.eye(n)
+            E[rows, i * n : (i + 1) * n] -= np.eye(n)
+            for a in range(n):
+                columns[a] = np.concatenate([columns[a], offsets[N + k] + a * n + np.arange(n)])
+        R = E @ covariance @ E.T
+        R[:p, :p] += problem.noise.measurement[i]
+        block = 2 * np.kron(adjoint[i * n : (i + 1) * n, i * n : (i + 1) * n], R)
+        index = np.concatenate(columns)
+        try:
+            block_inverse = np.linalg.inv((block + block.T) / 2)
+        except np.linalg.LinAlgError:
+            return None
+        inverse[np.ix_(index, index)] = (block_inverse + block_inverse.T) / 2
+    if not np.all(np.isfinite(inverse)):
+        return None
+    try:
+        np.linalg.cholesky(inverse)  # BFGS refuses an estimate that rounding left indefinite: then it starts from I
+    except np.linalg.LinAlgError:
+        return None
+    return inverse
+
+
+def descend(
+    problem: Problem,
+    gains: Gains,
+    *,
+    limit: float | None = None,
+    iterations: int = ITERATIONS,
+    stop: Callable[[], bool] | None = None,
+) -> tuple[Gains, float]:
+    """BFGS on tr Σ_e from ``gains`` (ρ(S) < ``limit`` throughout); the best gains met and their MSE.
+
+    ``limit`` defaults to max(DESCENT_RADIUS, ρ(S) of ``gains``) (0.99, :mod:`dse_engine.synthesis.ladder`):
+    where a mode no sensor sees feeds little noise, the MSE keeps falling (by well under 1 %) as ρ(S) → 1,
+    towards gains whose errors never die out and whose verification cannot be resolved in floating point.
+    Returns ``gains`` themselves when no step lowers the MSE.
+    """
+    vector = StructuredGains(problem, gains.W)
+    if limit is None:
+        limit = max(DESCENT_RADIUS, _radius(vector.error_matrix(gains)) * (1 + 1e-9))
+    objective = _Objective(problem, vector, limit)
+    theta = vector.pack(gains)
+    best = [theta, objective.mse_and_gradient(theta)[0]]
+
+    def evaluate(point: np.ndarray) -> tuple[float, np.ndarray]:
+        value, gradient = objective.mse_and_gradient(point)
+        if value < best[1]:
+            best[:] = [point.copy(), value]
+        return value, gradient
+
+    values: list[float] = []
+
+    def halt(intermediate_result: OptimizeResult) -> None:
+        values.append(float(intermediate_result.fun))
+        stalled = len(values) > STALL and values[-1 - STALL] - values[-1] < STALL_GAIN * values[-1]
+        if stalled or (stop is not None and stop()):
+            raise StopIteration
+
+    options = {"maxiter": iterations, "hess_inv0": _metric(problem, vector, theta)}
+    with np.errstate(all="ignore"):
+        minimize(evaluate, theta, jac=True, method="BFGS", callback=halt, options=options)
+    return vector.unpack(best[0]), best[1]
+
+
+def certify(
+    problem: Problem, dynamics: ErrorDynamics, rate: float | None = None, stein: Matrix | None = None
+) -> Matrix | None:
+    """A full Q for the descended gains (their S and ρ(S)): X solving X − (S/μ)ᵀX(S/μ) = I, so SᵀXS ⪯ μ²X.
+
+    μ = ρ + f·(target − ρ) for f in :data:`FRACTIONS`, target the required ``rate`` or 1. Without a rate,
+    f = 1 is μ = 1: X − SᵀXS = I (``stein``, the verification's X, if given) and the bound tr(VX)/δ is the
+    exact MSE (X = Σ_t (Sᵗ)ᵀSᵗ), but that X may prove no rate below 1 in floating point (the paper's G_a:
+    X up to 10¹⁰). So: the X with the tightest MSE bound (:func:`mse_bound`) among those that certify the
+    required rate; without one, the first X that also certifies a rate below 1 at a bound within
+    :data:`RATE_SLACK` of the tightest, else the tightest. None when no μ certifies the required rate.
+    """
+    S, radius, target = dynamics.S, dynamics.spectral_radius, rate or 1.0
+    found = []  # (MSE bound, whether it certifies a rate below 1, X)
+    for fraction in FRACTIONS:
+        mu = radius + fraction * (target - radius)
+        X = stein if mu == 1 and stein is not None else lyapunov_certificate(S / mu)
+        if X is None:
+            continue
+        certified = certified_rate(S, X)
+        if rate is not None and (certified is None or certified > rate):
+            continue
+        bound = mse_bound(problem, dynamics.gains, X, S)
+        found.append((np.inf if bound is None else bound, certified is not None and certified < 1, X))
+    if not found:
+        return None
+    tightest = min(bound for bound, _, _ in found)
+    with_rate = [X for bound, proves, X in found if proves and bound <= tightest * (1 + RATE_SLACK)]
+    return with_rate[0] if with_rate else next(X for bound, _, X in found if bound == tightest)
