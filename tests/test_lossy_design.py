@@ -194,6 +194,10 @@ def test_lossy_rungs_and_refusals():
     lossy = plan(problem, DesignOptions(link_loss=0.6, objective="fastest"))
     assert all("mean-square LMI at options.link_loss" in rung.reason for rung in lossy.rungs)
     assert "polish" not in [rung.program.value for rung in lossy.rungs]  # it lowers ρ(S), not ρ(T_p)
+    noise = {"process": 0.01, "measurement": 0.1}
+    lossy_variance = plan(problem, DesignOptions(link_loss=0.6, objective="min_variance", noise=noise)).programs
+    assert "min_variance_descent" not in lossy_variance  # it lowers the MSE without loss, not the lossy MSE
+    assert "min_variance_descent" in plan(problem, DesignOptions(objective="min_variance", noise=noise)).programs
     # feasible with loss: the block-diagonal programs, not Algorithm 1 (which has no lossy variant)
     assert plan(problem, DesignOptions(link_loss=0.6)).stages == ("feasible",)
     for lyapunov in ("full", "factor_width"):

@@ -326,8 +326,10 @@ def _min_variance(problem: Problem, limits: Limits, previous: bool) -> list[Rung
             Stage.MIN_VARIANCE,
         ),
     ]
-    if problem.stacked_states > DESCENT_MAX_STACKED:
-        what = f"if still none: the same with SCS (N·n_x > {DESCENT_MAX_STACKED}: no descent on the exact MSE)"
+    if problem.lossy or problem.stacked_states > DESCENT_MAX_STACKED:
+        # the descent lowers the MSE without loss, not the lossy MSE options.link_loss asks for
+        why = "lost messages" if problem.lossy else f"N·n_x > {DESCENT_MAX_STACKED}"
+        what = f"if still none: the same with SCS ({why}: no descent on the exact MSE)"
         return [*rungs, Rung(Program.MIN_VARIANCE_SCS, "block_diagonal", what, Stage.MIN_VARIANCE)]
     rate = problem.options.rate
     keeps = f"ρ(S) ≤ {rate:g}, certified" if rate is not None else f"ρ(S) ≤ max({DESCENT_RADIUS:g}, its start's)"

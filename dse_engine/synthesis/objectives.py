@@ -235,6 +235,11 @@ POLISH_NOTE = (
     " and a full Q certifies their rate"
 )
 
+DESCENT_NOTE = (
+    "BFGS on the exact MSE without an SDP, its objective the exact MSE of the descended gains; they are kept only"
+    " if they verify, lower the exact MSE and a full Q certifies them"
+)
+
 _DEFAULT_HOW = "from the block-diagonal SDP, the default design's: no faster gains verified"
 
 
@@ -328,7 +333,8 @@ def _descend(run: DesignRun, check: GainsCheck) -> tuple[Iterate, GainsCheck] | 
     status = "certified" if point is not None else "uncertified"
     objective = after if np.isfinite(after) else None
     report = SolveReport(status, objective, 0.0)
-    run.record(Step(Program.MIN_VARIANCE_DESCENT, report, objective, point, dynamics, candidate))
+    note = DESCENT_NOTE if point is not None else f"{DESCENT_NOTE}; no full Q certifies these gains: not kept"
+    run.record(Step(Program.MIN_VARIANCE_DESCENT, report, objective, point, dynamics, candidate, note=note))
     if point is None or not descended.passed or not after < before * (1 - DESCENT_GAIN):
         return None
     return point, descended
