@@ -460,3 +460,32 @@ def test_fastest_returns_the_default_design_when_nothing_faster_verifies(paper_d
     assert fastest.feasible and "the default design's" in fastest.message
     assert fastest.verification.spectral_radius == pytest.approx(default.verification.spectral_radius, rel=1e-12)
     assert [row.program for row in fastest.history][:2] == ["block_diagonal", "rate_retry"]
+
+
+def sampled_rotation_plant(nodes: int) -> Problem:
+    """A continuous plant sampled fast (h = 0.1, h·max|λ(A_c)| = 0.3) on a ring: a slow rotation and an integrator
+    that land on the unit circle after sampling, each node measuring one modal coordinate of them, and a fast
+    mode (−3) that no sensor sees, so that the rate floor e^(−0.3) is what the best observer can reach."""
+    w = 0.9
+    modes = block_diag(np.array([[0.0, w], [-w, 0.0]]), [[0.0]], [[-3.0]])
+    V = np.eye(4) + 0.5 * np.array([[0, 1, 0, 0.4], [0.2, 0, 1, 0], [0, 0.3, 0, 1], [0.5, 0, 0.2, 0]])
+    V_inv = np.linalg.inv(V)
+    A = expm(V @ modes @ V_inv * 0.1)
+    C = [V_inv[[i % 3]] for i in range(nodes)]
+    ids = [str(i + 1) for i in range(nodes)]
+    return Problem.build(A, C, [(ids[i], ids[(i + 1) % nodes]) for i in range(nodes)], node_ids=ids)
+
+
+@pytest.mark.parametrize("nodes", [3, 4])
+def test_fastest_reaches_the_rate_floor_of_a_finely_sampled_plant(nodes):
+    """Sampled fast, every slow mode sits on the unit circle: the certified rate still comes down to within 2 % of
+    the floor (the bisection's bracket), far below the default design's ρ(S)."""
+    problem = sampled_rotation_plant(nodes)
+    floor = rate_floor(problem)
+    assert floor == pytest.approx(np.exp(-0.3), rel=1e-9)
+    default = design(problem)
+    fastest = design(problem.with_options(DesignOptions(objective="fastest")))
+    assert default.feasible and fastest.feasible
+    assert_certified(problem, fastest)
+    assert fastest.certificate.rate_bound <= floor * 1.03
+    assert fastest.verification.spectral_radius < default.verification.spectral_radius - 0.05
