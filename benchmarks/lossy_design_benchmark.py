@@ -14,21 +14,10 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
+from problems import lossy_ring_problem
 
 from dse_engine import design
 from dse_engine.model.options import DesignOptions, NoiseSpec
-from dse_engine.model.problem import Problem
-
-
-def lossy_ring(nodes: int, seed: int = 3, radius: float = 1.5) -> Problem:
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(3, 3))
-    A *= radius / np.max(np.abs(np.linalg.eigvals(A)))
-    ids = [str(i + 1) for i in range(nodes)]
-    edges = [(ids[i], ids[(i + 1) % nodes]) for i in range(nodes)]
-    edges += [(ids[(i + 1) % nodes], ids[i]) for i in range(nodes)]
-    return Problem.build(A, [np.eye(3)[[i % 3]] for i in range(nodes)], edges, node_ids=ids)
 
 
 def figure(value: float | None) -> str:
@@ -47,7 +36,7 @@ def main() -> None:
     print(f"objective {arguments.objective}, link_loss {loss:g}")
     print(" ".join(f"{h:>14}" for h in header))
     for nodes in (int(v) for v in arguments.nodes.split(",")):
-        problem = lossy_ring(nodes)
+        problem = lossy_ring_problem(nodes)
         start = time.perf_counter()
         default = design(problem, DesignOptions(noise=noise))
         default_seconds = time.perf_counter() - start

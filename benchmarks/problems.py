@@ -58,6 +58,18 @@ def random_problem(
     )
 
 
+def lossy_ring_problem(nodes: int, seed: int = 3, radius: float = 1.5) -> Problem:
+    """An unstable 3-state plant (ρ(A) = ``radius``) on a bidirectional ring, node i measuring coordinate i mod 3:
+    its default design tolerates only 15–20 % loss per edge (benchmarks/lossy_design_benchmark.py)."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(3, 3))
+    A *= radius / np.max(np.abs(np.linalg.eigvals(A)))
+    ids = [str(i + 1) for i in range(nodes)]
+    edges = [(ids[i], ids[(i + 1) % nodes]) for i in range(nodes)]
+    edges += [(ids[(i + 1) % nodes], ids[i]) for i in range(nodes)]
+    return Problem.build(A, [np.eye(3)[[i % 3]] for i in range(nodes)], edges, node_ids=ids)
+
+
 def hard_ring_problem(seed: int, options: DesignOptions | None = None) -> Problem:
     """A ring of 4–5 nodes where node 1 alone sees a fast unstable mode (6 ≤ |λ| ≤ 12), as in the paper's G_a.
 

@@ -6,6 +6,9 @@ S̄ ⊗ S̄ + Σ_k p_k(1 − p_k) G_k ⊗ G_k built from W, L and M by the obser
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -18,18 +21,10 @@ from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.run import DesignRun
 from dse_engine.synthesis.solver import Iterate
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from problems import lossy_ring_problem
+
 NOISE = NoiseSpec(process=1.0, measurement=0.1)
-
-
-def ring(nodes: int, seed: int = 3, radius: float = 1.5) -> Problem:
-    """An unstable 3-state plant on a bidirectional ring, node i measuring coordinate i mod 3."""
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(3, 3))
-    A *= radius / np.max(np.abs(np.linalg.eigvals(A)))
-    ids = [str(i + 1) for i in range(nodes)]
-    edges = [(ids[i], ids[(i + 1) % nodes]) for i in range(nodes)]
-    edges += [(ids[(i + 1) % nodes], ids[i]) for i in range(nodes)]
-    return Problem.build(A, [np.eye(3)[[i % 3]] for i in range(nodes)], edges, node_ids=ids)
 
 
 def modal_ring() -> Problem:
@@ -72,7 +67,7 @@ def radius(T: np.ndarray) -> float:
 
 @pytest.mark.parametrize("nodes", [3, 4, 5, 6])
 def test_ring_plants_whose_default_design_tolerates_little_loss_are_designed_stable_at_0_6(nodes):
-    problem = ring(nodes)
+    problem = lossy_ring_problem(nodes)
     default = design(problem)
     assert default.outcome == "feasible"
     margin = loss_margin(problem, default.gains.to_gains(problem)).value
@@ -118,7 +113,7 @@ def test_below_the_loss_floor_the_modal_ring_is_designed_mean_square_stable():
 
 
 def test_the_lossy_min_variance_bound_is_above_the_exact_lossy_mse():
-    problem = ring(3)
+    problem = lossy_ring_problem(3)
     result = design(problem, DesignOptions(link_loss=0.6, objective="min_variance", noise=NOISE))
     assert result.outcome == "feasible", result.message
     S, changes = error_and_losses(problem, result)
@@ -140,7 +135,7 @@ def test_the_lossy_min_variance_bound_is_above_the_exact_lossy_mse():
 
 
 def test_fastest_with_loss_certifies_a_mean_square_rate_no_slower_than_the_feasibility_design():
-    problem = ring(3)
+    problem = lossy_ring_problem(3)
     fastest = design(problem, DesignOptions(link_loss=0.6, objective="fastest"))
     feasible = design(problem, DesignOptions(link_loss=0.6))
     assert fastest.outcome == "feasible", fastest.message
@@ -177,7 +172,7 @@ def test_a_link_loss_per_edge_is_one_probability_per_edge_unlisted_edges_zero():
 @pytest.mark.parametrize("goal", ["feasible", "min_variance"])
 def test_without_loss_the_compiled_program_is_exactly_todays(goal):
     """link_loss None and link_loss 0 give the same Clarabel input, entry for entry."""
-    base = ring(3).with_options(DesignOptions(noise=NOISE))
+    base = lossy_ring_problem(3).with_options(DesignOptions(noise=NOISE))
     zero = base.with_options(DesignOptions(noise=NOISE, link_loss=0.0))
 
     def data(problem):
@@ -190,7 +185,7 @@ def test_without_loss_the_compiled_program_is_exactly_todays(goal):
 
 
 def test_lossy_rungs_and_refusals():
-    problem = ring(3)
+    problem = lossy_ring_problem(3)
     lossy = plan(problem, DesignOptions(link_loss=0.6, objective="fastest"))
     assert all("mean-square LMI at options.link_loss" in rung.reason for rung in lossy.rungs)
     assert "polish" not in [rung.program.value for rung in lossy.rungs]  # it lowers ρ(S), not ρ(T_p)
@@ -215,7 +210,7 @@ def test_a_removed_edge_takes_its_link_loss_with_it():
 
 def test_verified_gains_that_are_not_mean_square_stable_at_the_loss_end_not_found():
     """The outcome rests on the exact test: the default design's gains (margin 0.16) offered at link_loss 0.6."""
-    problem = ring(3)
+    problem = lossy_ring_problem(3)
     gains = design(problem).gains.to_gains(problem)
     lossy = problem.with_options(DesignOptions(link_loss=0.6))
     identity = np.eye(problem.stacked_states)
