@@ -3,8 +3,8 @@
     OPENBLAS_CORETYPE=Haswell OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/lossy_design_benchmark.py \
         [--nodes 3,4,5,6,10] [--link-loss 0.6] [--objective feasible]
 
-The plants are those of tests/test_lossy_design.py: an unstable 3-state plant (ρ(A) = 1.5, seed 3) on a
-bidirectional ring, node i measuring coordinate i mod 3. For each: the default design (no link_loss) and its
+The plants are benchmarks/problems.py's lossy_ring_problem (tests/test_lossy_design.py uses them too): an
+unstable 3-state plant (ρ(A) = 1.5, seed 3) on a bidirectional ring, node i measuring coordinate i mod 3. For each: the default design (no link_loss) and its
 loss margin, then the design with link_loss (the objective asked for), its exact ρ(T_p) at that loss and its
 margin, each with its seconds (the margin's computation included, as in every result).
 """
