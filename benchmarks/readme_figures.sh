@@ -53,6 +53,7 @@ quick() {
         --output docs/images/paper_gb_errors.png
     record ga_study dse advise scratch/paper_ga.json --changes add-edge,add-sensor --noise "$NOISE" --workers 1 \
         -o scratch/STUDY.json
+    record lossy_design python benchmarks/lossy_design_benchmark.py --nodes 3,4,5,6
     record fuzz pytest tests/service/test_service_schema.py -s -q -p no:cacheprovider
     record simulation python benchmarks/simulation_benchmark.py
     record study python benchmarks/study_benchmark.py --workers 1 2
