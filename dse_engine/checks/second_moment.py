@@ -38,6 +38,7 @@ from dse_engine.model.problem import Problem
 MAX_STACKED_STATES = 30  # N·n_x; T is then 900 × 900
 MAX_STRUCTURED_STATES = 1_000  # N·n_x for the matrix-free T: 10⁶ unknowns in vec X
 EIGEN_TOLERANCE = 1e-9  # relative accuracy of ρ(T) asked of ARPACK
+EIGEN_BASIS = 15  # ARPACK's Krylov basis (ncv): at N·n_x = 400, 30 took 2–3 times as long for as many steps
 POWER_STEPS = 2_000  # the power method's budget when ARPACK fails
 SPARSE_STATES = 100  # N·n_x from which S̄ X S̄ᵀ uses S̄'s block sparsity
 SOLVE_TOLERANCE = 1e-10  # GMRES's relative residual for the stationary Σ
@@ -158,29 +159,44 @@ class SecondMoment:
         return result
 
     def spectral_radius(self, loss: Matrix, start: Matrix | None = None) -> Radius:
-        """ρ(T) by ARPACK from ``start`` (a previous Radius.vector), the power method if ARPACK fails."""
+        """ρ(T) by ARPACK from ``start`` (a previous Radius.vector), the power method if ARPACK fails.
+
+        T is restricted to the symmetric matrices (orthonormal half-vectorization): its Perron eigenvector X ⪰ 0
+        is symmetric, so ρ(T) is unchanged, while the skew-symmetric half of the spectrum (which crowds the
+        cluster round ρ(S)²) and half of ARPACK's work go.
+        """
         d = self.size
         mean = self.operator_mean(loss)
-        if start is None:
-            start = np.eye(d).ravel()  # symmetric: T keeps the Krylov space in the symmetric matrices
-        if d * d <= 64:  # ARPACK needs k < dimension − 1; tiny maps are formed
-            T = np.column_stack([self.apply(E.reshape(d, d), loss, mean).ravel() for E in np.eye(d * d)])
+        symmetric = _Symmetric(d)
+        start = np.eye(d).ravel() if start is None else start
+        if symmetric.dimension <= 36:  # ARPACK needs k < dimension − 1 and a few more; tiny maps are formed
+            T = np.column_stack(
+                [symmetric.pack(self.apply(symmetric.unpack(e), loss, mean)) for e in np.eye(symmetric.dimension)]
+            )
             return Radius(float(np.max(np.abs(np.linalg.eigvals(T)))))
         operator = scipy.sparse.linalg.LinearOperator(
-            (d * d, d * d), matvec=lambda v: self.apply(v.reshape(d, d), loss, mean).ravel(), dtype=float
+            (symmetric.dimension, symmetric.dimension),
+            matvec=lambda v: symmetric.pack(self.apply(symmetric.unpack(v), loss, mean)),
+            dtype=float,
         )
         try:
             # k = 2: the leading eigenvalue is often in a cluster (ρ(S)² sits there with multiplicity), where
             # k = 1 stops on a neighbour; measured on G_b, k = 2 matches the dense eigenvalues to 10⁻⁸.
             values, vectors = scipy.sparse.linalg.eigs(
-                operator, k=2, which="LM", v0=start, tol=EIGEN_TOLERANCE, ncv=min(d * d - 1, 30), maxiter=5_000
+                operator,
+                k=2,
+                which="LM",
+                v0=symmetric.pack(start.reshape(d, d)),
+                tol=EIGEN_TOLERANCE,
+                ncv=min(symmetric.dimension - 1, EIGEN_BASIS),
+                maxiter=5_000,
             )
         except scipy.sparse.linalg.ArpackError:  # ArpackNoConvergence among them
             return self._power(loss, mean, start)
         top = int(np.argmax(np.abs(values)))
         vector = vectors[:, top]
         vector = vector.real if np.linalg.norm(vector.real) >= np.linalg.norm(vector.imag) else vector.imag
-        return Radius(float(np.abs(values[top])), vector)
+        return Radius(float(np.abs(values[top])), symmetric.unpack(vector).ravel())
 
     def _power(self, loss: Matrix, mean: Matrix, start: Matrix) -> Radius:
         """Collatz–Wielandt bounds β X ⪯ T(X) ⪯ α X along the power iterates X ≻ 0: β ≤ ρ(T) ≤ α."""
@@ -227,6 +243,26 @@ class SecondMoment:
             return None
         sigma = solution.reshape(d, d)
         return (sigma + sigma.T) / 2
+
+
+class _Symmetric:
+    """The symmetric d × d matrices as vectors of length d(d + 1)/2, isometrically (off-diagonal entries ×√2)."""
+
+    def __init__(self, d: int):
+        self.d = d
+        self.upper = np.triu_indices(d, 1)
+        self.dimension = d * (d + 1) // 2
+
+    def pack(self, X: Matrix) -> Matrix:
+        X = (X + X.T) / 2
+        return np.concatenate([np.diag(X), np.sqrt(2) * X[self.upper]])
+
+    def unpack(self, v: Matrix) -> Matrix:
+        X = np.zeros((self.d, self.d), dtype=v.dtype)
+        X[self.upper] = v[self.d :] / np.sqrt(2)
+        X = X + X.T
+        X[np.diag_indices(self.d)] = v[: self.d]
+        return X
 
 
 def noise_input(problem: Problem, gains: Gains, noise: Noise) -> Matrix:
