@@ -15,8 +15,9 @@ T is (N·n)² × (N·n)², so it is formed densely for small networks only
 (``MAX_STACKED_STATES``). Beyond, :class:`SecondMoment` applies T without forming it:
 G_k = E_i K_k (E_i − E_j)ᵀ changes block row i only, so G_k X G_kᵀ is the single
 block (i, i) = K_k (X_ii − X_ij − X_ji + X_jj) K_kᵀ and one application of T costs one
-S̄ X S̄ᵀ plus n³ per edge. ρ(T) is then found by Arnoldi (ARPACK) on vec X, and the
-stationary Σ by GMRES on (I − T) vec Σ = vec V preconditioned by the Stein solve with S̄.
+S̄ X S̄ᵀ plus n³ per edge. ρ(T) is then found by Arnoldi (ARPACK) on the symmetric X, and the
+stationary Σ = Stein(V + spread(Σ)) by GMRES on the block-diagonal spread alone, with
+the Stein solves of S̄ sharing one Schur decomposition.
 T is positive, so ρ(T) is itself an eigenvalue with a positive semidefinite
 eigenvector (Krein–Rutman); the power method on X ⪰ 0 is the fallback.
 """
@@ -28,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
-from scipy.linalg import block_diag, solve_discrete_lyapunov
+from scipy.linalg import block_diag, schur
+from scipy.linalg.lapack import dtrsyl
 
 from dse_engine.model.gains import Gains, error_matrix
 from dse_engine.model.matrices import Matrix
@@ -42,7 +44,7 @@ EIGEN_BASIS = 15  # ARPACK's Krylov basis (ncv): at N·n_x = 400, 30 took 2–3 
 POWER_STEPS = 2_000  # the power method's budget when ARPACK fails
 SPARSE_STATES = 100  # N·n_x from which S̄ X S̄ᵀ uses S̄'s block sparsity
 SOLVE_TOLERANCE = 1e-10  # GMRES's relative residual for the stationary Σ
-SOLVE_STEPS = 200  # and its budget of applications of T
+SOLVE_STEPS = 200  # and its budget of Stein solves
 
 
 def loss_operators(problem: Problem, gains: Gains) -> tuple[Matrix, list[Matrix]]:
@@ -143,19 +145,28 @@ class SecondMoment:
 
     def spread(self, X: Matrix, loss: Matrix) -> Matrix:
         """Σ_k p_k (1 − p_k) G_k X G_kᵀ: block diagonal."""
+        return self.block_diagonal(self.spread_blocks(X, loss))
+
+    def spread_blocks(self, X: Matrix, loss: Matrix) -> Matrix:
+        """The diagonal blocks (N, n, n) of :meth:`spread`, the only nonzero ones."""
         n, N = self.n, self.N
-        result = np.zeros((N * n, N * n), dtype=X.dtype)
+        diagonal = np.zeros((N, n, n), dtype=X.dtype)
         if not len(self.targets):
-            return result
+            return diagonal
         s, t = self.sources, self.targets
         X4 = X.reshape(N, n, N, n)
         difference = X4[t, :, t, :] - X4[t, :, s, :] - X4[s, :, t, :] + X4[s, :, s, :]
         weight = (loss * (1 - loss))[:, None, None]
         terms = weight * (self.couplings @ difference @ self.couplings.transpose(0, 2, 1))
-        diagonal = np.zeros((N, n, n), dtype=terms.dtype)
         np.add.at(diagonal, t, terms)
+        return diagonal
+
+    def block_diagonal(self, blocks: Matrix) -> Matrix:
+        """The N·n × N·n matrix with diagonal blocks ``blocks`` (N, n, n), zero elsewhere."""
+        n, N = self.n, self.N
+        result = np.zeros((N * n, N * n), dtype=blocks.dtype)
         nodes = np.arange(N)
-        result.reshape(N, n, N, n)[nodes, :, nodes, :] = diagonal
+        result.reshape(N, n, N, n)[nodes, :, nodes, :] = blocks
         return result
 
     def spectral_radius(self, loss: Matrix, start: Matrix | None = None) -> Radius:
@@ -221,28 +232,54 @@ class SecondMoment:
         return Radius(None)
 
     def stationary(self, loss: Matrix, V: Matrix) -> Matrix | None:
-        """Σ = T(Σ) + V (requires ρ(T) < 1), by GMRES preconditioned with the Stein solve of S̄; None if it fails."""
-        d = self.size
+        """Σ = T(Σ) + V (requires ρ(T) < 1); None if the solve fails.
+
+        Σ = Stein(V + D) with D = spread(Σ) block diagonal, so GMRES runs on the N·n² entries of D,
+        D − spread(Stein(D)) = spread(Stein(V)), not on the (N·n)² of Σ, with S̄'s Schur form computed once
+        (:class:`_Stein`).
+        """
+        N, n = self.N, self.n
         mean = self.mean(loss)
         if not np.max(np.abs(np.linalg.eigvals(mean))) < 1:
             return None
-
-        def stein(Y: Matrix) -> Matrix:  # Z = S̄ Z S̄ᵀ + Y
-            return solve_discrete_lyapunov(mean, (Y + Y.T) / 2)
-
-        first = stein(V)
+        stein = _Stein(mean)
+        first = self.spread_blocks(stein(V), loss).ravel()
         operator = scipy.sparse.linalg.LinearOperator(
-            (d * d, d * d),
-            matvec=lambda v: v - stein(self.spread(v.reshape(d, d), loss)).ravel(),
+            (first.size, first.size),
+            matvec=lambda v: v - self.spread_blocks(stein(self.block_diagonal(v.reshape(N, n, n))), loss).ravel(),
             dtype=float,
         )
-        solution, info = scipy.sparse.linalg.gmres(
-            operator, first.ravel(), x0=first.ravel(), rtol=SOLVE_TOLERANCE, restart=50, maxiter=SOLVE_STEPS // 50
+        # unrestarted: the Krylov vectors are short, and restarts stall on the clustered spectra of symmetric networks
+        spread, info = scipy.sparse.linalg.gmres(
+            operator, first, x0=first, rtol=SOLVE_TOLERANCE, restart=SOLVE_STEPS, maxiter=1
         )
-        if info != 0 or not np.all(np.isfinite(solution)):
+        if info != 0 or not np.all(np.isfinite(spread)):
             return None
-        sigma = solution.reshape(d, d)
-        return (sigma + sigma.T) / 2
+        return stein(V + self.block_diagonal(spread.reshape(N, n, n)))
+
+
+class _Stein:
+    """Z = A Z Aᵀ + Y for many Y with one Schur decomposition (ρ(A) < 1).
+
+    By the Cayley transform B = (A − I)(A + I)⁻¹ (Re λ(B) < 0) the Stein equation becomes the Lyapunov
+    equation B Z + Z Bᵀ = −2 C Y Cᵀ, C = (A + I)⁻¹ (as scipy's solve_discrete_lyapunov does for large A, which
+    repeats the Schur decomposition at every call); with B = U R Uᵀ, each solve is one triangular Sylvester
+    solve (LAPACK trsyl) and four products.
+    """
+
+    def __init__(self, A: Matrix):
+        identity = np.eye(len(A))
+        C = np.linalg.inv(A + identity)
+        self.R, self.U = schur((A - identity) @ C, output="real")
+        self.W = self.U.T @ C
+
+    def __call__(self, Y: Matrix) -> Matrix:
+        Y = (Y + Y.T) / 2
+        Z, scale, info = dtrsyl(self.R, self.R, -2 * (self.W @ Y @ self.W.T), tranb="T")
+        if info < 0:
+            raise np.linalg.LinAlgError(f"trsyl: argument {-info} is invalid")
+        Z = self.U @ (Z / scale) @ self.U.T
+        return (Z + Z.T) / 2
 
 
 class _Symmetric:
