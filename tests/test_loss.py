@@ -40,11 +40,24 @@ def dense_map(problem: Problem, gains: Gains, p: float) -> np.ndarray:
     return np.kron(mean, mean) + p * (1 - p) * sum(np.kron(G, G) for G in lost)
 
 
-def dense_margin(problem: Problem, gains: Gains, grid: int = 8, tolerance: float = 2e-4) -> float:
-    """First crossing of ρ = 1 from p = 0: a grid on [0, 1], then bisection, with dense eigenvalues."""
+def dense_radius(problem: Problem, gains: Gains, p: float) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(dense_map(problem, gains, p)))))
 
-    def stable(p: float) -> bool:
-        return np.max(np.abs(np.linalg.eigvals(dense_map(problem, gains, p)))) < 1
+
+def dense_lyapunov_stable(problem: Problem, gains: Gains, p: float) -> bool:
+    """ρ(T) < 1 iff X − T(X) = I has a solution X ≻ 0 (T is a positive map): one dense LU, no eigenvalues."""
+    d = problem.stacked_states
+    X = np.linalg.solve(np.eye(d * d) - dense_map(problem, gains, p), np.eye(d).reshape(-1)).reshape(d, d)
+    return bool(np.all(np.isfinite(X)) and np.linalg.eigvalsh((X + X.T) / 2)[0] > 0)
+
+
+def dense_margin(problem: Problem, gains: Gains, grid: int = 8, tolerance: float = 2e-4, stable=None) -> float:
+    """First crossing of ρ = 1 from p = 0: a grid on [0, 1], then bisection; ``stable(p)`` by dense eigenvalues
+    unless given."""
+    if stable is None:
+
+        def stable(p: float) -> bool:
+            return dense_radius(problem, gains, p) < 1
 
     points = np.linspace(0, 1, grid + 1)[1:]
     lo = 0.0
@@ -101,6 +114,18 @@ def test_the_margin_of_small_rings_agrees_with_a_dense_bisection(seed):
     margin = loss_margin(problem, gains)
     assert margin.value is not None
     assert margin.value == pytest.approx(dense_margin(problem, gains), abs=2e-3)
+
+
+def test_the_margin_at_n_x_30_agrees_with_dense_linear_algebra():
+    """Where the dense map (900 × 900) is still formed: a bisection on the dense Lyapunov test, and dense
+    eigenvalues either side of the margin."""
+    problem, gains = random_ring(2, nodes=6, states=5)
+    assert problem.stacked_states == 30
+    margin = loss_margin(problem, gains)
+    assert margin.value is not None and margin.note is None
+    reference = dense_margin(problem, gains, stable=lambda p: dense_lyapunov_stable(problem, gains, p))
+    assert margin.value == pytest.approx(reference, abs=2e-3)
+    assert dense_radius(problem, gains, margin.value) < 1 <= dense_radius(problem, gains, margin.value + 2e-3)
 
 
 @pytest.mark.parametrize("seed", range(12))

@@ -214,21 +214,22 @@ def _unconverged(p: float | None, evaluations: int) -> Margin:
 
 
 def lossy_mse(
-    problem: Problem, gains: Gains, loss: Matrix, S: Matrix | None = None
+    problem: Problem, gains: Gains, loss: Matrix, S: Matrix | None = None, radius: float | None = None
 ) -> tuple[Matrix | None, str | None]:
     """E‖x − x̂_i‖² per node under problem.noise with edge k's messages lost with probability ``loss[k]``.
 
-    Returns the values and None, or None and the reason.
+    ``radius``: ρ(T) at ``loss`` if already computed. Returns the values and None, or None and the reason.
     """
     if problem.noise is None:
         return None, "no noise is given; lossy_steady_state_mse is null"
     n, N = problem.n_states, problem.n_nodes
     moment = SecondMoment(problem, gains, S)
     loss = np.asarray(loss, dtype=float)
-    radius = moment.spectral_radius(loss)
-    if radius.value is None:
+    if radius is None:
+        radius = moment.spectral_radius(loss).value
+    if radius is None:
         return None, "the spectral radius of the second-moment map did not converge; lossy_steady_state_mse is null"
-    if not radius.value < 1:
+    if not radius < 1:
         return None, "not mean-square stable at options.link_loss; lossy_steady_state_mse is null"
     sigma = moment.stationary(loss, noise_input(problem, gains, problem.noise))
     if sigma is None:
@@ -338,7 +339,7 @@ def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius
             notes.append(
                 "the spectral radius of the second-moment map did not converge; mean_square_spectral_radius is null"
             )
-        mse, note = lossy_mse(problem, gains, loss, S)
+        mse, note = lossy_mse(problem, gains, loss, S, figures["mean_square_spectral_radius"])
         if mse is not None:
             figures["lossy_steady_state_mse"] = dict(zip(problem.node_ids, map(float, mse), strict=True))
         elif problem.noise is not None:
