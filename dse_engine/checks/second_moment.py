@@ -41,6 +41,7 @@ MAX_STACKED_STATES = 30  # N·n_x; T is then 900 × 900
 MAX_STRUCTURED_STATES = 1_000  # N·n_x for the matrix-free T: 10⁶ unknowns in vec X
 EIGEN_TOLERANCE = 1e-9  # relative accuracy of ρ(T) asked of ARPACK
 EIGEN_BASIS = 15  # ARPACK's Krylov basis (ncv): at N·n_x = 400, 30 took 2–3 times as long for as many steps
+EIGEN_RESTARTS = 200  # ARPACK's restarts per try; converged runs took ≤ 80, stalled ones never converge
 POWER_STEPS = 2_000  # the power method's budget when ARPACK fails
 SPARSE_STATES = 100  # N·n_x from which S̄ X S̄ᵀ uses S̄'s block sparsity
 SOLVE_TOLERANCE = 1e-10  # GMRES's relative residual for the stationary Σ
@@ -190,19 +191,26 @@ class SecondMoment:
             matvec=lambda v: symmetric.pack(self.apply(symmetric.unpack(v), loss, mean)),
             dtype=float,
         )
-        try:
-            # k = 2: the leading eigenvalue is often in a cluster (ρ(S)² sits there with multiplicity), where
-            # k = 1 stops on a neighbour; measured on G_b, k = 2 matches the dense eigenvalues to 10⁻⁸.
-            values, vectors = scipy.sparse.linalg.eigs(
-                operator,
-                k=2,
-                which="LM",
-                v0=symmetric.pack(start.reshape(d, d)),
-                tol=EIGEN_TOLERANCE,
-                ncv=min(symmetric.dimension - 1, EIGEN_BASIS),
-                maxiter=5_000,
-            )
-        except scipy.sparse.linalg.ArpackError:  # ArpackNoConvergence among them
+        # k = 2: the leading eigenvalue is often in a cluster (ρ(S)² sits there with multiplicity), where k = 1
+        # stops on a neighbour; measured on G_b, k = 2 matches the dense eigenvalues to 10⁻⁸. ARPACK sometimes
+        # stalls on such clusters (ring_problem(30, 10) at p = 0.222 from the warm start, with 15 vectors or 20)
+        # and converges with another start or basis, so a second try starts afresh with a larger basis.
+        attempts = [(symmetric.pack(start.reshape(d, d)), EIGEN_BASIS), (symmetric.pack(np.eye(d)), 2 * EIGEN_BASIS)]
+        for first, basis in attempts:
+            try:
+                values, vectors = scipy.sparse.linalg.eigs(
+                    operator,
+                    k=2,
+                    which="LM",
+                    v0=first,
+                    tol=EIGEN_TOLERANCE,
+                    ncv=min(symmetric.dimension - 1, basis),
+                    maxiter=EIGEN_RESTARTS,
+                )
+                break
+            except scipy.sparse.linalg.ArpackError:  # ArpackNoConvergence among them
+                continue
+        else:
             return self._power(loss, mean, start)
         top = int(np.argmax(np.abs(values)))
         vector = vectors[:, top]
