@@ -8,7 +8,7 @@ from numpy.testing import assert_allclose
 
 from dse_engine import Gains, Problem, design, error_matrix
 from dse_engine.checks.loss import MARGIN_TOLERANCE, loss_floor, loss_margin
-from dse_engine.checks.second_moment import SecondMoment
+from dse_engine.checks.second_moment import SecondMoment, second_moment_map
 from dse_engine.examples import paper_problem
 
 
@@ -82,14 +82,29 @@ def test_the_structured_map_is_the_dense_kronecker_map(seed):
     d = moment.size
     X = rng.standard_normal((d, d))
     # the dense map with per-edge probabilities, from second_moment_map
-    from dse_engine.checks.second_moment import second_moment_map
-
     T = second_moment_map(problem, gains, loss)
     expected = (T @ X.reshape(-1)).reshape(d, d)
     assert_allclose(moment.apply(X, loss), expected, rtol=0, atol=1e-10 * np.abs(expected).max())
     uniform = np.full(len(problem.edges), 0.3)
     assert_allclose(
         moment.apply(X, uniform).reshape(-1), dense_map(problem, gains, 0.3) @ X.reshape(-1), rtol=0, atol=1e-10 * d
+    )
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_structured_stationary_second_moment_is_the_dense_solve(seed):
+    """Σ = T(Σ) + V by GMRES on the spread alone against the dense (I − T) vec Σ = vec V, per-edge losses."""
+    problem, gains = random_ring(seed, nodes=4, states=2 + seed)
+    rng = np.random.default_rng(seed)
+    loss = rng.uniform(0, 0.2, len(problem.edges))
+    d = problem.stacked_states
+    F = rng.standard_normal((d, d))
+    V = F @ F.T
+    T = second_moment_map(problem, gains, loss)
+    assert np.max(np.abs(np.linalg.eigvals(T))) < 1
+    expected = np.linalg.solve(np.eye(d * d) - T, V.reshape(-1)).reshape(d, d)
+    assert_allclose(
+        SecondMoment(problem, gains).stationary(loss, V), expected, rtol=0, atol=1e-8 * np.abs(expected).max()
     )
 
 
