@@ -41,7 +41,7 @@ MAX_STACKED_STATES = 30  # N·n_x; T is then 900 × 900
 MAX_STRUCTURED_STATES = 1_000  # N·n_x for the matrix-free T: 10⁶ unknowns in vec X
 EIGEN_TOLERANCE = 1e-9  # relative accuracy of ρ(T) asked of ARPACK
 EIGEN_BASIS = 15  # ARPACK's Krylov basis (ncv): at N·n_x = 400, 30 took 2–3 times as long for as many steps
-EIGEN_RESTARTS = 200  # ARPACK's restarts per try; converged runs took ≤ 80, stalled ones never converge
+EIGEN_RESTARTS = 100  # ARPACK's restarts per try: converged runs in the loss benchmark took ≤ 65
 POWER_STEPS = 2_000  # the power method's budget when ARPACK fails
 SPARSE_STATES = 100  # N·n_x from which S̄ X S̄ᵀ uses S̄'s block sparsity
 SOLVE_TOLERANCE = 1e-10  # GMRES's relative residual for the stationary Σ
