@@ -174,8 +174,8 @@ class SecondMoment:
         """ρ(T) by ARPACK from ``start`` (a previous Radius.vector), the power method if ARPACK fails.
 
         T is restricted to the symmetric matrices (orthonormal half-vectorization): its Perron eigenvector X ⪰ 0
-        is symmetric, so ρ(T) is unchanged, while the skew-symmetric half of the spectrum (which crowds the
-        cluster round ρ(S)²) and half of ARPACK's work go.
+        is symmetric, so ρ(T) is unchanged, while the skew-symmetric half of the spectrum (at p = 0 a second copy
+        of the products λ_iλ_j, i < j, of S's eigenvalues) and half of ARPACK's work go.
         """
         d = self.size
         mean = self.operator_mean(loss)
@@ -193,8 +193,8 @@ class SecondMoment:
         )
         # k = 2: the leading eigenvalue is often in a cluster (ρ(S)² sits there with multiplicity), where k = 1
         # stops on a neighbour; measured on G_b, k = 2 matches the dense eigenvalues to 10⁻⁸. ARPACK sometimes
-        # stalls on such clusters (ring_problem(30, 10) at p = 0.222 from the warm start, with 15 vectors or 20)
-        # and converges with another start or basis, so a second try starts afresh with a larger basis.
+        # stalls on such clusters (the benchmarks' ring_problem(30, 10) at p = 0.222, with 15 vectors or 20, warm
+        # or cold) and converges with 30, so a second try starts afresh with twice the basis.
         attempts = [(symmetric.pack(start.reshape(d, d)), EIGEN_BASIS), (symmetric.pack(np.eye(d)), 2 * EIGEN_BASIS)]
         for first, basis in attempts:
             try:
@@ -257,7 +257,7 @@ class SecondMoment:
             matvec=lambda v: v - self.spread_blocks(stein(self.block_diagonal(v.reshape(N, n, n))), loss).ravel(),
             dtype=float,
         )
-        # unrestarted: the Krylov vectors are short, and restarts stall on the clustered spectra of symmetric networks
+        # unrestarted, as its vectors are short; restarted GMRES on vec Σ ran out of steps on the benchmarks' rings
         spread, info = scipy.sparse.linalg.gmres(
             operator, first, x0=first, rtol=SOLVE_TOLERANCE, restart=SOLVE_STEPS, maxiter=1
         )
