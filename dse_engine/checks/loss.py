@@ -55,7 +55,7 @@ from dse_engine.model.problem import Problem
 
 MARGIN_TOLERANCE = 1e-3  # the margin's accuracy: the bracket's width when the search stops
 GRID_POINTS = 4  # points on [0, bound] examined for the first crossing, the bound included
-MAX_LOSS_STATES = 400  # N·n_x above which performance() reports no margin: at 400 it costs ~5 s, the design ~22 s
+MAX_LOSS_STATES = 400  # N·n_x above which performance() reports no margin: at 400 it took 5–9 s, the design 22–36 s
 
 
 @dataclass(frozen=True)
