@@ -8,7 +8,7 @@ from numpy.testing import assert_allclose
 
 from dse_engine import Gains, Problem, design, error_matrix
 from dse_engine.checks.loss import MARGIN_TOLERANCE, loss_floor, loss_margin
-from dse_engine.checks.second_moment import SecondMoment
+from dse_engine.checks.second_moment import SecondMoment, second_moment_map
 from dse_engine.examples import paper_problem
 
 
@@ -40,11 +40,24 @@ def dense_map(problem: Problem, gains: Gains, p: float) -> np.ndarray:
     return np.kron(mean, mean) + p * (1 - p) * sum(np.kron(G, G) for G in lost)
 
 
-def dense_margin(problem: Problem, gains: Gains, grid: int = 8, tolerance: float = 2e-4) -> float:
-    """First crossing of ρ = 1 from p = 0: a grid on [0, 1], then bisection, with dense eigenvalues."""
+def dense_radius(problem: Problem, gains: Gains, p: float) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(dense_map(problem, gains, p)))))
 
-    def stable(p: float) -> bool:
-        return np.max(np.abs(np.linalg.eigvals(dense_map(problem, gains, p)))) < 1
+
+def dense_lyapunov_stable(problem: Problem, gains: Gains, p: float) -> bool:
+    """ρ(T) < 1 iff X − T(X) = I has a solution X ≻ 0 (T is a positive map): one dense LU, no eigenvalues."""
+    d = problem.stacked_states
+    X = np.linalg.solve(np.eye(d * d) - dense_map(problem, gains, p), np.eye(d).reshape(-1)).reshape(d, d)
+    return bool(np.all(np.isfinite(X)) and np.linalg.eigvalsh((X + X.T) / 2)[0] > 0)
+
+
+def dense_margin(problem: Problem, gains: Gains, grid: int = 8, tolerance: float = 2e-4, stable=None) -> float:
+    """First crossing of ρ = 1 from p = 0: a grid on [0, 1], then bisection; ``stable(p)`` by dense eigenvalues
+    unless given."""
+    if stable is None:
+
+        def stable(p: float) -> bool:
+            return dense_radius(problem, gains, p) < 1
 
     points = np.linspace(0, 1, grid + 1)[1:]
     lo = 0.0
@@ -69,14 +82,29 @@ def test_the_structured_map_is_the_dense_kronecker_map(seed):
     d = moment.size
     X = rng.standard_normal((d, d))
     # the dense map with per-edge probabilities, from second_moment_map
-    from dse_engine.checks.second_moment import second_moment_map
-
     T = second_moment_map(problem, gains, loss)
     expected = (T @ X.reshape(-1)).reshape(d, d)
     assert_allclose(moment.apply(X, loss), expected, rtol=0, atol=1e-10 * np.abs(expected).max())
     uniform = np.full(len(problem.edges), 0.3)
     assert_allclose(
         moment.apply(X, uniform).reshape(-1), dense_map(problem, gains, 0.3) @ X.reshape(-1), rtol=0, atol=1e-10 * d
+    )
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_structured_stationary_second_moment_is_the_dense_solve(seed):
+    """Σ = T(Σ) + V by GMRES on the spread alone against the dense (I − T) vec Σ = vec V, per-edge losses."""
+    problem, gains = random_ring(seed, nodes=4, states=2 + seed)
+    rng = np.random.default_rng(seed)
+    loss = rng.uniform(0, 0.2, len(problem.edges))
+    d = problem.stacked_states
+    F = rng.standard_normal((d, d))
+    V = F @ F.T
+    T = second_moment_map(problem, gains, loss)
+    assert np.max(np.abs(np.linalg.eigvals(T))) < 1
+    expected = np.linalg.solve(np.eye(d * d) - T, V.reshape(-1)).reshape(d, d)
+    assert_allclose(
+        SecondMoment(problem, gains).stationary(loss, V), expected, rtol=0, atol=1e-8 * np.abs(expected).max()
     )
 
 
@@ -101,6 +129,18 @@ def test_the_margin_of_small_rings_agrees_with_a_dense_bisection(seed):
     margin = loss_margin(problem, gains)
     assert margin.value is not None
     assert margin.value == pytest.approx(dense_margin(problem, gains), abs=2e-3)
+
+
+def test_the_margin_at_n_x_30_agrees_with_dense_linear_algebra():
+    """Where the dense map (900 × 900) is still formed: a bisection on the dense Lyapunov test, and dense
+    eigenvalues either side of the margin."""
+    problem, gains = random_ring(2, nodes=6, states=5)
+    assert problem.stacked_states == 30
+    margin = loss_margin(problem, gains)
+    assert margin.value is not None and margin.note is None
+    reference = dense_margin(problem, gains, stable=lambda p: dense_lyapunov_stable(problem, gains, p))
+    assert margin.value == pytest.approx(reference, abs=2e-3)
+    assert dense_radius(problem, gains, margin.value) < 1 <= dense_radius(problem, gains, margin.value + 2e-3)
 
 
 @pytest.mark.parametrize("seed", range(12))
