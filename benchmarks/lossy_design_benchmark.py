@@ -4,9 +4,10 @@
         [--nodes 3,4,5,6,10] [--link-loss 0.6] [--objective feasible]
 
 The plants are benchmarks/problems.py's lossy_ring_problem (tests/test_lossy_design.py uses them too): an
-unstable 3-state plant (ρ(A) = 1.5, seed 3) on a bidirectional ring, node i measuring coordinate i mod 3. For each: the default design (no link_loss) and its
-loss margin, then the design with link_loss (the objective asked for), its exact ρ(T_p) at that loss and its
-margin, each with its seconds (the margin's computation included, as in every result).
+unstable 3-state plant (ρ(A) = 1.5, seed 3) on a bidirectional ring, node i measuring coordinate i mod 3. For
+each: the default design (no link_loss) and its loss margin, then the design with link_loss (the objective asked
+for), its exact ρ(T_p) at that loss and its margin, each with its seconds (the margin's computation included, as
+in every result).
 """
 
 from __future__ import annotations

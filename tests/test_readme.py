@@ -270,7 +270,10 @@ def objectives_table() -> Table:
         pytest.param("G_b", "fastest", marks=pytest.mark.slow),
         ("G_b", "min_variance"),
         pytest.param("G_a + C4′", "fastest", marks=pytest.mark.slow),
+        ("G_a + C4′", "default"),
+        ("G_a + C4′", "min_variance"),
         ("G_a", "default"),
+        ("G_a", "min_variance"),
         pytest.param("G_a", "fastest", marks=pytest.mark.slow),
     ],
 )
