@@ -51,6 +51,7 @@ from dse_engine.checks.second_moment import Radius, SecondMoment, noise_input
 from dse_engine.checks.verification import ROUNDING_SAFETY, spectral_radius
 from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
+from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
 
 MARGIN_TOLERANCE = 1e-3  # the margin's accuracy: the bracket's width when the search stops
@@ -214,13 +215,20 @@ def _unconverged(p: float | None, evaluations: int) -> Margin:
 
 
 def lossy_mse(
-    problem: Problem, gains: Gains, loss: Matrix, S: Matrix | None = None, radius: float | None = None
+    problem: Problem,
+    gains: Gains,
+    loss: Matrix,
+    S: Matrix | None = None,
+    radius: float | None = None,
+    noise: Noise | None = None,
 ) -> tuple[Matrix | None, str | None]:
-    """E‖x − x̂_i‖² per node under problem.noise with edge k's messages lost with probability ``loss[k]``.
+    """E‖x − x̂_i‖² per node under ``noise`` (None: problem.noise) with edge k's messages lost with probability
+    ``loss[k]``.
 
     ``radius``: ρ(T) at ``loss`` if already computed. Returns the values and None, or None and the reason.
     """
-    if problem.noise is None:
+    noise = problem.noise if noise is None else noise
+    if noise is None:
         return None, "no noise is given; lossy_steady_state_mse is null"
     n, N = problem.n_states, problem.n_nodes
     moment = SecondMoment(problem, gains, S)
@@ -231,7 +239,7 @@ def lossy_mse(
         return None, "the spectral radius of the second-moment map did not converge; lossy_steady_state_mse is null"
     if not radius < 1:
         return None, "not mean-square stable at options.link_loss; lossy_steady_state_mse is null"
-    sigma = moment.stationary(loss, noise_input(problem, gains, problem.noise))
+    sigma = moment.stationary(loss, noise_input(problem, gains, noise))
     if sigma is None:
         return None, "the stationary second moment did not converge; lossy_steady_state_mse is null"
     return np.array([np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(N)]), None
@@ -242,12 +250,15 @@ def mean_square_radius(problem: Problem, gains: Gains, S: Matrix | None = None) 
     return SecondMoment(problem, gains, S).spectral_radius(problem.link_loss).value
 
 
-def mean_square_refusal(problem: Problem, gains: Gains, S: Matrix | None = None) -> str | None:
+def mean_square_refusal(
+    problem: Problem, gains: Gains, S: Matrix | None = None, radius: float | None = None
+) -> str | None:
     """Why these gains are not mean-square stable at options.link_loss (by the exact test); None when they are
-    or when the problem loses no message."""
+    or when the problem loses no message. ``radius``: their ρ(T_p) if already computed."""
     if not problem.lossy:
         return None
-    radius = mean_square_radius(problem, gains, S)
+    if radius is None:
+        radius = mean_square_radius(problem, gains, S)
     if radius is None:
         return "the spectral radius of their second-moment map did not converge, so mean-square stability is unproven"
     if not radius < 1:
@@ -314,9 +325,15 @@ def lossy_mse_bound(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None 
     return float(np.trace(noise_input(problem, gains, problem.noise) @ Q)) / decrease
 
 
-def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius: float | None = None) -> dict:
+def loss_figures(
+    problem: Problem,
+    gains: Gains,
+    S: Matrix | None = None,
+    radius: float | None = None,
+    mean_square: float | None = None,
+) -> dict:
     """Performance's loss fields: loss_margin, loss_floor, mean_square_spectral_radius, lossy_steady_state_mse
-    and loss_note.
+    and loss_note. ``radius`` and ``mean_square``: ρ(S) and ρ(T_p) at options.link_loss, if already computed.
 
     mean_square_spectral_radius and lossy_steady_state_mse only when options.link_loss is given (the latter
     with noise), at every size. Above MAX_LOSS_STATES the margin is null (loss_floor never is).
@@ -326,7 +343,7 @@ def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius
     size = problem.stacked_states
     loss = problem.link_loss
     if size > MAX_LOSS_STATES:
-        reason = f"N·n_x = {size} exceeds {MAX_LOSS_STATES}, the limit of the loss figures of every design"
+        reason = f"N·n_x = {size} exceeds {MAX_LOSS_STATES}, the limit of the loss margin of every design"
         notes.append(f"{reason}; loss_margin is null (dse_engine.checks.loss.loss_margin computes it)")
     else:
         margin = loss_margin(problem, gains, S, radius=radius)
@@ -334,7 +351,9 @@ def loss_figures(problem: Problem, gains: Gains, S: Matrix | None = None, radius
         if margin.note:
             notes.append(margin.note)
     if loss is not None:  # one ρ(T_p) and one stationary solve, matrix-free: at every size, unlike the margin
-        figures["mean_square_spectral_radius"] = mean_square_radius(problem, gains, S)
+        if mean_square is None:
+            mean_square = mean_square_radius(problem, gains, S)
+        figures["mean_square_spectral_radius"] = mean_square
         if figures["mean_square_spectral_radius"] is None:
             notes.append(
                 "the spectral radius of the second-moment map did not converge; mean_square_spectral_radius is null"

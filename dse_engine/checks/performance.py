@@ -193,8 +193,11 @@ def centralized_kalman_mse(problem: Problem) -> dict[str, float] | None:
     return dict.fromkeys(problem.node_ids, predictor.mse)
 
 
-def performance(problem: Problem, gains: Gains, dynamics: ErrorDynamics | None = None) -> Performance:
-    """The figures of ``gains``; ``dynamics`` is their S and ρ(S) if already computed (by their verification)."""
+def performance(
+    problem: Problem, gains: Gains, dynamics: ErrorDynamics | None = None, mean_square: float | None = None
+) -> Performance:
+    """The figures of ``gains``; ``dynamics`` is their S and ρ(S) if already computed (by their verification),
+    ``mean_square`` their ρ(T_p) at options.link_loss (by the exact test the outcome rests on)."""
     dynamics = error_dynamics(problem, gains) if dynamics is None else dynamics
     S, radius = dynamics.S, dynamics.spectral_radius
     settling, peak = transient(S)
@@ -210,7 +213,7 @@ def performance(problem: Problem, gains: Gains, dynamics: ErrorDynamics | None =
         steady_state_mse=mse,
         centralized_kalman_mse=centralized_kalman_mse(problem),
         information_floor_mse=_information_floor(problem),
-        **loss_figures(problem, gains, S, radius),
+        **loss_figures(problem, gains, S, radius, mean_square),
     )
 
 

@@ -27,7 +27,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy.linalg import block_diag, solve_discrete_lyapunov
 
 from dse_engine.checks.fourth_moment import fourth_moment
-from dse_engine.checks.second_moment import MAX_STACKED_STATES, SecondMoment, lossy_steady_state_mse, noise_input
+from dse_engine.checks.loss import lossy_mse
+from dse_engine.checks.second_moment import MAX_STACKED_STATES, SecondMoment, lossy_steady_state_mse
 from dse_engine.checks.verification import spectral_radius
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
@@ -341,19 +342,15 @@ def _lossy_exact(
         return values, None if values is not None else UNSTABLE  # dense: None only when unstable
     if size > EXACT_LOSSY_STATES:
         return None, f"N·n_x = {size} exceeds {EXACT_LOSSY_STATES}, the size of a simulation's exact lossy MSE"
-    moment = SecondMoment(problem, gains)
-    radius = moment.spectral_radius(setup.loss)
-    if radius.value is None:
+    radius = SecondMoment(problem, gains).spectral_radius(setup.loss).value
+    if radius is None:
         return None, "the spectral radius of the second-moment map did not converge"
-    if not radius.value < 1:
+    if not radius < 1:
         return None, UNSTABLE
     if setup.noise is None:
         return np.zeros(problem.n_nodes), None
-    sigma = moment.stationary(setup.loss, noise_input(problem, gains, setup.noise))
-    if sigma is None:
-        return None, "the stationary second moment did not converge"
-    n = problem.n_states
-    return np.array([np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(problem.n_nodes)]), None
+    values, _ = lossy_mse(problem, gains, setup.loss, radius=radius, noise=setup.noise)
+    return values, None if values is not None else "the stationary second moment did not converge"
 
 
 def trust_note(

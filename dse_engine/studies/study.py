@@ -444,7 +444,7 @@ def study_document(
 
 def is_lossy(problem: Problem) -> bool:
     """Whether the problem's designs are made for lossy links (options.link_loss)."""
-    return getattr(problem.options, "link_loss", None) is not None
+    return problem.options.link_loss is not None
 
 
 def prepare(problem: Problem, objective: Objective, limits: Limits | None = None) -> Problem:

@@ -309,20 +309,20 @@ def design_min_variance(run: DesignRun, with_descent: bool) -> DesignResult:
         if check is not None and check.passed and _meets_rate(problem, point, check):
             candidates.append((point, "from the min-variance SDP", check))
             break
-    point, how, check = min(candidates, key=lambda c: _exact_mse(run, c[2]))
+    mse, (point, how, check) = min(((_exact_mse(run, c[2]), c) for c in candidates), key=lambda scored: scored[0])
     lyapunov = "block_diagonal"
     if with_descent:
-        descended = _descend(run, check)
+        descended = _descend(run, check, mse)
         if descended is not None:
             (point, check), lyapunov, how = descended, "full", how + ", then descended (BFGS on the exact MSE)"
     return run.conclude(point, how, lyapunov, check)
 
 
-def _descend(run: DesignRun, check: GainsCheck) -> tuple[Iterate, GainsCheck] | None:
-    """The gains of a descent on the exact MSE from those ``check`` verified, with a full Q certifying them
-    (and options.rate), and their verification; None unless they verify and lower the exact MSE."""
+def _descend(run: DesignRun, check: GainsCheck, before: float) -> tuple[Iterate, GainsCheck] | None:
+    """The gains of a descent on the exact MSE from those ``check`` verified (whose exact MSE is ``before``), with
+    a full Q certifying them (and options.rate), and their verification; None unless they verify and lower the
+    exact MSE."""
     problem, rate = run.problem, run.problem.options.rate
-    before = _exact_mse(run, check)
     candidate, _ = descend(problem, check.dynamics.gains, limit=rate, stop=run.stop_requested)
     dynamics = error_dynamics(problem, candidate)
     descended = verify_gains(problem, dynamics)

@@ -9,7 +9,7 @@ from typing import TypedDict
 
 import numpy as np
 
-from dse_engine.checks.loss import mean_square_refusal
+from dse_engine.checks.loss import mean_square_radius, mean_square_refusal
 from dse_engine.checks.performance import certificate, performance
 from dse_engine.checks.quality import Certificate, Performance
 from dse_engine.checks.verification import ErrorDynamics, GainsCheck, Verification, error_dynamics, final_check
@@ -171,7 +171,9 @@ class DesignRun:
         if not verification.passed:
             reasons = "; ".join(verification.reasons)
             return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {reasons}.", verification)
-        if (lossy := mean_square_refusal(self.problem, point.gains, check.S)) is not None:
+        # the exact test the outcome rests on, computed once: performance reports the same ρ(T_p)
+        mean_square = mean_square_radius(self.problem, point.gains, check.S) if self.problem.lossy else None
+        if (lossy := mean_square_refusal(self.problem, point.gains, check.S, mean_square)) is not None:
             return self.end(Outcome.NOT_FOUND, f"The gains {how} verify without loss, but {lossy}.", verification)
         proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov, check.S)
         # What is proven first (the independent check, then the bounds Q gives), then what is not.
@@ -198,6 +200,6 @@ class DesignRun:
             {
                 "gains": point.gains.to_document(self.problem),
                 "certificate": proof,
-                "performance": performance(self.problem, point.gains, check.dynamics),
+                "performance": performance(self.problem, point.gains, check.dynamics, mean_square),
             },
         )
