@@ -196,16 +196,18 @@ class BlockProgram:
         margin_scale: float = 1.0,
         solver: str = "CLARABEL",
         max_iterations: int | None = None,
+        quick: bool = False,
     ) -> SolveReport:
         """Solve, a feasibility program for decay rate ``rate`` (None: as before; 1 is plain stability),
-        with ``margin_scale`` × options.margin, in at most ``max_iterations`` (None: the solver's default)."""
+        with ``margin_scale`` × options.margin, in at most ``max_iterations`` (None: the solver's default),
+        in Clarabel's quick settings if ``quick``."""
         if rate is not None and rate != self.rate:
             if self.goal == "min_variance":
                 raise ValueError("a min-variance program's rate is fixed when it is built")
             self.rate = float(rate)
             self.rate_squared.value = (self.rate / self.blocks.scale) ** 2
         self.margin.value = self.problem.options.margin * margin_scale
-        return solve(self._program, solver, max_iterations)
+        return solve(self._program, solver, max_iterations, quick)
 
     def iterate(self) -> Iterate:
         """Q, P = Q⁻¹ and the gains of the last usable solve."""

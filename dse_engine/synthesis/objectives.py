@@ -67,8 +67,8 @@ class Start:
         self.point, self.how, self.outcome, self.message, self.check = point, how, outcome, message, check
 
 
-def new_search(run: DesignRun) -> RateSearch:
-    return RateSearch(run.problem, run.record, run.stop_requested)
+def new_search(run: DesignRun, quick: bool = False) -> RateSearch:
+    return RateSearch(run.problem, run.record, run.stop_requested, quick)
 
 
 def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept_plain: bool = True) -> Start:
@@ -204,7 +204,7 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
         _, plain, plain_check = plain_design(run)
         if plain_check is not None and plain_check.passed and mean_square_refusal(problem, plain.gains) is None:
             default = (plain, plain_check)
-    search = new_search(run)
+    search = new_search(run, quick=True)  # a dozen solves, every answer verified: Clarabel's quick settings
     start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
     if start.point is None:
         if default is not None and start.outcome is not Outcome.CANCELLED:

@@ -81,13 +81,17 @@ class RateSearch:
     """Solves the rate program at chosen λ, keeping the best certified point and well-scaled coordinates.
 
     ``record`` gets every solve, failed ones included, as the :class:`~dse_engine.synthesis.run.Step` of its
-    history row (its objective the rate asked for).
+    history row (its objective the rate asked for). A ``quick`` search solves with Clarabel's quick settings
+    (:data:`~dse_engine.synthesis.solver.QUICK_CLARABEL`): fastest's, whose bisection makes a dozen solves.
     """
 
     CONDITION_LIMIT = 1e4  # rescale the coordinates once the scaled Q̃ is worse conditioned than this
 
-    def __init__(self, problem: Problem, record: Callable[[Step], object], stop: Callable[[], bool]):
+    def __init__(
+        self, problem: Problem, record: Callable[[Step], object], stop: Callable[[], bool], quick: bool = False
+    ):
         self.problem = problem
+        self.quick = quick
         self.record = record
         self.stop = stop
         self.program: BlockProgram | None = None
@@ -101,7 +105,7 @@ class RateSearch:
         if self.program is None or (rescale and self.best is not None):
             scalings = node_scalings(self.best.point.Q, self.problem) if self.best is not None else None
             self.program = BlockProgram(self.problem, scalings=scalings, plant_scaled=True)
-        report = self.program.solve(attempt.rate, attempt.margin_scale, attempt.solver)
+        report = self.program.solve(attempt.rate, attempt.margin_scale, attempt.solver, quick=self.quick)
         point = certified = dynamics = None
         if report.usable:
             point = self.program.iterate()

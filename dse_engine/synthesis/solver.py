@@ -19,6 +19,10 @@ USABLE_STATUSES = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 INFEASIBLE_STATUSES = (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
 # SCS is a first-order method: tighter than its defaults, bounded in iterations; its answers are verified anyway.
 SOLVER_SETTINGS = {"SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 5_000}}
+# Clarabel's quick settings, for searches that solve many programs and verify every answer (the rate bisection):
+# QDLDL instead of faer and no iterative refinement make a block-program solve about 3× faster (same interior-point
+# iterations; benchmarks/solver_settings_benchmark.py) at the price of accuracy that the verification makes up for.
+QUICK_CLARABEL = {"direct_solve_method": "qdldl", "iterative_refinement_enable": False}
 
 
 @dataclass(frozen=True)
@@ -39,14 +43,20 @@ class SolveReport:
         return self.status in INFEASIBLE_STATUSES
 
 
-def solve(program: cp.Problem, solver: str = "CLARABEL", max_iterations: int | None = None) -> SolveReport:
+def solve(
+    program: cp.Problem, solver: str = "CLARABEL", max_iterations: int | None = None, quick: bool = False
+) -> SolveReport:
     """Solve with Clarabel (or ``solver``); solver trouble becomes a status, never an exception.
 
-    ``max_iterations`` (Clarabel's max_iter; its default is 200) ends a solve early with status user_limit.
+    ``max_iterations`` (Clarabel's max_iter; its default is 200) ends a solve early with status user_limit;
+    ``quick`` uses Clarabel's quick settings (:data:`QUICK_CLARABEL`).
     """
     settings = dict(SOLVER_SETTINGS.get(solver, {}))
-    if max_iterations is not None and solver == "CLARABEL":
-        settings["max_iter"] = max_iterations
+    if solver == "CLARABEL":
+        if quick:
+            settings.update(QUICK_CLARABEL)
+        if max_iterations is not None:
+            settings["max_iter"] = max_iterations
     started = time.perf_counter()
     try:
         with warnings.catch_warnings():
