@@ -339,9 +339,10 @@ def test_design_with_objective_fastest_writes_its_certificate(tmp_path, capsys):
     assert result["certificate"]["rate_bound"] < 0.4 and result["performance"]["spectral_radius"] < 0.4
     err = capsys.readouterr().err
     assert "The design's Q certifies the decay rate λ" in err
-    # A bisection's solver failures and the polish's uncertified rounds are expected: each row says why.
+    # The rate search's solver failures and the polish's uncertified rounds are expected: each row says why.
+    searching = ("rate_descent", "bisection", "bisection_retry")
     for row in result["history"]:
-        expected = row["program"] == "polish" or (row["solver_status"] == "error" and "bisection" in row["program"])
+        expected = row["program"] == "polish" or (row["solver_status"] == "error" and row["program"] in searching)
         assert bool(row["note"]) == expected, row
         if expected:
             assert f"({row['note']})" in err
@@ -353,7 +354,7 @@ def test_design_plan_lists_the_programs_without_solving(tmp_path, capsys):
     assert main(["design", str(problem), "--plan", "--objective", "fastest"]) == EXIT_OK
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "N·n_x = 25, objective fastest, lyapunov auto:" and "1. block_diagonal" in lines[1]
-    assert "2. rate_retry" in lines[2]
+    assert "2. rate_descent" in lines[2]
     output = tmp_path / "plan.json"
     assert main(["design", str(problem), "--plan", "--lyapunov", "factor_width", "-o", str(output)]) == EXIT_OK
     rungs = json.loads(output.read_text(encoding="utf-8"))["rungs"]

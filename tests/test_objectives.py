@@ -47,6 +47,7 @@ PROGRAMS = {
     "continuation",
     "margin_retry",
     "scs_retry",
+    "rate_descent",
     "bisection",
     "bisection_retry",
     "polish",
@@ -283,9 +284,10 @@ def test_fastest_certifies_a_much_faster_observer(paper_designs, objective_desig
     _, default = paper_designs(case)
     problem, result = objective_designs(case, "fastest")
     assert_certified(problem, result)
-    assert result.certificate.rate_bound < 0.4
-    assert result.performance.spectral_radius < 0.5 * default.verification.spectral_radius
-    assert any(row.program == "bisection" for row in result.history)
+    # Every paper case admits ρ(S) = 0; the rate descent halves λ each solve and certifies far below 0.1.
+    assert result.certificate.rate_bound < 0.1
+    assert result.performance.spectral_radius < 0.1 * default.verification.spectral_radius
+    assert any(row.program == "rate_descent" for row in result.history)
 
 
 def test_default_design_reports_its_certificate(paper_designs):
@@ -460,7 +462,25 @@ def test_fastest_returns_the_default_design_when_nothing_faster_verifies(paper_d
     fastest = design(problem.with_options(DesignOptions(objective="fastest")))
     assert fastest.feasible and "the default design's" in fastest.message
     assert fastest.verification.spectral_radius == pytest.approx(default.verification.spectral_radius, rel=1e-12)
-    assert [row.program for row in fastest.history][:2] == ["block_diagonal", "rate_retry"]
+    assert [row.program for row in fastest.history][:3] == ["block_diagonal", "rate_descent", "rate_retry"]
+
+
+def test_fastest_falls_back_on_the_bisection_when_the_rate_descent_certifies_nothing(paper_designs, monkeypatch):
+    """The margin program made to fail: the robust start seeds the bisection, whose design is certified."""
+    problem, default = paper_designs("gb")
+    solve = BlockProgram.solve
+
+    def margin_programs_fail(program: BlockProgram, *args, **kwargs):
+        if program.goal == "margin":
+            return SolveReport("error", None, 0.0, "made to fail")
+        return solve(program, *args, **kwargs)
+
+    monkeypatch.setattr(BlockProgram, "solve", margin_programs_fail)
+    fastest = design(problem.with_options(DesignOptions(objective="fastest")))
+    programs = [row.program for row in fastest.history]
+    assert programs[:3] == ["block_diagonal", "rate_descent", "rate_retry"] and "bisection" in programs
+    assert_certified(problem, fastest)
+    assert fastest.verification.spectral_radius < 0.5 * default.verification.spectral_radius
 
 
 def sampled_rotation_plant(nodes: int) -> Problem:

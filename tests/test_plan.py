@@ -33,10 +33,10 @@ PROBLEMS = {
 # (problem, objective, lyapunov) → the programs of the plan, in order.
 TABLE = {
     ("gb", "feasible", "auto"): [*PLAIN, "lmi_start", "ccl"],
-    ("gb", "fastest", "auto"): ["block_diagonal", *START, *BISECTION, "polish"],  # the default design: a candidate
+    ("gb", "fastest", "auto"): ["block_diagonal", "rate_descent", *START, *BISECTION, "polish"],  # default: a candidate
     ("gb", "min_variance", "auto"): [*MIN_VARIANCE, "min_variance_descent"],
     ("ring400", "feasible", "auto"): ["factor_width", *PLAIN],
-    ("ring400", "fastest", "auto"): [*START, *BISECTION],  # no polish above N·n_x = 100
+    ("ring400", "fastest", "auto"): ["rate_descent", *START, *BISECTION],  # no polish above N·n_x = 100
     ("ring400", "min_variance", "auto"): [*MIN_VARIANCE, "min_variance_scs"],
     ("ring1000", "feasible", "auto"): ["factor_width"],
     ("ring1000", "fastest", "auto"): ["factor_width"],
@@ -44,7 +44,7 @@ TABLE = {
     ("gb", "feasible", "block_diagonal"): PLAIN,
     ("gb", "feasible", "full"): [*PLAIN, "lmi_start", "ccl"],
     ("gb", "feasible", "factor_width"): ["factor_width"],
-    ("gb", "fastest", "block_diagonal"): ["block_diagonal", *START, *BISECTION, "polish"],
+    ("gb", "fastest", "block_diagonal"): ["block_diagonal", "rate_descent", *START, *BISECTION, "polish"],
     ("gb", "min_variance", "factor_width"): ["factor_width_min_variance", "factor_width"],
     ("ring400", "feasible", "block_diagonal"): PLAIN,
     ("ring400", "feasible", "factor_width"): ["factor_width"],
@@ -71,6 +71,11 @@ def test_the_plan_lists_the_programs_in_the_order_design_tries_them(problems, ca
     # A rung that runs only when the ones before it gave no answer says so.
     conditional = [rung for rung in ladder.rungs if rung.program.value in CONDITIONAL]
     assert all(rung.reason.startswith(("if ", "while ")) for rung in conditional)
+    if Program.RATE_DESCENT in ladder.programs:  # the robust start and the bisection are its fallback
+        fallback = [rung for rung in ladder.rungs if rung.program.value in {*START, *BISECTION}]
+        assert all(rung.reason.startswith("if ") for rung in fallback)
+        first = {rung.program.value: rung.reason for rung in fallback}
+        assert all(first[p].startswith("if the rate descent certified nothing") for p in ("rate_retry", "bisection"))
 
 
 def test_the_certificates_of_the_rungs(problems):

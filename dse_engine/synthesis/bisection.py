@@ -21,6 +21,11 @@ class Probe:
     answered: bool  # the solver answered (a usable point or a proof of infeasibility), rather than failing
 
 
+def improves(certified: float | None, incumbent: float) -> bool:
+    """Whether a certified rate counts as progress on ``incumbent``: smaller by 10⁻³."""
+    return certified is not None and certified < incumbent * (1 - 1e-3)
+
+
 def bisect(
     probe: Callable[[float], Probe],
     floor: float,
@@ -44,7 +49,7 @@ def bisect(
             break
         rate = (low + incumbent) / 2
         step = probe(rate)
-        improved = step.certified is not None and step.certified < incumbent * (1 - 1e-3)
+        improved = improves(step.certified, incumbent)
         if step.certified is not None:
             incumbent = min(incumbent, step.certified)  # any improvement moves the top of the bracket
         if improved:

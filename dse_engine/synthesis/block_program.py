@@ -8,6 +8,11 @@ With Q = diag(Q_i) and the variables of :mod:`dse_engine.synthesis.blocks`, ever
   SᵀQS ⪯ λ²Q strictly; minimise Σ tr Q̃_i (the scale of Q is free, so Q̃_i ⪰ I loses nothing and keeps
   Q well conditioned). The smallest feasible λ is found by bisection
   (:mod:`dse_engine.synthesis.bisection`): the feasible set shrinks as λ falls.
+- ``margin`` (a decay rate λ): a = 1, c = s/λ, D = t·I, E = 0, each Q̃_i ⪯ I; maximise t. A solution with
+  t > 0 has SᵀQS ≺ λ²Q, and t < 0 says λ is out of reach of these coordinates: the program is well posed at
+  every λ, so it does not fail near the smallest feasible rate the way ``feasible`` does (whose least Σ tr Q̃_i
+  sits on the boundary of its feasible set), and its Q̃ stays well conditioned. The rate descent of
+  ``fastest`` (:meth:`dse_engine.synthesis.rate.RateSearch.shrink`) solves it. Lossless, full cone only.
 - ``min_variance``: a = 1, c = s/λ, D = T⁻ᵀT⁻¹ (I unscaled), E = 0, so that (S/λ)ᵀQ(S/λ) ⪯ Q − I gives
   both SᵀQS ⪯ λ²Q and Q − SᵀQS ⪰ I (one LMI: two sharing Q left Clarabel without an interior to
   follow). With V = (1⊗I)Σ_w(1⊗I)ᵀ + blkdiag(L_iΣ_iL_iᵀ), tr Σ_e ≤ tr(VQ) = Σ_i tr(Σ_w Q_i) +
@@ -63,7 +68,7 @@ from dse_engine.model.problem import Problem
 from dse_engine.synthesis.blocks import BlockVariables
 from dse_engine.synthesis.solver import Iterate, SolveReport, solve
 
-Goal = Literal["feasible", "min_variance"]
+Goal = Literal["feasible", "margin", "min_variance"]
 Cone = Literal["full", "factor_width"]
 
 
@@ -93,6 +98,11 @@ class BlockProgram:
         if self.loss is not None and cone != "full":
             raise ValueError("the lossy block program is imposed as one full cone only")
         n = problem.n_states
+        if goal == "margin":
+            if self.loss is not None or cone != "full":
+                raise ValueError("the margin program is lossless and imposed as one full cone")
+            self._program = self._margin_program()
+            return
         lower_bounds = [block >> np.eye(n) for block in blocks.Q_blocks]
         if goal == "min_variance":
             cost, schur = mse_bound_cost(problem, blocks)
@@ -108,6 +118,15 @@ class BlockProgram:
             # order) Clarabel fails on plants whose Q spans many decades, such as the paper's G_b at λ = 0.8.
             constraints = [*lower_bounds, *schur, *(piece >> 0 for piece in self._pieces())]
         self._program = cp.Problem(cp.Minimize(cost), constraints)
+
+    def _margin_program(self) -> cp.Problem:
+        """max t s.t. [[Q̃ − t·I, c·(Q̃S̃)ᵀ], [c·Q̃S̃, Q̃]] ⪰ 0 and Q̃_i ⪯ I, c = s/λ a Parameter (module docstring)."""
+        blocks, n = self.blocks, self.problem.n_states
+        self.margin_t = cp.Variable(name="margin_t")
+        self.coupling_scale = cp.Parameter(nonneg=True, value=self.inverse_rate, name="coupling_scale")
+        Q, QS, c = blocks.Q(), blocks.QS(), self.coupling_scale
+        lmi = cp.bmat([[Q - self.margin_t * np.eye(self.problem.stacked_states), c * QS.T], [c * QS, Q]]) >> 0
+        return cp.Problem(cp.Maximize(self.margin_t), [lmi, *(block << np.eye(n) for block in blocks.Q_blocks)])
 
     def _full_lmi(self) -> cp.Constraint:
         blocks = self.blocks
@@ -198,7 +217,7 @@ class BlockProgram:
         max_iterations: int | None = None,
         quick: bool = False,
     ) -> SolveReport:
-        """Solve, a feasibility program for decay rate ``rate`` (None: as before; 1 is plain stability),
+        """Solve, a feasibility or margin program at decay rate ``rate`` (None: as before; 1 is plain stability),
         with ``margin_scale`` × options.margin, in at most ``max_iterations`` (None: the solver's default),
         in Clarabel's quick settings if ``quick``."""
         if rate is not None and rate != self.rate:
@@ -206,6 +225,8 @@ class BlockProgram:
                 raise ValueError("a min-variance program's rate is fixed when it is built")
             self.rate = float(rate)
             self.rate_squared.value = (self.rate / self.blocks.scale) ** 2
+            if self.goal == "margin":
+                self.coupling_scale.value = self.blocks.scale / self.rate
         self.margin.value = self.problem.options.margin * margin_scale
         return solve(self._program, solver, max_iterations, quick)
 

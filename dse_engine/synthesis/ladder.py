@@ -10,7 +10,8 @@ plan and the execution cannot disagree. Every routing rule and size threshold li
   certificate first (it costs a fraction of the block-diagonal SDP), the block-diagonal programs if
   it gives no verified gains.
 - ``fastest`` and ``min_variance`` (and a required ``rate``): the block-diagonal programs of
-  :mod:`dse_engine.synthesis.objectives`.
+  :mod:`dse_engine.synthesis.objectives` (``fastest``: the rate descent on the margin program; with lost
+  messages, or where the descent certifies nothing, the robust start and the bisection).
 - ``feasible`` otherwise: Algorithm 1 (full Q) where it is affordable (N·n_x ≤
   ``limits.max_full_stacked_states``), the block-diagonal design where not, or when asked for.
 
@@ -51,6 +52,7 @@ class Program(StrEnum):
     CONTINUATION = "continuation"
     MARGIN_RETRY = "margin_retry"
     SCS_RETRY = "scs_retry"
+    RATE_DESCENT = "rate_descent"
     BISECTION = "bisection"
     BISECTION_RETRY = "bisection_retry"
     POLISH = "polish"
@@ -190,7 +192,8 @@ def _stages(problem: Problem, limits: Limits) -> tuple[Stage, ...]:
 
 
 def bisection_bracket(stacked_states: int) -> tuple[float, int]:
-    """The relative bracket width and the most bisection steps of the fastest block-diagonal design.
+    """The relative tolerance and the most steps of the fastest block-diagonal design's rate search (the rate
+    descent, or the bisection).
 
     Clarabel has no warm start and a solve costs the same at every λ (about 80 s at N·n_x = 400), so
     large problems get a coarser bracket.
@@ -286,13 +289,26 @@ def _fastest(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
                 Stage.FASTEST,
             )
         )
-    rungs += _robust_start(Stage.FASTEST, 1.0, False, _after(previous))
+    if not problem.lossy:
+        rungs.append(
+            Rung(
+                Program.RATE_DESCENT,
+                "block_diagonal",
+                _after(previous) + "the margin program at λ = 1, then at half the best certified λ, down to the rate"
+                f" floor: at most {steps} solves, a step that certifies nothing better halved (in log λ) until it"
+                f" is within {tolerance:g}; of the verified steps, the least ρ(S) is kept",
+                Stage.FASTEST,
+            )
+        )
+    fallback = "if the rate descent certified nothing: " if not problem.lossy else _after(previous)
+    rungs += _robust_start(Stage.FASTEST, 1.0, False, fallback)
     rungs += [
         Rung(
             Program.BISECTION,
             "block_diagonal",
-            f"bisection on the certified λ down to the rate floor, to a {tolerance:g} relative bracket in at most"
-            f" {steps} steps",
+            f"{'if the rate descent certified nothing, after the robust start: ' if not problem.lossy else ''}"
+            "bisection on the certified λ down to the rate floor, to a"
+            f" {tolerance:g} relative bracket in at most {steps} steps",
             Stage.FASTEST,
         ),
         Rung(

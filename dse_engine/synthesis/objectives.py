@@ -191,11 +191,12 @@ def design_feasible(run: DesignRun) -> DesignResult:
 
 
 def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> DesignResult:
-    """Bisection on the certified rate λ, then (if ``with_polish``, the plan's choice by size) a polish of ρ(S)
-    kept only if verified and better.
+    """The rate descent on the certified λ (with lost messages: the bisection), then (if ``with_polish``, the
+    plan's choice by size) a polish of ρ(S) kept only if verified and better.
 
     ``with_default`` (the plan's choice by size): the plain block-diagonal SDP first, the default design's first
     rung; its verified gains are returned if nothing faster verifies, so that fastest is never slower than it.
+    The robust start runs only where the descent certifies nothing (or with loss, to seed the bisection).
     """
     problem, options = run.problem, run.problem.options
     run.start = "block_diagonal"
@@ -205,18 +206,25 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
         if plain_check is not None and plain_check.passed and mean_square_refusal(problem, plain.gains) is None:
             default = (plain, plain_check)
     search = new_search(run, quick=True)  # a dozen solves, every answer verified: Clarabel's quick settings
-    start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
-    if start.point is None:
-        if default is not None and start.outcome is not Outcome.CANCELLED:
-            return run.conclude(default[0], _DEFAULT_HOW, check=default[1])
-        return _failed(run, start)
-    search.bisect(rate_floor(problem), *bisection_bracket(problem.stacked_states))
+    floor, (tolerance, steps) = rate_floor(problem), bisection_bracket(problem.stacked_states)
+    found = "from the bisection on λ"
+    if not problem.lossy:
+        search.shrink(floor, tolerance, steps)
+        found = "from the rate descent on λ"
+    start = None
+    if search.best_verified(at_most=1.0) is None:
+        start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
+        if start.point is None:
+            if default is not None and start.outcome is not Outcome.CANCELLED:
+                return run.conclude(default[0], _DEFAULT_HOW, check=default[1])
+            return _failed(run, start)
+        search.bisect(floor, tolerance, steps)
+        found = "from the bisection on λ"
     if run.stop_requested():
         return run.cancelled()
-    best = search.best_verified()
-    point, how, check = (
-        (best.point, "from the bisection on λ", search.check(best)) if best else (start.point, start.how, start.check)
-    )
+    by_radius = not problem.lossy  # what fastest lowers: ρ(S) (with loss, the certified mean-square rate)
+    best = search.best_verified(at_most=options.rate or np.inf, fastest=by_radius) or search.best_verified()
+    point, how, check = (best.point, found, search.check(best)) if best else (start.point, start.how, start.check)
     rate = best.certified if best else search.certified(check.dynamics, point)
     if options.rate is not None and (rate is None or rate > options.rate):
         return run.end(Outcome.NOT_FOUND, _not_certified_message(problem, options.rate, rate))

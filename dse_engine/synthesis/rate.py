@@ -2,9 +2,16 @@
 
 The program is :class:`dse_engine.synthesis.block_program.BlockProgram` with the plant scaled by ρ(A);
 each solve's Q rescales the coordinates of the next (:func:`node_scalings`) once the scaled Q̃ is worn
-out, or after a failure. :meth:`RateSearch.descend` walks λ down from a feasible ceiling and
-:meth:`RateSearch.bisect` runs :func:`dse_engine.synthesis.bisection.bisect`. Every certificate is
-recomputed from the matrices (:func:`certified_rate`), never read from the solver.
+out, or after a failure. :meth:`RateSearch.shrink` (fastest without loss) halves λ below the best certified
+rate with the margin program, which stays well posed however small λ gets; :meth:`RateSearch.descend` walks λ
+down from a feasible ceiling and :meth:`RateSearch.bisect` runs :func:`dse_engine.synthesis.bisection.bisect`,
+both with the feasibility program. Every certificate is recomputed from the matrices (:func:`certified_rate`),
+never read from the solver.
+
+Why the margin program for fastest: the feasibility program's least Σ tr Q̃_i lies on the boundary of its
+feasible set, and Clarabel fails there long before λ reaches what block-diagonal Q can certify (on the paper's
+G_b the bisection stopped at λ = 0.14, its probes below failing); maximising the margin at λ keeps the solution
+inside, and the same G_b certifies λ below 0.01.
 
 With lost messages (options.link_loss) the program certifies a mean-square rate, recomputed by
 :func:`~dse_engine.checks.loss.certified_mean_square_rate`; a step's gains are accepted only when they also
@@ -24,8 +31,8 @@ from dse_engine.checks.loss import certified_mean_square_rate, mean_square_refus
 from dse_engine.checks.verification import ErrorDynamics, GainsCheck, certified_rate, error_dynamics, verify_gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
-from dse_engine.synthesis.bisection import Probe, bisect
-from dse_engine.synthesis.block_program import BlockProgram
+from dse_engine.synthesis.bisection import Probe, bisect, improves
+from dse_engine.synthesis.block_program import BlockProgram, Goal
 from dse_engine.synthesis.ladder import Program
 from dse_engine.synthesis.run import Step
 from dse_engine.synthesis.solver import Iterate, SolveReport
@@ -38,18 +45,26 @@ class Attempt:
     solver: str = "CLARABEL"
     margin_scale: float = 1.0  # × options.margin
     rate: float = 1.0
+    goal: Goal = "feasible"  # or "margin": the program of the rate descent
 
 
-def node_scalings(Q: Matrix, problem: Problem) -> list[Matrix]:
-    """T_i with T_iᵀT_i = Q_i (Cholesky), normalised by the smallest so that every T_i ⪰ I."""
+def node_scalings(Q: Matrix, problem: Problem) -> list[Matrix] | None:
+    """T_i with T_iᵀT_i = Q_i (Cholesky), normalised by the smallest so that every T_i ⪰ I; None when a block
+    is too close to singular for that (the coordinates then stay those of the plant)."""
     n = problem.n_states
     blocks = [(Q[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(problem.n_nodes)]
     smallest = min(float(np.linalg.eigvalsh((b + b.T) / 2)[0]) for b in blocks)
-    return [np.linalg.cholesky((b + b.T) / (2 * smallest)).T for b in blocks]
+    if not smallest > 0:
+        return None
+    try:
+        return [np.linalg.cholesky((b + b.T) / (2 * smallest)).T for b in blocks]
+    except np.linalg.LinAlgError:
+        return None
 
 
 # What the bisection does after a numerical failure of the solver, by the rung that failed.
 AFTER_FAILURE = {
+    Program.RATE_DESCENT: "the next step is half as long (in log λ), in the best Q's coordinates",
     Program.BISECTION: "retried in the best Q's coordinates",
     Program.BISECTION_RETRY: "this λ counts as not reached",
 }
@@ -102,9 +117,9 @@ class RateSearch:
 
     def try_rate(self, attempt: Attempt, program: Program, rescale: bool = False) -> RateStep:
         """Solve at ``attempt`` as the rung ``program``; ``rescale`` forces coordinates from the best Q so far."""
-        if self.program is None or (rescale and self.best is not None):
+        if self.program is None or self.program.goal != attempt.goal or (rescale and self.best is not None):
             scalings = node_scalings(self.best.point.Q, self.problem) if self.best is not None else None
-            self.program = BlockProgram(self.problem, scalings=scalings, plant_scaled=True)
+            self.program = BlockProgram(self.problem, attempt.goal, scalings=scalings, plant_scaled=True)
         report = self.program.solve(attempt.rate, attempt.margin_scale, attempt.solver, quick=self.quick)
         point = certified = dynamics = None
         if report.usable:
@@ -151,6 +166,26 @@ class RateSearch:
             current = base
         return self.best if self.best is not None and self.best.certified <= target else None
 
+    def shrink(self, floor: float, tolerance: float, max_steps: int, ratio: float = 0.5) -> None:
+        """The rate descent: solve the margin program at λ = ``ratio`` × the best certified rate (at λ = 1 first)
+        and keep any better certificate; a step that brings none takes the square root of ``ratio`` (half the
+        log-step) and the next starts in the best Q's coordinates. Ends after ``max_steps`` solves, once the step
+        is within ``tolerance``, or at ``floor`` (no design does better). Lossless problems only.
+        """
+        for _ in range(max_steps):
+            if self.stop() or 1 - ratio < tolerance:
+                break
+            incumbent = self.best.certified if self.best is not None else None
+            if incumbent is not None and incumbent <= floor * (1 + tolerance):
+                break
+            rate = 1.0 if incumbent is None else max(floor, incumbent * ratio)
+            step = self.try_rate(Attempt(rate=rate, goal="margin"), Program.RATE_DESCENT)
+            if incumbent is None and step.certified is None:
+                break  # not even λ = 1: the caller falls back on the robust start
+            if incumbent is not None and not improves(step.certified, incumbent):
+                ratio **= 0.5
+                self.program = None  # the next step starts in the best Q's coordinates
+
     def bisect(self, floor: float, tolerance: float, max_steps: int) -> None:
         """Lower the best certified λ by :func:`~dse_engine.synthesis.bisection.bisect` on [floor, best].
 
@@ -184,13 +219,16 @@ class RateSearch:
             self._refusals[id(step)] = mean_square_refusal(self.problem, step.point.gains, step.dynamics.S)
         return self._refusals[id(step)] is None
 
-    def best_verified(self, at_most: float = np.inf) -> RateStep | None:
-        """The step with the smallest certified rate ≤ ``at_most`` whose gains are accepted (:meth:`accepts`), or None.
+    def best_verified(self, at_most: float = np.inf, fastest: bool = False) -> RateStep | None:
+        """The step with the smallest certified rate ≤ ``at_most`` whose gains are accepted (:meth:`accepts`), or None;
+        if ``fastest``, of those steps the one with the smallest ρ(S) (which can be far below its certified rate,
+        and smaller at a step that certified less).
 
         Steps are verified lazily, best first, and each at most once (:meth:`check`): verify() solves a
         Stein equation of size N·n_x.
         """
         certified = sorted(
-            (s for s in self.steps if s.certified is not None and s.certified <= at_most), key=lambda s: s.certified
+            (s for s in self.steps if s.certified is not None and s.certified <= at_most),
+            key=lambda s: (s.dynamics.spectral_radius, s.certified) if fastest else s.certified,
         )
         return next((s for s in certified if self.accepts(s)), None)

@@ -25,12 +25,12 @@ def test_the_fastest_design_of_g_b_is_certified_and_reported(make_client) -> Non
     design = finished(client, design_id)
     assert design["outcome"] == "feasible" and design["has_gains"]
     rho, bound = design["performance"]["spectral_radius"], design["certificate"]["rate_bound"]
-    assert rho <= bound < 0.4  # the default design has ρ(S) = 0.667
+    assert rho <= bound < 0.1  # the default design has ρ(S) = 0.667
     assert design["verification"]["spectral_radius"] == rho
     assert set(design["performance"]["steady_state_mse"]) == {"1", "2", "3", "4", "5"}
     assert design["performance"]["rate_floor"] == 0.0  # (C, A) is observable
     rows = client.get(f"/designs/{design_id}/history").json()["iterations"]
-    assert "bisection" in {row["program"] for row in rows}
+    assert "rate_descent" in {row["program"] for row in rows}
     # the polish's rounds are uncertified by nature, and their stored rows say so
     polish = [row for row in rows if row["program"] == "polish"]
     assert polish and all(
