@@ -15,6 +15,8 @@ export PYTHONPATH=.
 # The AVX2 OpenBLAS kernels wherever the CPU has them, as the tests use (tests/conftest.py): the paper's
 # ill-conditioned SDPs end at different gains with other kernels.
 if grep -q ' avx2' /proc/cpuinfo 2>/dev/null; then export OPENBLAS_CORETYPE=${OPENBLAS_CORETYPE:-Haswell}; fi
+# One OpenBLAS thread, as the tests use: with two, G_a's min_variance ends at other gains (ρ(S) 0.87, not 0.91).
+export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}
 OUT=scratch/figures
 mkdir -p "$OUT" docs/images
 dse example paper --write-dir scratch > /dev/null  # the paper's cases as problem files, for every part
