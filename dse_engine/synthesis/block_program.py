@@ -7,7 +7,8 @@ With Q = diag(Q_i) and the variables of :mod:`dse_engine.synthesis.blocks`, ever
 - ``feasible`` (a decay rate λ; λ = 1 is plain stability): a = (λ/s)², c = 1, D = E = margin·I, so
   SᵀQS ⪯ λ²Q strictly; minimise Σ tr Q̃_i (the scale of Q is free, so Q̃_i ⪰ I loses nothing and keeps
   Q well conditioned). The smallest feasible λ is found by bisection
-  (:mod:`dse_engine.synthesis.bisection`): the feasible set shrinks as λ falls.
+  (:mod:`dse_engine.synthesis.bisection`): the feasible set shrinks as λ falls. Near that λ the least
+  Σ tr Q̃_i sits on the boundary of the feasible set, where the solver fails: ``margin`` does better.
 - ``margin`` (a decay rate λ): a = 1, c = s/λ, D = t·I, E = 0, each Q̃_i ⪯ I; maximise t. A solution with
   t > 0 has SᵀQS ≺ λ²Q, and t < 0 says λ is out of reach of these coordinates: the program is well posed at
   every λ, so it does not fail near the smallest feasible rate the way ``feasible`` does (whose least Σ tr Q̃_i
@@ -47,10 +48,10 @@ gives Q − T*(Q) ⪰ I, T* the adjoint of the second-moment map, and so tr(VQ) 
 a second cone): gains designed for the loss alone can be unstable when no message is lost, and a design must
 verify at p = 0 too. Full cone only. Without loss (None or every p_k = 0) the programs are exactly those above.
 
-For ``feasible``, λ and the margin are cvxpy Parameters: a program is compiled once and every
-bisection step only re-solves it. The min-variance program is built for one rate, with c a constant:
-as a Parameter its coefficients differ in the last bit, and on the paper's G_b (Q spanning seven
-decades) that moves Clarabel's answer in the fourth digit. The constraint order is part of the program,
+For ``feasible``, λ and the margin are cvxpy Parameters (for ``margin``, c = s/λ): a program is compiled once
+and every step of a search in the same coordinates only re-solves it. The min-variance program is built for one
+rate, with c a constant: as a Parameter its coefficients differ in the last bit, and on the paper's G_b (Q spanning
+seven decades) that moves Clarabel's answer in the fourth digit. The constraint order is part of the program,
 too: Clarabel is sensitive to it (below).
 """
 

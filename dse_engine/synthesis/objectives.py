@@ -15,6 +15,9 @@ a rate λ ≤ the target (1, or options.rate):
 4. the same λ with a 100× smaller margin, in the best coordinates found;
 5. SCS instead of Clarabel, its answer verified like any other.
 
+``fastest`` (lossless) needs no start: its rate descent (:meth:`RateSearch.shrink`) begins at λ = 1 on the margin
+program, and the robust start (then the bisection) runs only if the descent certifies nothing.
+
 Lost messages (options.link_loss): every program above is its lossy variant (the mean-square LMI of
 :mod:`dse_engine.synthesis.block_program`), λ is a certified mean-square rate, and gains are accepted only
 when they also pass the exact second-moment test at that loss (:meth:`RateSearch.accepts`). ``fastest``
@@ -48,8 +51,9 @@ from dse_engine.synthesis.variance_descent import certify, descend
 
 BELOW_TARGET = 1 - 1e-3
 # Clarabel iterations of a min-variance SDP that the descent follows: the paper's G_b and C4′ need 20–25,
-# G_a's runs to the default 200 (2.7 s) without an answer, and the descent from the start reaches its floor.
-MIN_VARIANCE_ITERATIONS = 60
+# G_a's runs to the default 200 (2.7 s) without an answer, and the descent from the start reaches its floor;
+# 40 leaves G_b and C4′ room and stops G_a's early.
+MIN_VARIANCE_ITERATIONS = 40
 DESCENT_GAIN = 1e-6  # relative MSE decrease below which the SDP's design (and its certificate) is kept
 
 

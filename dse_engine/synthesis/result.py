@@ -27,7 +27,7 @@ class IterationRecord(BaseModel):
     ``objective`` is that SDP's own optimal value;
     ``complementarity_gap`` is the spectral norm ‖Q_k P_k − I‖;
     ``nmi_max_eigenvalue`` is λ_max(S_kᵀ Q_k S_k − Q_k), negative once the NMI holds;
-    ``note`` says why a status that looks like trouble is expected (a rate bisection's solver failure
+    ``note`` says why a status that looks like trouble is expected (a rate search's solver failure
     near the feasibility boundary, a polish round not yet certified); null on ordinary rows.
     The figures are nullable because a database may store NaN as NULL.
     """
