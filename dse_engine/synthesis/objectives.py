@@ -211,11 +211,9 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
             default = (plain, plain_check)
     search = new_search(run, quick=True)  # a dozen solves, every answer verified: Clarabel's quick settings
     floor, (tolerance, steps) = rate_floor(problem), bisection_bracket(problem.stacked_states)
-    found = "from the bisection on λ"
     if not problem.lossy:
         search.shrink(floor, tolerance, steps)
-        found = "from the rate descent on λ"
-    start = None
+    found, start = "from the rate descent on λ", None
     if search.best_verified(at_most=1.0) is None:
         start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
         if start.point is None:

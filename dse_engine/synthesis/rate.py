@@ -97,7 +97,7 @@ class RateSearch:
 
     ``record`` gets every solve, failed ones included, as the :class:`~dse_engine.synthesis.run.Step` of its
     history row (its objective the rate asked for). A ``quick`` search solves with Clarabel's quick settings
-    (:data:`~dse_engine.synthesis.solver.QUICK_CLARABEL`): fastest's, whose bisection makes a dozen solves.
+    (:data:`~dse_engine.synthesis.solver.QUICK_CLARABEL`): fastest's, whose rate search makes a dozen solves.
     """
 
     CONDITION_LIMIT = 1e4  # rescale the coordinates once the scaled Q̃ is worse conditioned than this
