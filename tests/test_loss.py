@@ -92,6 +92,38 @@ def test_the_structured_map_is_the_dense_kronecker_map(seed):
 
 
 @pytest.mark.parametrize("seed", range(3))
+def test_the_spectral_radius_of_the_second_moment_map_is_that_of_the_dense_map(seed):
+    """ρ(T) by ARPACK on the symmetric matrices is ρ of the dense Kronecker map, on rings whose symmetric maps
+    (dimension 78–171) go past the tiny-map shortcut."""
+    problem, gains = random_ring(seed, nodes=4, states=3 + seed % 2)
+    loss = np.full(len(problem.edges), 0.1)
+    expected = np.max(np.abs(np.linalg.eigvals(dense_map(problem, gains, 0.1))))
+    assert SecondMoment(problem, gains).spectral_radius(loss).value == pytest.approx(expected, rel=1e-8)
+
+
+def test_the_formed_map_agrees_with_arpack_on_the_paper_case(monkeypatch):
+    """G_b's default design at p = 0.001 (symmetric map of dimension 325): with ARPACK cut to one restart, the
+    formed map answers, and gives ARPACK's ρ(T)."""
+    from dse_engine.checks import second_moment
+
+    problem = paper_problem("gb")
+    gains = design(problem).numeric_gains(problem)
+    loss = np.full(len(problem.edges), 0.001)
+    arpack = SecondMoment(problem, gains).spectral_radius(loss).value
+    formed = []
+    original = SecondMoment._formed
+
+    def spy(moment, *args):
+        formed.append(original(moment, *args))
+        return formed[-1]
+
+    monkeypatch.setattr(second_moment, "DENSE_AFTER", 1)
+    monkeypatch.setattr(SecondMoment, "_formed", spy)
+    assert SecondMoment(problem, gains).spectral_radius(loss).value == pytest.approx(arpack, rel=1e-8)
+    assert len(formed) == 1
+
+
+@pytest.mark.parametrize("seed", range(3))
 def test_the_structured_stationary_second_moment_is_the_dense_solve(seed):
     """Σ = T(Σ) + V by GMRES on the spread alone against the dense (I − T) vec Σ = vec V, per-edge losses."""
     problem, gains = random_ring(seed, nodes=4, states=2 + seed)

@@ -44,6 +44,11 @@ EIGEN_BASIS = 15  # ARPACK's Krylov basis (ncv): at N·n_x = 400, 30 took 2–3 
 EIGEN_RESTARTS = 100  # ARPACK's restarts per try: converged runs in the loss benchmark took ≤ 65
 POWER_STEPS = 2_000  # the power method's budget when ARPACK fails
 SPARSE_STATES = 100  # N·n_x from which S̄ X S̄ᵀ uses S̄'s block sparsity
+# Up to this dimension of the symmetric map, forming T and its eigenvalues (about 45 ms at 325, N·n_x = 25) beats
+# ARPACK once it needs more than DENSE_AFTER restarts (clustered leading eigenvalues, such as G_a's min_variance
+# design, took it 100 ms per evaluation), so ARPACK gets that many and the formed map answers after.
+DENSE_DIMENSION = 600
+DENSE_AFTER = 30
 SOLVE_TOLERANCE = 1e-10  # GMRES's relative residual for the stationary Σ
 SOLVE_STEPS = 200  # and its budget of Stein solves
 
@@ -182,10 +187,8 @@ class SecondMoment:
         symmetric = _Symmetric(d)
         start = np.eye(d).ravel() if start is None else start
         if symmetric.dimension <= 36:  # ARPACK needs k < dimension − 1 and a few more; tiny maps are formed
-            T = np.column_stack(
-                [symmetric.pack(self.apply(symmetric.unpack(e), loss, mean)) for e in np.eye(symmetric.dimension)]
-            )
-            return Radius(float(np.max(np.abs(np.linalg.eigvals(T)))))
+            return self._formed(symmetric, loss, mean)
+        formed = symmetric.dimension <= DENSE_DIMENSION
         operator = scipy.sparse.linalg.LinearOperator(
             (symmetric.dimension, symmetric.dimension),
             matvec=lambda v: symmetric.pack(self.apply(symmetric.unpack(v), loss, mean)),
@@ -196,7 +199,7 @@ class SecondMoment:
         # stalls on such clusters (the benchmarks' ring_problem(30, 10) at p = 0.222, with 15 vectors or 20, warm
         # or cold) and converges with 30, so a second try starts afresh with twice the basis.
         attempts = [(symmetric.pack(start.reshape(d, d)), EIGEN_BASIS), (symmetric.pack(np.eye(d)), 2 * EIGEN_BASIS)]
-        for first, basis in attempts:
+        for first, basis in attempts[:1] if formed else attempts:
             try:
                 values, vectors = scipy.sparse.linalg.eigs(
                     operator,
@@ -205,17 +208,24 @@ class SecondMoment:
                     v0=first,
                     tol=EIGEN_TOLERANCE,
                     ncv=min(symmetric.dimension - 1, basis),
-                    maxiter=EIGEN_RESTARTS,
+                    maxiter=DENSE_AFTER if formed else EIGEN_RESTARTS,
                 )
                 break
             except scipy.sparse.linalg.ArpackError:  # ArpackNoConvergence among them
                 continue
         else:
-            return self._power(loss, mean, start)
+            return self._formed(symmetric, loss, mean) if formed else self._power(loss, mean, start)
         top = int(np.argmax(np.abs(values)))
         vector = vectors[:, top]
         vector = vector.real if np.linalg.norm(vector.real) >= np.linalg.norm(vector.imag) else vector.imag
         return Radius(float(np.abs(values[top])), symmetric.unpack(vector).ravel())
+
+    def _formed(self, symmetric: _Symmetric, loss: Matrix, mean: Matrix) -> Radius:
+        """ρ(T) from the eigenvalues of T formed on the symmetric matrices, one application per basis matrix."""
+        T = np.column_stack(
+            [symmetric.pack(self.apply(symmetric.unpack(e), loss, mean)) for e in np.eye(symmetric.dimension)]
+        )
+        return Radius(float(np.max(np.abs(np.linalg.eigvals(T)))))
 
     def _power(self, loss: Matrix, mean: Matrix, start: Matrix) -> Radius:
         """Collatz–Wielandt bounds β X ⪯ T(X) ⪯ α X along the power iterates X ≻ 0: β ≤ ρ(T) ≤ α."""
