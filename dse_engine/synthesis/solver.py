@@ -20,7 +20,7 @@ INFEASIBLE_STATUSES = (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
 # SCS is a first-order method: tighter than its defaults, bounded in iterations; its answers are verified anyway.
 SOLVER_SETTINGS = {"SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 5_000}}
 # Clarabel's quick settings, for searches that solve many programs and verify every answer (fastest's rate search):
-# QDLDL instead of faer and no iterative refinement make a block-program solve 1.6–3× faster at the same interior-
+# QDLDL instead of faer and no iterative refinement make a block-program solve 1.6–1.9× faster at the same interior-
 # point iterations (benchmarks/solver_settings_benchmark.py), at the price of accuracy the verification makes up for.
 QUICK_CLARABEL = {"direct_solve_method": "qdldl", "iterative_refinement_enable": False}
 
