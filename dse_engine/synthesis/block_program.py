@@ -11,8 +11,8 @@ With Q = diag(Q_i) and the variables of :mod:`dse_engine.synthesis.blocks`, ever
   Σ tr Q̃_i sits on the boundary of the feasible set, where the solver fails: ``margin`` does better.
 - ``margin`` (a decay rate λ): a = 1, c = s/λ, D = t·I, E = 0, each Q̃_i ⪯ I; maximise t. A solution with
   t > 0 has SᵀQS ≺ λ²Q, and t < 0 says λ is out of reach of these coordinates: the program is well posed at
-  every λ, so it does not fail near the smallest feasible rate the way ``feasible`` does (whose least Σ tr Q̃_i
-  sits on the boundary of its feasible set), and its Q̃ stays well conditioned. The rate descent of
+  every λ, so it does not fail near the smallest feasible rate the way ``feasible`` does, and its Q̃ stays well
+  conditioned. The rate descent of
   ``fastest`` (:meth:`dse_engine.synthesis.rate.RateSearch.shrink`) solves it. Lossless, full cone only.
 - ``min_variance``: a = 1, c = s/λ, D = T⁻ᵀT⁻¹ (I unscaled), E = 0, so that (S/λ)ᵀQ(S/λ) ⪯ Q − I gives
   both SᵀQS ⪯ λ²Q and Q − SᵀQS ⪰ I (one LMI: two sharing Q left Clarabel without an interior to

@@ -213,8 +213,9 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
     floor, (tolerance, steps) = rate_floor(problem), bisection_bracket(problem.stacked_states)
     if not problem.lossy:
         search.shrink(floor, tolerance, steps)
+    by_radius = not problem.lossy  # what fastest lowers: ρ(S) (with loss, the certified mean-square rate)
     found, start = "from the rate descent on λ", None
-    if search.best_verified(at_most=1.0) is None:
+    if search.best_verified(at_most=1.0, fastest=by_radius) is None:  # verifies the step likely kept below
         start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
         if start.point is None:
             if default is not None and start.outcome is not Outcome.CANCELLED:
@@ -224,7 +225,6 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
         found = "from the bisection on λ"
     if run.stop_requested():
         return run.cancelled()
-    by_radius = not problem.lossy  # what fastest lowers: ρ(S) (with loss, the certified mean-square rate)
     best = search.best_verified(at_most=options.rate or np.inf, fastest=by_radius) or search.best_verified()
     point, how, check = (best.point, found, search.check(best)) if best else (start.point, start.how, start.check)
     rate = best.certified if best else search.certified(check.dynamics, point)

@@ -10,8 +10,8 @@ never read from the solver.
 
 Why the margin program for fastest: the feasibility program's least Σ tr Q̃_i lies on the boundary of its
 feasible set, and Clarabel fails there long before λ reaches what block-diagonal Q can certify (on the paper's
-G_b the bisection stopped at λ = 0.14, its probes below failing); maximising the margin at λ keeps the solution
-inside, and the same G_b certifies λ below 0.01.
+G_b the bisection certified no better than λ = 0.164, its probes at 0.12–0.15 failing); maximising the margin at
+λ keeps the solution inside, and the same G_b's descent returns gains certified at λ = 0.016.
 
 With lost messages (options.link_loss) the program certifies a mean-square rate, recomputed by
 :func:`~dse_engine.checks.loss.certified_mean_square_rate`; a step's gains are accepted only when they also
