@@ -14,7 +14,7 @@ LATEST := .venv-latest
 export UV_PYTHON_DOWNLOADS := never
 export UV_PROJECT_ENVIRONMENT := $(VENV)
 
-.PHONY: run test test-latest lock example bench clean
+.PHONY: run test docs test-latest lock example bench clean
 
 $(UV):
 	$(PYTHON) -m venv $(TOOLS)
@@ -29,9 +29,15 @@ $(STAMP): uv.lock pyproject.toml | $(UV)
 run: $(STAMP)
 	$(BIN)/dse serve --host 127.0.0.1 --port 8000
 
+# ruff, then the documentation site (a broken link, anchor or API reference fails), then the suite.
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(MAKE) --no-print-directory docs
 	$(BIN)/pytest
+
+# The documentation site, built into site/ (ignored by git) with --strict; it fetches nothing.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 # Re-resolve uv.lock to the newest releases that pyproject.toml's ranges allow; commit it with a suite run on it.
 lock: $(UV)
@@ -52,4 +58,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/design_benchmark.py
 
 clean:
-	rm -rf $(VENV) $(LATEST) $(TOOLS)
+	rm -rf $(VENV) $(LATEST) $(TOOLS) site
