@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-# One OpenBLAS thread per process, as the README advises for a loaded machine: the suite
+# One OpenBLAS thread per process, as the docs advise for a loaded machine: the suite
 # runs designs in two processes at once on two cores (a study's pool, a server and its
 # workers), and oversubscribed BLAS threads made each small SDP of the paper's example
 # about 1.5× slower. Set before numpy is imported, inherited by every process the tests
@@ -24,7 +24,7 @@ def _has_avx2() -> bool:
 # ill-conditioned SDPs (G_a's Q spans nine decades) end at visibly different gains with different kernels: G_a's
 # default ρ(S) is 0.6627 with the AVX2 kernels and 0.6463 with the Sandy Bridge ones on one AMD EPYC machine, and
 # was 0.6399 on an earlier machine. Where the CPU has AVX2, the AVX2 (Haswell) kernels are used, as
-# benchmarks/readme_figures.sh does, so that the README's figures are measured again with the kernels that made them.
+# benchmarks/docs_figures.sh does, so that the documented figures are measured again with the kernels that made them.
 if _has_avx2():
     os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")
 

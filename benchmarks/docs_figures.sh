@@ -1,13 +1,17 @@
 #!/usr/bin/env bash
-# Rerun every command whose output the README quotes, on the installed (locked) environment.
+# Rerun every command whose output the documentation quotes, on the installed (locked) environment, and write
+# each output onto the benchmarks page.
 #
-#   bash benchmarks/readme_figures.sh [quick|slow|large|all]    (default all; about 2 hours on 2 cores)
+#   bash benchmarks/docs_figures.sh [quick|slow|large|all|page]    (default all; about 2 hours on 2 cores)
 #
 # `quick` is the walk-throughs and the small benchmarks (comparisons, the G_a study, simulation, studies, load);
-# `slow` the design and objectives benchmarks; `large` the large-network benchmarks. The first-time set-up is
+# `slow` the design, objectives and solver-settings benchmarks; `large` the large-network and loss benchmarks;
+# `page` reruns nothing and only writes the outputs already recorded onto the page. The first-time set-up is
 # timed apart, by benchmarks/setup_benchmark.sh, since it clones and installs afresh. Each command's output goes to
-# scratch/figures/<name>.txt, and the README's pictures are drawn again into docs/images/.
-# The walk-throughs' files go to scratch/, which git ignores.
+# scratch/figures/<name>.txt and then into the block between `<!-- output: <name> -->` and `<!-- /output -->` of
+# docs/benchmarks.md (a collapsed "Recorded output"); the guide's pictures are drawn again into docs/images/.
+# The figures quoted in prose and tables are edited by hand from these outputs; tests/test_docs_figures.py checks
+# the quick ones. The walk-throughs' files go to scratch/, which git ignores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PATH="$PWD/.venv/bin:$PATH"
@@ -18,8 +22,8 @@ if grep -q ' avx2' /proc/cpuinfo 2>/dev/null; then export OPENBLAS_CORETYPE=${OP
 # One OpenBLAS thread, as the tests use: with two, G_a's min_variance ends at other gains (ρ(S) 0.87, not 0.91).
 export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}
 OUT=scratch/figures
+PAGE=docs/benchmarks.md
 mkdir -p "$OUT" docs/images
-dse example paper --write-dir scratch > /dev/null  # the paper's cases as problem files, for every part
 NOISE='{"process": 0.01, "measurement": 0.1}'
 
 failed=()
@@ -39,6 +43,7 @@ record() {  # record NAME COMMAND...: the command, the machine's load and the ve
 }
 
 quick() {
+    dse example paper --write-dir scratch > /dev/null  # the paper's cases as problem files
     record analysis dse analyze scratch/paper_gb.json
     dse design scratch/paper_gb.json -q -o scratch/gb.json
     record gb_simulation dse simulate scratch/paper_gb.json scratch/gb.json --steps 1000 --runs 100 --seed 0 \
@@ -70,9 +75,11 @@ quick() {
 }
 
 slow() {
+    dse example paper --write-dir scratch > /dev/null
     record design python benchmarks/design_benchmark.py
     record objectives python benchmarks/objectives_benchmark.py
     record ga_lmi dse design scratch/paper_ga.json --start lmi -o scratch/ga_lmi.json  # where Algorithm 1 fails
+    record solver_settings python benchmarks/solver_settings_benchmark.py
 }
 
 large() {
@@ -85,6 +92,39 @@ large() {
         --seeds 0 1 2 3 --paths block-diagonal factor-width --blas-threads 1
     record scalable_hard_rings python benchmarks/scalable_benchmark.py --graphs hard-ring --seeds $(seq 0 23) \
         --paths block-diagonal factor-width
+    record loss python benchmarks/loss_benchmark.py
+}
+
+page() {  # every recorded output into its block of the benchmarks page; blocks without an output are left as they are
+    python - "$PAGE" "$OUT" <<'PY'
+import re
+import sys
+from pathlib import Path
+
+page, outputs = Path(sys.argv[1]), Path(sys.argv[2])
+BLOCK = re.compile(r"<!-- output: (?P<name>[\w-]+) -->\n.*?<!-- /output -->", re.DOTALL)
+
+
+def block(match: re.Match[str]) -> str:
+    recorded = outputs / f"{match['name']}.txt"
+    if not recorded.exists():
+        return match[0]
+    lines = recorded.read_text(encoding="utf-8", errors="replace").rstrip("\n").splitlines()
+    body = "\n".join(f"    {line}".rstrip() for line in lines)
+    return (
+        f"<!-- output: {match['name']} -->\n"
+        f'??? note "Recorded output: {match["name"]}"\n\n    ```text\n{body}\n    ```\n<!-- /output -->'
+    )
+
+
+text = page.read_text(encoding="utf-8")
+names = [match["name"] for match in BLOCK.finditer(text)]
+missing = sorted(path.stem for path in outputs.glob("*.txt") if path.stem not in names)
+page.write_text(BLOCK.sub(block, text), encoding="utf-8")
+print(f"{page}: {sum((outputs / f'{name}.txt').exists() for name in names)} of {len(names)} blocks written")
+if missing:
+    print(f"recorded but without a block on the page: {', '.join(missing)}", file=sys.stderr)
+PY
 }
 
 case "${1:-all}" in
@@ -92,8 +132,10 @@ case "${1:-all}" in
     slow) slow ;;
     large) large ;;
     all) quick; slow; large ;;
-    *) echo "usage: $0 [quick|slow|large|all]" >&2; exit 2 ;;
+    page) ;;
+    *) echo "usage: $0 [quick|slow|large|all|page]" >&2; exit 2 ;;
 esac
+page
 if [ ${#failed[@]} -gt 0 ]; then
     echo "failed: ${failed[*]}" >&2
     exit 1

@@ -1,25 +1,27 @@
-"""The README's quick figures, measured again, so that README.md cannot drift silently from the code.
+"""The documentation's quick figures, measured again, so that the pages in docs/ cannot drift silently from the code.
 
-Every test reads its figures from README.md itself: a table row or a sentence, found by the small regex helpers
-below. Nothing here holds a copy of a figure, so when the README is regenerated these tests check the new figures.
-A figure or a sentence that a test expects but cannot find fails that test, naming what is missing: a reworded
-README cannot switch a check off without anyone noticing.
+Every test reads its figures from the page that quotes them (a user guide page, the service walk-through or the
+benchmarks page, which benchmarks/docs_figures.sh keeps up to date): a table row or a sentence, found by the small
+regex helpers below. Nothing here holds a copy of a figure, so when a page is rewritten these tests check the new
+figures. A figure or a sentence that a test expects but cannot find fails that test, naming the page and what is
+missing: a reworded page cannot switch a check off without anyone noticing.
 
-Tolerance: a README figure must equal the measured value within 2 units of its last printed digit and within 1 %
+Tolerance: a quoted figure must equal the measured value within 2 units of its last printed digit and within 1 %
 of itself, whichever is tighter: 0.6666 means 0.6666 ± 0.0002, 1.74·10⁵ means (1.74 ± 0.02)·10⁵, ≈ 0.64 means
 0.64 ± 0.0064, and an integer such as 1 means 1 ± 0.01. Superscript exponents (`·10⁵`, `·10⁻³`) are parsed. A blank
 cell, or a `—`, says that the command printed no figure there, and then the measured value must be absent too.
 Words (statuses, outcomes, changes, findings) and counts must be equal. Timings are never asserted.
 
-Each figure is measured by the same computation as the command the README names next to it: the objectives
+Each figure is measured by the same computation as the command the page names next to it: the objectives
 table by `benchmarks/objectives_benchmark.py`'s own `measure`, the advice table by `dse_engine.study` as
 `dse advise` calls it, the comparison tables by `dse_engine.compare` with the options `dse compare` builds.
 Each design is computed once (module fixtures, and the session fixture `paper_designs` of tests/conftest.py).
-A failing test lists every README figure of its claim that differs, with the measured value next to it.
+A failing test lists every quoted figure of its claim that differs, with the measured value next to it.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 import sys
@@ -31,6 +33,7 @@ from typing import Any
 
 import pytest
 
+from dse_cli.main import build_parser
 from dse_engine import (
     ComparisonOptions,
     ComparisonResult,
@@ -46,18 +49,19 @@ from dse_engine import (
     design,
     paper_problem,
     parse_problem,
+    plan,
     problem_to_document,
     study,
 )
 from dse_engine.baselines.comparison import BUILT_IN  # the estimators `dse compare` adds after the designs it is given
 
 ROOT = Path(__file__).resolve().parents[1]
-README = ROOT / "README.md"
+DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT / "benchmarks"))
 import objectives_benchmark  # noqa: E402 (benchmarks/ is not a package)
 from problems import hard_ring_problem  # noqa: E402
 
-NOISE = {"process": 0.01, "measurement": 0.1}  # Σ_w = 0.01 I, Σ_i = 0.1, as every README command here uses
+NOISE = {"process": 0.01, "measurement": 0.1}  # Σ_w = 0.01 I, Σ_i = 0.1, as every documented command here uses
 COMPARISON_FLAGS = {"steps": 300, "runs": 100, "seed": 0}  # `dse compare ... --steps 300 --runs 100 --seed 0`
 C4_PRIME = SensorChange(kind="add_sensor", node="4", row=[0, 1, 0, 0, 0])  # the paper's C4′: node 4 also senses x_2
 EDGE_24 = EdgeChange(kind="add_edge", source="2", target="4")  # the paper's G_b: G_a plus 2→4
@@ -71,18 +75,32 @@ FIGURE_PARTS = re.compile(
 NO_FIGURE = ("", "—")
 
 
-# --- reading the README ------------------------------------------------------------------------------------------
+# --- reading the pages -------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Section:
+    """A section of a documentation page: the page (relative to docs/) and the title of its heading."""
+
+    page: str
+    title: str
+
+    def __str__(self) -> str:
+        return f'docs/{self.page} "{self.title}"'
 
 
 @cache
-def readme_lines() -> tuple[str, ...]:
-    return tuple(README.read_text(encoding="utf-8").splitlines())
+def page_lines(page: str) -> tuple[str, ...]:
+    path = DOCS / page
+    if not path.exists():
+        pytest.fail(f"docs/{page} does not exist")
+    return tuple(path.read_text(encoding="utf-8").splitlines())
 
 
-def _headings() -> list[tuple[int, int, str]]:
+def _headings(page: str) -> list[tuple[int, int, str]]:
     """(line index, level, title) of every Markdown heading outside fenced code (where `# ...` is a comment)."""
     headings, fenced = [], False
-    for index, line in enumerate(readme_lines()):
+    for index, line in enumerate(page_lines(page)):
         if line.startswith("```"):
             fenced = not fenced
         elif not fenced and (match := re.match(r"(#{1,6}) (.+?)\s*$", line)):
@@ -90,14 +108,15 @@ def _headings() -> list[tuple[int, int, str]]:
     return headings
 
 
-def readme_section(title: str) -> str:
-    """The text of the README section with this heading, down to the next heading of the same or a higher level."""
-    headings = _headings()
+def docs_section(section: Section) -> str:
+    """The text of the section with this heading, down to the next heading of the same or a higher level."""
+    lines = page_lines(section.page)
+    headings = _headings(section.page)
     for k, (start, level, heading) in enumerate(headings):
-        if heading == title:
-            end = next((i for i, lvl, _ in headings[k + 1 :] if lvl <= level), len(readme_lines()))
-            return "\n".join(readme_lines()[start + 1 : end])
-    pytest.fail(f"README.md has no section titled {title!r}")
+        if heading == section.title:
+            end = next((i for i, lvl, _ in headings[k + 1 :] if lvl <= level), len(lines))
+            return "\n".join(lines[start + 1 : end])
+    pytest.fail(f"docs/{section.page} has no section titled {section.title!r}")
 
 
 def as_prose(text: str) -> str:
@@ -109,7 +128,7 @@ def find_sentence(text: str, pattern: str, what: str) -> re.Match[str]:
     """The first match of ``pattern`` in ``text`` taken as prose; fails naming ``what`` when there is none."""
     match = re.search(pattern, as_prose(text))
     if match is None:
-        pytest.fail(f"README.md no longer says {what} (looked for the pattern {pattern!r})")
+        pytest.fail(f"the documentation no longer says {what} (looked for the pattern {pattern!r})")
     return match
 
 
@@ -147,11 +166,11 @@ def table_after(text: str, anchor: str, what: str) -> Table:
     lines = text.splitlines()
     start = next((k for k, line in enumerate(lines) if anchor in line), None)
     if start is None:
-        pytest.fail(f"README.md no longer has {what}: no line contains {anchor!r}")
+        pytest.fail(f"the documentation no longer has {what}: no line contains {anchor!r}")
     body = lines[start:]
     first = next((k for k, line in enumerate(body) if line.startswith("|")), None)
     if first is None or first + 1 >= len(body) or not re.fullmatch(r"\|(\s*:?-+:?\s*\|)+", body[first + 1].strip()):
-        pytest.fail(f"README.md no longer has {what}: no Markdown table after {anchor!r}")
+        pytest.fail(f"the documentation no longer has {what}: no Markdown table after {anchor!r}")
     header = tuple(_cells(body[first]))
     rows = []
     for line in body[first + 2 :]:
@@ -169,7 +188,7 @@ def table_after(text: str, anchor: str, what: str) -> Table:
 
 @dataclass(frozen=True)
 class Figure:
-    """A number as the README prints it: its value and the size of one unit of its last printed digit."""
+    """A number as a page prints it: its value and the size of one unit of its last printed digit."""
 
     text: str
     value: float
@@ -189,7 +208,7 @@ def parse_figure(text: str) -> Figure:
     """``0.6666`` → 0.6666 ± one unit of 10⁻⁴; ``1.74·10⁵`` → 1.74·10⁵ ± one unit of 10³."""
     match = FIGURE_PARTS.fullmatch(text)
     if match is None:
-        pytest.fail(f"README.md figure {text!r} is not a number of the form 0.6666, 11.46 or 1.74·10⁵")
+        pytest.fail(f"the quoted figure {text!r} is not a number of the form 0.6666, 11.46 or 1.74·10⁵")
     decimals = match["decimals"] or ""
     exponent = int(match["exponent"].translate(SUPERSCRIPTS)) if match["exponent"] else 0
     mantissa = float(f"{match['whole']}.{decimals}" if decimals else match["whole"])
@@ -202,33 +221,33 @@ def shown(value: Any) -> str:
 
 
 class Discrepancies:
-    """README figures and words of one claim that differ from the measured ones, all reported at once."""
+    """Quoted figures and words of one claim that differ from the measured ones, all reported at once."""
 
     def __init__(self, claim: str) -> None:
         self.claim = claim
         self.found: list[str] = []
 
-    def figure(self, what: str, readme: str, measured: float | None) -> None:
+    def figure(self, what: str, quoted: str, measured: float | None) -> None:
         """A printed figure (or a blank / `—` cell: no figure) against the measured value."""
-        if readme in NO_FIGURE:
+        if quoted in NO_FIGURE:
             if measured is not None:
-                self.found.append(f"{what}: README prints no figure, measured {shown(measured)}")
+                self.found.append(f"{what}: the docs print no figure, measured {shown(measured)}")
             return
-        figure = parse_figure(readme)
+        figure = parse_figure(quoted)
         if measured is None:
-            self.found.append(f"{what}: README {readme}, measured none")
+            self.found.append(f"{what}: the docs {quoted}, measured none")
         elif not figure.admits(measured):
             self.found.append(
-                f"{what}: README {readme}, measured {shown(measured)} (tolerance ±{figure.tolerance:.2g})"
+                f"{what}: the docs {quoted}, measured {shown(measured)} (tolerance ±{figure.tolerance:.2g})"
             )
 
-    def equal(self, what: str, readme: Any, measured: Any) -> None:
-        if readme != measured:
-            self.found.append(f"{what}: README {shown(readme)}, measured {shown(measured)}")
+    def equal(self, what: str, quoted: Any, measured: Any) -> None:
+        if quoted != measured:
+            self.found.append(f"{what}: the docs {shown(quoted)}, measured {shown(measured)}")
 
     def assert_none(self) -> None:
         if self.found:
-            pytest.fail(f"{self.claim}: the README differs from what was measured:\n" + "\n".join(self.found))
+            pytest.fail(f"{self.claim}: the documentation differs from what was measured:\n" + "\n".join(self.found))
 
 
 def verified_spectral_radius(result: DesignResult) -> float | None:
@@ -238,9 +257,9 @@ def verified_spectral_radius(result: DesignResult) -> float | None:
 
 # --- 1. the objectives table -------------------------------------------------------------------------------------
 
-OBJECTIVES_SECTION = "Design objectives: the fastest observer, the least error variance"
-PAPER_EXAMPLE_SECTION = "The paper's example"
-CASE_OF_LABEL = {"G_b": "gb", "G_a + C4′": "ga_c4prime", "G_a": "ga"}  # README case → the benchmark's case
+OBJECTIVES_SECTION = Section("benchmarks.md", "Design objectives")
+PAPER_EXAMPLE_SECTION = Section("guide/paper-example.md", "The paper's example")
+CASE_OF_LABEL = {"G_b": "gb", "G_a + C4′": "ga_c4prime", "G_a": "ga"}  # the table's case → the benchmark's case
 
 
 @pytest.fixture(scope="module")
@@ -259,7 +278,7 @@ def objectives_benchmark_row() -> Callable[[str, str], dict[str, Any]]:
 
 
 def objectives_table() -> Table:
-    section = readme_section(OBJECTIVES_SECTION)
+    section = docs_section(OBJECTIVES_SECTION)
     return table_after(section, "objectives_benchmark.py", "the objectives benchmark's table")
 
 
@@ -278,7 +297,7 @@ def objectives_table() -> Table:
     ],
 )
 def test_objectives_table_row_of_a_paper_case(objectives_benchmark_row, case_label, design_name):
-    """README "Design objectives": the row `| <case> | 25 | <design> | λ | ρ(S) | exact MSE | MSE bound | s |`.
+    """docs/benchmarks.md "Design objectives": the row `| <case> | 25 | <design> | λ | ρ(S) | exact MSE | … | s |`.
 
     Produced by `PYTHONPATH=. python benchmarks/objectives_benchmark.py`, whose `measure` this test calls for the
     same case and design (Σ_w = 0.01 I, Σ_i = 0.1 I). Checks certified λ, ρ(S), exact MSE and MSE bound; not the
@@ -301,11 +320,11 @@ def test_objectives_table_row_of_a_paper_case(objectives_benchmark_row, case_lab
 
 
 def test_paper_example_gb_and_c4prime_default_start_spectral_radius(paper_designs):
-    """README "The paper's example": "G_b and G_a with C4′: … From the default (block-diagonal) start, ρ(S) ≈ 0.667".
+    """docs/guide/paper-example.md: "G_b and G_a with C4′: … From the default (block-diagonal) start, ρ(S) ≈ 0.667".
 
     Produced by `dse example paper` (default options): the verified ρ(S) of each case's design.
     """
-    section = readme_section(PAPER_EXAMPLE_SECTION)
+    section = docs_section(PAPER_EXAMPLE_SECTION)
     sentence = find_sentence(
         section,
         rf"G_b and G_a with C4′: verified gains with either start\. From the default \(block-diagonal\) start,"
@@ -321,11 +340,11 @@ def test_paper_example_gb_and_c4prime_default_start_spectral_radius(paper_design
 
 
 def test_paper_example_ga_block_diagonal_spectral_radius(paper_designs):
-    """README "The paper's example": on G_a "the block-diagonal design finds verified ones with ρ(S) ≈ 0.64".
+    """docs/guide/paper-example.md: on G_a "the block-diagonal design finds verified ones with ρ(S) ≈ 0.66".
 
     Produced by `dse example paper --case ga` (default options: the block-diagonal design).
     """
-    section = readme_section(PAPER_EXAMPLE_SECTION)
+    section = docs_section(PAPER_EXAMPLE_SECTION)
     sentence = find_sentence(
         section,
         rf"the block-diagonal design finds verified ones with ρ\(S\) ≈ (?P<rho>{FIGURE})",
@@ -340,7 +359,7 @@ def test_paper_example_ga_block_diagonal_spectral_radius(paper_designs):
 
 # --- 2. the G_a advice ranking -----------------------------------------------------------------------------------
 
-ADVICE_SECTION = "Which edge or sensor to add, and which may go"
+ADVICE_SECTION = Section("guide/studies.md", "Studies: which edge or sensor to add, and which may go")
 ADVICE_NOISE = {"process": 0.01, "measurement": 0.1}
 ADVICE_COMMAND = (
     "dse advise paper_ga.json --changes add-edge,add-sensor --noise '" + json.dumps(ADVICE_NOISE) + "' --workers 1"
@@ -364,28 +383,28 @@ def ga_advice() -> StudyDocument:
     return study(problem, ["add_edge", "add_sensor"], "feasible", workers=1)
 
 
-def readme_wording(change: EdgeChange | SensorChange) -> str:
-    """How the README's advice table names a change: 'edge 1→4', 'node 4 also senses x_1'."""
+def docs_wording(change: EdgeChange | SensorChange) -> str:
+    """How the advice table of docs/guide/studies.md names a change: 'edge 1→4', 'node 4 also senses x_1'."""
     if isinstance(change, EdgeChange) and change.kind == "add_edge":
         return f"edge {change.source}→{change.target}"
     if isinstance(change, SensorChange) and change.kind == "add_sensor":
         sensed = [k for k, value in enumerate(change.row) if value != 0]
         if len(sensed) == 1 and change.row[sensed[0]] == 1:
             return f"node {change.node} also senses x_{sensed[0] + 1}"
-    return repr(change.model_dump())  # no README wording: it can only differ
+    return repr(change.model_dump())  # no wording in the docs: it can only differ
 
 
 def advice_table() -> Table:
-    return table_after(readme_section(ADVICE_SECTION), ADVICE_COMMAND, "the G_a advice table")
+    return table_after(docs_section(ADVICE_SECTION), ADVICE_COMMAND, "the G_a advice table")
 
 
 @pytest.mark.slow
 def test_ga_advice_ranking_table(ga_advice):
-    """README "Which edge or sensor to add": the table `| rank | change | outcome | information floor | ρ(S) |`
+    """docs/guide/studies.md: the table `| rank | change | outcome | information floor | ρ(S) |`
     of the G_a study with noise.
 
     Produced by `dse advise paper_ga.json --changes add-edge,add-sensor --noise … --workers 1`. Checks every row the
-    README shows, and that it shows ranks 1 to 5, the paper's C4′ and G_b and the base problem: each change at its
+    page shows, and that it shows ranks 1 to 5, the paper's C4′ and G_b and the base problem: each change at its
     rank, its outcome, information floor and ρ(S); the base's outcome, information floor and ρ(S).
     """
     table = advice_table()
@@ -399,14 +418,14 @@ def test_ga_advice_ranking_table(ga_advice):
         marked = [row for row in ranked if row["change"].endswith(f"({note})")]
         if len(marked) != 1:
             pytest.fail(f"the G_a advice table should have one row marked ({note}), it has {len(marked)}")
-        found.equal(f"the row marked ({note})", without_note(marked[0]["change"]), readme_wording(paper_change))
+        found.equal(f"the row marked ({note})", without_note(marked[0]["change"]), docs_wording(paper_change))
     for row in ranked:
         rank = int(row["rank"])
         if rank > len(ga_advice.results):
             found.equal(f"rank {rank} change", row["change"], None)  # the study has fewer candidates
             continue
         measured = ga_advice.results[rank - 1]
-        found.equal(f"rank {rank} change", without_note(row["change"]), readme_wording(measured.change))
+        found.equal(f"rank {rank} change", without_note(row["change"]), docs_wording(measured.change))
         found.equal(f"rank {rank} outcome", row["outcome"], measured.outcome.value)
         found.figure(
             f"rank {rank} information floor", table.column(row, "information floor"), measured.floors.information_floor
@@ -430,25 +449,25 @@ def figures_and_words(sentence: str) -> tuple[str, list[str]]:
 
 @pytest.mark.slow
 def test_ga_advice_summary_sentence(ga_advice):
-    """README "Which edge or sensor to add": `Summary: "Adding a sensor of … lowers the information floor …"`.
+    """docs/guide/studies.md: `Summary: "Adding a sensor of … lowers the information floor …"`.
 
     Produced by `dse advise paper_ga.json --changes add-edge,add-sensor --noise … --workers 1` (its last line, the
     study's `summary`). The words and counts must be the same; each decimal figure within the tolerance.
     """
-    quoted = find_sentence(readme_section(ADVICE_SECTION), r'Summary: "(?P<summary>[^"]+)"', 'the study\'s "Summary:"')
-    readme_words, readme_figures = figures_and_words(quoted["summary"])
+    quoted = find_sentence(docs_section(ADVICE_SECTION), r'Summary: "(?P<summary>[^"]+)"', 'the study\'s "Summary:"')
+    quoted_words, quoted_figures = figures_and_words(quoted["summary"])
     measured_words, measured_figures = figures_and_words(ga_advice.summary)
     found = Discrepancies("the G_a study's summary")
-    found.equal("summary (figures as #)", readme_words, measured_words)
-    if len(readme_figures) == len(measured_figures):
-        for k, (readme, measured) in enumerate(zip(readme_figures, measured_figures, strict=True)):
-            found.figure(f"summary figure {k + 1}", readme, parse_figure(measured).value)
+    found.equal("summary (figures as #)", quoted_words, measured_words)
+    if len(quoted_figures) == len(measured_figures):
+        for k, (figure, measured) in enumerate(zip(quoted_figures, measured_figures, strict=True)):
+            found.figure(f"summary figure {k + 1}", figure, parse_figure(measured).value)
     found.assert_none()
 
 
 # --- 3. the comparisons with the Kalman baselines ----------------------------------------------------------------
 
-NOISE_SECTION = "Noise, lost messages and the Kalman baselines"
+NOISE_SECTION = Section("guide/simulations.md", "Simulations, noise and the Kalman baselines")
 STATUS_CELL = re.compile(r"(?P<status>ok|not applicable|diverged)(?: at step (?P<step>\d+))?(?: \(.*\))?")
 ESTIMATOR_CELL = re.compile(rf"(?P<name>[\w:]+)(?: \((?:[^()]*, )?ρ\(S\) = (?P<rho>{FIGURE})\))?")
 
@@ -493,13 +512,13 @@ def gains_as_dse_compare_reads_them(problem: Problem, result: DesignResult) -> G
 
 
 def test_gb_comparison_with_the_kalman_baselines(paper_designs):
-    """README "Noise, lost messages and the Kalman baselines": the G_b table `| estimator | status | mean MSE … |`.
+    """docs/guide/simulations.md: the G_b table `| estimator | status | mean MSE … |`.
 
     Produced by `dse design paper_gb.json -q -o gb.json` and `dse compare paper_gb.json gb.json --noise
     '{"process": 0.01, "measurement": 0.1}' --steps 300 --runs 100 --seed 0`. Also the ρ(S) in the sentence above
     the table ("G_b with the default design (ρ(S) = …)").
     """
-    section = readme_section(NOISE_SECTION)
+    section = docs_section(NOISE_SECTION)
     anchor = "G_b with the default design"
     sentence = find_sentence(section, rf"{anchor} \(ρ\(S\) = (?P<rho>{FIGURE})\)", "the ρ(S) of G_b's default design")
     table = table_after(section, anchor, "the G_b comparison table")
@@ -530,14 +549,14 @@ def hard_ring_comparison() -> tuple[ComparisonResult, dict[str, float | None]]:
 
 @pytest.mark.slow
 def test_hard_ring_comparison_default_and_fastest(hard_ring_comparison):
-    """README "Noise, lost messages and the Kalman baselines": the hard-ring table and its `ρ(S) = …` labels.
+    """docs/guide/simulations.md: the hard-ring table and its `ρ(S) = …` labels.
 
     Produced by `dse compare hard_ring_0.json default.json fastest.json --noise '{"process": 0.01, "measurement":
     0.1}' --steps 300 --runs 100 --seed 0` on `hard_ring_problem(0)` of benchmarks/problems.py, with its default
     and `fastest` designs.
     """
     comparison, spectral_radius = hard_ring_comparison
-    table = table_after(readme_section(NOISE_SECTION), "One ring of the hard family", "the hard-ring comparison table")
+    table = table_after(docs_section(NOISE_SECTION), "One ring of the hard family", "the hard-ring comparison table")
     found = Discrepancies("the hard-ring comparison")
     check_comparison_table(table, comparison, found, spectral_radius)
     found.assert_none()
@@ -545,16 +564,16 @@ def test_hard_ring_comparison_default_and_fastest(hard_ring_comparison):
 
 # --- 4. the analysis findings ------------------------------------------------------------------------------------
 
-HTTP_SECTION = "The paper's example over HTTP, step by step"
+HTTP_SECTION = Section("service/walkthrough.md", "Walk-through: the paper's example over HTTP")
 
 
 def test_http_walkthrough_analysis_of_gb():
-    """README "The paper's example over HTTP", step 1: the analysis of G_b (`POST /analyses`, `dse_engine.analyze`).
+    """docs/service/walkthrough.md, step 1: the analysis of G_b (`POST /analyses`, `dse_engine.analyze`).
 
     The comment under `# 1. analysis` quotes "jointly_detectable", "marginally_jointly_detectable" (every node's
     sensor is needed), "redundant_edges" and says the findings say the same.
     """
-    section = readme_section(HTTP_SECTION)
+    section = docs_section(HTTP_SECTION)
     step = find_sentence(section, r"# 1\. analysis.*?# 2\.", "step 1 of the walk-through (# 1. analysis … # 2.)")[0]
     report = analyze(paper_problem("gb")).to_dict()
     found = Discrepancies("the walk-through's analysis of G_b")
@@ -580,12 +599,12 @@ def test_http_walkthrough_analysis_of_gb():
 
 
 def test_paper_example_analysis_bullets():
-    """README "The paper's example": the first two bullets, from `dse example paper` (`dse_engine.analyze`).
+    """docs/guide/paper-example.md: the first two bullets, from `dse example paper` (`dse_engine.analyze`).
 
     "the example is marginally jointly detectable; with C4′ it is not (node 2 becomes dispensable)" and
     "G_a is a minimal strong digraph; G_b is not (2→4 is its one redundant edge)".
     """
-    section = readme_section(PAPER_EXAMPLE_SECTION)
+    section = docs_section(PAPER_EXAMPLE_SECTION)
     detectability = find_sentence(
         section,
         r"the example is (?P<base_not>not )?marginally jointly detectable; with C4′ it is (?P<c4_not>not )?"
@@ -623,3 +642,55 @@ def test_paper_example_analysis_bullets():
         reports["gb"]["redundant_edges"],
     )
     found.assert_none()
+
+
+# --- 5. the plan of G_b ------------------------------------------------------------------------------------------
+
+PLAN_SECTION = Section("guide/plan.md", "The plan: which programs a design runs")
+
+
+def text_block_after(text: str, anchor: str, what: str) -> str:
+    """The content of the first ```text block in ``text`` after the first line that contains ``anchor``."""
+    lines = text.splitlines()
+    start = next((k for k, line in enumerate(lines) if anchor in line), None)
+    if start is None:
+        pytest.fail(f"the documentation no longer has {what}: no line contains {anchor!r}")
+    opening = next((k for k in range(start, len(lines)) if lines[k].strip() == "```text"), None)
+    if opening is None:
+        pytest.fail(f"the documentation no longer has {what}: no ```text block after {anchor!r}")
+    closing = next((k for k in range(opening + 1, len(lines)) if lines[k].strip() == "```"), len(lines))
+    return "\n".join(lines[opening + 1 : closing])
+
+
+def test_plan_of_gb_is_what_plan_prints(paper_designs):
+    """docs/guide/plan.md: the output of `dse design scratch/paper_gb.json --plan`, and "its history has one row".
+
+    `dse design --plan` prints `plan(problem).to_text()`; the page's block must be that text, line for line. The
+    default design of G_b must then be solved by the plan's first rung, in one history row.
+    """
+    section = docs_section(PLAN_SECTION)
+    quoted = text_block_after(section, "dse design scratch/paper_gb.json --plan", "the plan of G_b")
+    measured = plan(paper_problem("gb")).to_text()
+    found = Discrepancies("the plan of G_b")
+    quoted_lines, measured_lines = quoted.strip().splitlines(), measured.strip().splitlines()
+    for k in range(max(len(quoted_lines), len(measured_lines))):
+        line = quoted_lines[k] if k < len(quoted_lines) else None
+        found.equal(f"plan line {k + 1}", line, measured_lines[k] if k < len(measured_lines) else None)
+    find_sentence(section, r"its history has one row", "that G_b's default design is one history row")
+    _, result = paper_designs("gb")
+    found.equal("G_b history rows", 1, len(result.history))
+    first = plan(paper_problem("gb")).rungs[0].program
+    found.equal("G_b's row is the first rung", str(first), str(result.history[0].program))
+    found.assert_none()
+
+
+# --- 6. the command-line reference -------------------------------------------------------------------------------
+
+
+def test_cli_reference_has_every_verb():
+    """docs/reference/cli.md: its table has one row `| `dse <verb>` | … |` for every verb of the `dse` parser."""
+    parser = build_parser()
+    verbs = next(action for action in parser._actions if isinstance(action, argparse._SubParsersAction)).choices
+    table = table_after("\n".join(page_lines("reference/cli.md")), "# Command line", "the table of verbs")
+    listed = [row["verb"].strip("`").removeprefix("dse ") for row in table.rows]
+    assert sorted(listed) == sorted(verbs), f"docs/reference/cli.md lists {sorted(listed)}, dse has {sorted(verbs)}"
