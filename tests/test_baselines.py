@@ -10,8 +10,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from dse_engine import DesignOptions, Gains, Problem, ProblemError, design
 from dse_engine.baselines.comparison import ComparisonOptions, compare
-from dse_engine.baselines.kalman import steady_state_predictor
 from dse_engine.baselines.kcf import default_consensus_gain
+from dse_engine.checks.kalman import steady_state_predictor
 from dse_engine.io.plots import comparison_plot
 from dse_engine.simulation.stochastic import prepare
 

@@ -18,7 +18,7 @@ from numpy.testing import assert_allclose
 from scipy.linalg import block_diag, expm, solve_discrete_lyapunov
 
 from dse_engine import DesignOptions, Gains, Outcome, Problem, ProblemError, design, error_matrix, verify
-from dse_engine.baselines.kalman import steady_state_predictor
+from dse_engine.checks.kalman import steady_state_predictor
 from dse_engine.checks.performance import (
     LARGE,
     certificate,

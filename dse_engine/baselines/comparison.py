@@ -7,7 +7,7 @@ the Kalman-type filters.
 
 - ``design`` and ``design:<id>``: distributed observers with given gains (eq. (observer)).
 - ``centralized_kalman``: the steady-state one-step predictor with every measurement at one
-  place (:mod:`dse_engine.baselines.kalman`), the floor. Its one estimate is reported under every node.
+  place (:mod:`dse_engine.checks.kalman`), the floor. Its one estimate is reported under every node.
 - ``local_kalman``: each node's own steady-state predictor from (C_i, A, Σ_w, Σ_i), at the
   nodes where that pair is detectable; the others are named in the message.
 - ``kalman_consensus``: Olfati-Saber's Kalman consensus filter over the same graph (:mod:`dse_engine.baselines.kcf`).
@@ -28,10 +28,10 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.linalg import block_diag
 
-from dse_engine.baselines.kalman import KalmanError, steady_state_predictor
 from dse_engine.baselines.kcf import COVARIANCE_LIMIT, KalmanConsensus, default_consensus_gain
 from dse_engine.checks.detectability import is_detectable
 from dse_engine.checks.information_floor import InformationFloorError, information_floor_mse
+from dse_engine.checks.kalman import KalmanError, steady_state_predictor
 from dse_engine.checks.second_moment import mean_square_stable
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains

@@ -13,7 +13,7 @@ in which sensor j sees copy d(j, i). It is computed here without the augmented R
 n·(D + 1): at s = t − 1 − D every sensor is known up to s, so the prior of x(s) is the centralised predictor's P
 (of the sensors that reach i, one n×n DARE); then for k = 0, …, D a Kalman update at step s + k with the sensors
 of d(j, i) ≤ D − k and a prediction to s + k + 1 give Cov(x(t) | those measurements) exactly (the Kalman filter
-with a time-varying sensor set). With d ≡ 0 it is the centralised predictor of :mod:`dse_engine.baselines.kalman`.
+with a time-varying sensor set). With d ≡ 0 it is the centralised predictor of :mod:`dse_engine.checks.kalman`.
 Derivation and timing: ``docs/information_floor.md``.
 """
 
@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import networkx as nx
 import numpy as np
 
-from dse_engine.baselines.kalman import KalmanError, steady_state_predictor
+from dse_engine.checks.kalman import KalmanError, steady_state_predictor
 from dse_engine.model.graph import digraph
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise

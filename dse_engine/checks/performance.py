@@ -19,9 +19,9 @@ import scipy.sparse
 import scipy.sparse.linalg
 from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
-from dse_engine.baselines.kalman import KalmanError, steady_state_predictor
 from dse_engine.checks.detectability import unobservable_subspace
 from dse_engine.checks.information_floor import InformationFloorError, information_floor_mse
+from dse_engine.checks.kalman import KalmanError, steady_state_predictor
 from dse_engine.checks.loss import certified_mean_square_rate, loss_figures, lossy_mse_bound
 from dse_engine.checks.quality import Certificate, Performance
 from dse_engine.checks.verification import (
