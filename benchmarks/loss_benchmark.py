@@ -3,12 +3,13 @@
     OPENBLAS_CORETYPE=Haswell OPENBLAS_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python benchmarks/loss_benchmark.py \
         [--sizes 10x5,20x10,30x10,40x10]
 
-Each problem is designed with default options first (timed: the margin should cost a
-small part of it); then loss_margin (dse_engine.checks.loss) is timed with the number
+Each problem is designed with default options first (timed; the default design computes no
+margin); then loss_margin (dse_engine.checks.loss) is timed with the number
 of spectral radii of the second-moment map it needed, and, at half the margin with
 noise, the two figures options.link_loss adds to every result at every size:
 mean_square_spectral_radius (one ρ(T_p)) and lossy_steady_state_mse (one stationary
-second moment). performance() computes the margin up to MAX_LOSS_STATES.
+second moment). performance() computes the margin, when asked for (options.loss_margin or
+options.link_loss), up to MAX_LOSS_STATES.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ import time
 from problems import ring_problem
 
 from dse_engine import design
-from dse_engine.checks.loss import MAX_LOSS_STATES, loss_floor, loss_margin, lossy_mse, mean_square_radius
+from dse_engine.checks.evaluation import Evaluation
+from dse_engine.checks.loss import MAX_LOSS_STATES, loss_floor, loss_margin
 from dse_engine.examples import paper_problem
 from dse_engine.model.options import DesignOptions
 
@@ -34,7 +36,7 @@ def main() -> None:
     for size in arguments.sizes.split(","):
         nodes, states = (int(v) for v in size.split("x"))
         cases.append((f"ring_problem({nodes}, {states})", ring_problem(nodes, states)))
-    print(f"performance() computes loss_margin up to N·n_x = {MAX_LOSS_STATES}")
+    print(f"performance() computes loss_margin, when asked for, up to N·n_x = {MAX_LOSS_STATES}")
     header = (
         "problem",
         "N·n_x",
@@ -59,11 +61,12 @@ def main() -> None:
         row += f" {margin.evaluations:>12} {elapsed:>12.2f}"
         if margin.value is not None:
             lossy = problem.with_options(DesignOptions(noise=NOISE, link_loss=margin.value / 2))
+            evaluation = Evaluation(lossy, gains)
             start = time.perf_counter()
-            radius = mean_square_radius(lossy, gains)
+            evaluation.mean_square_radius  # noqa: B018 (computed and kept)
             radius_time = time.perf_counter() - start
             start = time.perf_counter()
-            mse, note = lossy_mse(lossy, gains, lossy.link_loss, radius=radius)
+            mse, note = evaluation.lossy_mse()
             row += f" {radius_time:>12.2f} {time.perf_counter() - start:>12.2f}"
             if mse is None:
                 row += f"  ({note})"

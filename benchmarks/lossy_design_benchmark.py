@@ -39,7 +39,7 @@ def main() -> None:
     for nodes in (int(v) for v in arguments.nodes.split(",")):
         problem = lossy_ring_problem(nodes)
         start = time.perf_counter()
-        default = design(problem, DesignOptions(noise=noise))
+        default = design(problem, DesignOptions(noise=noise, loss_margin=True))  # the margin only when asked
         default_seconds = time.perf_counter() - start
         start = time.perf_counter()
         lossy = design(problem, DesignOptions(noise=noise, link_loss=loss, objective=arguments.objective))

@@ -7,9 +7,12 @@ import pytest
 from numpy.testing import assert_allclose
 
 from dse_engine import Gains, Problem, design, error_matrix
+from dse_engine.checks.evaluation import Evaluation
 from dse_engine.checks.loss import MARGIN_TOLERANCE, loss_floor, loss_margin
+from dse_engine.checks.performance import performance
 from dse_engine.checks.second_moment import SecondMoment, second_moment_map
 from dse_engine.examples import paper_problem
+from dse_engine.model.options import DesignOptions
 
 
 def random_ring(seed: int, nodes: int = 3, states: int = 2, unstable: float = 1.6) -> tuple[Problem, Gains]:
@@ -78,7 +81,7 @@ def test_the_structured_map_is_the_dense_kronecker_map(seed):
     problem, gains = random_ring(seed, nodes=3 + seed % 2, states=2 + seed % 3)
     rng = np.random.default_rng(seed)
     loss = rng.uniform(0, 1, len(problem.edges))
-    moment = SecondMoment(problem, gains)
+    moment = Evaluation(problem, gains).moment
     d = moment.size
     X = rng.standard_normal((d, d))
     # the dense map with per-edge probabilities, from second_moment_map
@@ -98,7 +101,7 @@ def test_the_spectral_radius_of_the_second_moment_map_is_that_of_the_dense_map(s
     problem, gains = random_ring(seed, nodes=4, states=3 + seed % 2)
     loss = np.full(len(problem.edges), 0.1)
     expected = np.max(np.abs(np.linalg.eigvals(dense_map(problem, gains, 0.1))))
-    assert SecondMoment(problem, gains).spectral_radius(loss).value == pytest.approx(expected, rel=1e-8)
+    assert Evaluation(problem, gains).moment.spectral_radius(loss).value == pytest.approx(expected, rel=1e-8)
 
 
 def test_the_formed_map_agrees_with_arpack_on_the_paper_case(monkeypatch):
@@ -109,7 +112,7 @@ def test_the_formed_map_agrees_with_arpack_on_the_paper_case(monkeypatch):
     problem = paper_problem("gb")
     gains = design(problem).numeric_gains(problem)
     loss = np.full(len(problem.edges), 0.001)
-    arpack = SecondMoment(problem, gains).spectral_radius(loss).value
+    arpack = Evaluation(problem, gains).moment.spectral_radius(loss).value
     formed = []
     original = SecondMoment._formed
 
@@ -119,7 +122,7 @@ def test_the_formed_map_agrees_with_arpack_on_the_paper_case(monkeypatch):
 
     monkeypatch.setattr(second_moment, "DENSE_AFTER", 1)
     monkeypatch.setattr(SecondMoment, "_formed", spy)
-    assert SecondMoment(problem, gains).spectral_radius(loss).value == pytest.approx(arpack, rel=1e-8)
+    assert Evaluation(problem, gains).moment.spectral_radius(loss).value == pytest.approx(arpack, rel=1e-8)
     assert len(formed) == 1
 
 
@@ -136,7 +139,7 @@ def test_the_structured_stationary_second_moment_is_the_dense_solve(seed):
     assert np.max(np.abs(np.linalg.eigvals(T))) < 1
     expected = np.linalg.solve(np.eye(d * d) - T, V.reshape(-1)).reshape(d, d)
     assert_allclose(
-        SecondMoment(problem, gains).stationary(loss, V), expected, rtol=0, atol=1e-8 * np.abs(expected).max()
+        Evaluation(problem, gains).moment.stationary(loss, V), expected, rtol=0, atol=1e-8 * np.abs(expected).max()
     )
 
 
@@ -152,7 +155,10 @@ def test_the_paper_designs_margin_agrees_with_a_dense_bisection(case, paper_desi
     assert margin.value == pytest.approx(dense_margin(problem, gains), abs=2e-3)
     assert margin.value <= loss_floor(problem)
     assert margin.value == pytest.approx(0.0099, abs=MARGIN_TOLERANCE)
-    assert result.performance.loss_margin == margin.value and result.performance.loss_floor == loss_floor(problem)
+    # a design reports it when asked for (options.loss_margin), and says how to ask otherwise
+    asked = performance(problem.with_options(DesignOptions(loss_margin=True)), gains)
+    assert asked.loss_margin == margin.value and asked.loss_floor == loss_floor(problem)
+    assert result.performance.loss_margin is None and "options.loss_margin = true" in result.performance.loss_note
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -194,7 +200,7 @@ def test_the_simulated_second_moment_stays_bounded_at_half_the_margin(paper_desi
     from dse_engine.simulation.stochastic import StochasticOptions, simulate_stochastic
 
     problem, result = paper_designs("gb")
-    margin = result.performance.loss_margin
+    margin = loss_margin(problem, result.numeric_gains(problem)).value
     options = StochasticOptions(noise={"process": 0.01, "measurement": 0.1}, link_loss=margin / 2, runs=50, seed=3)
     simulated = simulate_stochastic(problem, result.numeric_gains(problem), 2000, options)
     assert simulated.precision_note is None

@@ -223,23 +223,22 @@ def test_verified_gains_that_are_not_mean_square_stable_at_the_loss_end_not_foun
 
 def test_the_final_gains_exact_mean_square_test_is_computed_once(monkeypatch):
     """The ρ(T_p) the outcome rests on is the one performance reports: one computation for the final gains."""
-    from dse_engine.checks import loss
-    from dse_engine.synthesis import run
+    from dse_engine.checks.second_moment import SecondMoment
 
     problem = lossy_ring_problem(3).with_options(DesignOptions(link_loss=0.6))
     designed = design(problem)
     assert designed.outcome == "feasible", designed.message
     calls = []
+    real = SecondMoment.spectral_radius
 
-    def counted(*args, **kwargs):
-        calls.append(args)
-        return real(*args, **kwargs)
+    def counted(moment, loss, *args, **kwargs):
+        calls.append(loss.tolist())
+        return real(moment, loss, *args, **kwargs)
 
-    real = loss.mean_square_radius
-    monkeypatch.setattr(loss, "mean_square_radius", counted)
-    monkeypatch.setattr(run, "mean_square_radius", counted)
+    monkeypatch.setattr(SecondMoment, "spectral_radius", counted)
     identity = np.eye(problem.stacked_states)  # a Q that proves nothing: the outcome rests on the exact test alone
     point = Iterate(identity, identity, designed.gains.to_gains(problem))
     result = DesignRun(problem, None, None).conclude(point, "offered again")
-    assert result.outcome == "feasible" and len(calls) == 1
+    # at options.link_loss once (the margin's evaluations are at other, uniform probabilities)
+    assert result.outcome == "feasible" and calls.count(problem.link_loss.tolist()) == 1
     assert result.performance.mean_square_spectral_radius == designed.performance.mean_square_spectral_radius

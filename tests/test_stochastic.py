@@ -323,7 +323,7 @@ def test_bad_initial_states_and_inputs_name_their_field(arguments, field):
 
 
 def test_monte_carlo_with_lost_messages_agrees_with_the_exact_second_moment():
-    from dse_engine.checks.second_moment import lossy_steady_state_mse, mean_square_stable
+    from dse_engine.checks.evaluation import Evaluation
 
     # An unstable plant and neighbours that matter: losing messages changes the MSE by up to 30 %.
     problem = small_network(np.array([[1.2, 0.3], [-0.2, 0.8]]))
@@ -338,9 +338,10 @@ def test_monte_carlo_with_lost_messages_agrees_with_the_exact_second_moment():
     options = StochasticOptions(noise=NOISE, link_loss=link_loss, runs=200, seed=13)
     result = simulate_stochastic(problem, gains, 1000, options)
     setup = prepare(problem, options, 1000)
-    assert mean_square_stable(problem, gains, setup.loss)
-    exact = lossy_steady_state_mse(problem, gains, setup.noise, setup.loss)
-    lossless = lossy_steady_state_mse(problem, gains, setup.noise, np.zeros(4))
+    evaluation = Evaluation(problem, gains)
+    assert evaluation.mean_square(setup.loss).value < 1
+    exact, _ = evaluation.lossy_mse(setup.loss, setup.noise)
+    lossless, _ = evaluation.lossy_mse(np.zeros(4), setup.noise)
     stderr = np.array(list(result.steady_state_stderr.values()))
     assert np.max(np.abs(exact - lossless) / stderr) > 20  # the loss shows, far beyond Monte Carlo error
     for i, node_id in enumerate(problem.node_ids):
@@ -351,12 +352,13 @@ def test_monte_carlo_with_lost_messages_agrees_with_the_exact_second_moment():
 
 def test_the_paper_design_is_mean_square_unstable_from_about_one_percent_loss(paper_designs):
     from dse_engine.baselines.comparison import ComparisonOptions, compare
-    from dse_engine.checks.second_moment import mean_square_stable
+    from dse_engine.checks.evaluation import Evaluation
 
     problem, design = paper_designs("gb")
     edges = len(problem.edges)
-    assert mean_square_stable(problem, design.numeric_gains(problem), np.full(edges, 0.001))
-    assert not mean_square_stable(problem, design.numeric_gains(problem), np.full(edges, 0.01))
+    evaluation = Evaluation(problem, design.numeric_gains(problem))
+    assert evaluation.mean_square(np.full(edges, 0.001)).value < 1
+    assert not evaluation.mean_square(np.full(edges, 0.01)).value < 1
     noise = {"process": 0.01, "measurement": 0.1}
     for loss, stable in ((0.001, True), (0.01, False)):
         result = simulate_stochastic(
@@ -371,12 +373,14 @@ def test_the_paper_design_is_mean_square_unstable_from_about_one_percent_loss(pa
 
 @pytest.mark.slow
 def test_mean_square_stability_is_the_spectral_radius_of_the_second_moment_map(paper_designs):
-    from dse_engine.checks.second_moment import mean_square_stable, second_moment_map
+    from dse_engine.checks.evaluation import Evaluation
+    from dse_engine.checks.second_moment import second_moment_map
 
     problem, design = paper_designs("gb")
     edges = len(problem.edges)
+    evaluation = Evaluation(problem, design.numeric_gains(problem))
     for p in (0.001, 0.0095, 0.0105, 0.01):
-        stable = mean_square_stable(problem, design.numeric_gains(problem), np.full(edges, p))
+        stable = evaluation.mean_square(np.full(edges, p)).value < 1
         radius = np.max(
             np.abs(np.linalg.eigvals(second_moment_map(problem, design.numeric_gains(problem), np.full(edges, p))))
         )
@@ -485,14 +489,15 @@ def test_a_mean_far_from_the_exact_value_is_flagged_with_its_standard_errors():
 
 
 def test_the_exact_lossy_mse_beyond_the_dense_size_matches_the_dense_second_moment():
-    from dse_engine.checks.second_moment import MAX_STACKED_STATES, noise_input, second_moment_map
+    from dse_engine.checks.evaluation import DENSE_MOMENT_STATES
+    from dse_engine.checks.second_moment import noise_input, second_moment_map
 
     # A ring of 32 scalar nodes (N·n_x = 32 > 30): the simulation takes the matrix-free second-moment map.
     N = 32
     ids = [str(i + 1) for i in range(N)]
     edges = [(ids[i], ids[(i + 1) % N]) for i in range(N)]
     problem = Problem.build([[0.9]], [[[1.0]]] * N, edges, node_ids=ids)
-    assert problem.stacked_states > MAX_STACKED_STATES
+    assert problem.stacked_states > DENSE_MOMENT_STATES
     W = 0.5 * np.eye(N) + 0.5 * np.roll(np.eye(N), -1, axis=1)  # node i averages itself and its predecessor
     gains = Gains(W, tuple(np.array([[-0.3]]) for _ in range(N)), tuple(np.zeros((1, 1)) for _ in range(N)))
     options = StochasticOptions(noise={"process": 0.01, "measurement": 0.1}, link_loss=0.3, runs=2)

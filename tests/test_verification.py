@@ -436,11 +436,11 @@ def test_the_blocked_stein_solver_declines_an_eigenvalue_at_minus_one():
 
 
 def test_verify_gives_the_same_verdict_with_the_blocked_stein_solver(monkeypatch, paper_designs):
-    from dse_engine.checks import verification
+    from dse_engine.checks import evaluation
 
     problem, result = paper_designs("gb")
     reference = verify(problem, result.gains)
-    monkeypatch.setattr(verification, "BLOCKED_STEIN_SIZE", 1)
+    monkeypatch.setattr(evaluation, "BLOCKED_STEIN_STATES", 1)
     blocked = verify(problem, result.gains)
     assert blocked.passed == reference.passed
     assert_allclose(blocked.lyapunov_decrease, reference.lyapunov_decrease, rtol=1e-6)

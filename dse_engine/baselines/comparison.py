@@ -30,9 +30,9 @@ from scipy.linalg import block_diag
 
 from dse_engine.baselines.kcf import COVARIANCE_LIMIT, KalmanConsensus, default_consensus_gain
 from dse_engine.checks.detectability import is_detectable
+from dse_engine.checks.evaluation import EXACT_LOSSY_STATES, Evaluation
 from dse_engine.checks.information_floor import InformationFloorError, information_floor_mse
 from dse_engine.checks.kalman import KalmanError, steady_state_predictor
-from dse_engine.checks.second_moment import mean_square_stable
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains
 from dse_engine.model.matrices import Matrix
@@ -45,7 +45,6 @@ from dse_engine.simulation.stochastic import (
     StochasticLimits,
     StochasticOptions,
     design_system,
-    exact_steady_state_mse,
     noise_scale,
     prepare,
     statistics_fields,
@@ -188,9 +187,13 @@ def _linear(
 
 
 def _design(problem: Problem, gains: Gains, setup: Setup, x0: Matrix) -> EstimatorResult:
-    exact = exact_steady_state_mse(problem, gains, setup.noise)
+    evaluation = Evaluation(problem, gains)
+    exact = evaluation.node_mse(setup.noise)
     result = _linear(design_system(problem, gains), setup, x0, problem.node_ids, exact)
-    if result.status == "ok" and np.any(setup.loss > 0) and mean_square_stable(problem, gains, setup.loss) is False:
+    # the exact mean-square test up to the size of a simulation's: ρ(T_p) at the request's loss
+    exact_test = np.any(setup.loss > 0) and problem.stacked_states <= EXACT_LOSSY_STATES
+    radius = evaluation.mean_square(setup.loss).value if exact_test else None
+    if result.status == "ok" and radius is not None and not radius < 1:
         message = "not mean-square stable with these loss probabilities: steady_state_mse is not a stationary value"
         result = result.model_copy(update={"message": message})
     return result

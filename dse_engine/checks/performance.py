@@ -12,26 +12,20 @@ min-variance SDP minimises (there δ = 1), re-checked here for any Q.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
-from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
 from dse_engine.checks.detectability import unobservable_subspace
+from dse_engine.checks.evaluation import Evaluation, evaluate, spectral_radius
+from dse_engine.checks.evaluation import noise_covariance as noise_covariance  # where the figures' callers look
+from dse_engine.checks.evaluation import steady_state_covariance as steady_state_covariance
 from dse_engine.checks.information_floor import InformationFloorError, information_floor_mse
 from dse_engine.checks.kalman import KalmanError, steady_state_predictor
 from dse_engine.checks.loss import certified_mean_square_rate, loss_figures, lossy_mse_bound
 from dse_engine.checks.quality import Certificate, Performance
-from dse_engine.checks.verification import (
-    ErrorDynamics,
-    certified_rate,
-    error_dynamics,
-    lyapunov_decrease,
-    spectral_radius,
-)
-from dse_engine.model.gains import Gains, error_matrix
+from dse_engine.checks.verification import certified_rate, lyapunov_decrease
+from dse_engine.model.gains import GainsLike
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
 
@@ -93,67 +87,38 @@ def _two_norm(matrix: Matrix, start: Matrix | None = None) -> tuple[float, Matri
         return float(np.linalg.norm(matrix, 2)), None
 
 
-def noise_covariance(problem: Problem, gains: Gains) -> Matrix:
-    """V = (1⊗I) Σ_w (1⊗I)ᵀ + blkdiag(L_i Σ_i L_iᵀ), the covariance of the noise driving e."""
-    noise = problem.noise
-    N, n = problem.n_nodes, problem.n_states
-    V = np.kron(np.ones((N, N)), noise.process)
-    for i, (gain, sigma) in enumerate(zip(gains.L, noise.measurement, strict=True)):
-        V[i * n : (i + 1) * n, i * n : (i + 1) * n] += gain @ sigma @ gain.T
-    return V
-
-
-def steady_state_covariance(S: Matrix, V: Matrix, radius: float | None = None) -> Matrix | None:
-    """Σ_e with Σ_e = S Σ_e Sᵀ + V (requires ρ(S) < 1; ``radius`` is ρ(S) if known); None when it cannot be computed."""
-    if not (spectral_radius(S) if radius is None else radius) < 1:
-        return None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", LinAlgWarning)
-        covariance = solve_discrete_lyapunov(S, V)
-    covariance = (covariance + covariance.T) / 2
-    return covariance if np.all(np.isfinite(covariance)) else None
-
-
-def node_mse(problem: Problem, covariance: Matrix) -> dict[str, float]:
-    n = problem.n_states
-    return {
-        node_id: float(np.trace(covariance[i * n : (i + 1) * n, i * n : (i + 1) * n]))
-        for i, node_id in enumerate(problem.node_ids)
-    }
-
-
-def mse_bound(problem: Problem, gains: Gains, Q: Matrix, S: Matrix | None = None) -> float | None:
+def mse_bound(problem: Problem, gains: GainsLike | Evaluation, Q: Matrix) -> float | None:
     """tr(V Q)/δ with δ = λ_min(Q − SᵀQS) less its rounding bound; None if δ ≤ 0 (no bound) or no noise.
 
-    ``S``: the gains' error matrix, if already built.
+    ``gains`` may be their :class:`~dse_engine.checks.evaluation.Evaluation`, whose S it reuses.
     """
     if problem.noise is None:
         return None
-    S = error_matrix(problem, gains) if S is None else S
+    evaluation = evaluate(problem, gains)
     Q = (Q + Q.T) / 2
-    decrease, rounding = lyapunov_decrease(S, Q)
+    decrease, rounding = lyapunov_decrease(evaluation.S, Q)
     if not decrease - rounding > 0 or np.linalg.eigvalsh(Q)[0] <= 0:
         return None
-    return float(np.trace(noise_covariance(problem, gains) @ Q)) / (decrease - rounding)
+    return float(np.trace(noise_covariance(problem, evaluation.gains) @ Q)) / (decrease - rounding)
 
 
 def certificate(
-    problem: Problem, gains: Gains, Q: Matrix, lyapunov: str, S: Matrix | None = None
+    problem: Problem, gains: GainsLike | Evaluation, Q: Matrix, lyapunov: str
 ) -> tuple[Certificate, list[str]]:
     """The bounds ``Q`` proves for these gains, each recomputed; notes say which bound ``Q`` does not give.
 
     A note is no failure: the gains are verified from S alone, and a note only says that the design's own
     ``Q`` proves less than they do (a Q of the start is often not a Lyapunov matrix of the final S).
-    ``S``: the gains' error matrix, if already built (by their verification).
+    ``gains`` may be their Evaluation (their verification's), whose figures it reuses.
     """
+    evaluation = evaluate(problem, gains)
     notes = []
-    S = error_matrix(problem, gains) if S is None else S
-    rate = certified_rate(S, Q)
+    rate = certified_rate(evaluation.S, Q)
     if rate is None or not rate < 1:
         detail = "is not positive definite" if rate is None else f"gives λ = {rate:.6g}"
         notes.append(f"the design's own Q does not bound the decay rate below 1 (it {detail}), so rate_bound is null")
         rate = None
-    bound = mse_bound(problem, gains, Q, S)
+    bound = mse_bound(problem, evaluation, Q)
     if problem.noise is not None and bound is None:
         notes.append(
             "the design's own Q does not bound the MSE (Q − SᵀQS is not positive definite in floating point),"
@@ -161,13 +126,13 @@ def certificate(
         )
     lossy: dict = {}
     if problem.link_loss is not None:
-        lossy = _lossy_certificate(problem, gains, Q, S, notes)
+        lossy = _lossy_certificate(problem, evaluation, Q, notes)
     return Certificate(lyapunov=lyapunov, rate_bound=rate, mse_bound=bound, **lossy), notes
 
 
-def _lossy_certificate(problem: Problem, gains: Gains, Q: Matrix, S: Matrix, notes: list[str]) -> dict:
+def _lossy_certificate(problem: Problem, evaluation: Evaluation, Q: Matrix, notes: list[str]) -> dict:
     """mean_square_rate and lossy_mse_bound that Q proves at options.link_loss, recomputed; notes when it does not."""
-    rate = certified_mean_square_rate(problem, gains, Q, S)
+    rate = certified_mean_square_rate(problem, evaluation, Q)
     if rate is None or not rate < 1:
         detail = "is not positive definite" if rate is None else f"gives λ = {rate:.6g}"
         notes.append(
@@ -175,7 +140,7 @@ def _lossy_certificate(problem: Problem, gains: Gains, Q: Matrix, S: Matrix, not
             " so mean_square_rate is null; performance.mean_square_spectral_radius is the exact test"
         )
         rate = None
-    bound = lossy_mse_bound(problem, gains, Q, S)
+    bound = lossy_mse_bound(problem, evaluation, Q)
     if problem.noise is not None and bound is None:
         notes.append("the design's own Q does not bound the lossy steady-state MSE, so lossy_mse_bound is null")
     return {"mean_square_rate": rate, "lossy_mse_bound": bound}
@@ -193,27 +158,20 @@ def centralized_kalman_mse(problem: Problem) -> dict[str, float] | None:
     return dict.fromkeys(problem.node_ids, predictor.mse)
 
 
-def performance(
-    problem: Problem, gains: Gains, dynamics: ErrorDynamics | None = None, mean_square: float | None = None
-) -> Performance:
-    """The figures of ``gains``; ``dynamics`` is their S and ρ(S) if already computed (by their verification),
-    ``mean_square`` their ρ(T_p) at options.link_loss (by the exact test the outcome rests on)."""
-    dynamics = error_dynamics(problem, gains) if dynamics is None else dynamics
-    S, radius = dynamics.S, dynamics.spectral_radius
-    settling, peak = transient(S)
-    mse = None
-    if problem.noise is not None:
-        covariance = steady_state_covariance(S, noise_covariance(problem, gains), radius)
-        mse = node_mse(problem, covariance) if covariance is not None else None
+def performance(problem: Problem, gains: GainsLike | Evaluation) -> Performance:
+    """The figures of ``gains``, read from their Evaluation (pass it to reuse what their verification and the
+    exact test the outcome rests on computed). The loss margin only when asked for (:func:`loss_figures`)."""
+    evaluation = evaluate(problem, gains)
+    settling, peak = transient(evaluation.S)
     return Performance(
-        spectral_radius=radius,
+        spectral_radius=evaluation.spectral_radius,
         settling_steps=settling,
         peak_gain=peak,
         rate_floor=rate_floor(problem),
-        steady_state_mse=mse,
+        steady_state_mse=evaluation.steady_state_mse,
         centralized_kalman_mse=centralized_kalman_mse(problem),
         information_floor_mse=_information_floor(problem),
-        **loss_figures(problem, gains, S, radius, mean_square),
+        **loss_figures(problem, evaluation),
     )
 
 

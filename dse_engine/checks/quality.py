@@ -76,8 +76,9 @@ class Performance(BaseModel):
         None,
         description=(
             "The largest probability p, to 10⁻³, with which every message may be lost (independently per edge and"
-            " step) while the errors stay mean-square stable on all of [0, p]; 1 if stable at p = 1. Null with"
-            " loss_note saying why."
+            " step) while the errors stay mean-square stable on all of [0, p]; 1 if stable at p = 1. Computed when"
+            " asked for: with options.loss_margin = true or options.link_loss, up to N·n_x = 400. Null otherwise,"
+            " with loss_note saying why (and how to ask)."
         ),
     )
     loss_floor: float | None = Field(

@@ -11,8 +11,8 @@ a linear map T of Σ. The errors are mean-square stable iff ρ(T) < 1; the stati
 Σ then solves (I − T) vec Σ = vec(F Ψ Fᵀ). T maps positive semidefinite matrices to
 positive semidefinite ones, so ρ(T) < 1 iff X − T(X) = I has a positive definite
 solution X (a Lyapunov theorem for positive maps): one linear solve, no eigenvalues.
-T is (N·n)² × (N·n)², so it is formed densely for small networks only
-(``MAX_STACKED_STATES``). Beyond, :class:`SecondMoment` applies T without forming it:
+T is (N·n)² × (N·n)², so it is formed densely for small networks only (the sizes are
+:mod:`dse_engine.checks.evaluation`'s). Beyond, :class:`SecondMoment` applies T without forming it:
 G_k = E_i K_k (E_i − E_j)ᵀ changes block row i only, so G_k X G_kᵀ is the single
 block (i, i) = K_k (X_ii − X_ij − X_ji + X_jj) K_kᵀ and one application of T costs one
 S̄ X S̄ᵀ plus n³ per edge. ρ(T) is then found by Arnoldi (ARPACK) on the symmetric X, and the
@@ -37,8 +37,6 @@ from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
 
-MAX_STACKED_STATES = 30  # N·n_x; T is then 900 × 900
-MAX_STRUCTURED_STATES = 1_000  # N·n_x for the matrix-free T: 10⁶ unknowns in vec X
 EIGEN_TOLERANCE = 1e-9  # relative accuracy of ρ(T) asked of ARPACK
 EIGEN_BASIS = 15  # ARPACK's Krylov basis (ncv): at N·n_x = 400, 30 took 2–3 times as long for as many steps
 EIGEN_RESTARTS = 100  # ARPACK's restarts per try: converged runs in the loss benchmark took ≤ 65
@@ -69,13 +67,7 @@ def loss_operators(problem: Problem, gains: Gains) -> tuple[Matrix, list[Matrix]
 
 def second_moment_map(problem: Problem, gains: Gains, loss: Matrix) -> Matrix:
     """T with vec(T(Σ)) = T vec(Σ), row-major vec."""
-    S, changes = loss_operators(problem, gains)
-    mean = S + sum((p * G for p, G in zip(loss, changes, strict=True)), np.zeros_like(S))
-    T = np.kron(mean, mean)
-    for p, G in zip(loss, changes, strict=True):
-        if p > 0:
-            T += p * (1 - p) * np.kron(G, G)
-    return T
+    return SecondMoment(problem, error_matrix(problem, gains)).formed(np.asarray(loss, dtype=float))
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,17 +79,18 @@ class Radius:
 
 
 class SecondMoment:
-    """The second-moment map T of one set of gains, applied without forming it.
+    """The second-moment map T of the error matrix ``S`` of one set of gains, applied without forming it
+    (one per gains: :attr:`dse_engine.checks.evaluation.Evaluation.moment`).
 
     ``loss`` is always one probability per edge of ``problem.edges``. The loss of
     edge k = (j → i) changes block row i of S only (G_k = E_i K_k (E_i − E_j)ᵀ with
     K_k = S_ij), so G_k X G_kᵀ is zero outside block (i, i).
     """
 
-    def __init__(self, problem: Problem, gains: Gains, S: Matrix | None = None):
+    def __init__(self, problem: Problem, S: Matrix):
         n = problem.n_states
         self.n, self.N = n, problem.n_nodes
-        self.S = error_matrix(problem, gains) if S is None else S
+        self.S = S
         self.sources = np.array([j for j, _ in problem.edges], dtype=int)
         self.targets = np.array([i for _, i in problem.edges], dtype=int)
         blocks = self.S.reshape(self.N, n, self.N, n)
@@ -122,6 +115,19 @@ class SecondMoment:
             blocks[i, :, i, :] += change
             blocks[i, :, j, :] -= change
         return mean
+
+    def formed(self, loss: Matrix) -> Matrix:
+        """T itself, (N·n)² × (N·n)²: S̄ ⊗ S̄ + Σ_k p_k (1 − p_k) G_k ⊗ G_k, for small networks only."""
+        n = self.n
+        mean = self.mean(loss)
+        T = np.kron(mean, mean)
+        for k, (j, i) in enumerate(zip(self.sources, self.targets, strict=True)):
+            if loss[k] > 0:
+                G = np.zeros_like(mean)
+                G[i * n : (i + 1) * n, i * n : (i + 1) * n] = self.couplings[k]
+                G[i * n : (i + 1) * n, j * n : (j + 1) * n] = -self.couplings[k]
+                T += loss[k] * (1 - loss[k]) * np.kron(G, G)
+        return T
 
     def apply(self, X: Matrix, loss: Matrix, mean: Matrix | None = None) -> Matrix:
         """T(X) = S̄ X S̄ᵀ + Σ_k p_k (1 − p_k) G_k X G_kᵀ; ``mean`` is S̄ if already built."""
@@ -325,52 +331,3 @@ def noise_input(problem: Problem, gains: Gains, noise: Noise) -> Matrix:
     n, N = problem.n_states, problem.n_nodes
     F = np.hstack([np.tile(np.eye(n), (N, 1)), block_diag(*gains.L)])
     return F @ block_diag(noise.process, noise.stacked_measurement()) @ F.T
-
-
-def lossy_steady_state_mse(problem: Problem, gains: Gains, noise: Noise | None, loss: Matrix) -> Matrix | None:
-    """E‖x − x̂_i‖² in steady state with loss probabilities ``loss`` (one per edge), per node.
-
-    Exact by a dense solve up to N·n_x = MAX_STACKED_STATES, by :class:`SecondMoment`
-    (to SOLVE_TOLERANCE) up to MAX_STRUCTURED_STATES. None when the errors are not
-    mean-square stable, when N·n_x exceeds MAX_STRUCTURED_STATES, or when the
-    iterative solvers do not converge within their budgets.
-    """
-    n, N = problem.n_states, problem.n_nodes
-    d = n * N
-    loss = np.asarray(loss, dtype=float)
-    if d > MAX_STRUCTURED_STATES:
-        return None
-    if d > MAX_STACKED_STATES:
-        moment = SecondMoment(problem, gains)
-        radius = moment.spectral_radius(loss)
-        if radius.value is None or not radius.value < 1:
-            return None
-        if noise is None:
-            return np.zeros(N)
-        sigma = moment.stationary(loss, noise_input(problem, gains, noise))
-        if sigma is None:
-            return None
-    else:
-        T = second_moment_map(problem, gains, loss)
-        if not _stable(T, d):
-            return None
-        if noise is None:
-            return np.zeros(N)
-        sigma = np.linalg.solve(np.eye(d * d) - T, noise_input(problem, gains, noise).reshape(-1)).reshape(d, d)
-    return np.array([np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(N)])
-
-
-def _stable(T: Matrix, d: int) -> bool:
-    try:
-        X = np.linalg.solve(np.eye(d * d) - T, np.eye(d).reshape(-1)).reshape(d, d)
-    except np.linalg.LinAlgError:  # ρ(T) = 1 exactly
-        return False
-    return bool(np.all(np.isfinite(X)) and np.linalg.eigvalsh((X + X.T) / 2)[0] > 0)
-
-
-def mean_square_stable(problem: Problem, gains: Gains, loss: Matrix) -> bool | None:
-    """Whether E‖e(t)‖² stays bounded with these loss probabilities; None for large networks."""
-    d = problem.n_states * problem.n_nodes
-    if d > MAX_STACKED_STATES:
-        return None
-    return _stable(second_moment_map(problem, gains, np.asarray(loss, dtype=float)), d)

@@ -13,30 +13,29 @@ within rounding of) 1, the Stein solver still returns an X ≻ 0, huge along the
 critical direction, whose *relative* residual is tiny; its absolute decrease
 X − SᵀXS is then nowhere near I.
 
-:func:`verify_gains` also returns what the check computed from the gains, S and ρ(S)
-(:class:`ErrorDynamics`), so that a design checks its final gains once and its
+:func:`verify_gains` also returns the gains' :class:`~dse_engine.checks.evaluation.Evaluation`, which
+keeps S, ρ(S) and the Stein solution, so that a design checks its final gains once and its
 figures (:mod:`dse_engine.checks.performance`) reuse them.
 """
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
-from dse_engine.checks.stein import solve_stein
-from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
+from dse_engine.checks.evaluation import Evaluation
+from dse_engine.checks.evaluation import lyapunov_certificate as lyapunov_certificate  # the Stein certificate
+from dse_engine.checks.evaluation import spectral_radius as spectral_radius
+from dse_engine.model.gains import Gains, GainsLike
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
 
 ROW_SUM_TOLERANCE = 1e-9
 MIN_DECREASE = 0.5  # λ_min(X − SᵀXS) must reach this; the exact solution gives 1
 ROUNDING_SAFETY = 100.0  # margin over the first-order rounding bound of SᵀXS
-BLOCKED_STEIN_SIZE = 200  # from this N·n_x on, the blocked Stein solver (5× faster at 1000)
 
 
 class Verification(BaseModel):
@@ -55,25 +54,6 @@ class Verification(BaseModel):
 
     def to_dict(self) -> dict[str, Any]:
         return self.model_dump(mode="json")
-
-
-def spectral_radius(S: Matrix) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(S)))) if S.size else 0.0
-
-
-def lyapunov_certificate(S: Matrix) -> Matrix | None:
-    """X solving SᵀXS − X = −I (symmetrised), or None when the solver cannot produce one."""
-    try:
-        with warnings.catch_warnings():
-            # Ill-conditioning is judged by lyapunov_decrease, not by a warning.
-            warnings.simplefilter("ignore", LinAlgWarning)
-            X = solve_stein(S, np.eye(S.shape[0])) if S.shape[0] >= BLOCKED_STEIN_SIZE else None
-            if X is None:  # small, or the blocked solver declined: scipy's own
-                X = solve_discrete_lyapunov(S.T, np.eye(S.shape[0]))
-    except (np.linalg.LinAlgError, ValueError):
-        return None
-    X = (X + X.T) / 2
-    return X if np.all(np.isfinite(X)) else None
 
 
 def certified_rate(S: Matrix, Q: Matrix) -> float | None:
@@ -128,37 +108,26 @@ def check_structure(problem: Problem, W: Matrix) -> tuple[bool, float, list[str]
     return not reasons, row_error, reasons
 
 
-@dataclass(frozen=True, eq=False)
-class ErrorDynamics:
-    """The error matrix S = W⊗A + LC − M̄ of one set of gains, built from them alone, and ρ(S)."""
-
-    gains: Gains
-    S: Matrix
-    spectral_radius: float
-
-    def of(self, gains: Gains) -> bool:
-        """Whether these are the figures of ``gains``: the same object or entrywise the same matrices."""
-        mine = self.gains
-        return gains is mine or all(
-            np.array_equal(a, b) for a, b in zip((gains.W, *gains.L, *gains.M), (mine.W, *mine.L, *mine.M), strict=True)
-        )
+ErrorDynamics = Evaluation  # the synthesis stages' name for the Evaluation of a point's gains
 
 
-def error_dynamics(problem: Problem, gains: GainsLike) -> ErrorDynamics:
-    """S and ρ(S) of ``gains``, from the gains alone."""
-    gains = as_gains(problem, gains)
-    S = error_matrix(problem, gains)
-    return ErrorDynamics(gains, S, spectral_radius(S))
+def error_dynamics(problem: Problem, gains: GainsLike) -> Evaluation:
+    """The Evaluation of ``gains``, whose S and ρ(S) are built from the gains alone."""
+    return Evaluation(problem, gains)
 
 
 @dataclass(frozen=True, eq=False)
 class GainsCheck:
-    """:func:`verify_gains`'s answer: the :class:`Verification` and the S and ρ(S) it was computed from."""
+    """:func:`verify_gains`'s answer: the :class:`Verification` and the Evaluation it read S, ρ(S) and X from."""
 
-    dynamics: ErrorDynamics
+    dynamics: Evaluation
     rate: float | None  # the rate checked; None: plain stability
     verification: Verification
-    stein: Matrix | None = None  # the X it computed: X − (S/rate)ᵀX(S/rate) = I (S itself without a rate)
+
+    @property
+    def stein(self) -> Matrix | None:
+        """The X it checked: X − (S/rate)ᵀX(S/rate) = I (S itself without a rate)."""
+        return self.dynamics.stein(self.rate)
 
     @property
     def passed(self) -> bool:
@@ -180,10 +149,10 @@ def verify(problem: Problem, gains: GainsLike, rate: float | None = None) -> Ver
     return verify_gains(problem, gains, rate).verification
 
 
-def verify_gains(problem: Problem, gains: GainsLike | ErrorDynamics, rate: float | None = None) -> GainsCheck:
-    """:func:`verify`, keeping S and ρ(S); given an :class:`ErrorDynamics` (of :func:`error_dynamics`) it
-    checks those gains and reuses their S and ρ(S) instead of building them again."""
-    dynamics = gains if isinstance(gains, ErrorDynamics) else error_dynamics(problem, gains)
+def verify_gains(problem: Problem, gains: GainsLike | Evaluation, rate: float | None = None) -> GainsCheck:
+    """:func:`verify`, keeping the gains' Evaluation; given one it checks those gains and reuses what it has
+    computed (S, ρ(S), the Stein solution at ``rate``) instead of computing it again."""
+    dynamics = gains if isinstance(gains, Evaluation) else error_dynamics(problem, gains)
     structure_ok, row_error, reasons = check_structure(problem, dynamics.gains.W)
     S, rho = dynamics.S, dynamics.spectral_radius
     if rate is None:
@@ -194,7 +163,7 @@ def verify_gains(problem: Problem, gains: GainsLike | ErrorDynamics, rate: float
         scaled, named = S / rate, "(S/rate)"
         if not rho < rate:
             reasons.append(f"ρ(S) = {rho:.9g} ≥ {rate:.9g}: the claimed rate is not reached")
-    X = lyapunov_certificate(scaled)
+    X = dynamics.stein(rate)
     min_eigenvalue = decrease = rounding = None
     if X is None:
         reasons.append(f"the Stein equation {named}ᵀX{named} − X = −I has no usable solution")
@@ -222,7 +191,7 @@ def verify_gains(problem: Problem, gains: GainsLike | ErrorDynamics, rate: float
         structure_ok=structure_ok,
         reasons=tuple(reasons),
     )
-    return GainsCheck(dynamics, rate, verification, X)
+    return GainsCheck(dynamics, rate, verification)
 
 
 def final_check(problem: Problem, gains: Gains, check: GainsCheck | None = None) -> GainsCheck:

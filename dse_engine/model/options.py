@@ -137,3 +137,12 @@ class DesignOptions(BaseModel):
             " min_variance minimises a bound on the lossy steady-state MSE. Block-diagonal programs only."
         ),
     )
+    loss_margin: bool = Field(
+        False,
+        description=(
+            "Also compute performance.loss_margin, the largest uniform loss probability the designed gains stay"
+            " mean-square stable at (up to N·n_x = 400; about ten spectral radii of the second-moment map, the"
+            " costliest figure of a large design). Computed anyway when options.link_loss is given; otherwise"
+            " loss_margin is null and loss_note says how to ask."
+        ),
+    )

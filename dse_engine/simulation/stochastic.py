@@ -24,12 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.linalg import block_diag, solve_discrete_lyapunov
+from scipy.linalg import block_diag
 
+from dse_engine.checks.evaluation import EXACT_LOSSY_STATES, NOT_MEAN_SQUARE_STABLE, Evaluation, evaluate
 from dse_engine.checks.fourth_moment import fourth_moment
-from dse_engine.checks.loss import lossy_mse
-from dse_engine.checks.second_moment import MAX_STACKED_STATES, SecondMoment, lossy_steady_state_mse
-from dse_engine.checks.verification import spectral_radius
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
 from dse_engine.model.matrices import Matrix
@@ -128,10 +126,9 @@ def prepare(
     return Setup(steps=steps, runs=options.runs, seed=options.seed, noise=noise, loss=loss)
 
 
-EXACT_LOSSY_STATES = 100  # N·n_x up to which a simulation computes the exact lossy MSE (as performance() does)
 TRUST_STANDARD_ERRORS = 4.0  # a Monte Carlo mean further than this from the exact value is not to be trusted
 TRUST_MIN_RUNS = 10  # below, the standard error is itself too rough to judge the mean by
-UNSTABLE = "not mean-square stable with these loss probabilities"
+UNSTABLE = NOT_MEAN_SQUARE_STABLE
 
 
 class LinearErrorSystem:
@@ -205,22 +202,10 @@ def design_system(problem: Problem, gains: Gains) -> LinearErrorSystem:
     )
 
 
-def exact_steady_state_mse(problem: Problem, gains: GainsLike, noise: Noise | None) -> Matrix | None:
-    """tr of node i's block of Σ = S Σ Sᵀ + F Ψ Fᵀ, F = [1⊗I, blkdiag(L_i)], Ψ = blkdiag(Σ_w, Σ_v).
-
-    The stationary E‖x − x̂_i‖² without lost messages; None when ρ(S) ≥ 1.
-    """
-    gains = as_gains(problem, gains)
-    n, N = problem.n_states, problem.n_nodes
-    S = error_matrix(problem, gains)
-    if noise is None:
-        return np.zeros(N) if spectral_radius(S) < 1 else None
-    if spectral_radius(S) >= 1:
-        return None
-    F = np.hstack([np.tile(np.eye(n), (N, 1)), block_diag(*gains.L)])
-    psi = block_diag(noise.process, noise.stacked_measurement())
-    sigma = solve_discrete_lyapunov(S, F @ psi @ F.T)
-    return np.array([np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]) for i in range(N)])
+def exact_steady_state_mse(problem: Problem, gains: GainsLike | Evaluation, noise: Noise | None) -> Matrix | None:
+    """tr of node i's block of Σ = S Σ Sᵀ + V (:meth:`Evaluation.node_mse`): the stationary E‖x − x̂_i‖² without
+    lost messages under ``noise`` (None: problem.noise; zero without any); None when ρ(S) ≥ 1."""
+    return evaluate(problem, gains).node_mse(noise)
 
 
 def noise_scale(noise: Noise | None) -> float:
@@ -328,29 +313,18 @@ def initial_errors(
 
 
 def _lossy_exact(
-    problem: Problem, gains: Gains, setup: Setup, exact: Matrix | None
+    problem: Problem, evaluation: Evaluation, setup: Setup, exact: Matrix | None
 ) -> tuple[Matrix | None, str | None]:
     """The stationary E‖x − x̂_i‖² per node with the request's loss probabilities, or None and why not.
 
-    Dense up to MAX_STACKED_STATES, by the matrix-free second-moment map up to EXACT_LOSSY_STATES.
+    Up to EXACT_LOSSY_STATES, routed by size as every exact lossy MSE (:meth:`Evaluation.lossy_mse`).
     """
     if not np.any(setup.loss > 0):
         return exact, None if exact is not None else "ρ(S) ≥ 1"
     size = problem.stacked_states
-    if size <= MAX_STACKED_STATES:
-        values = lossy_steady_state_mse(problem, gains, setup.noise, setup.loss)
-        return values, None if values is not None else UNSTABLE  # dense: None only when unstable
     if size > EXACT_LOSSY_STATES:
         return None, f"N·n_x = {size} exceeds {EXACT_LOSSY_STATES}, the size of a simulation's exact lossy MSE"
-    radius = SecondMoment(problem, gains).spectral_radius(setup.loss).value
-    if radius is None:
-        return None, "the spectral radius of the second-moment map did not converge"
-    if not radius < 1:
-        return None, UNSTABLE
-    if setup.noise is None:
-        return np.zeros(problem.n_nodes), None
-    values, _ = lossy_mse(problem, gains, setup.loss, radius=radius, noise=setup.noise)
-    return values, None if values is not None else "the stationary second moment did not converge"
+    return evaluation.lossy_mse(setup.loss, setup.noise)
 
 
 def trust_note(
@@ -426,16 +400,17 @@ def simulate_stochastic(
     if inputs is not None:
         _input_sequence(problem, inputs, steps if 0 <= steps <= bounds.max_steps else 0, errors)
     setup = prepare(problem, options, steps, limits=limits, errors=errors)
+    evaluation = Evaluation(problem, gains)
     system = design_system(problem, gains)
     blocks = e0.reshape(setup.runs, problem.n_nodes, problem.n_states)
     squared0 = np.einsum("rbk,rbk->rb", blocks, blocks)
-    exact = exact_steady_state_mse(problem, gains, setup.noise)
+    exact = evaluation.node_mse(setup.noise)
     threshold = divergence_threshold(squared0, noise_scale(setup.noise), None if exact is None else exact.max())
     draws = setup.draws(problem.stacked_states + problem.n_states + len(problem.edges))
     stats = monte_carlo(system.advance, e0, squared0, draws, threshold)
     ids = problem.node_ids
     # model_construct: the engine's own numbers need no validation (it costs ~0.2 s for 10⁴ steps).
-    lossy, reason = _lossy_exact(problem, gains, setup, exact)
+    lossy, reason = _lossy_exact(problem, evaluation, setup, exact)
     note = divergence_note(stats, threshold)
     if note is None and reason == UNSTABLE:
         note = (

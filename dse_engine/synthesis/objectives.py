@@ -29,14 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dse_engine.checks.loss import (
-    certified_mean_square_rate,
-    loss_floor,
-    lossy_mse,
-    mean_square_radius,
-    mean_square_refusal,
-)
-from dse_engine.checks.performance import noise_covariance, rate_floor, steady_state_covariance
+from dse_engine.checks.loss import certified_mean_square_rate, loss_floor, mean_square_refusal
+from dse_engine.checks.performance import rate_floor
 from dse_engine.checks.verification import GainsCheck, certified_rate, error_dynamics, spectral_radius, verify_gains
 from dse_engine.model.gains import Gains
 from dse_engine.model.problem import Problem
@@ -80,7 +74,7 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
     problem = run.problem
     if target >= 1 and accept_plain:
         report, point, check = plain_design(run)
-        if check is not None and check.passed and mean_square_refusal(problem, point.gains, check.S) is None:
+        if check is not None and check.passed and mean_square_refusal(problem, check.dynamics) is None:
             return Start(point, "from the block-diagonal SDP", check=check)
         if report.infeasible:
             return Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(problem, None))
@@ -207,7 +201,7 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
     default = None
     if with_default and options.rate is None:
         _, plain, plain_check = plain_design(run)
-        if plain_check is not None and plain_check.passed and mean_square_refusal(problem, plain.gains) is None:
+        if plain_check is not None and plain_check.passed and not mean_square_refusal(problem, plain_check.dynamics):
             default = (plain, plain_check)
     search = new_search(run, quick=True)  # a dozen solves, every answer verified: Clarabel's quick settings
     floor, (tolerance, steps) = rate_floor(problem), bisection_bracket(problem.stacked_states)
@@ -255,10 +249,10 @@ _DEFAULT_HOW = "from the block-diagonal SDP, the default design's: no faster gai
 
 def _speed(problem: Problem, candidate: tuple[Iterate, GainsCheck]) -> float:
     """What fastest compares: ρ(S), or with lost messages the exact ρ(T_p) (E‖e(t)‖² decays like ρ(T_p)^t)."""
-    point, check = candidate
+    _, check = candidate
     if not problem.lossy:
         return check.dynamics.spectral_radius
-    radius = mean_square_radius(problem, point.gains, check.S)
+    radius = check.dynamics.mean_square_radius
     return np.inf if radius is None else radius
 
 
@@ -351,13 +345,12 @@ def _descend(run: DesignRun, check: GainsCheck, before: float) -> tuple[Iterate,
 
 
 def _exact_mse(run: DesignRun, check: GainsCheck) -> float:
-    """tr Σ_e of the gains ``check`` verified, from its S and ρ(S); with lost messages the exact lossy MSE."""
+    """tr Σ_e of the gains ``check`` verified, from their Evaluation; with lost messages the exact lossy MSE."""
     dynamics = check.dynamics
     if run.problem.lossy:
-        mse, _ = lossy_mse(run.problem, dynamics.gains, run.problem.link_loss, dynamics.S)
+        mse, _ = dynamics.lossy_mse()
         return float(np.sum(mse)) if mse is not None else np.inf
-    V = noise_covariance(run.problem, dynamics.gains)
-    covariance = steady_state_covariance(dynamics.S, V, dynamics.spectral_radius)
+    covariance = dynamics.covariance()
     return float(np.trace(covariance)) if covariance is not None else np.inf
 
 
@@ -365,9 +358,9 @@ def _meets_rate(problem, point: Iterate, check: GainsCheck) -> bool:
     """Whether the point's own Q certifies options.rate (always true without one) and, with lost messages, its
     gains are mean-square stable at options.link_loss by the exact test; ``check`` is of its gains."""
     if problem.lossy:
-        if mean_square_refusal(problem, point.gains, check.S) is not None:
+        if mean_square_refusal(problem, check.dynamics) is not None:
             return False
-        rate = certified_mean_square_rate(problem, point.gains, point.Q, check.S)
+        rate = certified_mean_square_rate(problem, check.dynamics, point.Q)
         return problem.options.rate is None or (rate is not None and rate <= problem.options.rate)
     if problem.options.rate is None:
         return True

@@ -140,7 +140,7 @@ class RateSearch:
     def certified(self, dynamics: ErrorDynamics, point: Iterate) -> float | None:
         """The rate the point's Q certifies for its gains; mean-square at options.link_loss when messages are lost."""
         if self.problem.lossy:
-            return certified_mean_square_rate(self.problem, point.gains, point.Q, dynamics.S)
+            return certified_mean_square_rate(self.problem, dynamics, point.Q)
         return certified_rate(dynamics.S, point.Q)
 
     def descend(self, target: float, ceiling: float, ratio: float = 1.5) -> RateStep | None:
@@ -216,7 +216,7 @@ class RateSearch:
         if not self.check(step).passed:
             return False
         if id(step) not in self._refusals:
-            self._refusals[id(step)] = mean_square_refusal(self.problem, step.point.gains, step.dynamics.S)
+            self._refusals[id(step)] = mean_square_refusal(self.problem, step.dynamics)
         return self._refusals[id(step)] is None
 
     def best_verified(self, at_most: float = np.inf, fastest: bool = False) -> RateStep | None:

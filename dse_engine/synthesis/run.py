@@ -9,7 +9,7 @@ from typing import TypedDict
 
 import numpy as np
 
-from dse_engine.checks.loss import mean_square_radius, mean_square_refusal
+from dse_engine.checks.loss import mean_square_refusal
 from dse_engine.checks.performance import certificate, performance
 from dse_engine.checks.quality import Certificate, Performance
 from dse_engine.checks.verification import ErrorDynamics, GainsCheck, Verification, error_dynamics, final_check
@@ -161,8 +161,9 @@ class DesignRun:
 
         ``check`` is the verification of ``point.gains`` if the design has done it (at any rate): it is
         used, not repeated (:func:`~dse_engine.checks.verification.final_check`). A verified design also gets its
-        certificate (the bounds ``point.Q`` proves, recomputed) and its performance figures, both from
-        the S and ρ(S) of that verification.
+        certificate (the bounds ``point.Q`` proves, recomputed) and its performance figures: the exact test,
+        the certificate and the performance all read the one Evaluation of the final gains (``check.dynamics``),
+        so each figure is computed once.
         """
         # The consensus weights asked for; S, and so every check below, is the same for each choice.
         point = Iterate(point.Q, point.P, reweight(self.problem, point.gains, self.problem.options.weights))
@@ -171,11 +172,11 @@ class DesignRun:
         if not verification.passed:
             reasons = "; ".join(verification.reasons)
             return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {reasons}.", verification)
-        # the exact test the outcome rests on, computed once: performance reports the same ρ(T_p)
-        mean_square = mean_square_radius(self.problem, point.gains, check.S) if self.problem.lossy else None
-        if (lossy := mean_square_refusal(self.problem, point.gains, check.S, mean_square)) is not None:
+        evaluation = check.dynamics  # what the checks below and the figures read, each computed once
+        # the exact test the outcome rests on: performance reports the same ρ(T_p)
+        if (lossy := mean_square_refusal(self.problem, evaluation)) is not None:
             return self.end(Outcome.NOT_FOUND, f"The gains {how} verify without loss, but {lossy}.", verification)
-        proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov, check.S)
+        proof, notes = certificate(self.problem, evaluation, point.Q, lyapunov)
         # What is proven first (the independent check, then the bounds Q gives), then what is not.
         message = (
             f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g} < 1, and a Lyapunov matrix of S"
@@ -200,6 +201,6 @@ class DesignRun:
             {
                 "gains": point.gains.to_document(self.problem),
                 "certificate": proof,
-                "performance": performance(self.problem, point.gains, check.dynamics, mean_square),
+                "performance": performance(self.problem, evaluation),
             },
         )

@@ -200,7 +200,7 @@ def certify(
         certified = certified_rate(S, X)
         if rate is not None and (certified is None or certified > rate):
             continue
-        bound = mse_bound(problem, dynamics.gains, X, S)
+        bound = mse_bound(problem, dynamics, X)
         found.append((np.inf if bound is None else bound, certified is not None and certified < 1, X))
     if not found:
         return None
