@@ -14,10 +14,14 @@ numpy loads). Counting wrappers, installed before the design runs and each timin
   ``verify_gains`` where it exists), outermost calls only, and the Stein solves among them
   (``lyapunov_certificate``, also called by the ρ(S) polish for its full-Q certificate);
 - certificate and performance: the functions ``DesignRun.conclude`` calls for a result's figures,
-  and among them ``transient`` (settling_steps and peak_gain: ‖Sᵗ‖₂ for t up to 1000).
+  and among them ``transient`` (settling_steps and peak_gain: ‖Sᵗ‖₂ for t up to 1000) and the
+  spectral radii ρ(T_p) of the second-moment map (the loss margin's, none unless asked for:
+  ``--loss-margin`` sets options.loss_margin).
 
 The ratio that matters is end-to-end / (solve + compile): the design's own ``seconds`` against
-the solver's. On a loaded host compare ratios from one invocation, not seconds across runs.
+the solver's, in the same run; the last line says whether it is within ``--goal`` (1.2: the
+default design at N·n_x = 400 ends within 1.2× of its SDP). On a loaded host compare ratios
+from one invocation, not seconds across runs.
 """
 
 from __future__ import annotations
@@ -69,7 +73,7 @@ def install(clock: Clock, names: tuple[str, ...]) -> None:
                 setattr(module, name, wrapped[id(original)])
 
 
-def measure(nodes: int, states: int, objective: str, lyapunov: str) -> dict:
+def measure(nodes: int, states: int, objective: str, lyapunov: str, loss_margin: bool = False) -> dict:
     """Run one design in this process and say where its time went."""
     started = time.perf_counter()
     import cvxpy as cp
@@ -105,8 +109,13 @@ def measure(nodes: int, states: int, objective: str, lyapunov: str) -> dict:
     install(stein, ("lyapunov_certificate",))
     install(figures, ("certificate", "performance"))
     install(transient, ("transient",))
+    from dse_engine.checks.second_moment import SecondMoment
 
-    problem = ring_problem(nodes, states).with_options(DesignOptions(objective=objective, lyapunov=lyapunov))
+    radius = Clock()
+    SecondMoment.spectral_radius = radius.wrap(SecondMoment.spectral_radius)
+
+    options = DesignOptions(objective=objective, lyapunov=lyapunov, loss_margin=loss_margin)
+    problem = ring_problem(nodes, states).with_options(options)
     began = time.perf_counter()
     result = design(problem)
     end_to_end = time.perf_counter() - began
@@ -129,6 +138,8 @@ def measure(nodes: int, states: int, objective: str, lyapunov: str) -> dict:
         "stein_seconds": stein.seconds,
         "figures_seconds": figures.seconds,
         "transient_seconds": transient.seconds,
+        "radius_calls": radius.calls,
+        "radius_seconds": radius.seconds,
         "ratio": end_to_end / solve_compile if solve_compile else None,
     }
 
@@ -139,11 +150,13 @@ def main() -> None:
     parser.add_argument("--states", type=int, default=10)
     parser.add_argument("--objective", default="feasible", choices=["feasible", "fastest", "min_variance"])
     parser.add_argument("--lyapunov", default="auto", choices=["auto", "full", "block_diagonal", "factor_width"])
+    parser.add_argument("--loss-margin", action="store_true", help="ask for the loss margin (options.loss_margin)")
+    parser.add_argument("--goal", type=float, default=1.2, help="ratio end to end / (solve + compile) to stay within")
     parser.add_argument("--blas-threads", type=int, default=1, help="OPENBLAS_NUM_THREADS of the measurement")
     parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(measure(args.nodes, args.states, args.objective, args.lyapunov)))
+        print(json.dumps(measure(args.nodes, args.states, args.objective, args.lyapunov, args.loss_margin)))
         return
     threads = str(args.blas_threads)
     env = dict(os.environ, OPENBLAS_NUM_THREADS=threads, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
@@ -171,10 +184,13 @@ def main() -> None:
         (f"  Stein solves ({row['stein_calls']})", row["stein_seconds"]),
         ("  certificate + performance figures", row["figures_seconds"]),
         ("    of which transient (settling, peak gain)", row["transient_seconds"]),
+        (f"    of which ρ(T_p) ({row['radius_calls']}: the loss margin's)", row["radius_seconds"]),
     ]
     for label, seconds in lines:
         print(f"{label:<48} {seconds:8.2f} s")
     print(f"{'ratio end to end / (solve + compile)':<48} {row['ratio']:8.2f}")
+    verdict = "within" if row["ratio"] is not None and row["ratio"] <= args.goal else "NOT within"
+    print(f"{verdict} the goal of {args.goal:g}×")
 
 
 if __name__ == "__main__":
