@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from dse_engine import DesignOptions, Limits, Problem
+from dse_engine import DesignOptions, Problem, ProblemLimits
 
 # Benchmarks go past the service's size settings on purpose.
-LIMITS = Limits(max_nodes=1_000, max_stacked_states=10_000)
+LIMITS = ProblemLimits(max_nodes=1_000, max_stacked_states=10_000)
 
 
 def _plant(n_states: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -33,9 +33,10 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ im
     from dse_engine.io.plots import comparison_plot, convergence_plot, error_plot, ranking_plot
     from dse_engine.model.document import ProblemDocument, load_problem, parse_problem, problem_to_document
     from dse_engine.model.gains import Gains, GainsDocument, error_matrix
+    from dse_engine.model.limits import ProblemLimits
     from dse_engine.model.noise import Noise
     from dse_engine.model.options import DesignOptions, NoiseSpec
-    from dse_engine.model.problem import Limits, Problem
+    from dse_engine.model.problem import Problem
     from dse_engine.model.weights import consensus_weights, reweight
     from dse_engine.simulation.deterministic import SimulationDocument, SimulationResult, simulate
     from dse_engine.simulation.stochastic import (
@@ -47,7 +48,7 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ im
     from dse_engine.studies.changes import EdgeChange, SensorChange, apply_change, candidate_changes
     from dse_engine.studies.study import CandidateResult, StudyDocument, study
     from dse_engine.synthesis.algorithm import design
-    from dse_engine.synthesis.ladder import Plan, Rung, plan
+    from dse_engine.synthesis.ladder import DesignLimits, Plan, Rung, plan, refusals
     from dse_engine.synthesis.outcomes import Outcome, StopReason
     from dse_engine.synthesis.result import DesignResult, IterationRecord
 
@@ -63,11 +64,12 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "examples": ("paper_document", "paper_problem"),
     "io.exports": ("gains_to_mat", "gains_to_npz"),
     "model.gains": ("Gains", "GainsDocument", "error_matrix"),
-    "synthesis.ladder": ("Plan", "Rung", "plan"),
+    "synthesis.ladder": ("DesignLimits", "Plan", "Rung", "plan", "refusals"),
     "model.noise": ("Noise",),
     "model.options": ("DesignOptions", "NoiseSpec"),
     "io.plots": ("comparison_plot", "convergence_plot", "error_plot", "ranking_plot"),
-    "model.problem": ("Limits", "Problem"),
+    "model.limits": ("ProblemLimits",),
+    "model.problem": ("Problem",),
     "checks.quality": ("Certificate", "Performance"),
     "synthesis.result": ("DesignResult", "IterationRecord"),
     "synthesis.outcomes": ("Outcome", "StopReason"),
@@ -100,6 +102,7 @@ __all__ = [
     "Certificate",
     "ComparisonOptions",
     "ComparisonResult",
+    "DesignLimits",
     "DesignOptions",
     "DesignResult",
     "DseError",
@@ -110,7 +113,6 @@ __all__ = [
     "GainsDocument",
     "GainsError",
     "IterationRecord",
-    "Limits",
     "Noise",
     "NoiseSpec",
     "Outcome",
@@ -120,6 +122,7 @@ __all__ = [
     "Problem",
     "ProblemDocument",
     "ProblemError",
+    "ProblemLimits",
     "Rung",
     "SensorChange",
     "SimulationDocument",
@@ -149,6 +152,7 @@ __all__ = [
     "plan",
     "problem_to_document",
     "ranking_plot",
+    "refusals",
     "reweight",
     "simulate",
     "simulate_stochastic",

@@ -6,14 +6,17 @@ import os
 from dataclasses import fields
 from functools import lru_cache
 from ipaddress import IPv4Network, IPv6Network, ip_network
+from typing import TypeVar
 
 from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from dse_engine import Limits, StochasticLimits
+from dse_engine import DesignLimits, ProblemLimits, StochasticLimits
 
-_ENGINE_LIMITS = Limits()
+_ENGINE_LIMITS = ProblemLimits()
+_ENGINE_DESIGN_LIMITS = DesignLimits()
 _ENGINE_STOCHASTIC_LIMITS = StochasticLimits()
+_Limits = TypeVar("_Limits", ProblemLimits, DesignLimits)
 
 
 def _cores() -> int:
@@ -53,12 +56,12 @@ class Settings(BaseSettings):
         _ENGINE_LIMITS.max_stacked_states, ge=1, description="Largest N·n_x, the side of Q and P."
     )
     max_block_diagonal_stacked_states: int = Field(
-        _ENGINE_LIMITS.max_block_diagonal_stacked_states,
+        _ENGINE_DESIGN_LIMITS.max_block_diagonal_stacked_states,
         ge=1,
         description="Largest N·n_x for the full block-diagonal SDP; the factor-width path takes larger ones.",
     )
     max_full_stacked_states: int = Field(
-        _ENGINE_LIMITS.max_full_stacked_states, ge=1, description='Largest N·n_x with options.lyapunov = "full".'
+        _ENGINE_DESIGN_LIMITS.max_full_stacked_states, ge=1, description='Largest N·n_x with options.lyapunov = "full".'
     )
     max_inputs: int = Field(_ENGINE_LIMITS.max_inputs, ge=0)
     max_outputs_per_node: int = Field(_ENGINE_LIMITS.max_outputs_per_node, ge=0)
@@ -160,15 +163,19 @@ class Settings(BaseSettings):
         )
 
     @property
-    def limits(self) -> Limits:
+    def problem_limits(self) -> ProblemLimits:
+        """The size limits a problem document is parsed under (422 beyond them)."""
+        return self._engine_limits(ProblemLimits)
+
+    @property
+    def design_limits(self) -> DesignLimits:
+        """Where each program stops being affordable: what a design is refused for, and how ``auto`` routes."""
+        return self._engine_limits(DesignLimits)
+
+    def _engine_limits(self, kind: type[_Limits]) -> _Limits:
         # A limit the engine adds before these settings name it keeps the engine's default.
-        return Limits(
-            **{
-                limit.name: getattr(self, limit.name)
-                for limit in fields(Limits)
-                if limit.name in type(self).model_fields
-            }
-        )
+        named = type(self).model_fields
+        return kind(**{limit.name: getattr(self, limit.name) for limit in fields(kind) if limit.name in named})
 
 
 @lru_cache

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.linalg import block_diag
 
-from dse_engine import DesignOptions, Limits, Problem, design, error_matrix, paper_problem, verify
+from dse_engine import DesignLimits, DesignOptions, Problem, design, error_matrix, paper_problem, verify
 from dse_engine.checks.performance import mse_bound, noise_covariance, steady_state_covariance
 from dse_engine.checks.verification import certified_rate, lyapunov_decrease
 from dse_engine.synthesis.block_program import BlockProgram
@@ -199,7 +199,7 @@ def test_without_a_min_variance_solution_the_factor_width_path_returns_the_feasi
 
 
 def test_auto_takes_the_factor_width_path_for_every_objective_above_the_block_diagonal_limit():
-    limits = Limits(max_block_diagonal_stacked_states=20)  # G_b has N·n_x = 25
+    limits = DesignLimits(max_block_diagonal_stacked_states=20)  # G_b has N·n_x = 25
     programs = {"feasible": "factor_width", "fastest": "factor_width", "min_variance": "factor_width_min_variance"}
     for objective, program in programs.items():
         problem = paper_problem("gb").with_options(DesignOptions(objective=objective, noise=NOISY.noise))

@@ -9,9 +9,9 @@ import networkx as nx
 import pytest
 
 from dse_engine import (
-    Limits,
     ProblemDocument,
     ProblemError,
+    ProblemLimits,
     analyze,
     paper_document,
     parse_problem,
@@ -48,7 +48,7 @@ def edge_list_document(edges: list[tuple[Any, Any]]) -> dict[str, Any]:
     return document
 
 
-def problem_errors(data: dict[str, Any], limits: Limits | None = None) -> dict[str, str]:
+def problem_errors(data: dict[str, Any], limits: ProblemLimits | None = None) -> dict[str, str]:
     with pytest.raises(ProblemError) as raised:
         parse_problem(data, limits)
     return {error.field: error.message for error in raised.value.errors}
@@ -175,7 +175,7 @@ def test_adjacency_diagonal_must_be_zero():
 
 
 def test_adjacency_with_more_edges_than_the_limit():
-    errors = problem_errors(small_document(adjacency=[[0, 1, 1], [1, 0, 1], [1, 1, 0]]), Limits(max_edges=5))
+    errors = problem_errors(small_document(adjacency=[[0, 1, 1], [1, 0, 1], [1, 1, 0]]), ProblemLimits(max_edges=5))
     assert errors == {"adjacency": "adjacency has 6 edges; at most 5 are allowed"}
 
 
@@ -228,7 +228,7 @@ def test_graph_needs_exactly_one_edge_list():
 
 def test_graph_with_more_links_than_the_limit():
     links = [{"source": s, "target": t} for s, t in [("a", "b"), ("b", "c"), ("c", "a")]]
-    errors = problem_errors(small_document(graph=small_graph(links)), Limits(max_edges=2))
+    errors = problem_errors(small_document(graph=small_graph(links)), ProblemLimits(max_edges=2))
     assert errors == {"graph.links": "graph.links has 3 entries; at most 2 are allowed"}
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dse_engine import DesignOptions, Limits, Problem, ProblemError, design, verify
+from dse_engine import DesignOptions, Problem, ProblemError, ProblemLimits, design, refusals, verify
 
 
 def scalar_ring(n_nodes: int, options: DesignOptions | None = None, states: int = 1) -> Problem:
@@ -37,12 +37,12 @@ def test_the_consensus_weights_asked_for_keep_the_observer():
 
 def test_each_size_limit_says_which_mode_takes_the_problem():
     big = scalar_ring(50, DesignOptions(lyapunov="block_diagonal"), states=10)
-    (error,) = big.design_errors()
+    (error,) = refusals(big)
     assert error.field == "options.lyapunov" and "'factor_width'" in error.message
     noisy = DesignOptions(objective="min_variance", noise={"process": 0.1, "measurement": 0.1})
-    assert scalar_ring(50, noisy, states=10).design_errors() == []  # the factor-width path takes it
+    assert refusals(scalar_ring(50, noisy, states=10)) == []  # the factor-width path takes it
     with pytest.raises(ProblemError) as refused:
-        Problem.build(np.eye(11), [np.eye(11)] * 100, limits=Limits())
+        Problem.build(np.eye(11), [np.eye(11)] * 100, limits=ProblemLimits())
     assert "N·n_x = 100·11 = 1100 exceeds the limit of 1000" in str(refused.value) and "factor_width" in str(
         refused.value
     )

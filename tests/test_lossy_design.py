@@ -166,7 +166,7 @@ def test_bad_link_loss_values_are_field_errors_naming_the_key(link_loss, field):
 def test_a_link_loss_per_edge_is_one_probability_per_edge_unlisted_edges_zero():
     problem = modal_ring().with_options(DesignOptions(link_loss={"1->2": 0.3, "3->1": 0.1}))
     assert problem.link_loss.tolist() == [0.3, 0.0, 0.1, 0.0, 0.0, 0.0]
-    assert problem.lossy and not modal_ring().with_options(DesignOptions(link_loss=0.0)).lossy
+    assert problem.loses_messages and not modal_ring().with_options(DesignOptions(link_loss=0.0)).loses_messages
 
 
 @pytest.mark.parametrize("goal", ["feasible", "min_variance"])

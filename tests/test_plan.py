@@ -11,7 +11,7 @@ import cvxpy
 import numpy as np
 import pytest
 
-from dse_engine import DesignOptions, Limits, Plan, Problem, ProblemError, Rung, design, paper_problem, plan
+from dse_engine import DesignLimits, DesignOptions, Plan, Problem, ProblemError, Rung, design, paper_problem, plan
 from dse_engine.synthesis.ladder import FACTOR_WIDTH_FROM, Program, Stage, run_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -97,7 +97,7 @@ def test_the_other_routes_of_the_ladder(problems):
     assert [r.program.value for r in plan(gb, options("feasible", rate=1.0)).rungs] == PLAIN
     assert [r.program.value for r in plan(gb, options("min_variance", rate=0.9)).rungs][:1] == ["rate_retry"]
     # Where the full Q is not affordable, feasible is the block-diagonal design.
-    small = Limits(max_full_stacked_states=10)
+    small = DesignLimits(max_full_stacked_states=10)
     assert plan(gb, limits=small).stages == (Stage.FEASIBLE,)
     # The factor-width threshold is N·n_x ≥ 100, for feasible only.
     at, below = ring_problem(10, 10), ring_problem(9, 11)
@@ -115,10 +115,10 @@ def test_the_plan_refuses_what_design_refuses(problems):
     with pytest.raises(ProblemError):
         plan(problems["gb"], options("fastest", "full"))
     # The service's limits for a stored explicit choice run it whatever its size.
-    accepted = Limits(max_full_stacked_states=10**9, max_block_diagonal_stacked_states=10**9)
-    explicit = run_limits(options("feasible", "block_diagonal"), Limits(), accepted)
+    accepted = DesignLimits(max_full_stacked_states=10**9, max_block_diagonal_stacked_states=10**9)
+    explicit = run_limits(options("feasible", "block_diagonal"), DesignLimits(), accepted)
     assert plan(problems["ring1000"], options("feasible", "block_diagonal"), explicit).programs[0] == "block_diagonal"
-    assert run_limits(options("feasible"), Limits(), accepted) == Limits()
+    assert run_limits(options("feasible"), DesignLimits(), accepted) == DesignLimits()
 
 
 def test_plan_solves_nothing_and_answers_at_once(problems, monkeypatch):

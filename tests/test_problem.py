@@ -12,15 +12,16 @@ from numpy.testing import assert_array_equal
 
 from dse_engine import (
     DesignOptions,
-    Limits,
     Problem,
     ProblemDocument,
     ProblemError,
+    ProblemLimits,
     design,
     load_problem,
     paper_document,
     parse_problem,
     problem_to_document,
+    refusals,
 )
 
 
@@ -41,7 +42,7 @@ def valid_document() -> dict[str, Any]:
     }
 
 
-def problem_errors(data: dict[str, Any] | str, limits: Limits | None = None) -> dict[str, str]:
+def problem_errors(data: dict[str, Any] | str, limits: ProblemLimits | None = None) -> dict[str, str]:
     """Parse ``data``, which must be invalid, and return {field: message} of every violation."""
     with pytest.raises(ProblemError) as raised:
         parse_problem(data, limits)
@@ -201,7 +202,7 @@ def test_empty_node_list_is_rejected():
     ],
 )
 def test_each_size_limit_is_enforced(limit, field, fragment):
-    errors = problem_errors(valid_document(), replace(Limits(), **limit))
+    errors = problem_errors(valid_document(), replace(ProblemLimits(), **limit))
     assert list(errors) == [field]
     assert fragment in errors[field]
 
@@ -209,13 +210,13 @@ def test_each_size_limit_is_enforced(limit, field, fragment):
 def test_outputs_per_node_limit_names_the_node():
     document = valid_document()
     document["nodes"][1]["C"] = [[0.0, 1.0], [1.0, 0.0]]
-    errors = problem_errors(document, Limits(max_outputs_per_node=1))
+    errors = problem_errors(document, ProblemLimits(max_outputs_per_node=1))
     assert list(errors) == ["nodes[1].C"]
     assert errors["nodes[1].C"].startswith("nodes[1].C has 2 rows; at most 1 output")
 
 
 def test_a_problem_at_every_limit_is_accepted():
-    at_limit = Limits(
+    at_limit = ProblemLimits(
         max_states=2,
         max_nodes=3,
         max_stacked_states=6,
@@ -356,9 +357,9 @@ def test_full_mode_is_refused_by_design_only_and_the_default_takes_any_size():
     A = np.eye(5) * 0.5
     C = [np.eye(1, 5, k % 5) for k in range(9)]  # N·n_x = 45 > 40
     default = Problem.build(A, C)
-    assert default.options.lyapunov == "auto" and default.design_errors() == []
+    assert default.options.lyapunov == "auto" and refusals(default) == []
     full = Problem.build(A, C, options=DesignOptions(lyapunov="full"))  # analysis and simulation take it
-    (error,) = full.design_errors()
+    (error,) = refusals(full)
     assert error.field == "options.lyapunov"
     assert "N·n_x = 45 is above 40" in error.message and "block_diagonal" in error.message
     with pytest.raises(ProblemError) as raised:
@@ -379,7 +380,7 @@ def test_with_options_checks_the_noise_as_build_does():
 
 def test_min_variance_without_noise_is_refused_by_design():
     problem = Problem.build(np.eye(2) * 0.5, [np.eye(2)], options=DesignOptions(objective="min_variance"))
-    (error,) = problem.design_errors()
+    (error,) = refusals(problem)
     assert error.field == "options.noise"
 
 

@@ -255,7 +255,7 @@ def mean_square_refusal(
 ) -> str | None:
     """Why these gains are not mean-square stable at options.link_loss (by the exact test); None when they are
     or when the problem loses no message. ``radius``: their ρ(T_p) if already computed."""
-    if not problem.lossy:
+    if not problem.loses_messages:
         return None
     if radius is None:
         radius = mean_square_radius(problem, gains, S)

@@ -43,9 +43,10 @@ from pydantic_core import PydanticCustomError
 
 from dse_engine.errors import FieldError, ProblemError, field_path
 from dse_engine.model.document_checks import GRAPH_FORMS, explained, missing_graph, with_raw_errors
+from dse_engine.model.limits import ProblemLimits
 from dse_engine.model.matrices import count
 from dse_engine.model.options import Integer, Number
-from dse_engine.model.problem import DesignOptions, Limits, Problem, Time
+from dse_engine.model.problem import DesignOptions, Problem, Time
 
 MatrixRows = list[list[Number]]
 MAX_ENTRY_ERRORS = 10  # adjacency entries that are not 0 or 1 reported one by one
@@ -196,9 +197,9 @@ class ProblemDocument(BaseModel):
         present = {"edges": bool(self.edges), "graph": self.graph is not None, "adjacency": self.adjacency is not None}
         return [form for form in GRAPH_FORMS if present[form]]
 
-    def to_problem(self, limits: Limits | None = None) -> Problem:
+    def to_problem(self, limits: ProblemLimits | None = None) -> Problem:
         """Check shapes, graph and limits; raises :class:`ProblemError` with every violation found."""
-        limits = limits or Limits()
+        limits = limits or ProblemLimits()
         ids = [node.id for node in self.nodes]
         errors: list[FieldError] = []
         forms = self.given_graph_forms()
@@ -237,7 +238,7 @@ class ProblemDocument(BaseModel):
 
 
 def _graph_edges(
-    graph: NodeLinkGraph, ids: list[str], limits: Limits, errors: list[FieldError]
+    graph: NodeLinkGraph, ids: list[str], limits: ProblemLimits, errors: list[FieldError]
 ) -> list[tuple[str, str]]:
     """The edges of a node-link graph, checked against the document's nodes with ``graph.*`` paths."""
     if not graph.directed:
@@ -302,7 +303,7 @@ def _graph_edges(
 
 
 def _adjacency_edges(
-    matrix: list[list[int]], ids: list[str], limits: Limits, errors: list[FieldError]
+    matrix: list[list[int]], ids: list[str], limits: ProblemLimits, errors: list[FieldError]
 ) -> list[tuple[str, str]]:
     """The edges (i, j) with adjacency[i][j] = 1, row by row; a_ij = 1 iff node j receives from node i."""
     n_nodes = len(ids)
@@ -358,7 +359,7 @@ def errors_from_validation(error: ValidationError, model: type[BaseModel] | None
     return result
 
 
-def parse_problem(data: dict[str, Any] | str | bytes, limits: Limits | None = None) -> Problem:
+def parse_problem(data: dict[str, Any] | str | bytes, limits: ProblemLimits | None = None) -> Problem:
     """Validate a problem document (a dict or JSON text) and return the :class:`Problem`."""
     try:
         if isinstance(data, (str, bytes)):
@@ -370,7 +371,7 @@ def parse_problem(data: dict[str, Any] | str | bytes, limits: Limits | None = No
     return document.to_problem(limits)
 
 
-def load_problem(path: str | Path, limits: Limits | None = None) -> Problem:
+def load_problem(path: str | Path, limits: ProblemLimits | None = None) -> Problem:
     """Read and validate a problem document from a JSON file."""
     text = Path(path).read_text(encoding="utf-8")
     try:

@@ -8,19 +8,16 @@ from __future__ import annotations
 
 import difflib
 import re
-import sys
-from dataclasses import fields
 from typing import Any, get_args
 
 from pydantic import BaseModel, TypeAdapter, ValidationError
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from dse_engine.errors import FieldError, ProblemError, field_path
+from dse_engine.model.limits import ProblemLimits
 from dse_engine.model.options import Number
-from dse_engine.model.problem import Limits, Problem
+from dse_engine.model.problem import Problem
 
-# Shape checks alone: the size limits are the service's and come with ProblemDocument.to_problem.
-UNLIMITED = Limits(**{limit.name: sys.maxsize for limit in fields(Limits)})
 _NUMBER = TypeAdapter(Number)
 GRAPH_FORMS = ("edges", "graph", "adjacency")
 EXTRA = "extra_forbidden"
@@ -125,7 +122,8 @@ def raw_errors(data: Any) -> list[FieldError]:
     given = [form for form in GRAPH_FORMS if data.get(form) is not None]
     missing = [] if given else missing_graph(len(nodes))
     try:
-        Problem.build(a, cs, edges, B=b, node_ids=ids, limits=UNLIMITED)
+        # shapes alone: the size limits are the service's and come with ProblemDocument.to_problem
+        Problem.build(a, cs, edges, B=b, node_ids=ids, limits=ProblemLimits.unbounded())
     except ProblemError as error:
         return missing + error.errors
     return missing

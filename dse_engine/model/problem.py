@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dse_engine.errors import FieldError, ProblemError
+from dse_engine.model.limits import ProblemLimits
 from dse_engine.model.matrices import Matrix, as_matrix, count
 from dse_engine.model.noise import Noise, build_noise
 from dse_engine.model.options import DesignOptions, NoiseSpec
@@ -30,24 +31,6 @@ from dse_engine.model.sampling import Sampling, van_loan, zero_order_hold
 
 Time = Literal["discrete", "continuous"]
 TIMES: tuple[Time, ...] = ("discrete", "continuous")
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Size limits checked while a problem is built; the service sets its own."""
-
-    max_states: int = 100
-    max_nodes: int = 100
-    # N·n_x, the side of Q: the factor-width path designs and verifies N·n_x = 1000 in minutes and about 1 GB.
-    max_stacked_states: int = 1000
-    # Largest N·n_x for the full block-diagonal SDP (5–8 min and 1.2–2.5 GB at 400; out of memory at 1000).
-    max_block_diagonal_stacked_states: int = 400
-    # Largest N·n_x for lyapunov = "full": one CCL iteration there takes about 30 s and
-    # 1.9 GB on 2 cores, and the cost grows like (N·n_x)^6 (benchmarks/design_benchmark.py).
-    max_full_stacked_states: int = 40
-    max_inputs: int = 100
-    max_outputs_per_node: int = 100
-    max_edges: int = 5_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,7 +68,7 @@ class Problem:
         B: ArrayLike | None = None,
         node_ids: Sequence[str] | None = None,
         options: DesignOptions | None = None,
-        limits: Limits | None = None,
+        limits: ProblemLimits | None = None,
         time: Time = "discrete",
         sample_period: float | None = None,
     ) -> Problem:
@@ -101,7 +84,7 @@ class Problem:
             With every violation found, each naming its field in the problem
             document's spelling (``system.A``, ``nodes[3].C``, ``edges[2].target``).
         """
-        limits = limits or Limits()
+        limits = limits or ProblemLimits()
         errors: list[FieldError] = []
         a = as_matrix(A, "system.A", errors)
         n = None
@@ -273,8 +256,10 @@ class Problem:
         return loss
 
     @property
-    def lossy(self) -> bool:
-        """Whether some message may be lost (options.link_loss gives some edge a probability above 0)."""
+    def loses_messages(self) -> bool:
+        """Whether some message may be lost: options.link_loss gives some edge a probability above 0 (a link_loss
+        of zeros is given but loses nothing; :func:`dse_engine.studies.study.has_link_loss` tests whether it is
+        given)."""
         return self.link_loss is not None and bool(np.any(self.link_loss > 0))
 
     def stacked_C(self, nodes: Iterable[int] | None = None) -> Matrix:
@@ -294,12 +279,6 @@ class Problem:
         if errors:
             raise ProblemError(errors)
         return Problem(self.A, self.B, self.C, self.node_ids, self.edges, options, noise, self.sampling)
-
-    def design_errors(self, limits: Limits | None = None) -> list[FieldError]:
-        """What stops :func:`dse_engine.design` from running these options; other commands ignore them."""
-        from dse_engine.synthesis.ladder import refusals  # the ladder's rules; it imports this module
-
-        return refusals(self, limits)
 
 
 def loss_probabilities(
@@ -401,7 +380,7 @@ def _check_node_ids(node_ids: Sequence[str] | None, n_nodes: int, errors: list[F
 
 
 def _check_edges(
-    edges: Iterable[tuple[str, str]], ids: list[str], limits: Limits, errors: list[FieldError]
+    edges: Iterable[tuple[str, str]], ids: list[str], limits: ProblemLimits, errors: list[FieldError]
 ) -> list[tuple[int, int]]:
     index = {node_id: i for i, node_id in enumerate(ids)}
     result: list[tuple[int, int]] = []

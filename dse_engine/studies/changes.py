@@ -22,8 +22,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from dse_engine.errors import FieldError, ProblemError, field_path
+from dse_engine.model.limits import ProblemLimits
 from dse_engine.model.noise import NoiseSpec
-from dse_engine.model.problem import Limits, Problem
+from dse_engine.model.problem import Problem
 
 CHANGE_KINDS = ("add_edge", "add_sensor", "remove_edge", "remove_sensor")
 ROW_TOLERANCE = 1e-9  # relative: a row equal to an existing one, or in the span of C_i
@@ -223,7 +224,7 @@ def _noise_after(spec: NoiseSpec | None, problem: Problem, node: int, change: Se
     return spec.model_copy(update={"measurement": measurement})
 
 
-def apply_change(problem: Problem, change: EdgeChange | SensorChange, limits: Limits | None = None) -> Problem:
+def apply_change(problem: Problem, change: EdgeChange | SensorChange, limits: ProblemLimits | None = None) -> Problem:
     """The problem with ``change`` made; options are kept (a noise matrix follows the rows, a removed edge's
     link_loss goes with it).
 

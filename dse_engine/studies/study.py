@@ -23,7 +23,7 @@ queued design and rebuild the document as results arrive::
         answer = screen(candidate, change)  # a CandidateResult, or None: design it
         ...
     CandidateResult.from_document(change, result_json, floors(candidate), design_id=...)
-    study_document(objective, base, results, total=len(changes), status="running", lossy=is_lossy(problem))
+    study_document(objective, base, results, total=len(changes), status="running", lossy=has_link_loss(problem))
 
 :func:`study` does it all in this process, or over a process pool.
 """
@@ -44,11 +44,13 @@ from dse_engine.checks.loss import loss_floor
 from dse_engine.checks.performance import rate_floor
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.document import parse_problem, problem_to_document
+from dse_engine.model.limits import ProblemLimits
 from dse_engine.model.options import Objective
-from dse_engine.model.problem import Limits, Problem
+from dse_engine.model.problem import Problem
 from dse_engine.studies.changes import CHANGE, Change, ChangeRequest, apply_change, candidate_changes
 from dse_engine.studies.wording import describe, floors_text, number, times
 from dse_engine.synthesis.algorithm import design
+from dse_engine.synthesis.ladder import DesignLimits, refusals
 from dse_engine.synthesis.result import Outcome
 
 OBJECTIVES: tuple[str, ...] = get_args(Objective)
@@ -276,7 +278,8 @@ def run_candidate(
     change: Change,
     *,
     should_stop: Callable[[], bool] | None = None,
-    limits: Limits | None = None,
+    limits: ProblemLimits | None = None,
+    design_limits: DesignLimits | None = None,
     keep: bool = True,
 ) -> CandidateResult:
     """Screen and design one candidate in this process; with ``keep`` the answer holds its RESULT.json."""
@@ -284,15 +287,15 @@ def run_candidate(
     screened = screen(candidate, change)
     if screened is not None:
         return screened
-    result = design(candidate, should_stop=should_stop, limits=limits)
+    result = design(candidate, should_stop=should_stop, limits=design_limits)
     return CandidateResult.from_document(change, result_document(result, candidate), floors(candidate), keep=keep)
 
 
 def design_base(
-    problem: Problem, *, should_stop: Callable[[], bool] | None = None, limits: Limits | None = None
+    problem: Problem, *, should_stop: Callable[[], bool] | None = None, design_limits: DesignLimits | None = None
 ) -> Figures:
     """The base problem's figures, from a design like any candidate's."""
-    result = design(problem, should_stop=should_stop, limits=limits)
+    result = design(problem, should_stop=should_stop, limits=design_limits)
     return Figures.read(result_document(result, problem), floors(problem))
 
 
@@ -426,7 +429,7 @@ def study_document(
     """Rank the results so far and write the document; a service may call it after every candidate.
 
     ``results`` must come in the order of the changes requested: ties keep that order. ``lossy``: the
-    problem's options carry a link_loss (:func:`is_lossy`).
+    problem's options carry a link_loss (:func:`has_link_loss`).
     """
     ranked = rank(results, objective, lossy=lossy)
     best = ranked[0] if ranked and ranked[0].outcome is Outcome.FEASIBLE else None
@@ -442,12 +445,13 @@ def study_document(
     )
 
 
-def is_lossy(problem: Problem) -> bool:
-    """Whether the problem's designs are made for lossy links (options.link_loss)."""
+def has_link_loss(problem: Problem) -> bool:
+    """Whether options.link_loss is given (zeros included): every design is then made for it and the study ranks
+    by the lossy figures. :attr:`Problem.loses_messages` is the other test: some edge's probability above 0."""
     return problem.options.link_loss is not None
 
 
-def prepare(problem: Problem, objective: Objective, limits: Limits | None = None) -> Problem:
+def prepare(problem: Problem, objective: Objective, design_limits: DesignLimits | None = None) -> Problem:
     """The base problem with the study's objective, checked as a design would check it.
 
     Raises
@@ -458,7 +462,7 @@ def prepare(problem: Problem, objective: Objective, limits: Limits | None = None
     if objective not in OBJECTIVES:
         raise ProblemError([FieldError("objective", f"objective '{objective}' is not one of {', '.join(OBJECTIVES)}")])
     prepared = problem.with_options(problem.options.model_copy(update={"objective": objective}))
-    if errors := prepared.design_errors(limits or Limits()):
+    if errors := refusals(prepared, design_limits):
         raise ProblemError(errors)
     return prepared
 
@@ -467,30 +471,33 @@ def prepare(problem: Problem, objective: Objective, limits: Limits | None = None
 
 BASE = -1  # the index the base problem's answer comes with
 _worker_problem: Problem | None = None
-_worker_limits: Limits | None = None
+_worker_limits: tuple[ProblemLimits | None, DesignLimits | None] = (None, None)
 
 
-def _start_worker(document: dict[str, Any], limits: Limits | None) -> None:
+def _start_worker(document: dict[str, Any], limits: ProblemLimits | None, design_limits: DesignLimits | None) -> None:
     # Each worker parses the base once; a task then carries only its change.
     global _worker_problem, _worker_limits
-    _worker_problem, _worker_limits = parse_problem(document, limits), limits
+    _worker_problem, _worker_limits = parse_problem(document, limits), (limits, design_limits)
 
 
 def _worker_candidate(change: dict[str, Any], keep: bool) -> CandidateResult:
     assert _worker_problem is not None
-    return run_candidate(_worker_problem, CHANGE.validate_python(change), limits=_worker_limits, keep=keep)
+    limits, design_limits = _worker_limits
+    change_made = CHANGE.validate_python(change)
+    return run_candidate(_worker_problem, change_made, limits=limits, design_limits=design_limits, keep=keep)
 
 
 def _worker_base() -> Figures:
     assert _worker_problem is not None
-    return design_base(_worker_problem, limits=_worker_limits)
+    return design_base(_worker_problem, design_limits=_worker_limits[1])
 
 
 def _pooled(
     problem: Problem,
     changes: list[Change],
     workers: int,
-    limits: Limits | None,
+    limits: ProblemLimits | None,
+    design_limits: DesignLimits | None,
     should_stop: Callable[[], bool],
     keep: bool,
 ) -> Iterator[tuple[int, Figures | CandidateResult]]:
@@ -502,7 +509,7 @@ def _pooled(
     # Workers start from a fresh interpreter (forkserver), never a fork of this process:
     # a fork taken while solver or BLAS threads hold locks can hang for ever.
     context = multiprocessing.get_context("forkserver")
-    setup = {"initializer": _start_worker, "initargs": (problem_to_document(problem), limits)}
+    setup = {"initializer": _start_worker, "initargs": (problem_to_document(problem), limits, design_limits)}
     with ProcessPoolExecutor(workers, mp_context=context, **setup) as pool:
         position: dict[Future, int] = {pool.submit(_worker_base): BASE}
         pending = set(position)
@@ -529,13 +536,23 @@ def _pooled(
 
 
 def _in_process(
-    problem: Problem, changes: list[Change], limits: Limits | None, should_stop: Callable[[], bool], keep: bool
+    problem: Problem,
+    changes: list[Change],
+    limits: ProblemLimits | None,
+    design_limits: DesignLimits | None,
+    should_stop: Callable[[], bool],
+    keep: bool,
 ) -> Iterator[tuple[int, Figures | CandidateResult]]:
-    yield BASE, design_base(problem, should_stop=should_stop, limits=limits)
+    yield BASE, design_base(problem, should_stop=should_stop, design_limits=design_limits)
     for index, change in enumerate(changes):
         if should_stop():
             return
-        yield index, run_candidate(problem, change, should_stop=should_stop, limits=limits, keep=keep)
+        yield (
+            index,
+            run_candidate(
+                problem, change, should_stop=should_stop, limits=limits, design_limits=design_limits, keep=keep
+            ),
+        )
 
 
 def study(
@@ -546,7 +563,8 @@ def study(
     workers: int = 1,
     on_result: Callable[[CandidateResult, Progress], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
-    limits: Limits | None = None,
+    limits: ProblemLimits | None = None,
+    design_limits: DesignLimits | None = None,
     keep_results: bool = True,
 ) -> StudyDocument:
     """Design ``problem`` and one candidate per change; rank them and say which change is best.
@@ -571,6 +589,10 @@ def study(
     should_stop : callable, optional
         Polled between candidates (and by the designs run in this process); True
         ends the study as ``cancelled`` with the results so far.
+    limits : ProblemLimits, optional
+        The size limits each candidate problem is built under.
+    design_limits : DesignLimits, optional
+        The routing limits of every design (:func:`dse_engine.synthesis.ladder.plan`).
     keep_results : bool
         Keep each candidate's RESULT.json (gains included) in its ``result``; False
         keeps only the figures and messages.
@@ -580,13 +602,13 @@ def study(
     ProblemError
         When a change is invalid (fields ``changes[k]...``) or the objective cannot run.
     """
-    base_problem = prepare(problem, objective, limits)
+    base_problem = prepare(problem, objective, design_limits)
     chosen = candidate_changes(base_problem, changes)
     stop = should_stop or (lambda: False)
     answers = (
-        _pooled(base_problem, chosen, workers, limits, stop, keep_results)
+        _pooled(base_problem, chosen, workers, limits, design_limits, stop, keep_results)
         if workers > 1
-        else _in_process(base_problem, chosen, limits, stop, keep_results)
+        else _in_process(base_problem, chosen, limits, design_limits, stop, keep_results)
     )
     base: Figures | None = None
     finished: dict[int, CandidateResult] = {}
@@ -600,4 +622,4 @@ def study(
     results = [finished[index] for index in sorted(finished)]  # input order, which breaks ties in rank
     stopped = len(results) < len(chosen) or any(r.outcome is Outcome.CANCELLED for r in results)
     status: Status = "cancelled" if stopped else "succeeded"
-    return study_document(objective, base, results, total=len(chosen), status=status, lossy=is_lossy(base_problem))
+    return study_document(objective, base, results, total=len(chosen), status=status, lossy=has_link_loss(base_problem))

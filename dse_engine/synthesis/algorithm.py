@@ -25,9 +25,9 @@ from __future__ import annotations
 
 from dse_engine.checks.analysis import analyze
 from dse_engine.checks.verification import GainsCheck, verify
-from dse_engine.model.problem import DesignOptions, Limits, Problem
+from dse_engine.model.problem import DesignOptions, Problem
 from dse_engine.synthesis.ccl import CCLProgram
-from dse_engine.synthesis.ladder import Plan, Program, Stage, plan
+from dse_engine.synthesis.ladder import DesignLimits, Plan, Program, Stage, plan
 from dse_engine.synthesis.objectives import (
     design_fastest,
     design_feasible,
@@ -54,7 +54,7 @@ def design(
     *,
     on_iteration: IterationCallback | None = None,
     should_stop: StopRequest | None = None,
-    limits: Limits | None = None,
+    limits: DesignLimits | None = None,
 ) -> DesignResult:
     """Design observer gains for ``problem`` and verify them.
 
@@ -67,7 +67,7 @@ def design(
         Called with each :class:`IterationRecord` as soon as it exists.
     should_stop : callable, optional
         Polled before every SDP; returning True ends the run as ``cancelled``.
-    limits : Limits, optional
+    limits : DesignLimits, optional
         Where the full-Q iteration stops being affordable (``lyapunov`` "full" and "auto").
 
     Returns
@@ -78,12 +78,12 @@ def design(
     Raises
     ------
     ProblemError
-        When the options cannot be run on this problem (:meth:`Problem.design_errors`).
+        When the options cannot be run on this problem (:func:`~dse_engine.synthesis.ladder.refusals`).
     """
     if options is not None:
         problem = problem.with_options(options)
-    limits = limits or Limits()
-    ladder = plan(problem, limits=limits)  # raises ProblemError as design_errors says
+    limits = limits or DesignLimits()
+    ladder = plan(problem, limits=limits)  # raises ProblemError as refusals() says
     run = DesignRun(problem, on_iteration, should_stop)
     analysis = analyze(problem)
     if not analysis.necessary_conditions_hold:
@@ -97,7 +97,7 @@ def design(
     raise AssertionError(f"the last stage of the plan gave no answer:\n{ladder}")
 
 
-def _run_stage(stage: Stage, run: DesignRun, ladder: Plan, limits: Limits) -> DesignResult | None:
+def _run_stage(stage: Stage, run: DesignRun, ladder: Plan, limits: DesignLimits) -> DesignResult | None:
     """The answer of one stage of the plan, or None when the plan goes on to the next."""
     if stage is Stage.FACTOR_WIDTH:
         return design_scalable(run, limits, final=ladder.factor_width_final)

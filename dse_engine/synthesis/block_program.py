@@ -95,7 +95,7 @@ class BlockProgram:
         self.margin = cp.Parameter(nonneg=True, value=problem.options.margin, name="margin")
         self.inverse_rate = blocks.scale / self.rate  # c = s/λ of the min-variance program
         self.pieces: list[tuple[int, int, cp.Expression]] = []  # factor_width: (block row, block row, piece)
-        self.loss = problem.link_loss if problem.lossy else None
+        self.loss = problem.link_loss if problem.loses_messages else None
         if self.loss is not None and cone != "full":
             raise ValueError("the lossy block program is imposed as one full cone only")
         n = problem.n_states

@@ -28,8 +28,9 @@ from enum import StrEnum
 from typing import Any, Literal
 
 from dse_engine.errors import FieldError, ProblemError
+from dse_engine.model.limits import SizeLimits
 from dse_engine.model.options import DesignOptions
-from dse_engine.model.problem import Limits, Problem
+from dse_engine.model.problem import Problem
 
 FACTOR_WIDTH_FROM = 100  # N·n_x from which auto tries the factor-width certificate first (feasible)
 COARSE_FROM = 100  # N·n_x from which one SDP takes tens of seconds (80 s on the 10×10 ring): at most 4 steps
@@ -42,6 +43,18 @@ BISECTION_STEPS = 8
 LARGE_STEPS = 4
 FACTOR_WIDTH_TOLERANCE = 0.05  # the factor-width bisection's relative bracket: every step is one large SDP
 FACTOR_WIDTH_SOLVES = 12  # its most solves, λ = 1 included
+
+
+@dataclass(frozen=True)
+class DesignLimits(SizeLimits):
+    """Where each program stops being affordable: the routing thresholds of :func:`plan` and :func:`refusals`
+    (a problem's own size limits are :class:`~dse_engine.model.limits.ProblemLimits`); the service sets its own."""
+
+    # Largest N·n_x for the full block-diagonal SDP (5–8 min and 1.2–2.5 GB at 400; out of memory at 1000).
+    max_block_diagonal_stacked_states: int = 400
+    # Largest N·n_x for lyapunov = "full": one CCL iteration there takes about 30 s and
+    # 1.9 GB on 2 cores, and the cost grows like (N·n_x)^6 (benchmarks/design_benchmark.py).
+    max_full_stacked_states: int = 40
 
 
 class Program(StrEnum):
@@ -141,7 +154,7 @@ class Plan:
         return self.to_text()
 
 
-def plan(problem: Problem, options: DesignOptions | None = None, limits: Limits | None = None) -> Plan:
+def plan(problem: Problem, options: DesignOptions | None = None, limits: DesignLimits | None = None) -> Plan:
     """The rungs :func:`dse_engine.design` tries on ``problem`` (with ``options`` and ``limits`` as it takes them).
 
     Raises
@@ -151,13 +164,13 @@ def plan(problem: Problem, options: DesignOptions | None = None, limits: Limits 
     """
     if options is not None:
         problem = problem.with_options(options)
-    limits = limits or Limits()
+    limits = limits or DesignLimits()
     if errors := refusals(problem, limits):
         raise ProblemError(errors)
     rungs: list[Rung] = []
     for stage in _stages(problem, limits):
         rungs.extend(_STAGE_RUNGS[stage](problem, limits, bool(rungs)))
-    if problem.lossy:
+    if problem.loses_messages:
         rungs = [replace(rung, reason=rung.reason + LOSSY_REASON) for rung in rungs]
     return Plan(tuple(rungs), problem.stacked_states, problem.options.objective, problem.options.lyapunov)
 
@@ -168,9 +181,9 @@ LOSSY_REASON = (
 )
 
 
-def _stages(problem: Problem, limits: Limits) -> tuple[Stage, ...]:
+def _stages(problem: Problem, limits: DesignLimits) -> tuple[Stage, ...]:
     options, stacked = problem.options, problem.stacked_states
-    if problem.lossy:  # only the block-diagonal programs have a lossy variant (refusals() keeps to their sizes)
+    if problem.loses_messages:  # only the block-diagonal programs have a lossy variant (refusals: their sizes)
         return ({"fastest": Stage.FASTEST, "min_variance": Stage.MIN_VARIANCE}.get(options.objective, Stage.FEASIBLE),)
     if options.lyapunov == "factor_width":
         return (Stage.FACTOR_WIDTH,)
@@ -226,7 +239,7 @@ def _after(previous: bool) -> str:
     return "if the factor-width certificate gave no verified gains: " if previous else ""
 
 
-def _factor_width(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
+def _factor_width(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
     objective, stacked = problem.options.objective, problem.stacked_states
     if problem.options.lyapunov == "factor_width":
         why = "options.lyapunov 'factor_width'"
@@ -271,11 +284,11 @@ def _factor_width(problem: Problem, limits: Limits, previous: bool) -> list[Rung
     ]
 
 
-def _feasible(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
+def _feasible(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
     return _robust_start(Stage.FEASIBLE, problem.options.rate or 1.0, True, _after(previous))
 
 
-def _fastest(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
+def _fastest(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
     stacked = problem.stacked_states
     tolerance, steps = bisection_bracket(stacked)
     rungs = []
@@ -289,7 +302,7 @@ def _fastest(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
                 Stage.FASTEST,
             )
         )
-    if not problem.lossy:
+    if not problem.loses_messages:
         rungs.append(
             Rung(
                 Program.RATE_DESCENT,
@@ -300,13 +313,13 @@ def _fastest(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
                 Stage.FASTEST,
             )
         )
-    fallback = "if the rate descent certified nothing: " if not problem.lossy else _after(previous)
+    fallback = "if the rate descent certified nothing: " if not problem.loses_messages else _after(previous)
     rungs += _robust_start(Stage.FASTEST, 1.0, False, fallback)
     rungs += [
         Rung(
             Program.BISECTION,
             "block_diagonal",
-            f"{'if the rate descent certified nothing, after the robust start: ' if not problem.lossy else ''}"
+            f"{'if the rate descent certified nothing, after the robust start: ' if not problem.loses_messages else ''}"
             "bisection on the certified λ down to the rate floor, to a"
             f" {tolerance:g} relative bracket in at most {steps} steps",
             Stage.FASTEST,
@@ -318,7 +331,7 @@ def _fastest(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
             Stage.FASTEST,
         ),
     ]
-    if stacked <= POLISH_MAX_STACKED and not problem.lossy:  # the polish lowers ρ(S), not the lossy ρ(T_p)
+    if stacked <= POLISH_MAX_STACKED and not problem.loses_messages:  # the polish lowers ρ(S), not the lossy ρ(T_p)
         rungs.append(
             Rung(
                 Program.POLISH,
@@ -330,7 +343,7 @@ def _fastest(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
     return rungs
 
 
-def _min_variance(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
+def _min_variance(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
     rungs = _robust_start(Stage.MIN_VARIANCE, problem.options.rate or 1.0, True, _after(previous))
     reason = "the min-variance SDP (the robust start's design stays a candidate; the lower exact MSE is kept)"
     rungs += [
@@ -342,9 +355,9 @@ def _min_variance(problem: Problem, limits: Limits, previous: bool) -> list[Rung
             Stage.MIN_VARIANCE,
         ),
     ]
-    if problem.lossy or problem.stacked_states > DESCENT_MAX_STACKED:
+    if problem.loses_messages or problem.stacked_states > DESCENT_MAX_STACKED:
         # the descent lowers the MSE without loss, not the lossy MSE options.link_loss asks for
-        why = "lost messages" if problem.lossy else f"N·n_x > {DESCENT_MAX_STACKED}"
+        why = "lost messages" if problem.loses_messages else f"N·n_x > {DESCENT_MAX_STACKED}"
         what = f"if still none: the same with SCS ({why}: no descent on the exact MSE)"
         return [*rungs, Rung(Program.MIN_VARIANCE_SCS, "block_diagonal", what, Stage.MIN_VARIANCE)]
     rate = problem.options.rate
@@ -357,7 +370,7 @@ def _min_variance(problem: Problem, limits: Limits, previous: bool) -> list[Rung
     return [*rungs, Rung(Program.MIN_VARIANCE_DESCENT, "full", what, Stage.MIN_VARIANCE)]
 
 
-def _algorithm_1(problem: Problem, limits: Limits, previous: bool) -> list[Rung]:
+def _algorithm_1(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
     rungs: list[Rung] = []
     lmi = "the starting LMI (iter_LMI) of Algorithm 1, as in the paper"
     if problem.options.start == "block_diagonal":
@@ -386,9 +399,9 @@ _STAGE_RUNGS = {
 }
 
 
-def refusals(problem: Problem, limits: Limits | None = None) -> list[FieldError]:
-    """What stops :func:`dse_engine.design` from running these options (:meth:`Problem.design_errors`)."""
-    limits = limits or Limits()
+def refusals(problem: Problem, limits: DesignLimits | None = None) -> list[FieldError]:
+    """What stops :func:`dse_engine.design` from running these options on this problem (other commands ignore them)."""
+    limits = limits or DesignLimits()
     options, stacked = problem.options, problem.stacked_states
     errors = []
     if options.lyapunov == "full" and stacked > limits.max_full_stacked_states:
@@ -415,7 +428,7 @@ def refusals(problem: Problem, limits: Limits | None = None) -> list[FieldError]
                 "options.lyapunov",
                 f"N·n_x = {stacked} is above {block_diagonal_limit}, the largest size the full block-diagonal"
                 " SDP solves in reasonable time and memory; use options.lyapunov 'auto' (the default) or"
-                " 'factor_width', which take networks up to N·n_x = " + str(limits.max_stacked_states),
+                " 'factor_width', which take larger networks",
             )
         )
     errors += _lossy_refusals(problem, limits)
@@ -430,10 +443,10 @@ def refusals(problem: Problem, limits: Limits | None = None) -> list[FieldError]
     return errors
 
 
-def _lossy_refusals(problem: Problem, limits: Limits) -> list[FieldError]:
+def _lossy_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:
     """options.link_loss is designed by the full block-diagonal programs only."""
     options, stacked = problem.options, problem.stacked_states
-    if not problem.lossy:
+    if not problem.loses_messages:
         return []
     if options.lyapunov in ("full", "factor_width"):
         return [
@@ -454,7 +467,7 @@ def _lossy_refusals(problem: Problem, limits: Limits) -> list[FieldError]:
     return []
 
 
-def run_limits(options: DesignOptions, default: Limits, accepted: Limits) -> Limits:
+def run_limits(options: DesignOptions, default: DesignLimits, accepted: DesignLimits) -> DesignLimits:
     """The limits a stored design runs under (the service's policy). An explicit choice (``lyapunov`` full or
     block_diagonal) was accepted at submission under the limits then in force, so it runs whatever its size
     (the ``accepted`` limits); ``auto`` keeps the ``default`` thresholds for which rung is affordable."""

@@ -110,7 +110,7 @@ def robust_start(run: DesignRun, search: RateSearch, target: float = 1.0, accept
     best = search.best_verified()
     if best:
         return Start(None, "", Outcome.NOT_FOUND, _not_certified_message(problem, target, best.certified))
-    if problem.lossy and any(step.certified is not None for step in search.steps):
+    if problem.loses_messages and any(step.certified is not None for step in search.steps):
         return Start(
             None,
             "",
@@ -141,7 +141,7 @@ def _loss_floor_clause(problem: Problem) -> str:
 
 def _not_certified_message(problem: Problem, target: float, certified: float | None) -> str:
     best = "no rate is certified" if certified is None else f"the best rate certified is λ = {certified:.6g}"
-    if problem.lossy:
+    if problem.loses_messages:
         return (
             f"No design certifies mean-square decay at options.link_loss with λ ≤ {target:g}: {best} (mean-square);"
             f" {_loss_floor_clause(problem)}."
@@ -152,7 +152,7 @@ def _not_certified_message(problem: Problem, target: float, certified: float | N
 def _infeasible_message(problem: Problem, rate: float | None) -> str:
     """Why the block-diagonal LMI (at ``rate``; None: plain stability) has no solution."""
     at = "" if rate is None else f" at λ = {rate:.6g}"
-    if problem.lossy:
+    if problem.loses_messages:
         return (
             f"The lossy block-diagonal LMI is infeasible{at}: no Lyapunov function Σ e_iᵀQ_ie_i proves"
             f" mean-square decay at options.link_loss; {_loss_floor_clause(problem)}."
@@ -211,9 +211,9 @@ def design_fastest(run: DesignRun, with_polish: bool, with_default: bool) -> Des
             default = (plain, plain_check)
     search = new_search(run, quick=True)  # a dozen solves, every answer verified: Clarabel's quick settings
     floor, (tolerance, steps) = rate_floor(problem), bisection_bracket(problem.stacked_states)
-    if not problem.lossy:
+    if not problem.loses_messages:
         search.shrink(floor, tolerance, steps)
-    by_radius = not problem.lossy  # what fastest lowers: ρ(S) (with loss, the certified mean-square rate)
+    by_radius = not problem.loses_messages  # what fastest lowers: ρ(S) (with loss, the certified mean-square rate)
     found, start = "from the rate descent on λ", None
     if search.best_verified(at_most=1.0, fastest=by_radius) is None:  # verifies the step likely kept below
         start = robust_start(run, search, accept_plain=False)  # straight to the rate program: it seeds the search
@@ -256,7 +256,7 @@ _DEFAULT_HOW = "from the block-diagonal SDP, the default design's: no faster gai
 def _speed(problem: Problem, candidate: tuple[Iterate, GainsCheck]) -> float:
     """What fastest compares: ρ(S), or with lost messages the exact ρ(T_p) (E‖e(t)‖² decays like ρ(T_p)^t)."""
     point, check = candidate
-    if not problem.lossy:
+    if not problem.loses_messages:
         return check.dynamics.spectral_radius
     radius = mean_square_radius(problem, point.gains, check.S)
     return np.inf if radius is None else radius
@@ -353,7 +353,7 @@ def _descend(run: DesignRun, check: GainsCheck, before: float) -> tuple[Iterate,
 def _exact_mse(run: DesignRun, check: GainsCheck) -> float:
     """tr Σ_e of the gains ``check`` verified, from its S and ρ(S); with lost messages the exact lossy MSE."""
     dynamics = check.dynamics
-    if run.problem.lossy:
+    if run.problem.loses_messages:
         mse, _ = lossy_mse(run.problem, dynamics.gains, run.problem.link_loss, dynamics.S)
         return float(np.sum(mse)) if mse is not None else np.inf
     V = noise_covariance(run.problem, dynamics.gains)
@@ -364,7 +364,7 @@ def _exact_mse(run: DesignRun, check: GainsCheck) -> float:
 def _meets_rate(problem, point: Iterate, check: GainsCheck) -> bool:
     """Whether the point's own Q certifies options.rate (always true without one) and, with lost messages, its
     gains are mean-square stable at options.link_loss by the exact test; ``check`` is of its gains."""
-    if problem.lossy:
+    if problem.loses_messages:
         if mean_square_refusal(problem, point.gains, check.S) is not None:
             return False
         rate = certified_mean_square_rate(problem, point.gains, point.Q, check.S)

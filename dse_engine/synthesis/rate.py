@@ -139,7 +139,7 @@ class RateSearch:
 
     def certified(self, dynamics: ErrorDynamics, point: Iterate) -> float | None:
         """The rate the point's Q certifies for its gains; mean-square at options.link_loss when messages are lost."""
-        if self.problem.lossy:
+        if self.problem.loses_messages:
             return certified_mean_square_rate(self.problem, point.gains, point.Q, dynamics.S)
         return certified_rate(dynamics.S, point.Q)
 
@@ -193,7 +193,7 @@ class RateSearch:
         """
         if self.best is None:
             return
-        lossy = self.problem.lossy
+        lossy = self.problem.loses_messages
 
         def probe(rate: float) -> Probe:
             step = self.try_rate(Attempt(rate=rate), Program.BISECTION)

@@ -172,7 +172,7 @@ class DesignRun:
             reasons = "; ".join(verification.reasons)
             return self.end(Outcome.NOT_FOUND, f"No verified gains {how}: {reasons}.", verification)
         # the exact test the outcome rests on, computed once: performance reports the same ρ(T_p)
-        mean_square = mean_square_radius(self.problem, point.gains, check.S) if self.problem.lossy else None
+        mean_square = mean_square_radius(self.problem, point.gains, check.S) if self.problem.loses_messages else None
         if (lossy := mean_square_refusal(self.problem, point.gains, check.S, mean_square)) is not None:
             return self.end(Outcome.NOT_FOUND, f"The gains {how} verify without loss, but {lossy}.", verification)
         proof, notes = certificate(self.problem, point.gains, point.Q, lyapunov, check.S)
@@ -181,7 +181,7 @@ class DesignRun:
             f"Verified gains {how}: ρ(S) = {verification.spectral_radius:.6g} < 1, and a Lyapunov matrix of S"
             " proves stability (independent check)."
         )
-        if self.problem.lossy:
+        if self.problem.loses_messages:
             message += " The exact second-moment test proves them mean-square stable at options.link_loss."
         bounds = []
         if proof.rate_bound is not None:

@@ -16,14 +16,13 @@ block-diagonal program comes next, so a verified design is still returned, and s
 from __future__ import annotations
 
 from dse_engine.checks.performance import rate_floor
-from dse_engine.model.problem import Limits
 from dse_engine.synthesis.factor_width import CERTIFICATE, FactorWidthDesign, design_factor_width, fastest_factor_width
-from dse_engine.synthesis.ladder import FACTOR_WIDTH_SOLVES, FACTOR_WIDTH_TOLERANCE
+from dse_engine.synthesis.ladder import FACTOR_WIDTH_SOLVES, FACTOR_WIDTH_TOLERANCE, DesignLimits
 from dse_engine.synthesis.result import DesignResult, Outcome
 from dse_engine.synthesis.run import DesignRun, Step
 
 
-def design_scalable(run: DesignRun, limits: Limits, final: bool) -> DesignResult | None:
+def design_scalable(run: DesignRun, limits: DesignLimits, final: bool) -> DesignResult | None:
     """The factor-width design, or None when the ladder should go on to the block-diagonal programs.
 
     ``final``: no block-diagonal program comes after (the plan's only stage), so the answer is the design's.

@@ -31,7 +31,7 @@ from dse_engine import (
 )
 from dse_engine.model.document import problem_to_document
 from dse_engine.studies.changes import CHANGE, Change
-from dse_engine.studies.study import Figures, Floors, floors, is_lossy, prepare, study_document
+from dse_engine.studies.study import Figures, Floors, floors, has_link_loss, prepare, study_document
 from service.db.models import Design, Study
 from service.status import Status
 from service.store.problems import accepted_problem
@@ -213,7 +213,7 @@ def answer(session: Session, study: Study) -> tuple[StudyDocument, Status, list[
         results,
         total=study.total,
         status=state.value,  # type: ignore[arg-type]
-        lossy=is_lossy(problem),
+        lossy=has_link_loss(problem),
     )
     return ranked, state, failed
 

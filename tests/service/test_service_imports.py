@@ -1,5 +1,6 @@
-"""The modules of service/, dse_cli/ and dse_engine/ import each other without a circle (module-level imports,
-read with ast: what runs when a module is first imported, ``if TYPE_CHECKING:`` blocks left out)."""
+"""The modules of service/, dse_cli/ and dse_engine/ import each other without a circle (every import, read with
+ast: those at module level and those inside functions and classes alike; ``if TYPE_CHECKING:`` blocks, which never
+run, left out)."""
 
 from __future__ import annotations
 
@@ -16,25 +17,26 @@ def module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def module_level(statements: list[ast.stmt]) -> Iterator[ast.stmt]:
-    """The statements that run at import: the top level and the blocks of its ``if`` and ``try``, not functions."""
-    for statement in statements:
-        if isinstance(statement, ast.If):
-            if "TYPE_CHECKING" not in ast.unparse(statement.test):
-                yield from module_level(statement.body)
-            yield from module_level(statement.orelse)
-        elif isinstance(statement, ast.Try):
-            handlers = [line for handler in statement.handlers for line in handler.body]
-            yield from module_level([*statement.body, *handlers, *statement.orelse, *statement.finalbody])
-        else:
-            yield statement
+def statements(nodes: list[ast.stmt]) -> Iterator[ast.stmt]:
+    """Every statement under ``nodes``, in functions, classes, ``if``, ``try``, ``with`` and loops too, except the
+    bodies of ``if TYPE_CHECKING:`` (their ``else`` is kept)."""
+    for node in nodes:
+        yield node
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            yield from statements(node.orelse)
+            continue
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.excepthandler | ast.match_case):
+                yield from statements(child.body)
+            elif isinstance(child, ast.stmt):
+                yield from statements([child])
 
 
 def imported(module: str, path: Path, modules: set[str]) -> set[str]:
-    """The modules of ``modules`` that ``module`` imports at module level (a package's __init__ included)."""
+    """The modules of ``modules`` that ``module`` imports anywhere (a package's __init__ included)."""
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     names: set[str] = set()
-    for statement in module_level(ast.parse(path.read_text(encoding="utf-8")).body):
+    for statement in statements(ast.parse(path.read_text(encoding="utf-8")).body):
         if isinstance(statement, ast.Import):
             names.update(alias.name for alias in statement.names)
         elif isinstance(statement, ast.ImportFrom):
@@ -90,6 +92,23 @@ def test_the_graph_is_read_from_the_sources() -> None:
 
 def test_no_module_imports_itself_in_a_circle() -> None:
     assert cycle(import_graph()) is None
+
+
+def test_imports_inside_functions_count_and_type_checking_blocks_do_not() -> None:
+    source = (
+        "from typing import TYPE_CHECKING\n"
+        "if TYPE_CHECKING:\n    import hidden\nelse:\n    import shown\n"
+        "def f():\n    import inside\n"
+        "class C:\n    def g(self):\n        try:\n            import deep\n        except ImportError:\n"
+        "            import handler\n"
+    )
+    found = [
+        alias.name
+        for statement in statements(ast.parse(source).body)
+        if isinstance(statement, ast.Import)
+        for alias in statement.names
+    ]
+    assert found == ["shown", "inside", "deep", "handler"]
 
 
 def test_a_circle_is_found() -> None:

@@ -13,4 +13,4 @@ router = APIRouter(prefix="/analyses", tags=["analyses"], responses=problem_resp
 
 @router.post("", summary="Analyse a problem document (detectability, graph), synchronously")
 def analyse_problem(document: ProblemDocument, settings: SettingsDep) -> AnalysisReport:
-    return analyze(document.to_problem(settings.limits)).to_document()
+    return analyze(document.to_problem(settings.problem_limits)).to_document()

@@ -18,6 +18,7 @@ from dse_engine import (
     ProblemError,
     StochasticOptions,
     Verification,
+    refusals,
     simulate,
     simulate_stochastic,
 )
@@ -90,8 +91,8 @@ def submit_design(
         ),
     ] = None,
 ) -> DesignDetail:
-    problem = document.to_problem(settings.limits)  # shapes, graph and limits: 422 now, not a failed job later
-    if errors := problem.design_errors(settings.limits):
+    problem = document.to_problem(settings.problem_limits)  # shapes, graph and limits: 422 now, not a failed job later
+    if errors := refusals(problem, settings.design_limits):
         raise ProblemError(errors)
     try:
         submission = repository.submit(

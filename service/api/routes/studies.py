@@ -64,7 +64,7 @@ def submit_study(
         Header(min_length=1, max_length=255, description="The same key with the same body returns the same study."),
     ] = None,
 ) -> StudyDetail:
-    problem = request.problem.to_problem(settings.limits)
+    problem = request.problem.to_problem(settings.problem_limits)
     try:
         submission = studies.submit_study(
             repository,
