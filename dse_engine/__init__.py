@@ -47,7 +47,7 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ im
     )
     from dse_engine.studies.changes import EdgeChange, SensorChange, apply_change, candidate_changes
     from dse_engine.studies.study import CandidateResult, StudyDocument, study
-    from dse_engine.synthesis.algorithm import design
+    from dse_engine.synthesis.design import design
     from dse_engine.synthesis.ladder import DesignLimits, Plan, Rung, plan, refusals
     from dse_engine.synthesis.outcomes import Outcome, StopReason
     from dse_engine.synthesis.result import DesignResult, IterationRecord
@@ -55,7 +55,7 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ im
 # The submodule that defines each public name: importing the package loads none of them (PEP 562), so that
 # `import dse_engine` (and the `dse` command line) does not pay for cvxpy, scipy and matplotlib until used.
 _EXPORTS: dict[str, tuple[str, ...]] = {
-    "synthesis.algorithm": ("design",),
+    "synthesis.design": ("design",),
     "checks.analysis": ("Analysis", "AnalysisReport", "analyze"),
     "baselines.comparison": ("ComparisonOptions", "ComparisonResult", "compare"),
     "studies.changes": ("EdgeChange", "SensorChange", "apply_change", "candidate_changes"),

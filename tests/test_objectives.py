@@ -343,9 +343,8 @@ def test_objectives_need_the_block_diagonal_programs():
 # --- robustness: problems solvable by construction --------------------------------------------
 
 
-# The robust start's rungs in the order it tries them (dse_engine/synthesis/objectives.py), then Algorithm 1's LMI
-# start and CCL steps (dse_engine/synthesis/algorithm.py); a rung may run more than once (continuation steps, CCL
-# iterations).
+# The robust start's rungs in the order it tries them (ROBUST_START of dse_engine/synthesis/ladder.py), then
+# Algorithm 1's LMI start and CCL steps; a rung may run more than once (continuation steps, CCL iterations).
 LADDER = ("block_diagonal", "rate_retry", "continuation", "margin_retry", "scs_retry", "lmi_start", "ccl")
 ROBUST_START = LADDER[:5]
 

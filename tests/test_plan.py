@@ -162,9 +162,32 @@ def scalar_ring(n_nodes: int, options: DesignOptions | None = None) -> Problem:
     return Problem.build(1.2 * np.eye(1), [np.eye(1)] * n_nodes, edges, options=options)
 
 
-def test_the_program_a_design_ran_first_is_the_plans_first_rung(paper_designs):
+def follows(history: list[str], ladder: Plan) -> bool:
+    """Whether the history's programs are a subsequence of the plan's, in order: each row is the rung's it is at
+    (a rung may record several rows, and the programs it declares in ``records``) or a later rung's."""
+    at = 0
+    for program in history:
+        if ladder.rungs[at].writes(program):
+            continue
+        later = [k for k in range(at + 1, len(ladder.rungs)) if ladder.rungs[k].program == program]
+        if not later:
+            return False
+        at = later[0]
+    return True
+
+
+def test_follows_is_order_sensitive(problems):
+    ladder = plan(problems["gb"], options("fastest"))
+    assert follows(["block_diagonal", "rate_descent", "rate_descent", "polish", "polish"], ladder)
+    assert follows(["rate_retry", "continuation", "continuation", "bisection", "bisection_retry", "bisection"], ladder)
+    assert not follows(["rate_descent", "block_diagonal"], ladder)
+    assert not follows(["polish", "bisection"], ladder)
+
+
+def test_the_history_of_a_design_follows_its_plan_in_order(paper_designs):
     problem, result = paper_designs("gb")
     assert result.history[0].program == plan(problem).rungs[0].program
+    assert follows([row.program for row in result.history], plan(problem))
     for small in (
         scalar_ring(6, DesignOptions(objective="fastest")),
         scalar_ring(6, DesignOptions(objective="min_variance", noise=NOISE)),
@@ -174,4 +197,31 @@ def test_the_program_a_design_ran_first_is_the_plans_first_rung(paper_designs):
         ran = [row.program for row in design(small).history]
         ladder = plan(small)
         assert ran[0] == ladder.rungs[0].program
-        assert set(ran) <= set(ladder.programs)
+        assert follows(ran, ladder), (ran, ladder.programs)
+
+
+def test_every_rung_has_an_action_or_is_recorded_by_an_earlier_one(problems):
+    from dse_engine.synthesis.design import action
+
+    for case in PROBLEMS:
+        for objective in ("feasible", "fastest", "min_variance"):
+            ladder = plan(problems[case], options(objective))
+            for k, rung in enumerate(ladder.rungs):
+                if rung.action is None:
+                    assert any(rung.program in earlier.records for earlier in ladder.rungs[:k])
+                else:
+                    assert callable(action(rung))
+
+
+def test_a_row_of_another_program_than_the_running_rungs_is_refused(problems):
+    from dse_engine.synthesis.run import DesignRun, PlanDrift, Step
+    from dse_engine.synthesis.solver import SolveReport
+
+    ladder = plan(problems["gb"], options("fastest"))
+    run = DesignRun(problems["gb"], None, None)
+    run.rung = ladder.rungs[ladder.programs.index(Program.BISECTION)]
+    report = SolveReport("solver_error", None, 0.0)
+    run.record(Step(Program.BISECTION_RETRY, report, 0.5))  # the bisection records its retries
+    with pytest.raises(PlanDrift):
+        run.record(Step(Program.CONTINUATION, report, 0.5))
+    assert [row.program for row in run.history] == ["bisection_retry"]

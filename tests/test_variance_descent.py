@@ -19,7 +19,7 @@ from dse_engine.checks.verification import error_dynamics, spectral_radius, veri
 from dse_engine.model.gains import Gains, error_matrix
 from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.structured_gains import StructuredGains
-from dse_engine.synthesis.variance_descent import certify, descend, exact_mse_and_gradient
+from dse_engine.synthesis.variance_descent import certify, exact_mse_and_gradient, minimise_mse
 
 NOISE = {"process": 0.01, "measurement": 0.1}
 
@@ -116,11 +116,11 @@ def test_the_descent_never_returns_a_higher_mse_and_stays_below_its_limit():
     problem = small_random_problem(rng)
     gains = random_stable_gains(rng, problem)
     start = exact_mse(problem, gains)
-    descended, mse = descend(problem, gains, limit=0.9)
+    descended, mse = minimise_mse(problem, gains, limit=0.9)
     assert_allclose(mse, exact_mse(problem, descended), rtol=1e-9)
     assert mse < start
     assert spectral_radius(error_matrix(problem, descended)) < 0.9
-    _, mse_again = descend(problem, descended, limit=0.9)  # from where it stopped: no worse
+    _, mse_again = minimise_mse(problem, descended, limit=0.9)  # from where it stopped: no worse
     assert mse_again <= mse
 
 

@@ -49,7 +49,7 @@ from dse_engine.model.options import Objective
 from dse_engine.model.problem import Problem
 from dse_engine.studies.changes import CHANGE, Change, ChangeRequest, apply_change, candidate_changes
 from dse_engine.studies.wording import describe, floors_text, number, times
-from dse_engine.synthesis.algorithm import design
+from dse_engine.synthesis.design import design
 from dse_engine.synthesis.ladder import DesignLimits, refusals
 from dse_engine.synthesis.result import Outcome
 

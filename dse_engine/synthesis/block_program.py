@@ -13,7 +13,7 @@ With Q = diag(Q_i) and the variables of :mod:`dse_engine.synthesis.blocks`, ever
   t > 0 has SᵀQS ≺ λ²Q, and t < 0 says λ is out of reach of these coordinates: the program is well posed at
   every λ, so it does not fail near the smallest feasible rate the way ``feasible`` does, and its Q̃ stays well
   conditioned. The rate descent of
-  ``fastest`` (:meth:`dse_engine.synthesis.rate.RateSearch.shrink`) solves it. Lossless, full cone only.
+  ``fastest`` (:meth:`dse_engine.synthesis.rate.RateSearch.rate_descent`) solves it. Lossless, full cone only.
 - ``min_variance``: a = 1, c = s/λ, D = T⁻ᵀT⁻¹ (I unscaled), E = 0, so that (S/λ)ᵀQ(S/λ) ⪯ Q − I gives
   both SᵀQS ⪯ λ²Q and Q − SᵀQS ⪰ I (one LMI: two sharing Q left Clarabel without an interior to
   follow). With V = (1⊗I)Σ_w(1⊗I)ᵀ + blkdiag(L_iΣ_iL_iᵀ), tr Σ_e ≤ tr(VQ) = Σ_i tr(Σ_w Q_i) +

@@ -1,48 +1,64 @@
 """The design ladder: which programs :func:`dse_engine.design` runs, in which order, and why.
 
 :func:`plan` is pure (numpy-free arithmetic on the problem's sizes and options; no SDP is built
-or solved). :func:`dse_engine.design` asks it for the plan and runs its stages in order, so the
-plan and the execution cannot disagree. Every routing rule and size threshold lives here:
+or solved). Its rungs are executable: each names the action that runs it (a function of a stage module,
+:data:`dse_engine.synthesis.design.STAGE_MODULES`) and the condition under which it runs, a test on the run's
+:class:`~dse_engine.synthesis.state.DesignState`. :func:`dse_engine.design` runs each rung whose condition
+holds, in the plan's order, and :meth:`~dse_engine.synthesis.run.DesignRun.record` refuses a history row
+of another program than the running rung's, so the plan and the execution cannot disagree. Every
+order, routing rule and size threshold lives here:
 
 - ``lyapunov: factor_width``, and ``auto`` above ``limits.max_block_diagonal_stacked_states``: only the
   block factor-width-two certificate (:mod:`dse_engine.synthesis.scalable`); its answer is final.
 - ``auto`` with objective ``feasible`` from N·n_x = :data:`FACTOR_WIDTH_FROM` on: the factor-width
   certificate first (it costs a fraction of the block-diagonal SDP), the block-diagonal programs if
   it gives no verified gains.
-- ``fastest`` and ``min_variance`` (and a required ``rate``): the block-diagonal programs of
-  :mod:`dse_engine.synthesis.objectives` (``fastest``: the rate descent on the margin program; with lost
-  messages, or where the descent certifies nothing, the robust start and the bisection).
+- ``fastest`` and ``min_variance`` (and a required ``rate``): the block-diagonal programs
+  (:mod:`dse_engine.synthesis.fastest`: the rate descent on the margin program; with lost messages, or where
+  the descent certifies nothing, the robust start and the bisection; :mod:`dse_engine.synthesis.min_variance`:
+  the robust start, then the min-variance SDPs).
 - ``feasible`` otherwise: Algorithm 1 (full Q) where it is affordable (N·n_x ≤
   ``limits.max_full_stacked_states``), the block-diagonal design where not, or when asked for.
 
 - with lost messages (options.link_loss, some p > 0): the lossy block-diagonal programs of every objective
   (full cone; no factor-width certificate, no Algorithm 1, no ρ(S) polish), each rung's reason saying so.
 
-A rung whose ``reason`` starts with "if" runs only when the rungs before it gave no answer.
+A rung whose ``reason`` starts with "if" runs only when the rungs before it gave no answer (its ``when``).
+To add a rung: one entry here (its program, reason, condition and action) and the action in its stage module.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
-from typing import Any, Literal
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, Literal
 
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.limits import SizeLimits
 from dse_engine.model.options import DesignOptions
 from dse_engine.model.problem import Problem
 
+if TYPE_CHECKING:
+    from dse_engine.synthesis.state import DesignState
+
 FACTOR_WIDTH_FROM = 100  # N·n_x from which auto tries the factor-width certificate first (feasible)
 COARSE_FROM = 100  # N·n_x from which one SDP takes tens of seconds (80 s on the 10×10 ring): at most 4 steps
 POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs eigenvectors of S per step)
 DESCENT_MAX_STACKED = 100  # N·n_x up to which min_variance descends the exact MSE (two Stein solves per step)
-DESCENT_RADIUS = 0.99  # ρ(S) the descent may reach unless its start is above (variance_descent.descend)
+DESCENT_RADIUS = 0.99  # ρ(S) the MSE descent may reach unless its start is above (variance_descent)
 BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
 LARGE_TOLERANCE = 0.1  # the same from COARSE_FROM on
 BISECTION_STEPS = 8
 LARGE_STEPS = 4
 FACTOR_WIDTH_TOLERANCE = 0.05  # the factor-width bisection's relative bracket: every step is one large SDP
 FACTOR_WIDTH_SOLVES = 12  # its most solves, λ = 1 included
+BELOW_TARGET = 1 - 1e-3  # the robust start's rate programs ask for λ = target·(1 − 10⁻³): at 1, Q sits on the boundary
+# Clarabel iterations of a min-variance SDP that the MSE descent follows: the paper's G_b and C4′ need 20–25,
+# G_a's runs to the default 200 (2.7 s) without an answer, and the descent from the start reaches its floor;
+# 40 leaves G_b and C4′ room and stops G_a's early.
+MIN_VARIANCE_ITERATIONS = 40
 
 
 @dataclass(frozen=True)
@@ -80,26 +96,82 @@ class Program(StrEnum):
 
 
 class Stage(StrEnum):
-    """A run of rungs that one function of the engine executes; :func:`dse_engine.design` runs them in order."""
+    """A run of rungs toward one kind of answer; a stage's rungs are consecutive in the plan."""
 
-    FACTOR_WIDTH = "factor_width"  # dse_engine.synthesis.scalable.design_scalable
-    FEASIBLE = "feasible"  # dse_engine.synthesis.objectives.design_feasible
-    FASTEST = "fastest"  # dse_engine.synthesis.objectives.design_fastest
-    MIN_VARIANCE = "min_variance"  # dse_engine.synthesis.objectives.design_min_variance
-    ALGORITHM_1 = "algorithm_1"  # dse_engine.synthesis.algorithm (full Q)
+    FACTOR_WIDTH = "factor_width"  # the block factor-width-two certificate (dse_engine.synthesis.scalable)
+    FEASIBLE = "feasible"  # the robust start alone (dse_engine.synthesis.robust_start)
+    FASTEST = "fastest"  # dse_engine.synthesis.fastest
+    MIN_VARIANCE = "min_variance"  # dse_engine.synthesis.min_variance
+    ALGORITHM_1 = "algorithm_1"  # full Q (dse_engine.synthesis.algorithm)
 
 
-Certificate = Literal["block_diagonal", "factor_width", "full"]
+# The result's ``start`` once a rung of the stage runs (Algorithm 1 names its own: block_diagonal or lmi).
+STAGE_START: dict[Stage, str] = {
+    Stage.FACTOR_WIDTH: "factor_width",
+    Stage.FEASIBLE: "block_diagonal",
+    Stage.FASTEST: "block_diagonal",
+    Stage.MIN_VARIANCE: "block_diagonal",
+}
+
+LyapunovShape = Literal["block_diagonal", "factor_width", "full"]  # the structure of the Q a rung's answer carries
+
+Condition = Callable[["DesignState"], bool]
+
+
+# --- conditions: when a rung runs, a test on the run's state (dse_engine.synthesis.state.DesignState) ----------
+
+
+def always(state: DesignState) -> bool:
+    return True
+
+
+def nothing_kept(state: DesignState) -> bool:
+    """No design is kept yet (the rungs before gave no verified gains)."""
+    return state.kept is None
+
+
+def start_open(state: DesignState) -> bool:
+    """The robust start goes on: nothing kept, and no rung of it has ended it (verified or infeasible)."""
+    return state.kept is None and state.start is None
+
+
+def kept(state: DesignState) -> bool:
+    """A design is kept: the rung improves on it, or adds a candidate to it."""
+    return state.kept is not None
+
+
+def no_min_variance_design(state: DesignState) -> bool:
+    """A start is kept but no min-variance SDP has given a verified design yet."""
+    return state.kept is not None and not state.min_variance_found
+
+
+def _run_by_an_earlier_rung(state: DesignState) -> bool:
+    return False
 
 
 @dataclass(frozen=True)
 class Rung:
-    """One program of the plan: its history-row name, the certificate its answer carries, why it is there."""
+    """One program of the plan: its history-row name, the certificate its answer carries, why it is there, when it
+    runs and what runs it.
+
+    ``action`` names a function of :data:`ACTIONS` (called with the run's state and this rung); None for a
+    program that an earlier rung runs and records itself (``records``: the bisection's retry). ``records`` are the
+    history-row programs the action may write besides ``program``. ``settings`` are the figures the plan fixes
+    for the action (a target rate, a bracket, a solver).
+    """
 
     program: Program
-    certificate: Certificate
+    certificate: LyapunovShape
     reason: str
     stage: Stage
+    action: str | None = None
+    when: Condition = always
+    records: tuple[Program, ...] = ()
+    settings: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+
+    def writes(self, program: Program | str) -> bool:
+        """Whether a history row of ``program`` may be recorded while this rung runs."""
+        return program == self.program or program in self.records
 
     def to_dict(self) -> dict[str, str]:
         return {
@@ -134,6 +206,10 @@ class Plan:
     def factor_width_final(self) -> bool:
         """Whether the factor-width answer is the design's answer (no block-diagonal program after it)."""
         return self.stages == (Stage.FACTOR_WIDTH,)
+
+    def programs_of(self, stage: Stage, among: tuple[Program, ...]) -> tuple[Program, ...]:
+        """The programs of ``stage``'s rungs that are among ``among``, in the plan's order (for messages)."""
+        return tuple(rung.program for rung in self.rungs if rung.stage is stage and rung.program in among)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -172,7 +248,17 @@ def plan(problem: Problem, options: DesignOptions | None = None, limits: DesignL
         rungs.extend(_STAGE_RUNGS[stage](problem, limits, bool(rungs)))
     if problem.loses_messages:
         rungs = [replace(rung, reason=rung.reason + LOSSY_REASON) for rung in rungs]
+    _check_executable(rungs)
     return Plan(tuple(rungs), problem.stacked_states, problem.options.objective, problem.options.lyapunov)
+
+
+def _check_executable(rungs: list[Rung]) -> None:
+    """Each rung has an action, or an earlier rung of its stage runs and records it."""
+    for k, rung in enumerate(rungs):
+        if rung.action is None and not any(
+            other.stage is rung.stage and rung.program in other.records for other in rungs[:k]
+        ):
+            raise AssertionError(f"no rung runs {rung.program.value}")
 
 
 LOSSY_REASON = (
@@ -216,21 +302,44 @@ def bisection_bracket(stacked_states: int) -> tuple[float, int]:
     return BISECTION_TOLERANCE, BISECTION_STEPS
 
 
+# The robust start, in its order: the plain SDP (unless the target is below 1 or the stage needs a rate program
+# anyway), then the retries, until gains verify and their Q certifies λ ≤ the target (synthesis/robust_start.py).
+ROBUST_START: tuple[Program, ...] = (
+    Program.BLOCK_DIAGONAL,
+    Program.RATE_RETRY,
+    Program.CONTINUATION,
+    Program.MARGIN_RETRY,
+    Program.SCS_RETRY,
+)
+
+
 def _robust_start(stage: Stage, target: float, accept_plain: bool, after: str) -> list[Rung]:
-    """The rungs of :func:`dse_engine.synthesis.objectives.robust_start`, in its order."""
+    """The rungs of the robust start toward ``target`` (1, or options.rate) in ``stage``."""
     rungs, condition = [], after
+    settings = MappingProxyType({"target": target})
     if target >= 1 and accept_plain:
         what = "the block-diagonal SDP (λ = 1, unscaled); its verified gains are accepted"
-        rungs.append(Rung(Program.BLOCK_DIAGONAL, "block_diagonal", after + what, stage))
+        action = "robust_start.plain_sdp"
+        rungs.append(
+            Rung(Program.BLOCK_DIAGONAL, "block_diagonal", after + what, stage, action, nothing_kept, (), settings)
+        )
         condition = "if it gave no verified gains and was not infeasible: "
     at = f"λ = {target:g}·(1 − 10⁻³)"
-    for program, what in (
-        (Program.RATE_RETRY, f"the rate program scaled by ρ(A) at {at}"),
-        (Program.CONTINUATION, f"continuation from λ = 1.1·max(1, ρ(A)) down to {at}, rescaled at each step"),
-        (Program.MARGIN_RETRY, "the same λ with a 100× smaller margin, in the best coordinates found"),
-        (Program.SCS_RETRY, "SCS instead of Clarabel, its answer verified like any other"),
+    for program, action, what in (
+        (Program.RATE_RETRY, "robust_start.rate_retry", f"the rate program scaled by ρ(A) at {at}"),
+        (
+            Program.CONTINUATION,
+            "robust_start.continuation",
+            f"continuation from λ = 1.1·max(1, ρ(A)) down to {at}, rescaled at each step",
+        ),
+        (
+            Program.MARGIN_RETRY,
+            "robust_start.margin_retry",
+            "the same λ with a 100× smaller margin, in the best coordinates found",
+        ),
+        (Program.SCS_RETRY, "robust_start.scs_retry", "SCS instead of Clarabel, its answer verified like any other"),
     ):
-        rungs.append(Rung(program, "block_diagonal", condition + what, stage))
+        rungs.append(Rung(program, "block_diagonal", condition + what, stage, action, start_open, (), settings))
         condition = "if still no verified point certifying the target: "
     return rungs
 
@@ -248,12 +357,15 @@ def _factor_width(problem: Problem, limits: DesignLimits, previous: bool) -> lis
     else:
         why = f"N·n_x ≥ {FACTOR_WIDTH_FROM}: a fraction of the block-diagonal SDP's cost, so tried first"
     if objective == "fastest":
+        bracket = MappingProxyType({"tolerance": FACTOR_WIDTH_TOLERANCE, "solves": FACTOR_WIDTH_SOLVES})
         return [
             Rung(
                 Program.FACTOR_WIDTH,
                 "factor_width",
                 f"bisection on λ in (0, 1] with the block factor-width-two SDP, one row per solve ({why})",
                 Stage.FACTOR_WIDTH,
+                "scalable.factor_width_bisection",
+                settings=bracket,
             )
         ]
     if objective == "min_variance":
@@ -263,6 +375,7 @@ def _factor_width(problem: Problem, limits: DesignLimits, previous: bool) -> lis
                 "factor_width",
                 f"the block factor-width-two min-variance SDP ({why})",
                 Stage.FACTOR_WIDTH,
+                "scalable.factor_width_min_variance",
             ),
             Rung(
                 Program.FACTOR_WIDTH,
@@ -270,6 +383,8 @@ def _factor_width(problem: Problem, limits: DesignLimits, previous: bool) -> lis
                 "if the min-variance program gave no verified gains: the feasibility SDP, so a verified"
                 " design is still returned",
                 Stage.FACTOR_WIDTH,
+                "scalable.factor_width_fallback",
+                nothing_kept,
             ),
         ]
     rate = problem.options.rate
@@ -280,6 +395,7 @@ def _factor_width(problem: Problem, limits: DesignLimits, previous: bool) -> lis
             "factor_width",
             f"the block factor-width-two SDP{at} ({why})",
             Stage.FACTOR_WIDTH,
+            "scalable.factor_width_sdp",
         )
     ]
 
@@ -289,8 +405,9 @@ def _feasible(problem: Problem, limits: DesignLimits, previous: bool) -> list[Ru
 
 
 def _fastest(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
-    stacked = problem.stacked_states
+    stacked, lossless = problem.stacked_states, not problem.loses_messages
     tolerance, steps = bisection_bracket(stacked)
+    bracket = MappingProxyType({"tolerance": tolerance, "steps": steps})
     rungs = []
     if stacked < COARSE_FROM and problem.options.rate is None:
         rungs.append(
@@ -300,9 +417,10 @@ def _fastest(problem: Problem, limits: DesignLimits, previous: bool) -> list[Run
                 _after(previous) + "the block-diagonal SDP (λ = 1, unscaled), the default design's first rung: its"
                 f" verified gains are returned if nothing faster verifies (N·n_x < {COARSE_FROM})",
                 Stage.FASTEST,
+                "fastest.default_design",
             )
         )
-    if not problem.loses_messages:
+    if lossless:
         rungs.append(
             Rung(
                 Program.RATE_DESCENT,
@@ -311,33 +429,43 @@ def _fastest(problem: Problem, limits: DesignLimits, previous: bool) -> list[Run
                 f" floor: at most {steps} solves, a step that certifies nothing better halved (in log λ) until it"
                 f" is within {tolerance:g}; of the verified steps, the least ρ(S) is kept",
                 Stage.FASTEST,
+                "fastest.rate_descent",
+                settings=bracket,
             )
         )
-    fallback = "if the rate descent certified nothing: " if not problem.loses_messages else _after(previous)
+    fallback = "if the rate descent certified nothing: " if lossless else _after(previous)
     rungs += _robust_start(Stage.FASTEST, 1.0, False, fallback)
     rungs += [
         Rung(
             Program.BISECTION,
             "block_diagonal",
-            f"{'if the rate descent certified nothing, after the robust start: ' if not problem.loses_messages else ''}"
+            f"{'if the rate descent certified nothing, after the robust start: ' if lossless else ''}"
             "bisection on the certified λ down to the rate floor, to a"
             f" {tolerance:g} relative bracket in at most {steps} steps",
             Stage.FASTEST,
+            "fastest.bisection",
+            lambda state: state.kept is not None and state.start is not None,  # the robust start's point seeds it
+            (Program.BISECTION_RETRY,),
+            bracket,
         ),
         Rung(
             Program.BISECTION_RETRY,
             "block_diagonal",
             "if a bisection step fails numerically: the same λ once more in the best Q's coordinates",
             Stage.FASTEST,
+            None,  # run and recorded by the bisection
+            _run_by_an_earlier_rung,
         ),
     ]
-    if stacked <= POLISH_MAX_STACKED and not problem.loses_messages:  # the polish lowers ρ(S), not the lossy ρ(T_p)
+    if stacked <= POLISH_MAX_STACKED and lossless:  # the polish lowers ρ(S), not the lossy ρ(T_p)
         rungs.append(
             Rung(
                 Program.POLISH,
                 "full",
                 f"BFGS on ρ(S) (N·n_x ≤ {POLISH_MAX_STACKED}), kept only if verified and better in ρ(S) and λ",
                 Stage.FASTEST,
+                "fastest.polish_kept",
+                kept,
             )
         )
     return rungs
@@ -345,21 +473,48 @@ def _fastest(problem: Problem, limits: DesignLimits, previous: bool) -> list[Run
 
 def _min_variance(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
     rungs = _robust_start(Stage.MIN_VARIANCE, problem.options.rate or 1.0, True, _after(previous))
+    descent = not problem.loses_messages and problem.stacked_states <= DESCENT_MAX_STACKED
+    # the SDP that the descent follows stops early (its start is a candidate anyway); else the solver's default
+    iterations = MIN_VARIANCE_ITERATIONS if descent else None
     reason = "the min-variance SDP (the robust start's design stays a candidate; the lower exact MSE is kept)"
+    action = "min_variance.min_variance_sdp"
     rungs += [
-        Rung(Program.MIN_VARIANCE, "block_diagonal", reason, Stage.MIN_VARIANCE),
+        Rung(
+            Program.MIN_VARIANCE,
+            "block_diagonal",
+            reason,
+            Stage.MIN_VARIANCE,
+            action,
+            kept,
+            settings=MappingProxyType({"solver": "CLARABEL", "rescaled": False, "max_iterations": iterations}),
+        ),
         Rung(
             Program.MIN_VARIANCE_RESCALED,
             "block_diagonal",
             "if it gave no verified design: the same, rescaled by the start's Q",
             Stage.MIN_VARIANCE,
+            action,
+            no_min_variance_design,
+            settings=MappingProxyType({"solver": "CLARABEL", "rescaled": True, "max_iterations": iterations}),
         ),
     ]
-    if problem.loses_messages or problem.stacked_states > DESCENT_MAX_STACKED:
+    if not descent:
         # the descent lowers the MSE without loss, not the lossy MSE options.link_loss asks for
         why = "lost messages" if problem.loses_messages else f"N·n_x > {DESCENT_MAX_STACKED}"
         what = f"if still none: the same with SCS ({why}: no descent on the exact MSE)"
-        return [*rungs, Rung(Program.MIN_VARIANCE_SCS, "block_diagonal", what, Stage.MIN_VARIANCE)]
+        scs = MappingProxyType({"solver": "SCS", "rescaled": False, "max_iterations": None})
+        return [
+            *rungs,
+            Rung(
+                Program.MIN_VARIANCE_SCS,
+                "block_diagonal",
+                what,
+                Stage.MIN_VARIANCE,
+                action,
+                no_min_variance_design,
+                settings=scs,
+            ),
+        ]
     rate = problem.options.rate
     keeps = f"ρ(S) ≤ {rate:g}, certified" if rate is not None else f"ρ(S) ≤ max({DESCENT_RADIUS:g}, its start's)"
     what = (
@@ -367,7 +522,10 @@ def _min_variance(problem: Problem, limits: DesignLimits, previous: bool) -> lis
         f" {keeps}; in place of the SCS retry), certified afresh by a full Q; kept only if verified and of"
         " lower exact MSE"
     )
-    return [*rungs, Rung(Program.MIN_VARIANCE_DESCENT, "full", what, Stage.MIN_VARIANCE)]
+    return [
+        *rungs,
+        Rung(Program.MIN_VARIANCE_DESCENT, "full", what, Stage.MIN_VARIANCE, "min_variance.mse_descent", kept),
+    ]
 
 
 def _algorithm_1(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
@@ -378,13 +536,14 @@ def _algorithm_1(problem: Problem, limits: DesignLimits, previous: bool) -> list
         rungs[0] = replace(rungs[0], reason=rungs[0].reason + " as the complementary start P_0 = Q_0⁻¹")
         lmi = "if the block-diagonal start gave no verified point: " + lmi
     rungs += [
-        Rung(Program.LMI_START, "full", lmi, Stage.ALGORITHM_1),
+        Rung(Program.LMI_START, "full", lmi, Stage.ALGORITHM_1, "algorithm.lmi_start", nothing_kept),
         Rung(
             Program.CCL,
             "full",
             "while ‖Q_k P_k − I‖ > options.tolerance (at most options.max_iterations): the CCL step 𝒫_k,"
             " stopping early once the NMI holds",
             Stage.ALGORITHM_1,
+            "algorithm.ccl",
         ),
     ]
     return rungs

@@ -2,8 +2,8 @@
 
 The program is :class:`dse_engine.synthesis.block_program.BlockProgram` with the plant scaled by ρ(A);
 each solve's Q rescales the coordinates of the next (:func:`node_scalings`) once the scaled Q̃ is worn
-out, or after a failure. :meth:`RateSearch.shrink` (fastest without loss) halves λ below the best certified
-rate with the margin program, which stays well posed however small λ gets; :meth:`RateSearch.descend` walks λ
+out, or after a failure. :meth:`RateSearch.rate_descent` (fastest without loss) halves λ below the best certified
+rate with the margin program, which stays well posed however small λ gets; :meth:`RateSearch.continuation` walks λ
 down from a feasible ceiling and :meth:`RateSearch.bisect` runs :func:`dse_engine.synthesis.bisection.bisect`,
 both with the feasibility program. Every certificate is recomputed from the matrices (:func:`certified_rate`),
 never read from the solver.
@@ -143,7 +143,7 @@ class RateSearch:
             return certified_mean_square_rate(self.problem, point.gains, point.Q, dynamics.S)
         return certified_rate(dynamics.S, point.Q)
 
-    def descend(self, target: float, ceiling: float, ratio: float = 1.5) -> RateStep | None:
+    def continuation(self, target: float, ceiling: float, ratio: float = 1.5) -> RateStep | None:
         """Continuation from ``ceiling`` (feasible with zero gains) down to ``target``, λ falling by ``ratio``.
 
         At a large λ the wanted Q is well conditioned; each certified step
@@ -166,7 +166,7 @@ class RateSearch:
             current = base
         return self.best if self.best is not None and self.best.certified <= target else None
 
-    def shrink(self, floor: float, tolerance: float, max_steps: int, ratio: float = 0.5) -> None:
+    def rate_descent(self, floor: float, tolerance: float, max_steps: int, ratio: float = 0.5) -> None:
         """The rate descent: solve the margin program at λ = ``ratio`` × the best certified rate (at λ = 1 first)
         and keep any better certificate; a step that brings none takes the square root of ``ratio`` (half the
         log-step) and the next starts in the best Q's coordinates. Ends after ``max_steps`` solves, once the step

@@ -17,7 +17,7 @@ from dse_engine.model.gains import Gains, GainsDocument
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
 from dse_engine.model.weights import reweight
-from dse_engine.synthesis.ladder import Program
+from dse_engine.synthesis.ladder import Program, Rung
 from dse_engine.synthesis.result import DesignResult, IterationRecord, Outcome, StopReason
 from dse_engine.synthesis.solver import Iterate, SolveReport
 
@@ -33,6 +33,10 @@ class FeasibleFigures(TypedDict):
 
 
 StopRequest = Callable[[], bool]
+
+
+class PlanDrift(AssertionError):
+    """A history row of another program than the running rung's: the execution left its plan (a bug)."""
 
 
 def complementarity_gap(Q: Matrix, P: Matrix) -> float:
@@ -92,6 +96,7 @@ class DesignRun:
         self.start: str | None = None  # which start Algorithm 1 (or the stage) used
         self.iterations = 0  # CCL iterations after the start
         self.stop_reason: StopReason | None = None
+        self.rung: Rung | None = None  # the rung of the plan running now: the rows it records must be its own
         self._step_started = self.started  # the clock of the step being recorded: the one place rows are timed
 
     def stop_requested(self) -> bool:
@@ -105,7 +110,14 @@ class DesignRun:
         """Append the history row of ``step``, timed from the end of the previous row; return the point's S, ρ(S).
 
         A failed solve has no point: its gap, ρ and NMI figures are null.
+
+        Raises
+        ------
+        PlanDrift
+            When the row's program is not one the running rung records (:meth:`Rung.writes`).
         """
+        if self.rung is not None and not self.rung.writes(step.program):
+            raise PlanDrift(f"rung {self.rung.program.value} recorded a row of {step.program.value}")
         point, dynamics = step.point, step.dynamics
         gains = point.gains if point is not None else step.gains
         if dynamics is None and gains is not None:

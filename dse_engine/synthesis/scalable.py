@@ -1,4 +1,4 @@
-"""The scalable rung of the ``auto`` ladder: the block factor-width-two certificate first.
+"""The scalable rungs of the ``auto`` ladder: the block factor-width-two certificate, as rung actions.
 
 From N·n_x = :data:`dse_engine.synthesis.ladder.FACTOR_WIDTH_FROM` on
 (:func:`dse_engine.synthesis.ladder.plan` decides), one factor-width SDP (:mod:`dse_engine.synthesis.factor_width`)
@@ -9,59 +9,75 @@ affordable (N·n_x ≤ ``limits.max_block_diagonal_stacked_states``) the ladder 
 that its answer is final, and the outcome says which certificate was tried.
 
 Every objective has its factor-width program: ``feasible`` one SDP, ``fastest`` a bisection
-on λ, ``min_variance`` the MSE-bound SDP (with the feasibility SDP after it when no
-block-diagonal program comes next, so a verified design is still returned, and said to be).
+on λ, ``min_variance`` the MSE-bound SDP (with the feasibility SDP after it, so a verified design is still
+returned, and said to be).
 """
 
 from __future__ import annotations
 
 from dse_engine.checks.performance import rate_floor
 from dse_engine.synthesis.factor_width import CERTIFICATE, FactorWidthDesign, design_factor_width, fastest_factor_width
-from dse_engine.synthesis.ladder import FACTOR_WIDTH_SOLVES, FACTOR_WIDTH_TOLERANCE, DesignLimits
+from dse_engine.synthesis.ladder import Rung
 from dse_engine.synthesis.result import DesignResult, Outcome
 from dse_engine.synthesis.run import DesignRun, Step
+from dse_engine.synthesis.state import DesignState, Kept
 
 
-def design_scalable(run: DesignRun, limits: DesignLimits, final: bool) -> DesignResult | None:
-    """The factor-width design, or None when the ladder should go on to the block-diagonal programs.
+def factor_width_sdp(state: DesignState, rung: Rung) -> None:
+    """One factor-width SDP (at options.rate when given)."""
+    _settle(state, _record(state.run, design_factor_width(state.problem, state.problem.options.rate)))
 
-    ``final``: no block-diagonal program comes after (the plan's only stage), so the answer is the design's.
-    """
-    problem, options = run.problem, run.problem.options
-    run.start = CERTIFICATE
 
-    def record(attempt: FactorWidthDesign) -> None:
-        dynamics = attempt.check.dynamics if attempt.check is not None else None
-        run.record(Step.solved(attempt.program, attempt.report, attempt.iterate, dynamics))
+def factor_width_min_variance(state: DesignState, rung: Rung) -> None:
+    """The factor-width min-variance SDP."""
+    chosen = design_factor_width(state.problem, state.problem.options.rate, "min_variance")
+    _settle(state, _record(state.run, chosen))
 
-    note = ""
-    if options.objective == "fastest":
-        search = fastest_factor_width(
-            problem,
-            floor=rate_floor(problem),
-            tolerance=FACTOR_WIDTH_TOLERANCE,
-            max_solves=FACTOR_WIDTH_SOLVES,
-            on_solve=record,
-            should_stop=run.stop_requested,
-        )
-        chosen = search.best or (search.tried[-1] if search.tried else None)
-    else:
-        chosen = design_factor_width(problem, options.rate, options.objective)
-        record(chosen)
-        if options.objective == "min_variance" and not chosen.verified and final:
-            # No block-diagonal program comes after: the feasibility certificate still gives a verified design.
-            failure = chosen.message.rstrip(".")
-            note = f", as the min-variance program gave none ({failure[0].lower()}{failure[1:]})"
-            if not run.stop_requested():
-                chosen = design_factor_width(problem, options.rate)
-                record(chosen)
-    if run.stop_requested():
-        return run.cancelled()
+
+def factor_width_fallback(state: DesignState, rung: Rung) -> None:
+    """The feasibility SDP after a min-variance SDP that gave no verified gains, so a verified design is still
+    returned, and said to be."""
+    failure = state.factor_width.message.rstrip(".")
+    note = f", as the min-variance program gave none ({failure[0].lower()}{failure[1:]})"
+    if state.stopped():
+        return
+    _settle(state, _record(state.run, design_factor_width(state.problem, state.problem.options.rate)), note)
+
+
+def factor_width_bisection(state: DesignState, rung: Rung) -> None:
+    """Bisection on λ with the factor-width SDP, one row per solve; the smallest verified rate is kept."""
+    search = fastest_factor_width(
+        state.problem,
+        floor=rate_floor(state.problem),
+        tolerance=rung.settings["tolerance"],
+        max_solves=rung.settings["solves"],
+        on_solve=lambda attempt: _record(state.run, attempt),
+        should_stop=state.run.stop_requested,
+    )
+    _settle(state, search.best or (search.tried[-1] if search.tried else None))
+
+
+def _record(run: DesignRun, attempt: FactorWidthDesign) -> FactorWidthDesign:
+    dynamics = attempt.check.dynamics if attempt.check is not None else None
+    run.record(Step.solved(attempt.program, attempt.report, attempt.iterate, dynamics))
+    return attempt
+
+
+def _settle(state: DesignState, chosen: FactorWidthDesign | None, note: str = "") -> None:
+    """Keep ``chosen`` if verified; else its failure is the design's unless a later rung gives an answer."""
+    state.factor_width = chosen
+    if state.stopped():
+        return
     if chosen is not None and chosen.verified:
         how = f"from the {chosen.sdp}" + (f" at λ = {chosen.rate:.6g}" if chosen.rate else "") + note
-        return run.conclude(chosen.iterate, how, lyapunov=CERTIFICATE, check=chosen.check)
-    if not final:
-        return None
+        state.kept = Kept(chosen.iterate, how, CERTIFICATE, chosen.check)
+    else:
+        state.failure = lambda: _failed(state, chosen, note)
+
+
+def _failed(state: DesignState, chosen: FactorWidthDesign | None, note: str) -> DesignResult:
+    """The result when the factor-width answer is final and gives no verified gains."""
+    run, problem = state.run, state.problem
     if chosen is None:
         return run.end(Outcome.SOLVER_FAILED, "The block factor-width-two SDP was not solved.")
     if chosen.report.infeasible:
@@ -72,7 +88,7 @@ def design_scalable(run: DesignRun, limits: DesignLimits, final: bool) -> Design
         outcome = Outcome.NOT_FOUND
     beyond = (
         f" At N·n_x = {problem.stacked_states} the full block-diagonal SDP is not affordable"
-        f" (above {limits.max_block_diagonal_stacked_states})."
+        f" (above {state.limits.max_block_diagonal_stacked_states})."
         if problem.options.lyapunov == "auto"
         else ""
     )

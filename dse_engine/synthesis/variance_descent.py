@@ -136,7 +136,7 @@ def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> np.
     return inverse
 
 
-def descend(
+def minimise_mse(
     problem: Problem,
     gains: Gains,
     *,

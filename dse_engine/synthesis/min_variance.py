@@ -1,0 +1,112 @@
+"""The rung actions of ``min_variance``: the min-variance SDPs and the descent on the exact MSE.
+
+The min-variance SDP (retried rescaled, then with SCS where the plan has no descent) gives a candidate; of its
+design and the robust start's, the lower exact MSE is kept: with Q spanning many decades (the paper's G_a: 1 to
+10⁹) the gains recovered from the SDP can be less accurate than the bound it proves, and the choice rests on
+exact figures only. Where the plan has it, a descent on the exact MSE from the kept design follows, whose gains
+replace it if they verify and lower the exact MSE. With lost messages the exact figure is the lossy MSE.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dse_engine.checks.loss import certified_mean_square_rate, lossy_mse, mean_square_refusal
+from dse_engine.checks.performance import noise_covariance, steady_state_covariance
+from dse_engine.checks.verification import GainsCheck, certified_rate, error_dynamics, verify_gains
+from dse_engine.synthesis.block_program import BlockProgram
+from dse_engine.synthesis.ladder import Program, Rung
+from dse_engine.synthesis.rate import node_scalings
+from dse_engine.synthesis.run import DesignRun, Step
+from dse_engine.synthesis.solver import Iterate, SolveReport
+from dse_engine.synthesis.state import DesignState, Kept
+from dse_engine.synthesis.variance_descent import certify, minimise_mse
+
+DESCENT_GAIN = 1e-6  # relative MSE decrease below which the SDP's design (and its certificate) is kept
+
+DESCENT_NOTE = (
+    "BFGS on the exact MSE without an SDP, its objective the exact MSE of the descended gains; they are kept only"
+    " if they verify, lower the exact MSE and a full Q certifies them"
+)
+
+
+def min_variance_sdp(state: DesignState, rung: Rung) -> None:
+    """One min-variance SDP (the rung's solver, rescaled by the start's Q if it says so); a verified design of
+    lower exact MSE than the kept one replaces it."""
+    if state.stopped():
+        return
+    problem, settings = state.problem, rung.settings
+    scalings = node_scalings(state.start.point.Q, problem) if settings["rescaled"] else None
+    program = BlockProgram(problem, "min_variance", scalings=scalings, plant_scaled=True, rate=problem.options.rate)
+    report = program.solve(solver=settings["solver"], max_iterations=settings["max_iterations"])
+    point = program.iterate() if report.usable else None
+    check = verify_gains(problem, point.gains) if point is not None else None
+    state.run.record(Step.solved(rung.program, report, point, check.dynamics if check else None))
+    if check is not None and check.passed and _meets_rate(problem, point, check):
+        state.min_variance_found = True
+        if _exact_mse(state, check) < _exact_mse(state, state.kept.check):  # a tie keeps the start's
+            state.kept = Kept(point, "from the min-variance SDP", "block_diagonal", check)
+
+
+def mse_descent(state: DesignState, rung: Rung) -> None:
+    """BFGS on the exact MSE from the kept gains; the descended gains replace them if they verify, a full Q
+    certifies them (and options.rate) and they lower the exact MSE."""
+    kept = state.kept
+    descended = _descended_design(state.run, kept.check, _exact_mse(state, kept.check))
+    if descended is not None:
+        point, check = descended
+        state.kept = Kept(point, kept.how + ", then descended (BFGS on the exact MSE)", "full", check)
+
+
+def _descended_design(run: DesignRun, check: GainsCheck, before: float) -> tuple[Iterate, GainsCheck] | None:
+    """The gains of a descent on the exact MSE from those ``check`` verified (whose exact MSE is ``before``), with
+    a full Q certifying them (and options.rate), and their verification; None unless they verify and lower the
+    exact MSE."""
+    problem, rate = run.problem, run.problem.options.rate
+    candidate, _ = minimise_mse(problem, check.dynamics.gains, limit=rate, stop=run.stop_requested)
+    dynamics = error_dynamics(problem, candidate)
+    descended = verify_gains(problem, dynamics)
+    Q = certify(problem, dynamics, rate, descended.stein) if dynamics.spectral_radius < (rate or 1.0) else None
+    point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate) if Q is not None else None
+    after = exact_mse(run, descended)
+    # the row's objective is the exact MSE of the descended gains, the figure the descent minimises
+    status = "certified" if point is not None else "uncertified"
+    objective = after if np.isfinite(after) else None
+    report = SolveReport(status, objective, 0.0)
+    note = DESCENT_NOTE if point is not None else f"{DESCENT_NOTE}; no full Q certifies these gains: not kept"
+    run.record(Step(Program.MIN_VARIANCE_DESCENT, report, objective, point, dynamics, candidate, note=note))
+    if point is None or not descended.passed or not after < before * (1 - DESCENT_GAIN):
+        return None
+    return point, descended
+
+
+def _exact_mse(state: DesignState, check: GainsCheck) -> float:
+    """:func:`exact_mse` of a check, computed once per run."""
+    if id(check) not in state.mse:
+        state.mse[id(check)] = exact_mse(state.run, check)
+    return state.mse[id(check)]
+
+
+def exact_mse(run: DesignRun, check: GainsCheck) -> float:
+    """tr Σ_e of the gains ``check`` verified, from its S and ρ(S); with lost messages the exact lossy MSE."""
+    dynamics = check.dynamics
+    if run.problem.loses_messages:
+        mse, _ = lossy_mse(run.problem, dynamics.gains, run.problem.link_loss, dynamics.S)
+        return float(np.sum(mse)) if mse is not None else np.inf
+    V = noise_covariance(run.problem, dynamics.gains)
+    covariance = steady_state_covariance(dynamics.S, V, dynamics.spectral_radius)
+    return float(np.trace(covariance)) if covariance is not None else np.inf
+
+
+def _meets_rate(problem, point: Iterate, check: GainsCheck) -> bool:
+    """Whether the point's own Q certifies options.rate (always true without one) and, with lost messages, its
+    gains are mean-square stable at options.link_loss by the exact test; ``check`` is of its gains."""
+    if problem.loses_messages:
+        if mean_square_refusal(problem, point.gains, check.S) is not None:
+            return False
+        rate = certified_mean_square_rate(problem, point.gains, point.Q, check.S)
+        return problem.options.rate is None or (rate is not None and rate <= problem.options.rate)
+    if problem.options.rate is None:
+        return True
+    rate = certified_rate(check.S, point.Q)
+    return rate is not None and rate <= problem.options.rate

@@ -1,0 +1,169 @@
+"""The robust start: the rung actions that find a first verified block-diagonal point.
+
+The plan (:data:`dse_engine.synthesis.ladder.ROBUST_START`) orders them: the block-diagonal SDP as it always
+was (λ = 1, unscaled; its verified gains accepted), unless the target is below 1 or the stage needs a rate
+program anyway; then the rate program scaled by ρ(A) at λ = target·(1 − 10⁻³), a rate slightly below the target
+(at exactly 1 the wanted Q sits on the boundary); continuation from λ = 1.1·ρ(A) down to that λ, the coordinates
+rescaled by each step's Q (see :class:`dse_engine.synthesis.blocks.BlockVariables`); the same λ with a 100×
+smaller margin, in the best coordinates found; SCS instead of Clarabel, its answer verified like any other. Each
+runs while no earlier one gave gains that verify and whose Q certifies a rate λ ≤ the target (1, or
+options.rate). All of them rest on the block program of :mod:`dse_engine.synthesis.block_program`, searched over
+λ by :mod:`dse_engine.synthesis.rate`; every solve is a history row.
+
+Lost messages (options.link_loss): every program is its lossy variant (the mean-square LMI of
+:mod:`dse_engine.synthesis.block_program`), λ is a certified mean-square rate, and gains are accepted only
+when they also pass the exact second-moment test at that loss (:meth:`RateSearch.accepts`).
+"""
+
+from __future__ import annotations
+
+from dse_engine.checks.loss import loss_floor, mean_square_refusal
+from dse_engine.checks.verification import GainsCheck, spectral_radius, verify_gains
+from dse_engine.model.problem import Problem
+from dse_engine.synthesis.block_program import BlockProgram
+from dse_engine.synthesis.ladder import BELOW_TARGET, ROBUST_START, Program, Rung
+from dse_engine.synthesis.rate import Attempt
+from dse_engine.synthesis.result import DesignResult, Outcome
+from dse_engine.synthesis.run import DesignRun, Step
+from dse_engine.synthesis.solver import Iterate, SolveReport
+from dse_engine.synthesis.state import DesignState, Kept, Start
+
+PLAIN_HOW = "from the block-diagonal SDP"
+
+
+def plain_design(run: DesignRun) -> tuple[SolveReport, Iterate | None, GainsCheck | None]:
+    """The block-diagonal SDP as it always was (λ = 1, unscaled), recorded: its report, point and the point's check."""
+    program = BlockProgram(run.problem)
+    report = program.solve()
+    point = program.iterate() if report.usable else None
+    check = verify_gains(run.problem, point.gains) if point is not None else None
+    run.record(Step.solved(Program.BLOCK_DIAGONAL, report, point, check.dynamics if check else None))
+    return report, point, check
+
+
+def plain_sdp(state: DesignState, rung: Rung) -> None:
+    """The plain SDP: its verified (and, with lost messages, mean-square stable) gains start the design; an
+    infeasible LMI ends the robust start."""
+    state.target, problem = rung.settings["target"], state.problem
+    state.failure = lambda: failed(state)
+    report, point, check = plain_design(state.run)
+    if check is not None and check.passed and mean_square_refusal(problem, point.gains, check.S) is None:
+        _accept(state, Start(point, PLAIN_HOW, check=check))
+    elif report.infeasible:
+        state.start = Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(problem, None))
+
+
+def rate_retry(state: DesignState, rung: Rung) -> None:
+    """The rate program at λ slightly below the target."""
+    _retry(state, rung, lambda search, goal: search.try_rate(Attempt(rate=goal), Program.RATE_RETRY))
+
+
+def continuation(state: DesignState, rung: Rung) -> None:
+    """Continuation from λ = 1.1·max(1, ρ(A)) down to that λ."""
+    ceiling = 1.1 * max(1.0, spectral_radius(state.problem.A))
+    _retry(state, rung, lambda search, goal: search.continuation(goal, ceiling))
+
+
+def margin_retry(state: DesignState, rung: Rung) -> None:
+    """The same λ with a 100× smaller margin, in the best coordinates found."""
+    attempt = Attempt(rate=state.target * BELOW_TARGET, margin_scale=0.01)
+    _retry(state, rung, lambda search, goal: search.try_rate(attempt, Program.MARGIN_RETRY, True))
+
+
+def scs_retry(state: DesignState, rung: Rung) -> None:
+    """The same λ with SCS."""
+    _retry(state, rung, lambda search, goal: search.try_rate(Attempt(solver="SCS", rate=goal), Program.SCS_RETRY, True))
+
+
+def _retry(state: DesignState, rung: Rung, attempt) -> None:
+    """One rate-program rung of the robust start; its best verified step certifying the target starts the design."""
+    state.target = target = rung.settings["target"]
+    state.failure = lambda: failed(state)
+    if state.stopped():
+        return
+    search = state.rate_search()
+    attempt(search, target * BELOW_TARGET)
+    step = search.best_verified(at_most=target)
+    if step is not None:
+        how = f"from the rate program (λ = {step.attempt.rate:.6g}) after {rung.program.replace('_', ' ')}"
+        _accept(state, Start(step.point, how, check=search.check(step)))
+
+
+def _accept(state: DesignState, start: Start) -> None:
+    state.start = start
+    state.kept = Kept(start.point, start.how, "block_diagonal", start.check)
+
+
+def outcome(state: DesignState) -> Start:
+    """How the robust start ended: its verified point, or the failure the rungs it ran tell of."""
+    if state.start is not None:
+        return state.start
+    problem, search, target = state.problem, state.search, state.target
+    best = search.best_verified() if search is not None else None
+    if best:
+        return Start(None, "", Outcome.NOT_FOUND, not_certified_message(problem, target, best.certified))
+    steps = search.steps if search is not None else []
+    if problem.loses_messages and any(step.certified is not None for step in steps):
+        return Start(
+            None,
+            "",
+            Outcome.NOT_FOUND,
+            "No gains the programs returned are mean-square stable at options.link_loss by the exact"
+            f" second-moment test; {_loss_floor_clause(problem)}.",
+        )
+    infeasible = [step.attempt.rate for step in steps if step.report.infeasible]
+    if infeasible:
+        return Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(problem, max(infeasible)))
+    rows = ", ".join(state.plan.programs_of(state.stage, ROBUST_START))
+    return Start(
+        None,
+        "",
+        Outcome.SOLVER_FAILED,
+        f"The solver failed on the block-diagonal program in all {len(state.run.history)} formulations tried"
+        f" (history rows {rows}).",
+    )
+
+
+def failed(state: DesignState) -> DesignResult:
+    """The result of a robust start that found no verified point."""
+    start = outcome(state)
+    return state.run.end(start.outcome, start.message)
+
+
+def _loss_floor_clause(problem: Problem) -> str:
+    floor = loss_floor(problem)
+    return (
+        f"the loss floor is {floor:.6g} (no gains are mean-square stable at a uniform loss at or above it)"
+        if floor < 1
+        else "the loss floor is 1 (no bound from the plant and graph)"
+    )
+
+
+def not_certified_message(problem: Problem, target: float, certified: float | None) -> str:
+    """Why no design is returned when none certifies ``target`` (``certified``: the best rate certified)."""
+    best = "no rate is certified" if certified is None else f"the best rate certified is λ = {certified:.6g}"
+    if problem.loses_messages:
+        return (
+            f"No design certifies mean-square decay at options.link_loss with λ ≤ {target:g}: {best} (mean-square);"
+            f" {_loss_floor_clause(problem)}."
+        )
+    return f"No design certifies ρ(S) ≤ {target:g}: {best}."
+
+
+def _infeasible_message(problem: Problem, rate: float | None) -> str:
+    """Why the block-diagonal LMI (at ``rate``; None: plain stability) has no solution."""
+    at = "" if rate is None else f" at λ = {rate:.6g}"
+    if problem.loses_messages:
+        return (
+            f"The lossy block-diagonal LMI is infeasible{at}: no Lyapunov function Σ e_iᵀQ_ie_i proves"
+            f" mean-square decay at options.link_loss; {_loss_floor_clause(problem)}."
+        )
+    if rate is None:
+        return (
+            "The block-diagonal LMI is infeasible: no Lyapunov function Σ e_iᵀQ_ie_i exists;"
+            " lyapunov = 'full' (Algorithm 1) is less conservative."
+        )
+    return (
+        f"The block-diagonal LMI is infeasible{at}: no Lyapunov function"
+        " Σ e_iᵀQ_ie_i certifies that rate; lyapunov = 'full' (Algorithm 1) is less conservative."
+    )
