@@ -140,6 +140,11 @@ def kept(state: DesignState) -> bool:
     return state.kept is not None
 
 
+def started(state: DesignState) -> bool:
+    """The robust start gave the kept point (fastest's bisection starts from it)."""
+    return state.kept is not None and state.start is not None
+
+
 def no_min_variance_design(state: DesignState) -> bool:
     """A start is kept but no min-variance SDP has given a verified design yet."""
     return state.kept is not None and not state.min_variance_found
@@ -444,7 +449,7 @@ def _fastest(problem: Problem, limits: DesignLimits, previous: bool) -> list[Run
             f" {tolerance:g} relative bracket in at most {steps} steps",
             Stage.FASTEST,
             "fastest.bisection",
-            lambda state: state.kept is not None and state.start is not None,  # the robust start's point seeds it
+            started,
             (Program.BISECTION_RETRY,),
             bracket,
         ),
