@@ -89,7 +89,7 @@ def loss_margin(problem: Problem, gains: GainsLike | Evaluation, tolerance: floa
 def mean_square_refusal(problem: Problem, gains: GainsLike | Evaluation) -> str | None:
     """Why these gains are not mean-square stable at options.link_loss (by the exact test); None when they are
     or when the problem loses no message. ``gains`` may be their Evaluation, which keeps ρ(T_p)."""
-    if not problem.lossy:
+    if not problem.loses_messages:
         return None
     radius = evaluate(problem, gains).mean_square_radius
     if radius is None:
