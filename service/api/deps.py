@@ -2,23 +2,23 @@
 
 from __future__ import annotations
 
-import hashlib
 import hmac
 from collections.abc import Iterator
-from dataclasses import dataclass
 from typing import Annotated, Protocol
 
 from fastapi import Depends, Request
 from fastapi.dependencies.models import Dependant
 from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy.orm import Session
 
 from dse_engine import FieldError
 from service.config import Settings
 from service.db.database import Database
 from service.errors import ApiError, summary
-from service.store.repository import DesignRepository
+from service.store.base import Caller
+from service.store.repository import DesignStore
+from service.store.studies import StudyStore
+from service.store.webhooks import WebhookStore
 
 
 class Executor(Protocol):
@@ -42,31 +42,9 @@ def get_pool(request: Request) -> Executor:
     return request.app.state.pool
 
 
-def get_repository(database: Annotated[Database, Depends(get_database)]) -> DesignRepository:
-    return DesignRepository(database)
-
-
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 DatabaseDep = Annotated[Database, Depends(get_database)]
 PoolDep = Annotated[Executor, Depends(get_pool)]
-RepositoryDep = Annotated[DesignRepository, Depends(get_repository)]
-
-
-@dataclass(frozen=True)
-class Caller:
-    """Who is calling: ``owner`` is stored with the designs it submits."""
-
-    owner: str  # the SHA-256 (hex) of the API key, or "host:<address>" without keys
-    sees_all: bool  # without keys every caller sees every design
-
-    @property
-    def only_own(self) -> str | None:
-        """The owner to filter designs by, or None when the caller sees all of them."""
-        return None if self.sees_all else self.owner
-
-
-def key_owner(key: str) -> str:
-    return hashlib.sha256(key.encode()).hexdigest()
 
 
 _bearer = HTTPBearer(auto_error=False, description="One of DSE_API_KEYS, when the service has keys.")
@@ -80,8 +58,7 @@ def authenticate(
     """The caller, by API key when the service has keys (401 without a valid one), else by host."""
     keys = settings.api_key_list
     if not keys:
-        host = request.client.host if request.client else "unknown"
-        return Caller(owner=f"host:{host}"[:64], sees_all=True)
+        return Caller.of_host(request.client.host if request.client else "unknown")
     given = credentials.credentials.encode() if credentials else b""
     matched = False
     for key in keys:  # every key is compared, in constant time, whichever matches
@@ -92,7 +69,7 @@ def authenticate(
             "This service needs an API key: send `Authorization: Bearer <key>` with one of its keys.",
             headers={"WWW-Authenticate": "Bearer"},
         )
-    return Caller(owner=key_owner(given.decode()), sees_all=False)
+    return Caller.of_key(given.decode())
 
 
 CallerDep = Annotated[Caller, Depends(authenticate)]
@@ -117,15 +94,21 @@ def known_query_only(request: Request) -> None:
         raise ApiError(422, f"The request is invalid: {summary(errors)}.", title="Invalid request", errors=errors)
 
 
-# The key of ``Session.info`` that holds the owner whose designs the session may read.
-OWNER = "dse_owner"
+# The stores a route receives, bound to its caller: they read only what the caller may see.
 
 
-def read_session(database: DatabaseDep, caller: CallerDep) -> Iterator[Session]:
-    """A read session scoped to the caller: :func:`service.api.lookups.find_design` sees only its designs."""
-    with database.reading() as session:
-        session.info[OWNER] = caller.only_own
-        yield session
+def design_store(database: DatabaseDep, caller: CallerDep) -> DesignStore:
+    return DesignStore(database, caller)
 
 
-ReadSession = Annotated[Session, Depends(read_session)]
+def study_store(database: DatabaseDep, caller: CallerDep) -> StudyStore:
+    return StudyStore(database, caller)
+
+
+def webhook_store(database: DatabaseDep, caller: CallerDep) -> WebhookStore:
+    return WebhookStore(database, caller)
+
+
+DesignsDep = Annotated[DesignStore, Depends(design_store)]
+StudiesDep = Annotated[StudyStore, Depends(study_store)]
+WebhooksDep = Annotated[WebhookStore, Depends(webhook_store)]

@@ -28,13 +28,11 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel
 
 from service.config import Settings
-from service.db.database import Database
-from service.db.models import Design
-from service.schemas.designs import DesignSummary, Iteration, StatusEvent
+from service.schemas.designs import Iteration, StatusEvent
 from service.schemas.studies import StudyDesignEvent, StudyStatusEvent
 from service.status import Status
-from service.store import studies
-from service.store.repository import DesignRepository
+from service.store.repository import DesignStore
+from service.store.studies import StudyStore
 
 ATTEMPT_BLOCK = 1_000_000  # ids per attempt: far more than the history rows of one run
 EVENT_STREAM = "text/event-stream"
@@ -92,43 +90,38 @@ class Snapshot:
     final: bool
 
 
-def design_snapshot(database: Database, design_id: int, owner: str | None) -> Snapshot:
-    with database.reading() as session:
-        design = DesignRepository.get(session, design_id, owner)
-        if design is None:
-            return Snapshot([], final=True)
-        block = design.attempt * ATTEMPT_BLOCK
-        status = Status(design.status)
-        # The design row is read first: a history read after it holds at least the rows it implies.
-        rows = DesignRepository.history(session, design) if status is not Status.QUEUED else []
-        iterations = [Event(block + 2 + row.index, "iteration", Iteration.model_validate(row)) for row in rows]
-        position = {Status.QUEUED: 0, Status.RUNNING: 1}.get(status, ATTEMPT_BLOCK - 1)
-        events = [*iterations, Event(block + position, "status", StatusEvent.from_row(design))]
-        return Snapshot(sorted(events, key=lambda event: event.id), status.is_final())
+def design_snapshot(designs: DesignStore, design_id: int) -> Snapshot:
+    """The events of the design as the store's caller sees it; none, and final, once it is gone."""
+    found = designs.history(design_id)
+    if found is None:
+        return Snapshot([], final=True)
+    design, rows = found
+    block = design.attempt * ATTEMPT_BLOCK
+    status = design.status
+    rows = rows if status is not Status.QUEUED else []
+    iterations = [Event(block + 2 + row.record.index, "iteration", Iteration.of(row)) for row in rows]
+    position = {Status.QUEUED: 0, Status.RUNNING: 1}.get(status, ATTEMPT_BLOCK - 1)
+    events = [*iterations, Event(block + position, "status", StatusEvent.of(design))]
+    return Snapshot(sorted(events, key=lambda event: event.id), status.is_final())
 
 
-def study_snapshot(database: Database, study_id: int, owner: str | None) -> Snapshot:
-    with database.reading() as session:
-        study = studies.get(session, study_id, owner)
-        if study is None:
-            return Snapshot([], final=True)
-        rows = DesignRepository.of_study(session, study.id)
-        status = studies.status(study, rows)
-        ended = sorted(
-            (row for row in rows if Status(row.status).is_final()),
-            key=lambda row: (row.finished_at or row.created_at, row.id),
-        )
-        designs = [Event(2 + k, "design", _design_event(row)) for k, row in enumerate(ended, start=1)]
-        position = {Status.QUEUED: 1, Status.RUNNING: 2}.get(status, 3 + len(rows))
-        data = StudyStatusEvent(
-            id=study.id, status=status, objective=study.objective, designs=len(rows), finished=len(ended)
-        )
-        events = [*designs, Event(position, "status", data)]
-        return Snapshot(sorted(events, key=lambda event: event.id), status.is_final())
-
-
-def _design_event(row: Design) -> StudyDesignEvent:
-    return StudyDesignEvent(**dict(DesignSummary.from_row(row)), change=row.study_change)
+def study_snapshot(studies: StudyStore, study_id: int) -> Snapshot:
+    """The events of the study as the store's caller sees it; none, and final, once it is gone."""
+    study = studies.get(study_id)
+    if study is None:
+        return Snapshot([], final=True)
+    status = study.status
+    ended = sorted(
+        (design for design in study.designs if design.status.is_final()),
+        key=lambda design: (design.finished_at or design.created_at, design.id),
+    )
+    designs = [Event(2 + k, "design", StudyDesignEvent.of(design)) for k, design in enumerate(ended, start=1)]
+    position = {Status.QUEUED: 1, Status.RUNNING: 2}.get(status, 3 + len(study.designs))
+    data = StudyStatusEvent(
+        id=study.id, status=status, objective=study.objective, designs=len(study.designs), finished=len(ended)
+    )
+    events = [*designs, Event(position, "status", data)]
+    return Snapshot(sorted(events, key=lambda event: event.id), status.is_final())
 
 
 async def _stream(

@@ -10,8 +10,8 @@ from fastapi import Path, Query, Response
 
 from dse_engine import ExportError, FieldError, Gains, Problem, gains_to_mat, gains_to_npz
 from dse_engine.io import plots
-from service.db.models import Design
 from service.errors import ApiError
+from service.store.records import DesignRecord
 
 
 class GainsFormat(StrEnum):
@@ -60,7 +60,7 @@ def _attachment(design_id: int, extension: str) -> dict[str, str]:
     return {"Content-Disposition": f'attachment; filename="design-{design_id}.{extension}"'}
 
 
-def gains_file(design: Design, problem: Problem, gains: Gains, format: GainsFormat) -> Response:
+def gains_file(design: DesignRecord, problem: Problem, gains: Gains, format: GainsFormat) -> Response:
     """The verified gains as a ``.npz`` or ``.mat`` download."""
     try:
         data = _WRITERS[format](problem, gains)

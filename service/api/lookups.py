@@ -5,31 +5,32 @@ The designs and comparisons routes look designs up here; the studies routes shar
 
 from __future__ import annotations
 
-from sqlalchemy.orm import Session
-
-from dse_engine import DesignResult, Gains, Outcome, Problem
-from service.api.deps import OWNER
-from service.db.models import Design
+from dse_engine import DesignResult, Gains, Problem
 from service.errors import ApiError
 from service.status import Status
 from service.store.problems import stored_problem
-from service.store.repository import DesignRepository, IdempotencyConflict, QueueFull
+from service.store.records import DesignRecord
+from service.store.repository import DesignStore, IdempotencyConflict, QueueFull
 
 
-def find_design(session: Session, design_id: int) -> Design:
+def unknown_design(design_id: int) -> ApiError:
+    return ApiError(404, f"Design {design_id} does not exist; GET /designs lists the designs.")
+
+
+def find_design(designs: DesignStore, design_id: int) -> DesignRecord:
     """The design, 404 when it does not exist or (with API keys) another key submitted it:
-    the request's session knows whose designs its caller may see."""
-    design = DesignRepository.get(session, design_id, session.info.get(OWNER))
+    the store knows whose designs its caller may see."""
+    design = designs.get(design_id)
     if design is None:
-        raise ApiError(404, f"Design {design_id} does not exist; GET /designs lists the designs.")
+        raise unknown_design(design_id)
     return design
 
 
-def stored_result(repository: DesignRepository, session: Session, design: Design) -> DesignResult:
+def stored_result(designs: DesignStore, design: DesignRecord) -> DesignResult:
     """The stored result; 409 while the design is queued or running, or when it failed."""
-    result = repository.result(session, design)
+    result = designs.result(design)
     if result is None:
-        failed = design.status == Status.FAILED
+        failed = design.status is Status.FAILED
         reason = f": {design.error}" if design.error and failed else ""
         raise ApiError(
             409,
@@ -39,33 +40,31 @@ def stored_result(repository: DesignRepository, session: Session, design: Design
     return result
 
 
-def _require_gains(design: Design) -> None:
+def _require_gains(design: DesignRecord) -> None:
     """409 unless the design succeeded with verified gains."""
-    if design.status != Status.SUCCEEDED:
+    if design.status is not Status.SUCCEEDED:
         raise ApiError(
             409,
             f"Design {design.id} is {design.status}; gains exist once it has succeeded with"
             f" outcome feasible. Poll GET /designs/{design.id} until then.",
         )
-    if design.outcome != Outcome.FEASIBLE.value:
+    if not design.has_gains:
         raise ApiError(
             409,
             f"Design {design.id} succeeded with outcome {design.outcome} and has no gains: {design.message}",
         )
 
 
-def stored_gains(session: Session, design: Design) -> tuple[Problem, Gains]:
+def stored_gains(designs: DesignStore, design: DesignRecord) -> tuple[Problem, Gains]:
     """The problem and the verified gains of a design; 409 when it has none."""
     _require_gains(design)
     problem = stored_problem(design)
-    gains = DesignRepository.gains(session, design.id, problem)
+    gains = designs.gains(design, problem)
     if gains is None:
         raise ApiError(500, f"Design {design.id} is feasible but its gains are missing from the database.")
     return problem, gains
-
-
 def refusal(error: IdempotencyConflict | QueueFull, retry_after: float, what: str) -> ApiError:
-    """The problem+json answer to a submission (of a ``what``: design or study) that the repository refused."""
+    """The problem+json answer to a submission (of a ``what``: design or study) that the store refused."""
     if isinstance(error, QueueFull):
         return ApiError(
             429,

@@ -2,7 +2,7 @@
 
 ``designs`` is the job queue's source of truth: its ``status`` column holds a
 :class:`service.status.Status` and moves only through the compare-and-set of
-:mod:`service.store.repository`, the one module that reads and writes the design tables.
+:class:`service.store.repository.DesignStore`, the one owner of the design tables.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ class Base(DeclarativeBase):
 class Study(Base):
     """A trilemma study: one design per candidate change of a problem, plus one of the problem itself.
 
-    Its status is not stored: it follows from its designs (:mod:`service.store.studies`).
+    Its status is not stored: it follows from its designs (:func:`service.store.records.study_status`).
     """
 
     __tablename__ = "studies"
@@ -48,6 +48,9 @@ class Design(Base):
     status: Mapped[str] = mapped_column(String(16), index=True)
     # The validated problem document, whole (options included), as the engine's ProblemDocument dumps it.
     problem: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # The server's limits when it was submitted (the engine's Limits by field name): the run routes under
+    # them, whichever worker runs it and whenever. NULL before revision 0007.
+    limits: Mapped[dict[str, int] | None] = mapped_column(JSON)
     request_hash: Mapped[str] = mapped_column(String(64))
     idempotency_key: Mapped[str | None] = mapped_column(String(255), unique=True)
     # Who submitted it: the SHA-256 (hex) of the caller's API key, never the key, or
@@ -152,7 +155,7 @@ class WebhookMessage(Base):
     endpoint_id: Mapped[int] = mapped_column(ForeignKey("webhook_endpoints.id", ondelete="CASCADE"), index=True)
     type: Mapped[str] = mapped_column(String(32))
     body: Mapped[str] = mapped_column(Text)
-    status: Mapped[str] = mapped_column(String(16))  # a service.webhooks.outbox.MessageStatus
+    status: Mapped[str] = mapped_column(String(16))  # a service.store.records.MessageStatus
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     next_attempt_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
     claim: Mapped[str | None] = mapped_column(String(64))

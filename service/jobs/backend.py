@@ -12,7 +12,7 @@ from abc import ABC, abstractmethod
 from service.config import Settings
 from service.db.database import Database
 from service.db.types import utc_now
-from service.store.repository import DesignRepository
+from service.store.repository import DesignStore
 
 logger = logging.getLogger(__name__)
 
@@ -21,7 +21,7 @@ class Backend(ABC):
     def __init__(self, settings: Settings, database: Database):
         self.settings = settings
         self.database = database
-        self.repository = DesignRepository(database)
+        self.designs = DesignStore(database)
 
     @property
     @abstractmethod
@@ -42,6 +42,6 @@ class Backend(ABC):
 
     def reap(self) -> None:
         """Requeue (or fail, after ``max_attempts``) running designs whose lease has expired."""
-        requeued = self.repository.requeue_expired(utc_now(), self.settings.lease_seconds, self.settings.max_attempts)
+        requeued = self.designs.requeue_expired(utc_now(), self.settings.lease_seconds, self.settings.max_attempts)
         if requeued:
             logger.warning("requeued or failed abandoned designs %s", requeued)

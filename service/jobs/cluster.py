@@ -82,7 +82,7 @@ class DaskPool(Backend):
                         logger.info("connected to the Dask scheduler at %s", self.address)
                     if time.monotonic() - last_round >= self.settings.heartbeat_seconds:
                         last_round = time.monotonic()
-                        self.repository.heartbeat(list(self._inflight), utc_now())
+                        self.designs.heartbeat(list(self._inflight), utc_now())
                         self.reap()
                     self._submit(client)
                 except Exception:
@@ -104,7 +104,7 @@ class DaskPool(Backend):
                 del self._inflight[token]
         while len(self._inflight) < sum(nthreads.values()):
             token = f"dask-{self._server_id}-{next(self._tokens)}"
-            claim = self.repository.claim_next(token, utc_now())
+            claim = self.designs.claim_next(token, utc_now())
             if claim is None:
                 return
             future = client.submit(

@@ -95,7 +95,7 @@ class WorkerPool(Backend):
             slot.process.terminate()
         for slot in slots:
             slot.process.join()
-        requeued = self.repository.requeue_abandoned(
+        requeued = self.designs.requeue_abandoned(
             utc_now(), "the server stopped while it ran", worker_ids=[slot.worker_id for slot in slots]
         )
         if requeued:
@@ -123,7 +123,7 @@ class WorkerPool(Backend):
                 if slot.process.is_alive():
                     continue
                 reason = f"its worker process exited with code {slot.process.exitcode}"
-                requeued = self.repository.requeue_abandoned(
+                requeued = self.designs.requeue_abandoned(
                     utc_now(),
                     reason,
                     worker_ids=[slot.worker_id],
@@ -138,7 +138,7 @@ class WorkerPool(Backend):
                 self._replace_dead_workers()
                 with self._lock:
                     live = [slot.worker_id for slot in self._slots if slot.process.is_alive()]
-                self.repository.heartbeat(live, utc_now())
+                self.designs.heartbeat(live, utc_now())
                 self.reap()
             except Exception:
                 # A locked or unreachable database must not end supervision; /ready reports it.

@@ -4,7 +4,9 @@ Each worker is a separate process (spawned by :class:`service.jobs.pool.WorkerPo
 with its own database connection, so a long SDP never holds up the API. The run
 belongs to the worker only while the design is still ``running`` in the attempt
 it claimed: every write checks that, and a worker whose run was taken away (the
-design was requeued after its lease expired) drops its result.
+design was requeued after its lease expired) drops its result. A worker knows only
+the database: the limits a design routes under come with its claim, as the server
+that accepted it stored them (:func:`service.store.problems.run_limits`).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from dse_engine import design
 from service.db.database import Database
 from service.db.types import utc_now
 from service.store.problems import accepted_problem, run_limits
-from service.store.repository import Claim, DesignRepository, TransitionError
+from service.store.repository import Claim, DesignStore, TransitionError
 
 logger = logging.getLogger(__name__)
 
@@ -41,15 +43,15 @@ def worker_main(database_url: str, worker_id: str, poll_seconds: float) -> None:
         return parent is not None and not parent.is_alive()
 
     database = Database(database_url)
-    repository = DesignRepository(database)
+    designs = DesignStore(database)
     try:
         while not interrupted():
-            claim = repository.claim_next(worker_id, utc_now())
+            claim = designs.claim_next(worker_id, utc_now())
             if claim is None:
                 time.sleep(poll_seconds)
                 continue
             try:
-                run_claimed(repository, claim, interrupted)
+                run_claimed(designs, claim, interrupted)
             except Interrupted:
                 logger.info("design %s: interrupted in attempt %s", claim.design_id, claim.attempt)
                 break
@@ -59,7 +61,7 @@ def worker_main(database_url: str, worker_id: str, poll_seconds: float) -> None:
         database.dispose()
 
 
-def run_claimed(repository: DesignRepository, claim: Claim, interrupted: Callable[[], bool]) -> None:
+def run_claimed(designs: DesignStore, claim: Claim, interrupted: Callable[[], bool]) -> None:
     """Run one claimed design to its end and record how it ended.
 
     Raises :class:`Interrupted` when the server has died, and :class:`TransitionError`
@@ -70,15 +72,15 @@ def run_claimed(repository: DesignRepository, claim: Claim, interrupted: Callabl
     def should_stop() -> bool:
         if interrupted():
             raise Interrupted
-        return repository.cancel_requested(claim)
+        return designs.cancel_requested(claim)
 
     try:
         problem = accepted_problem(claim.document)
         result = design(
             problem,
-            on_iteration=lambda record: repository.record(claim, record, utc_now()),
+            on_iteration=lambda record: designs.record(claim, record, utc_now()),
             should_stop=should_stop,
-            limits=run_limits(problem),
+            limits=run_limits(problem, claim.limits),  # the server's, when the design was submitted
         )
     except (Interrupted, TransitionError):
         raise
@@ -86,7 +88,7 @@ def run_claimed(repository: DesignRepository, claim: Claim, interrupted: Callabl
         # The engine reports numerical trouble as an outcome, so anything raised is a
         # bug that running the design again would only repeat.
         logger.exception("design %s: attempt %s raised", claim.design_id, claim.attempt)
-        repository.fail(claim, f"{type(error).__name__}: {error}", utc_now())
+        designs.fail(claim, f"{type(error).__name__}: {error}", utc_now())
         return
-    repository.finish(claim, problem, result, utc_now())
+    designs.finish(claim, problem, result, utc_now())
     logger.info("design %s: %s (%s)", claim.design_id, result.outcome.value, result.message)

@@ -22,27 +22,23 @@ from dse_engine import (
     Verification,
 )
 from dse_engine.simulation.deterministic import SimulationDocument, Trajectories
-from service.db.models import Design, DesignIteration
+from service import links
 from service.status import Status
+from service.store.records import REPORTED_FIELDS, DesignRecord, RecordedIteration
 
 Matrix = list[list[float]]
 
-# The result's fields that the designs row holds, beside ``outcome`` (the summary's: a cancelled
-# design has none) and the history and gains (rows of their own). A running design has set some
-# of them so far and a queued one none, so each may be null. Read from a row by attribute name.
+# The result's fields that the designs row holds (REPORTED_FIELDS); each may be null while the
+# design is unfinished. Read from a DesignRecord by attribute name.
 ReportedResult = create_model(
     "ReportedResult",
     __config__=ConfigDict(from_attributes=True),
     **{
         name: (field.annotation | None, Field(None, description=field.description))
         for name, field in DesignResult.model_fields.items()
-        if name not in ("outcome", "history", "gains")
+        if name in REPORTED_FIELDS
     },
 )
-
-
-def has_gains(design: Design) -> bool:
-    return design.status == Status.SUCCEEDED and design.outcome == Outcome.FEASIBLE.value
 
 
 class Links(BaseModel):
@@ -64,17 +60,7 @@ class Links(BaseModel):
 
     @classmethod
     def of(cls, design_id: int) -> Links:
-        base = f"/designs/{design_id}"
-        return cls(
-            self=base,
-            **{name: f"{base}/{name}" for name in ("problem", "result", "gains", "history", "events", "cancel")},
-            gains_npz=f"{base}/gains?format=npz",
-            gains_mat=f"{base}/gains?format=mat",
-            convergence_plot=f"{base}/plots/convergence.png",
-            errors_plot=f"{base}/plots/errors.png",
-            simulations=f"{base}/simulations",
-            comparisons=f"{base}/comparisons",
-        )
+        return cls(**links.design_links(design_id))
 
 
 class DesignSummary(BaseModel):
@@ -93,12 +79,12 @@ class DesignSummary(BaseModel):
     links: Links
 
     @classmethod
-    def from_row(cls, design: Design) -> DesignSummary:
+    def of(cls, design: DesignRecord) -> DesignSummary:
         return cls(
             id=design.id,
-            status=Status(design.status),
+            status=design.status,
             outcome=design.outcome,
-            has_gains=has_gains(design),
+            has_gains=design.has_gains,
             attempt=design.attempt,
             created_at=design.created_at,
             started_at=design.started_at,
@@ -110,8 +96,11 @@ class DesignSummary(BaseModel):
 class Iteration(IterationRecord):
     """A history row of the current attempt: which program, its objective, ‖QP − I‖, ρ(S), and when."""
 
-    model_config = ConfigDict(from_attributes=True)
     recorded_at: datetime
+
+    @classmethod
+    def of(cls, row: RecordedIteration) -> Iteration:
+        return cls(**row.record.model_dump(), recorded_at=row.recorded_at)
 
 
 class DesignDetail(DesignSummary, ReportedResult):
@@ -124,12 +113,13 @@ class DesignDetail(DesignSummary, ReportedResult):
     error: str | None = Field(None, description="Why the design failed, or why an earlier attempt of it was run again.")
 
     @classmethod
-    def from_row(cls, design: Design, latest: DesignIteration | None, max_attempts: int) -> DesignDetail:
-        """The row, its latest history row and the service's ``max_attempts``; the one mapping of a polled design."""
+    def of(cls, design: DesignRecord, latest: RecordedIteration | None, max_attempts: int) -> DesignDetail:
+        """The design, its latest history row and the service's ``max_attempts``; the one mapping of a polled
+        design."""
         return cls(
-            **dict(DesignSummary.from_row(design)),
+            **dict(DesignSummary.of(design)),
             **dict(ReportedResult.model_validate(design)),
-            progress=None if latest is None else Iteration.model_validate(latest),
+            progress=None if latest is None else Iteration.of(latest),
             cancel_requested=design.cancel_requested,
             heartbeat_at=design.heartbeat_at,
             max_attempts=max_attempts,
@@ -150,13 +140,13 @@ class StatusEvent(BaseModel):
     error: str | None = Field(description="Why the design failed, or why an earlier attempt was run again.")
 
     @classmethod
-    def from_row(cls, design: Design) -> StatusEvent:
+    def of(cls, design: DesignRecord) -> StatusEvent:
         return cls(
             id=design.id,
-            status=Status(design.status),
+            status=design.status,
             outcome=design.outcome,
             attempt=design.attempt,
-            has_gains=has_gains(design),
+            has_gains=design.has_gains,
             cancel_requested=design.cancel_requested,
             message=design.message,
             error=design.error,

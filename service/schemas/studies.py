@@ -9,8 +9,10 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from dse_engine import ProblemDocument, StudyDocument
 from dse_engine.studies.changes import canonical
+from service import links
 from service.schemas.designs import DesignSummary
 from service.status import Status
+from service.store.records import DesignRecord
 
 
 class StudyRequest(BaseModel):
@@ -40,8 +42,7 @@ class StudyLinks(BaseModel):
 
     @classmethod
     def of(cls, study_id: int) -> StudyLinks:
-        base = f"/studies/{study_id}"
-        return cls(self=base, cancel=f"{base}/cancel", ranking=f"{base}/plots/ranking.png", events=f"{base}/events")
+        return cls(**links.study_links(study_id))
 
 
 class StudyDetail(StudyDocument):
@@ -84,3 +85,7 @@ class StudyDesignEvent(DesignSummary):
     """The data of a ``design`` event of ``GET /studies/{id}/events``: one of the study's designs has ended."""
 
     change: dict[str, Any] | None = Field(description="The candidate's change; null for the base problem.")
+
+    @classmethod
+    def of(cls, design: DesignRecord) -> StudyDesignEvent:
+        return cls(**dict(DesignSummary.of(design)), change=design.study_change)

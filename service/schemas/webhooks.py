@@ -7,8 +7,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from service.db.models import WebhookAttempt, WebhookEndpoint, WebhookMessage
-from service.store.webhooks import MessageStatus
+from service import links
+from service.store.records import DeliveryRecord, EndpointRecord, MessageStatus
 
 Event = Literal["design.finished", "study.finished"]
 
@@ -44,16 +44,15 @@ class WebhookSummary(BaseModel):
     links: WebhookLinks
 
     @classmethod
-    def from_row(cls, endpoint: WebhookEndpoint) -> WebhookSummary:
-        base = f"/webhooks/{endpoint.id}"
+    def of(cls, endpoint: EndpointRecord) -> WebhookSummary:
         return cls(
             id=endpoint.id,
             url=endpoint.url,
-            events=endpoint.events,  # type: ignore[arg-type]
+            events=list(endpoint.events),  # type: ignore[arg-type]
             enabled=endpoint.enabled,
             disabled_reason=endpoint.disabled_reason,
             created_at=endpoint.created_at,
-            links=WebhookLinks(self=base, deliveries=f"{base}/deliveries"),
+            links=WebhookLinks(**links.webhook_links(endpoint.id)),
         )
 
 
@@ -90,17 +89,17 @@ class Delivery(BaseModel):
     attempts: list[DeliveryAttempt]
 
     @classmethod
-    def from_rows(cls, message: WebhookMessage, attempts: list[WebhookAttempt]) -> Delivery:
-        pending = message.status == MessageStatus.PENDING
+    def of(cls, message: DeliveryRecord) -> Delivery:
+        pending = message.status is MessageStatus.PENDING
         return cls(
             id=message.id,
             type=message.type,  # type: ignore[arg-type]
-            status=MessageStatus(message.status),
+            status=message.status,
             created_at=message.created_at,
             next_attempt_at=message.next_attempt_at if pending else None,
             finished_at=message.finished_at,
             error=message.error,
-            attempts=[DeliveryAttempt.model_validate(attempt) for attempt in attempts],
+            attempts=[DeliveryAttempt.model_validate(attempt) for attempt in message.attempts],
         )
 
 

@@ -1,1 +1,1 @@
-"""The design repository, its row mappers, and studies built on it."""
+"""The stores: the only code that reads and writes the tables (:mod:`service.store.base` says how)."""

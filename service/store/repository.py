@@ -1,9 +1,10 @@
-"""The one owner of the design tables (``designs``, ``design_iterations``, ``gain_matrices``).
+"""The one owner of the design tables (``designs``, ``design_iterations``, ``gain_matrices``): :class:`DesignStore`.
 
 Like procrastinate's ``JobManager``, every statement on them is here: the API submits,
 reads, pages and cancels; a worker claims, records each iteration, finishes or fails;
-the server renews heartbeats and requeues what a lost worker left. Reads take the
-caller's session (one request reads one snapshot); each write is its own transaction.
+the server renews heartbeats and requeues what a lost worker left. Each public method is
+one transaction and returns records; :class:`~service.store.studies.StudyStore` adds a
+study's designs and cancels them through the same statements, in its own transactions.
 
 A status changes only by a compare-and-set on (status, attempt), consulting
 :data:`service.status.ALLOWED`: when no row is in the expected state the change raises
@@ -20,7 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Collection
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timedelta
 from typing import Any
 
@@ -28,18 +29,15 @@ from sqlalchemy import ColumnElement, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from dse_engine import DesignResult, Gains, IterationRecord, Outcome, Problem, ProblemDocument
-from service.db.database import Database
+from dse_engine import DesignResult, Gains, IterationRecord, Limits, Outcome, Problem, ProblemDocument
 from service.db.models import Design, DesignIteration, GainMatrix
 from service.status import ALLOWED, UNFINISHED, Status
 from service.store import rows
 from service.store import webhooks as outbox
+from service.store.base import Store
 from service.store.gains import gain_rows, gains_from_rows
-from service.store.problems import stored_problem
-
-# designs.id is an INTEGER column: 32 bits on PostgreSQL. A larger id names no design
-# (and would not even bind as a parameter).
-MAX_DESIGN_ID = 2**31 - 1
+from service.store.problems import limits_document, stored_problem
+from service.store.records import DesignRecord, RecordedIteration
 
 
 class TransitionError(RuntimeError):
@@ -66,7 +64,7 @@ class QueueFull(Exception):
 
 @dataclass(frozen=True)
 class Submission:
-    design: Design
+    design: DesignRecord
     created: bool  # False when an earlier request with the same Idempotency-Key made it
 
 
@@ -78,6 +76,7 @@ class Claim:
     attempt: int
     document: dict[str, Any]  # the problem document, options included
     worker_id: str  # who runs it: fences every write of the run
+    limits: dict[str, int] | None  # the server's limits at submission (service.store.problems.run_limits)
 
     def fence(self) -> dict[str, Any]:
         """The compare-and-set arguments that hold while the run is still this claim's."""
@@ -156,11 +155,8 @@ def compare_and_set(
         outbox.enqueue_final(session, design_id, values["finished_at"])
 
 
-class DesignRepository:
-    """Every statement on the design tables, over one :class:`Database`."""
-
-    def __init__(self, database: Database):
-        self.database = database
+class DesignStore(Store):
+    """Every statement on the design tables; what it reads is only its caller's designs."""
 
     # Submitting
 
@@ -170,50 +166,52 @@ class DesignRepository:
         idempotency_key: str | None,
         now: datetime,
         *,
-        owner: str | None = None,
+        limits: Limits,
         max_unfinished: int | None = None,
     ) -> Submission:
-        """Queue a design for ``owner``, or return the one an earlier request with the same key queued.
+        """Queue a design for the caller, to run under ``limits`` (the server's, which accepted it), or return
+        the one an earlier request with the same key queued.
 
         Raises :class:`IdempotencyConflict` when that earlier request had another body or
-        another owner, and :class:`QueueFull` when ``owner`` already has ``max_unfinished``
+        another owner, and :class:`QueueFull` when the caller already has ``max_unfinished``
         designs queued or running.
         """
         digest = request_hash(document)
+        owner = self.caller.owner
         try:
-            with self.database.writing() as session:
+            with self._writing() as session:
                 if idempotency_key is not None and (existing := self._by_key(session, idempotency_key)) is not None:
                     check_replay(existing, idempotency_key, digest, owner)
-                    return Submission(existing, created=False)
-                self.reserve_queue(session, owner, 1, max_unfinished)
-                design = self.add_queued(
+                    return Submission(DesignRecord.from_row(existing), created=False)
+                self._reserve_queue(session, 1, max_unfinished)
+                design = self._add_queued(
                     session,
                     document.model_dump(mode="json"),
-                    owner,
+                    limits,
                     now,
                     digest=digest,
                     idempotency_key=idempotency_key,
                 )
                 session.flush()
-                return Submission(design, created=True)
+                return Submission(DesignRecord.from_row(design), created=True)
         except IntegrityError:
             # Another request with the same key won the race between our read and insert.
-            with self.database.reading() as session:
+            with self._reading() as session:
                 existing = self._by_key(session, idempotency_key or "")
-            if existing is None:
-                raise
-            check_replay(existing, idempotency_key or "", digest, owner)
-            return Submission(existing, created=False)
+                if existing is None:
+                    raise
+                check_replay(existing, idempotency_key or "", digest, owner)
+                return Submission(DesignRecord.from_row(existing), created=False)
 
     @staticmethod
     def _by_key(session: Session, key: str) -> Design | None:
         return session.scalars(select(Design).where(Design.idempotency_key == key)).first()
 
-    @staticmethod
-    def add_queued(
+    def _add_queued(
+        self,
         session: Session,
         document: dict[str, Any],
-        owner: str | None,
+        limits: Limits,
         now: datetime,
         *,
         digest: str | None = None,
@@ -221,13 +219,14 @@ class DesignRepository:
         study_id: int | None = None,
         change: dict[str, Any] | None = None,
     ) -> Design:
-        """Add a queued design of ``document`` (a dumped ProblemDocument) to the session's transaction."""
+        """Add the caller's queued design of ``document`` (a dumped ProblemDocument) to ``session``'s transaction."""
         design = Design(
             status=Status.QUEUED.value,
             problem=document,
+            limits=limits_document(limits),
             request_hash=digest or request_hash(ProblemDocument.model_validate(document)),
             idempotency_key=idempotency_key,
-            owner=owner,
+            owner=self.caller.owner,
             attempt=1,
             cancel_requested=False,
             created_at=now,
@@ -237,11 +236,12 @@ class DesignRepository:
         session.add(design)
         return design
 
-    def reserve_queue(self, session: Session, owner: str | None, adding: int, limit: int | None) -> None:
-        """Raise :class:`QueueFull` unless ``owner`` may queue ``adding`` more designs (serialised per owner)."""
+    def _reserve_queue(self, session: Session, adding: int, limit: int | None) -> None:
+        """Raise :class:`QueueFull` unless the caller may queue ``adding`` more designs (serialised per owner)."""
         if limit is None:
             return
-        self.database.serialise(session, f"dse-submit-{owner}")
+        owner = self.caller.owner
+        self._serialise(session, f"dse-submit-{owner}")
         unfinished = session.scalar(
             select(func.count()).select_from(Design).where(Design.owner == owner, Design.status.in_(UNFINISHED))
         )
@@ -250,34 +250,72 @@ class DesignRepository:
 
     # Reading
 
-    @staticmethod
-    def get(session: Session, design_id: int, owner: str | None = None) -> Design | None:
-        """The design, or None; with ``owner``, None also when someone else submitted it."""
-        if not 1 <= design_id <= MAX_DESIGN_ID:
-            return None
-        design = session.get(Design, design_id)
-        if design is None or (owner is not None and design.owner != owner):
-            return None
-        return design
+    def get(self, design_id: int) -> DesignRecord | None:
+        """The design, or None; None also when someone else submitted it and the caller does not see all."""
+        with self._reading() as session:
+            design = self._row(session, Design, design_id)
+            return None if design is None else DesignRecord.from_row(design)
+
+    def polled(self, design_id: int) -> tuple[DesignRecord, RecordedIteration | None] | None:
+        """The design and the latest history row of its current attempt, read in one snapshot; None as :meth:`get`."""
+        with self._reading() as session:
+            design = self._row(session, Design, design_id)
+            if design is None:
+                return None
+            return DesignRecord.from_row(design), self._latest(session, design.id, design.attempt)
+
+    def latest(self, design: DesignRecord) -> RecordedIteration | None:
+        """The latest history row of the design's current attempt."""
+        with self._reading() as session:
+            return self._latest(session, design.id, design.attempt)
 
     @staticmethod
+    def _latest(session: Session, design_id: int, attempt: int) -> RecordedIteration | None:
+        query = (
+            select(DesignIteration)
+            .where(DesignIteration.design_id == design_id, DesignIteration.attempt == attempt)
+            .order_by(DesignIteration.index.desc())
+            .limit(1)
+        )
+        row = session.scalars(query).first()
+        return None if row is None else RecordedIteration.from_row(row)
+
+    def history(self, design_id: int) -> tuple[DesignRecord, list[RecordedIteration]] | None:
+        """The design and the history of its current attempt, in order; None as :meth:`get`.
+
+        The design row is read first: the history read after it holds at least the rows it implies.
+        """
+        with self._reading() as session:
+            design = self._row(session, Design, design_id)
+            if design is None:
+                return None
+            return DesignRecord.from_row(design), self._history(session, design.id, design.attempt)
+
+    @staticmethod
+    def _history(session: Session, design_id: int, attempt: int) -> list[RecordedIteration]:
+        query = (
+            select(DesignIteration)
+            .where(DesignIteration.design_id == design_id, DesignIteration.attempt == attempt)
+            .order_by(DesignIteration.index)
+        )
+        return [RecordedIteration.from_row(row) for row in session.scalars(query).all()]
+
     def page(
-        session: Session,
+        self,
         status: Status | None,
         limit: int,
         offset: int,
-        owner: str | None = None,
         outcome: str | None = None,
         *,
         idempotency_key: str | None = None,
         study_id: int | None = None,
         created_after: datetime | None = None,
         created_before: datetime | None = None,
-    ) -> tuple[list[Design], int]:
-        """Designs newest first, and how many match: only ``owner``'s, and of each filter given
-        the designs that pass it (``created_after`` and ``created_before`` exclusive, aware times)."""
+    ) -> tuple[list[DesignRecord], int]:
+        """The caller's designs newest first, and how many match: of each filter given the designs that
+        pass it (``created_after`` and ``created_before`` exclusive, aware times)."""
         conditions = []
-        if owner is not None:
+        if (owner := self.caller.only_own) is not None:
             conditions.append(Design.owner == owner)
         if status is not None:
             conditions.append(Design.status == status.value)
@@ -293,48 +331,40 @@ class DesignRepository:
             conditions.append(Design.created_at < created_before)
         query = select(Design).where(*conditions).order_by(Design.id.desc()).limit(limit).offset(offset)
         count = select(func.count()).select_from(Design).where(*conditions)
-        return list(session.scalars(query).all()), session.scalar(count) or 0
+        with self._reading() as session:
+            designs = [DesignRecord.from_row(row) for row in session.scalars(query).all()]
+            return designs, session.scalar(count) or 0
 
     @staticmethod
-    def of_study(session: Session, study_id: int) -> list[Design]:
+    def _of_study(session: Session, study_id: int) -> list[DesignRecord]:
         """A study's designs: the base design first, then the candidates in the order of the changes."""
-        return list(session.scalars(select(Design).where(Design.study_id == study_id).order_by(Design.id)).all())
+        query = select(Design).where(Design.study_id == study_id).order_by(Design.id)
+        return [DesignRecord.from_row(row) for row in session.scalars(query).all()]
 
-    @staticmethod
-    def history(session: Session, design: Design) -> list[DesignIteration]:
-        """The iterations of the design's current attempt, in order."""
+    def gains(self, design: DesignRecord, problem: Problem) -> Gains | None:
+        """The stored gains of a feasible design of the caller's, bit for bit; None when it has none."""
         query = (
-            select(DesignIteration)
-            .where(DesignIteration.design_id == design.id, DesignIteration.attempt == design.attempt)
-            .order_by(DesignIteration.index)
+            select(GainMatrix)
+            .join(Design, Design.id == GainMatrix.design_id)
+            .where(GainMatrix.design_id == design.id, *self._mine())
+            .order_by(GainMatrix.position)
         )
-        return list(session.scalars(query).all())
+        with self._reading() as session:
+            return gains_from_rows(session.scalars(query).all(), problem)
 
-    @staticmethod
-    def latest_iteration(session: Session, design: Design) -> DesignIteration | None:
-        query = (
-            select(DesignIteration)
-            .where(DesignIteration.design_id == design.id, DesignIteration.attempt == design.attempt)
-            .order_by(DesignIteration.index.desc())
-            .limit(1)
-        )
-        return session.scalars(query).first()
+    def _mine(self) -> list[ColumnElement[bool]]:
+        return [] if (owner := self.caller.only_own) is None else [Design.owner == owner]
 
-    @staticmethod
-    def gains(session: Session, design_id: int, problem: Problem) -> Gains | None:
-        """The stored gains of a feasible design, bit for bit; None when it has none."""
-        query = select(GainMatrix).where(GainMatrix.design_id == design_id).order_by(GainMatrix.position)
-        return gains_from_rows(session.scalars(query).all(), problem)
-
-    def result(self, session: Session, design: Design) -> DesignResult | None:
+    def result(self, design: DesignRecord) -> DesignResult | None:
         """The stored result of a design that has one (succeeded or cancelled); None otherwise."""
-        if Status(design.status) not in rows.HAS_RESULT:
+        if design.status not in rows.HAS_RESULT:
             return None
-        history = [rows.iteration_record(row) for row in self.history(session, design)]
+        with self._reading() as session:
+            history = self._history(session, design.id, design.attempt)
         gains = None
         if design.outcome == Outcome.FEASIBLE.value:
             problem = stored_problem(design)
-            numeric = self.gains(session, design.id, problem)
+            numeric = self.gains(design, problem)
             if numeric is None:
                 raise RuntimeError(f"design {design.id} is feasible but its gains are missing from the database")
             gains = numeric.to_document(problem)
@@ -342,36 +372,35 @@ class DesignRepository:
 
     # Cancelling
 
-    def request_cancel(self, design_id: int, now: datetime, owner: str | None = None) -> Design | None:
+    def request_cancel(self, design_id: int, now: datetime) -> DesignRecord | None:
         """Cancel a queued design at once; flag a running one, which stops at its next
-        iteration. A finished design is returned unchanged; None for an unknown id (or,
-        with ``owner``, one that someone else submitted)."""
-        if not 1 <= design_id <= MAX_DESIGN_ID:
-            return None
-        with self.database.writing() as session:
-            # FOR UPDATE: on PostgreSQL a worker must not claim the row between this read and the write.
-            design = session.get(Design, design_id, with_for_update=True)
-            if design is not None and owner is not None and design.owner != owner:
-                return None
-            if design is None or Status(design.status).is_final():
-                return design
-            changes: dict[str, Any] = {"cancel_requested": True}
-            if design.status == Status.QUEUED:
-                changes = {"to": Status.CANCELLED, "finished_at": now, "message": "Cancelled before it started."}
-            status = Status(design.status)
-            compare_and_set(session, design.id, expected_status=status, expected_attempt=design.attempt, **changes)
-            session.refresh(design)
-            return design
+        iteration. A finished design is returned unchanged; None for an unknown id (or
+        one that someone else submitted)."""
+        with self._writing() as session:
+            return self._cancel(session, design_id, now)
+
+    def _cancel(self, session: Session, design_id: int, now: datetime) -> DesignRecord | None:
+        # FOR UPDATE: on PostgreSQL a worker must not claim the row between this read and the write.
+        design = self._row(session, Design, design_id, for_update=True)
+        if design is None or Status(design.status).is_final():
+            return None if design is None else DesignRecord.from_row(design)
+        changes: dict[str, Any] = {"cancel_requested": True}
+        if design.status == Status.QUEUED:
+            changes = {"to": Status.CANCELLED, "finished_at": now, "message": "Cancelled before it started."}
+        status = Status(design.status)
+        compare_and_set(session, design.id, expected_status=status, expected_attempt=design.attempt, **changes)
+        session.refresh(design)
+        return DesignRecord.from_row(design)
 
     # Running
 
     def claim_next(self, worker_id: str, now: datetime) -> Claim | None:
         """Move the oldest queued design to ``running`` for ``worker_id``; None when none waits."""
-        with self.database.reading() as session:
+        with self._reading() as session:
             # A cheap read first: idle workers poll, and BEGIN IMMEDIATE would take the write lock.
             if session.scalar(select(Design.id).where(Design.status == Status.QUEUED).limit(1)) is None:
                 return None
-        with self.database.writing() as session:
+        with self._writing() as session:
             design = session.scalars(
                 select(Design)
                 .where(Design.status == Status.QUEUED)
@@ -392,7 +421,7 @@ class DesignRepository:
                 started_at=now,
                 iterations=0,
             )
-            return Claim(design.id, design.attempt, design.problem, worker_id)
+            return Claim(design.id, design.attempt, design.problem, worker_id, design.limits)
 
     def hand_over(self, claim: Claim, worker_id: str, now: datetime) -> Claim:
         """Give a claimed run to the process that executes it, under a new ``worker_id``.
@@ -401,19 +430,19 @@ class DesignRepository:
         when it starts. A second execution of the same task (Dask reschedules a task
         whose worker died) finds the token gone and raises :class:`TransitionError`.
         """
-        with self.database.writing() as session:
+        with self._writing() as session:
             compare_and_set(session, claim.design_id, **claim.fence(), worker_id=worker_id, heartbeat_at=now)
-        return Claim(claim.design_id, claim.attempt, claim.document, worker_id)
+        return replace(claim, worker_id=worker_id)
 
     def record(self, claim: Claim, record: IterationRecord, now: datetime) -> None:
         """Append one history row; raises :class:`TransitionError` once the run is no longer ours."""
-        with self.database.writing() as session:
+        with self._writing() as session:
             compare_and_set(session, claim.design_id, **claim.fence(), iterations=record.index)
             session.add(rows.iteration_row(claim.design_id, claim.attempt, record, now))
 
     def cancel_requested(self, claim: Claim) -> bool:
         """Whether the caller asked to stop; raises :class:`TransitionError` once the run is no longer ours."""
-        with self.database.reading() as session:
+        with self._reading() as session:
             query = select(Design.cancel_requested).where(*_fence(claim.design_id, **claim.fence()))
             row = session.execute(query).first()
         if row is None:
@@ -423,7 +452,7 @@ class DesignRepository:
     def finish(self, claim: Claim, problem: Problem, result: DesignResult, now: datetime) -> None:
         """Store the result (and the gains, when feasible) and end the run."""
         ended = Status.CANCELLED if result.outcome is Outcome.CANCELLED else Status.SUCCEEDED
-        with self.database.writing() as session:
+        with self._writing() as session:
             values = rows.result_columns(result)
             compare_and_set(session, claim.design_id, **claim.fence(), to=ended, finished_at=now, **values)
             gains = result.numeric_gains(problem)
@@ -431,7 +460,7 @@ class DesignRepository:
                 session.add_all(gain_rows(claim.design_id, problem, gains))
 
     def fail(self, claim: Claim, error: str, now: datetime) -> None:
-        with self.database.writing() as session:
+        with self._writing() as session:
             compare_and_set(session, claim.design_id, **claim.fence(), to=Status.FAILED, finished_at=now, error=error)
 
     # Leases
@@ -440,7 +469,7 @@ class DesignRepository:
         """Renew the lease of the designs that live workers are running."""
         if not worker_ids:
             return
-        with self.database.writing() as session:
+        with self._writing() as session:
             session.execute(
                 update(Design)
                 .where(Design.status == Status.RUNNING, Design.worker_id.in_(list(worker_ids)))
@@ -470,7 +499,7 @@ class DesignRepository:
             conditions.append(Design.worker_id.in_(list(worker_ids)))
         if not conditions:
             return []
-        with self.database.writing() as session:
+        with self._writing() as session:
             # SKIP LOCKED: another service process reaping at the same moment takes the other rows.
             designs = session.scalars(
                 select(Design)

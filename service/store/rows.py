@@ -8,20 +8,21 @@ routes, the plots, the exports and the CLI see exactly what the worker stored.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from datetime import datetime
 from typing import Any
 
 from dse_engine import DesignResult, GainsDocument, IterationRecord, Outcome
-from service.db.models import Design, DesignIteration
-from service.schemas.designs import ReportedResult
+from service.db.models import DesignIteration
 from service.status import Status
+from service.store.records import REPORTED_FIELDS, DesignRecord, RecordedIteration
 
 HAS_RESULT = frozenset({Status.SUCCEEDED, Status.CANCELLED})
 
 
 def result_columns(result: DesignResult) -> dict[str, Any]:
     """The designs columns of a result, as the finishing transition writes them."""
-    columns = result.model_dump(mode="json", include=set(ReportedResult.model_fields))
+    columns = result.model_dump(mode="json", include=set(REPORTED_FIELDS))
     return {**columns, "outcome": None if result.outcome is Outcome.CANCELLED else result.outcome.value}
 
 
@@ -29,13 +30,12 @@ def iteration_row(design_id: int, attempt: int, record: IterationRecord, now: da
     return DesignIteration(design_id=design_id, attempt=attempt, recorded_at=now, **record.model_dump())
 
 
-def iteration_record(row: DesignIteration) -> IterationRecord:
-    return IterationRecord.model_validate(row, from_attributes=True)
-
-
-def stored_result(design: Design, history: list[IterationRecord], gains: GainsDocument | None) -> DesignResult:
+def stored_result(
+    design: DesignRecord, history: Sequence[RecordedIteration], gains: GainsDocument | None
+) -> DesignResult:
     """The result of a finished design from its row, its history and its gains; the engine's defaults
     stand where a column is null (a design cancelled before it ran)."""
-    stored = {name: value for name, value in ReportedResult.model_validate(design) if value is not None}
+    stored = {name: value for name in REPORTED_FIELDS if (value := getattr(design, name)) is not None}
     outcome = design.outcome or Outcome.CANCELLED.value
-    return DesignResult.model_validate({**stored, "outcome": outcome, "history": history, "gains": gains})
+    rows = [row.record for row in history]
+    return DesignResult.model_validate({**stored, "outcome": outcome, "history": rows, "gains": gains})

@@ -1,6 +1,6 @@
 """The delivery loop: an asyncio task of the service process that POSTs due outbox messages.
 
-Each round claims due messages (:func:`service.store.webhooks.claim_due`, in a thread so that the
+Each round claims due messages (:meth:`service.store.webhooks.WebhookStore.claim_due`, in a thread so that the
 event loop never waits on the database) and sends them concurrently with one ``httpx.AsyncClient``.
 Before each attempt the URL's host is resolved and checked again (:mod:`service.webhooks.addresses`),
 and the request goes to the checked address itself, with the URL's host in ``Host`` and, for
@@ -27,8 +27,8 @@ import httpx
 from service.config import Settings
 from service.db.database import Database
 from service.db.types import utc_now
-from service.store import webhooks as store
-from service.store.webhooks import Attempt, Claimed, MessageStatus
+from service.store.records import MessageStatus
+from service.store.webhooks import Attempt, Claimed, WebhookStore
 from service.webhooks import signing
 from service.webhooks.addresses import AddressPolicy, IPAddress, Refused, Target
 
@@ -97,7 +97,7 @@ class DeliveryLoop:
     """Started and stopped by the app's lifespan; several service processes may each run one."""
 
     def __init__(self, database: Database, settings: Settings, rng: random.Random | None = None):
-        self.database = database
+        self.store = WebhookStore(database)
         self.settings = settings
         self.policy = AddressPolicy.of(settings)
         self.rng = rng or random.Random()
@@ -133,7 +133,7 @@ class DeliveryLoop:
     async def round(self, client: httpx.AsyncClient) -> int:
         """Claim the due messages and attempt each once; how many were attempted."""
         lease = timedelta(seconds=self.settings.webhook_timeout_seconds + 30)
-        claimed = await asyncio.to_thread(store.claim_due, self.database, utc_now(), BATCH, lease)
+        claimed = await asyncio.to_thread(self.store.claim_due, utc_now(), BATCH, lease)
         await asyncio.gather(*(self.attempt(client, message) for message in claimed))
         return len(claimed)
 
@@ -153,7 +153,7 @@ class DeliveryLoop:
         now = utc_now()
         ends, next_retry_at, disable = outcome(message.number, status_code, wait, self.settings, now, self.rng)
         attempt = Attempt(started, time.monotonic() - clock, status_code, error, ends, next_retry_at, disable)
-        if not await asyncio.to_thread(store.record_attempt, self.database, message, attempt, now):
+        if not await asyncio.to_thread(self.store.record_attempt, message, attempt, now):
             logger.warning(
                 "webhook message %s was claimed again before attempt %d was recorded", message.id, message.number
             )

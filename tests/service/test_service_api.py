@@ -10,7 +10,7 @@ from service_support import wait_status
 
 from service.db.database import Database
 from service.store.problems import stored_problem
-from service.store.repository import DesignRepository
+from service.store.repository import DesignStore
 
 pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
 
@@ -52,9 +52,8 @@ def test_a_design_is_accepted_solved_and_simulated(client: TestClient, database:
     np.testing.assert_allclose(np.sum(gains["W"], axis=1), 1.0, atol=1e-9)
     assert gains["verification"]["passed"]
     # JSON carries float64 exactly (shortest round-trip repr): the served gains are the stored bits.
-    with database.reading() as session:
-        row = DesignRepository.get(session, design["id"])
-        stored = DesignRepository.gains(session, design["id"], stored_problem(row))
+    row = DesignStore(database).get(design["id"])
+    stored = DesignStore(database).gains(row, stored_problem(row))
     assert np.array(gains["W"]).tobytes() == stored.W.tobytes()
 
     simulation = client.post(f"/designs/{design['id']}/simulations", json={"steps": 30, "seed": 3})

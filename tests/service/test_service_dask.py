@@ -13,12 +13,12 @@ from service_problems import ENDLESS, quick, stubborn
 from service_support import DaskCluster, wait_for, wait_iterating, wait_status
 from sqlalchemy import func, select
 
-from dse_engine import ProblemDocument
+from dse_engine import Limits, ProblemDocument
 from service.db.database import Database
 from service.db.models import Design, DesignIteration, GainMatrix
 from service.db.types import utc_now
 from service.jobs import remote
-from service.store.repository import DesignRepository
+from service.store.repository import DesignStore
 
 # The task renews its own lease; a longer one than the other tests' leaves room for
 # a busy worker thread (the SDP holds the GIL in stretches) without a false requeue.
@@ -88,8 +88,8 @@ def test_a_second_execution_of_the_same_task_writes_nothing(database: Database, 
     """What Dask does after a worker dies: run the same task again. The copy finds the
     run taken over by the first execution and drops out; the result stays single."""
     document = ProblemDocument.model_validate(quick())
-    design_id = DesignRepository(database).submit(document, None, utc_now()).design.id
-    claim = DesignRepository(database).claim_next("dask-dispatch-token", utc_now())
+    design_id = DesignStore(database).submit(document, None, utc_now(), limits=Limits()).design.id
+    claim = DesignStore(database).claim_next("dask-dispatch-token", utc_now())
     assert remote.run_design(database_url, claim, 0.25) == remote.DONE
     with database.reading() as session:
         first = session.get(Design, design_id)

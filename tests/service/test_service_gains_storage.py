@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from service_problems import quick
 
-from dse_engine import Gains, ProblemDocument, parse_problem
+from dse_engine import Gains, Limits, ProblemDocument, parse_problem
 from service.db.database import Database
 from service.db.types import utc_now
 from service.store.gains import gain_rows
-from service.store.repository import DesignRepository
+from service.store.repository import DesignStore
 
 pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
 
@@ -40,11 +40,11 @@ def test_gains_round_trip_bit_exact(database: Database) -> None:
         L=(awkward_values(rng, (2, 1)), np.zeros((2, 0))),
         M=(awkward_values(rng, (2, 2)), awkward_values(rng, (2, 2))),
     )
-    design_id = DesignRepository(database).submit(ProblemDocument.model_validate(document), None, utc_now()).design.id
+    designs = DesignStore(database)
+    design = designs.submit(ProblemDocument.model_validate(document), None, utc_now(), limits=Limits()).design
     with database.writing() as session:
-        session.add_all(gain_rows(design_id, problem, gains))
-    with database.reading() as session:
-        loaded = DesignRepository.gains(session, design_id, problem)
+        session.add_all(gain_rows(design.id, problem, gains))
+    loaded = designs.gains(design, problem)
 
     pairs = [(gains.W, loaded.W), *zip(gains.L, loaded.L, strict=True)]
     pairs += list(zip(gains.M, loaded.M, strict=True))

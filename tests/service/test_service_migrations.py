@@ -15,7 +15,7 @@ from service.db import migrate
 from service.db.database import Database
 from service.db.models import Base
 from service.store.problems import stored_problem
-from service.store.repository import DesignRepository
+from service.store.repository import DesignStore
 
 pytestmark = pytest.mark.both_databases
 
@@ -51,9 +51,8 @@ def test_revision_0003_moves_the_options_into_the_stored_problem(database_url: s
     command.upgrade(config, "head")
     database = Database(database_url)
     try:
-        with database.reading() as session:
-            (design,) = DesignRepository.page(session, None, 10, 0)[0]
-            assert design.problem["options"] == options
-            assert stored_problem(design).options.model_dump(exclude_unset=True) == options
+        (design,) = DesignStore(database).page(None, 10, 0)[0]
+        assert design.problem["options"] == options
+        assert stored_problem(design).options.model_dump(exclude_unset=True) == options
     finally:
         database.dispose()

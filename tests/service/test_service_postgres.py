@@ -15,13 +15,13 @@ from service_problems import quick, stubborn
 from service_support import Server, wait_status
 from sqlalchemy import func, select, text
 
-from dse_engine import ProblemDocument
+from dse_engine import Limits, ProblemDocument
 from service.db import migrate
 from service.db.database import Database
 from service.db.models import Design, DesignIteration, GainMatrix
 from service.db.types import utc_now
 from service.status import Status
-from service.store.repository import DesignRepository
+from service.store.repository import DesignStore
 
 
 def migrated(url: str) -> Database:
@@ -55,14 +55,14 @@ def test_the_migrations_give_exact_column_types(postgres_url: str) -> None:
 def test_concurrent_claimers_take_every_design_exactly_once(postgres_url: str) -> None:
     database = migrated(postgres_url)
     document = ProblemDocument.model_validate(quick())
-    ids = {DesignRepository(database).submit(document, None, utc_now()).design.id for _ in range(40)}
+    ids = {DesignStore(database).submit(document, None, utc_now(), limits=Limits()).design.id for _ in range(40)}
     claimed: list[tuple[str, int]] = []
     lock = threading.Lock()
 
     def claimer(name: str) -> None:
         own = Database(postgres_url)
         try:
-            while (claim := DesignRepository(own).claim_next(name, utc_now())) is not None:
+            while (claim := DesignStore(own).claim_next(name, utc_now())) is not None:
                 with lock:
                     claimed.append((name, claim.design_id))
         finally:

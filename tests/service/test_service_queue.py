@@ -9,13 +9,13 @@ import pytest
 from service_problems import quick
 from sqlalchemy import select
 
-from dse_engine import DesignResult, Gains, IterationRecord, Outcome, ProblemDocument
+from dse_engine import DesignResult, Gains, IterationRecord, Limits, Outcome, ProblemDocument
 from service.db.database import Database
 from service.db.models import Design, GainMatrix
 from service.db.types import utc_now
 from service.status import ALLOWED, Status
 from service.store.problems import accepted_problem
-from service.store.repository import DesignRepository, TransitionError, compare_and_set
+from service.store.repository import DesignStore, TransitionError, compare_and_set
 
 pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
 
@@ -24,7 +24,7 @@ LEASE = timedelta(seconds=30)
 
 def submit(database: Database, key: str | None = None) -> int:
     document = ProblemDocument.model_validate(quick())
-    return DesignRepository(database).submit(document, key, utc_now()).design.id
+    return DesignStore(database).submit(document, key, utc_now(), limits=Limits()).design.id
 
 
 def row(database: Database, design_id: int) -> Design:
@@ -35,10 +35,10 @@ def row(database: Database, design_id: int) -> Design:
 def test_claims_take_the_oldest_queued_design_once(database: Database) -> None:
     first, second = submit(database), submit(database)
     now = utc_now()
-    claim = DesignRepository(database).claim_next("w1", now)
+    claim = DesignStore(database).claim_next("w1", now)
     assert (claim.design_id, claim.attempt) == (first, 1)
-    assert DesignRepository(database).claim_next("w2", now).design_id == second
-    assert DesignRepository(database).claim_next("w3", now) is None
+    assert DesignStore(database).claim_next("w2", now).design_id == second
+    assert DesignStore(database).claim_next("w3", now) is None
     running = row(database, first)
     assert running.status == Status.RUNNING and running.worker_id == "w1"
     assert running.heartbeat_at == now
@@ -60,15 +60,15 @@ def test_a_transition_from_the_wrong_state_fails_loudly(database: Database) -> N
 def test_a_stale_design_is_requeued_then_failed_after_max_attempts(database: Database) -> None:
     design_id = submit(database)
     start = utc_now()
-    claim = DesignRepository(database).claim_next("w1", start)
+    claim = DesignStore(database).claim_next("w1", start)
 
     # Within the lease nothing happens; a live worker's heartbeat renews it.
-    assert DesignRepository(database).requeue_abandoned(start + LEASE / 2, "gone", stale_after=LEASE) == []
-    DesignRepository(database).heartbeat(["w1"], start + LEASE)
-    assert DesignRepository(database).requeue_abandoned(start + LEASE * 1.5, "gone", stale_after=LEASE) == []
+    assert DesignStore(database).requeue_abandoned(start + LEASE / 2, "gone", stale_after=LEASE) == []
+    DesignStore(database).heartbeat(["w1"], start + LEASE)
+    assert DesignStore(database).requeue_abandoned(start + LEASE * 1.5, "gone", stale_after=LEASE) == []
 
     later = start + LEASE * 3
-    requeued = DesignRepository(database).requeue_abandoned(
+    requeued = DesignStore(database).requeue_abandoned(
         later, "its heartbeat stopped", stale_after=LEASE, max_attempts=2
     )
     assert requeued == [design_id]
@@ -87,13 +87,13 @@ def test_a_stale_design_is_requeued_then_failed_after_max_attempts(database: Dat
         seconds=0.01,
     )
     with pytest.raises(TransitionError):
-        DesignRepository(database).record(claim, record, later)
+        DesignStore(database).record(claim, record, later)
     with pytest.raises(TransitionError):
-        DesignRepository(database).cancel_requested(claim)
+        DesignStore(database).cancel_requested(claim)
 
-    second = DesignRepository(database).claim_next("w2", later)
+    second = DesignStore(database).claim_next("w2", later)
     assert second.attempt == 2
-    DesignRepository(database).requeue_abandoned(
+    DesignStore(database).requeue_abandoned(
         later + LEASE * 2, "its heartbeat stopped", stale_after=LEASE, max_attempts=2
     )
     failed = row(database, design_id)
@@ -104,23 +104,23 @@ def test_a_stale_design_is_requeued_then_failed_after_max_attempts(database: Dat
 def test_an_abandoned_design_with_a_cancel_request_ends_cancelled(database: Database) -> None:
     design_id = submit(database)
     now = utc_now()
-    DesignRepository(database).claim_next("w1", now)
-    DesignRepository(database).request_cancel(design_id, now)
+    DesignStore(database).claim_next("w1", now)
+    DesignStore(database).request_cancel(design_id, now)
     assert row(database, design_id).cancel_requested
-    DesignRepository(database).requeue_abandoned(now, "worker died", worker_ids=["w1"], max_attempts=3)
+    DesignStore(database).requeue_abandoned(now, "worker died", worker_ids=["w1"], max_attempts=3)
     assert row(database, design_id).status == Status.CANCELLED
 
 
 def test_a_late_result_is_dropped_whole(database: Database) -> None:
     design_id = submit(database)
     now = utc_now()
-    claim = DesignRepository(database).claim_next("w1", now)
+    claim = DesignStore(database).claim_next("w1", now)
     problem = accepted_problem(claim.document)
     gains = Gains(W=np.full((2, 2), 0.5), L=(np.ones((1, 1)), np.ones((1, 1))), M=(np.eye(1), np.eye(1)))
     result = DesignResult(outcome=Outcome.FEASIBLE, message="found", gains=gains.to_document(problem))
-    DesignRepository(database).requeue_abandoned(now, "worker died", worker_ids=["w1"])
+    DesignStore(database).requeue_abandoned(now, "worker died", worker_ids=["w1"])
     with pytest.raises(TransitionError):
-        DesignRepository(database).finish(claim, problem, result, now)
+        DesignStore(database).finish(claim, problem, result, now)
     with database.reading() as session:
         assert session.scalars(select(GainMatrix).where(GainMatrix.design_id == design_id)).all() == []
     assert row(database, design_id).status == Status.QUEUED
@@ -128,9 +128,9 @@ def test_a_late_result_is_dropped_whole(database: Database) -> None:
 
 def test_cancel_of_a_queued_design_is_immediate(database: Database) -> None:
     design_id = submit(database)
-    cancelled = DesignRepository(database).request_cancel(design_id, utc_now())
+    cancelled = DesignStore(database).request_cancel(design_id, utc_now())
     assert cancelled.status == Status.CANCELLED and cancelled.started_at is None
-    assert DesignRepository(database).claim_next("w1", utc_now()) is None
+    assert DesignStore(database).claim_next("w1", utc_now()) is None
 
 
 def test_the_transition_table_covers_every_status_and_refuses_what_it_does_not_list(database: Database) -> None:

@@ -7,32 +7,30 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Response
 from pydantic import ValidationError
-from sqlalchemy.orm import Session
 
 from dse_engine import ComparisonOptions, ComparisonResult, FieldError, Gains, ProblemError, compare
 from dse_engine.baselines.comparison import BUILT_IN
 from dse_engine.io import plots
 from dse_engine.model.document import errors_from_validation
-from service.api.deps import OWNER, ReadSession, SettingsDep
+from service.api.deps import DesignsDep, SettingsDep
 from service.api.files import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
 from service.api.lookups import find_design, stored_gains
 from service.config import Settings
-from service.db.models import Design
 from service.errors import ApiError, problem_responses, summary
 from service.schemas.comparisons import Comparison, ComparisonRequest
-from service.schemas.designs import has_gains
-from service.store.repository import DesignRepository
+from service.store.records import DesignRecord
+from service.store.repository import DesignStore
 
 router = APIRouter(prefix="/designs", tags=["comparisons"], responses=problem_responses(404, 409, 422))
 STORED = "design:"
 
 
-def _gain_sets(session: Session, design: Design, estimators: list[str]) -> dict[str, Gains]:
+def _gain_sets(designs: DesignStore, design: DesignRecord, estimators: list[str]) -> dict[str, Gains]:
     """This design's gains as ``design``, and those of every ``design:<id>`` the request names.
 
     Another design must be of the same problem (system, nodes, graph) and have verified gains.
     """
-    _, gains = stored_gains(session, design)
+    _, gains = stored_gains(designs, design)
     gain_sets = {"design": gains}
     errors = []
     for k, name in enumerate(estimators):
@@ -43,11 +41,11 @@ def _gain_sets(session: Session, design: Design, estimators: list[str]) -> dict[
                 errors.append(FieldError(field, f"{field}: unknown estimator '{name}'; known: {known}"))
             continue
         number = name.removeprefix(STORED)
-        other = DesignRepository.get(session, int(number), session.info.get(OWNER)) if number.isdigit() else None
+        other = designs.get(int(number)) if number.isdigit() else None
         if other is None:
             errors.append(FieldError(field, f"{field}: '{name}' names no design of yours"))
             continue
-        if not has_gains(other):
+        if not other.has_gains:
             errors.append(FieldError(field, f"{field}: design {number} has no verified gains ({other.status})"))
             continue
         mine = {key: value for key, value in design.problem.items() if key != "options"}
@@ -55,19 +53,19 @@ def _gain_sets(session: Session, design: Design, estimators: list[str]) -> dict[
         if mine != theirs:
             errors.append(FieldError(field, f"{field}: design {number} solves another problem; compare like with like"))
             continue
-        _, gain_sets[name] = stored_gains(session, other)
+        _, gain_sets[name] = stored_gains(designs, other)
     if errors:
         raise ProblemError(errors)
     return gain_sets
 
 
 def run_comparison(
-    session: Session, design: Design, options: ComparisonOptions, settings: Settings
+    designs: DesignStore, design: DesignRecord, options: ComparisonOptions, settings: Settings
 ) -> ComparisonResult:
-    problem, _ = stored_gains(session, design)
+    problem, _ = stored_gains(designs, design)
     try:
         return compare(
-            problem, _gain_sets(session, design, options.estimators), options, limits=settings.stochastic_limits
+            problem, _gain_sets(designs, design, options.estimators), options, limits=settings.stochastic_limits
         )
     except ProblemError as error:
         raise ApiError(
@@ -86,10 +84,10 @@ def run_comparison(
     " consensus filter over the same graph, with `consensus_gain` ε (default 1/(1 + largest in-degree)).",
 )
 def compare_design(
-    design_id: int, request: ComparisonRequest, session: ReadSession, settings: SettingsDep
+    design_id: int, request: ComparisonRequest, designs: DesignsDep, settings: SettingsDep
 ) -> Comparison:
-    design = find_design(session, design_id)
-    result = run_comparison(session, design, ComparisonOptions.model_validate(request.model_dump()), settings)
+    design = find_design(designs, design_id)
+    result = run_comparison(designs, design, ComparisonOptions.model_validate(request.model_dump()), settings)
     return Comparison(design_id=design.id, **dict(result))
 
 
@@ -157,14 +155,14 @@ def comparison_query(
 def comparison_plot(
     design_id: int,
     format: Format,
-    session: ReadSession,
+    designs: DesignsDep,
     settings: SettingsDep,
     options: Annotated[ComparisonOptions, Depends(comparison_query)],
     width: Width = plots.DEFAULT_WIDTH,
     height: Height = plots.DEFAULT_HEIGHT,
 ) -> Response:
-    design = find_design(session, design_id)
-    result = run_comparison(session, design, options, settings)
+    design = find_design(designs, design_id)
+    result = run_comparison(designs, design, options, settings)
     title = f"Design {design.id} against the Kalman baselines"
     image = plots.comparison_plot(result, format=format.value, width=width, height=height, title=title)
     return Response(image, media_type=IMAGE_MEDIA_TYPES[format])

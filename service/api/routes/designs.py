@@ -23,10 +23,11 @@ from dse_engine import (
 )
 from dse_engine.io import plots
 from dse_engine.simulation.noisy_trajectories import stochastic_trajectories
+from service import links
 from service.api import events, files
-from service.api.deps import OWNER, CallerDep, DatabaseDep, ReadSession, RepositoryDep, SettingsDep
+from service.api.deps import DesignsDep, SettingsDep
 from service.api.files import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
-from service.api.lookups import find_design, refusal, stored_gains, stored_result
+from service.api.lookups import find_design, refusal, stored_gains, stored_result, unknown_design
 from service.api.polling import (
     ETAG_HEADER,
     LINK_HEADER,
@@ -37,7 +38,6 @@ from service.api.polling import (
     page_links,
     retry_after,
 )
-from service.db.models import Design
 from service.db.types import utc_now
 from service.errors import ApiError, problem_responses
 from service.schemas.designs import (
@@ -53,18 +53,18 @@ from service.schemas.designs import (
     StochasticSimulation,
 )
 from service.status import Status
+from service.store.base import MAX_ID
 from service.store.problems import stored_problem
-from service.store.repository import MAX_DESIGN_ID, DesignRepository, IdempotencyConflict, QueueFull
-from service.store.rows import iteration_record
+from service.store.records import DesignRecord
+from service.store.repository import DesignStore, IdempotencyConflict, QueueFull
 
 router = APIRouter(prefix="/designs", tags=["designs"], responses=problem_responses(422))
 # The pictures of a design, listed under a tag of their own in the API docs.
 plots_router = APIRouter(prefix="/designs", tags=["plots"], responses=problem_responses(404, 409, 422))
 
 
-def _detail(repository: DesignRepository, design: Design, max_attempts: int) -> DesignDetail:
-    with repository.database.reading() as session:
-        return DesignDetail.from_row(design, repository.latest_iteration(session, design), max_attempts)
+def _detail(designs: DesignStore, design: DesignRecord, max_attempts: int) -> DesignDetail:
+    return DesignDetail.of(design, designs.latest(design), max_attempts)
 
 
 @router.post(
@@ -77,9 +77,8 @@ def _detail(repository: DesignRepository, design: Design, max_attempts: int) -> 
 def submit_design(
     document: ProblemDocument,
     response: Response,
-    repository: RepositoryDep,
+    designs: DesignsDep,
     settings: SettingsDep,
-    caller: CallerDep,
     idempotency_key: Annotated[
         str | None,
         Header(
@@ -94,21 +93,21 @@ def submit_design(
     if errors := problem.design_errors(settings.limits):
         raise ProblemError(errors)
     try:
-        submission = repository.submit(
+        submission = designs.submit(
             document,
             idempotency_key,
             utc_now(),
-            owner=caller.owner,
+            limits=settings.limits,
             max_unfinished=settings.max_queued_per_client,
         )
     except (IdempotencyConflict, QueueFull) as refused:
         raise refusal(refused, settings.heartbeat_seconds, "design") from None
     design = submission.design
-    response.headers["Location"] = f"/designs/{design.id}"
+    response.headers["Location"] = links.design_path(design.id)
     if not submission.created:
         response.headers["Idempotent-Replayed"] = "true"
-    response.headers.update(retry_after(Status(design.status).is_final(), settings.retry_after_seconds))
-    return _detail(repository, design, settings.max_attempts)
+    response.headers.update(retry_after(design.status.is_final(), settings.retry_after_seconds))
+    return _detail(designs, design, settings.max_attempts)
 
 
 def _utc(moment: datetime | None) -> datetime | None:
@@ -140,27 +139,24 @@ CreatedQuery = Annotated[
 def list_designs(
     request: Request,
     response: Response,
-    session: ReadSession,
-    caller: CallerDep,
+    designs: DesignsDep,
     status: Status | None = None,
     outcome: Annotated[Outcome | None, Query(description="Only designs that succeeded with this outcome.")] = None,
     idempotency_key: Annotated[
         str | None, Query(min_length=1, max_length=255, description="Only the design submitted with this key.")
     ] = None,
     study_id: Annotated[
-        int | None, Query(ge=1, le=MAX_DESIGN_ID, description="Only the designs of this study.")
+        int | None, Query(ge=1, le=MAX_ID, description="Only the designs of this study.")
     ] = None,
     created_after: CreatedQuery = None,
     created_before: CreatedQuery = None,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
-    offset: Annotated[int, Query(ge=0, le=MAX_DESIGN_ID)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> DesignPage:
-    rows, total = DesignRepository.page(
-        session,
+    rows, total = designs.page(
         status,
         limit,
         offset,
-        caller.only_own,
         outcome.value if outcome is not None else None,
         idempotency_key=idempotency_key,
         study_id=study_id,
@@ -168,7 +164,7 @@ def list_designs(
         created_before=_utc(created_before),
     )
     response.headers.update(page_links(request, limit, offset, total))
-    return DesignPage(items=[DesignSummary.from_row(row) for row in rows], total=total, limit=limit, offset=offset)
+    return DesignPage(items=[DesignSummary.of(row) for row in rows], total=total, limit=limit, offset=offset)
 
 
 @router.get(
@@ -182,11 +178,14 @@ def list_designs(
     },
 )
 def get_design(
-    design_id: int, session: ReadSession, settings: SettingsDep, if_none_match: IfNoneMatch = None
+    design_id: int, designs: DesignsDep, settings: SettingsDep, if_none_match: IfNoneMatch = None
 ) -> Response:
-    design = find_design(session, design_id)
-    detail = DesignDetail.from_row(design, DesignRepository.latest_iteration(session, design), settings.max_attempts)
-    waiting = retry_after(Status(design.status).is_final(), settings.retry_after_seconds)
+    polled = designs.polled(design_id)
+    if polled is None:
+        raise unknown_design(design_id)
+    design, latest = polled
+    detail = DesignDetail.of(design, latest, settings.max_attempts)
+    waiting = retry_after(design.status.is_final(), settings.retry_after_seconds)
     return conditional(detail, if_none_match, waiting)
 
 
@@ -199,16 +198,12 @@ def get_design(
 )
 def design_events(
     design_id: int,
-    database: DatabaseDep,
-    caller: CallerDep,
+    designs: DesignsDep,
     settings: SettingsDep,
     last_event_id: events.LastEventId = None,
 ) -> StreamingResponse:
-    # Its own short read, not the request's session, which would stay open as long as the stream.
-    with database.reading() as session:
-        session.info[OWNER] = caller.only_own
-        find_design(session, design_id)
-    snapshot = partial(events.design_snapshot, database, design_id, caller.only_own)
+    find_design(designs, design_id)
+    snapshot = partial(events.design_snapshot, designs, design_id)
     return events.event_stream(snapshot, last_event_id, settings)
 
 
@@ -217,8 +212,8 @@ def design_events(
     summary="The problem document the design was submitted with, options included",
     responses=problem_responses(404),
 )
-def get_problem(design_id: int, session: ReadSession) -> ProblemDocument:
-    return ProblemDocument.model_validate(find_design(session, design_id).problem)
+def get_problem(design_id: int, designs: DesignsDep) -> ProblemDocument:
+    return ProblemDocument.model_validate(find_design(designs, design_id).problem)
 
 
 @router.get(
@@ -229,10 +224,8 @@ def get_problem(design_id: int, session: ReadSession) -> ProblemDocument:
     response_model=DesignResultDocument,
     responses={**problem_responses(404, 409), **NOT_MODIFIED, 200: {"headers": ETAG_HEADER}},
 )
-def get_result(
-    design_id: int, session: ReadSession, repository: RepositoryDep, if_none_match: IfNoneMatch = None
-) -> Response:
-    stored = stored_result(repository, session, find_design(session, design_id))
+def get_result(design_id: int, designs: DesignsDep, if_none_match: IfNoneMatch = None) -> Response:
+    stored = stored_result(designs, find_design(designs, design_id))
     return conditional(DesignResultDocument.model_validate(stored.model_dump()), if_none_match)
 
 
@@ -243,10 +236,10 @@ def get_result(
     responses={**problem_responses(404, 409), 200: files.GAINS_FILE_RESPONSE},
 )
 def get_gains(
-    design_id: int, session: ReadSession, format: files.GainsFormatQuery = files.GainsFormat.JSON
+    design_id: int, designs: DesignsDep, format: files.GainsFormatQuery = files.GainsFormat.JSON
 ) -> DesignGains | Response:
-    design = find_design(session, design_id)
-    problem, gains = stored_gains(session, design)
+    design = find_design(designs, design_id)
+    problem, gains = stored_gains(designs, design)
     if format is not files.GainsFormat.JSON:
         return files.gains_file(design, problem, gains, format)
     return DesignGains(
@@ -261,14 +254,16 @@ def get_gains(
     summary="Convergence history of the current attempt, one row per iteration",
     responses=problem_responses(404),
 )
-def get_history(design_id: int, session: ReadSession) -> History:
-    design = find_design(session, design_id)
-    rows = DesignRepository.history(session, design)
+def get_history(design_id: int, designs: DesignsDep) -> History:
+    found = designs.history(design_id)
+    if found is None:
+        raise unknown_design(design_id)
+    design, rows = found
     return History(
         design_id=design.id,
-        status=Status(design.status),
+        status=design.status,
         attempt=design.attempt,
-        iterations=[Iteration.model_validate(row) for row in rows],
+        iterations=[Iteration.of(row) for row in rows],
     )
 
 
@@ -280,18 +275,16 @@ def get_history(design_id: int, session: ReadSession) -> History:
     status_code=200,
     responses={**problem_responses(404, 409), 202: {"model": DesignDetail}},
 )
-def cancel_design(
-    design_id: int, response: Response, repository: RepositoryDep, settings: SettingsDep, caller: CallerDep
-) -> DesignDetail:
-    design = repository.request_cancel(design_id, utc_now(), caller.only_own)
+def cancel_design(design_id: int, response: Response, designs: DesignsDep, settings: SettingsDep) -> DesignDetail:
+    design = designs.request_cancel(design_id, utc_now())
     if design is None:
-        raise ApiError(404, f"Design {design_id} does not exist; GET /designs lists the designs.")
-    status = Status(design.status)
+        raise unknown_design(design_id)
+    status = design.status
     if status.is_final() and status is not Status.CANCELLED:
         raise ApiError(409, f"Design {design.id} has already {status}; there is nothing to cancel.")
     if status is Status.RUNNING:
         response.status_code = 202
-    return _detail(repository, design, settings.max_attempts)
+    return _detail(designs, design, settings.max_attempts)
 
 
 @router.post(
@@ -308,10 +301,10 @@ def cancel_design(
     responses=problem_responses(404, 409),
 )
 def simulate_design(
-    design_id: int, request: SimulationRequest, session: ReadSession, settings: SettingsDep
+    design_id: int, request: SimulationRequest, designs: DesignsDep, settings: SettingsDep
 ) -> Simulation | StochasticSimulation:
-    design = find_design(session, design_id)
-    problem, gains = stored_gains(session, design)
+    design = find_design(designs, design_id)
+    problem, gains = stored_gains(designs, design)
     given = {"x0": request.x0, "xhat0": request.xhat0, "inputs": request.input}
     options = StochasticOptions.model_validate(request.model_dump(include=set(StochasticOptions.model_fields)))
     try:
@@ -356,12 +349,15 @@ def simulate_design(
 def convergence_plot(
     design_id: int,
     format: Format,
-    session: ReadSession,
+    designs: DesignsDep,
     width: Width = plots.DEFAULT_WIDTH,
     height: Height = plots.DEFAULT_HEIGHT,
 ) -> Response:
-    design = find_design(session, design_id)
-    history = [iteration_record(row) for row in DesignRepository.history(session, design)]
+    found = designs.history(design_id)
+    if found is None:
+        raise unknown_design(design_id)
+    design, rows = found
+    history = [row.record for row in rows]
     if not history:
         raise ApiError(
             409,
@@ -388,15 +384,15 @@ def convergence_plot(
 def error_plot(
     design_id: int,
     format: Format,
-    session: ReadSession,
+    designs: DesignsDep,
     settings: SettingsDep,
     steps: Annotated[int, Query(ge=0, description="T: the plot covers t = 0..T.")] = 50,
     seed: Annotated[int, Query(description="Seed for x(0) and x̂_i(0).")] = 0,
     width: Width = plots.DEFAULT_WIDTH,
     height: Height = plots.DEFAULT_HEIGHT,
 ) -> Response:
-    design = find_design(session, design_id)
-    problem, gains = stored_gains(session, design)
+    design = find_design(designs, design_id)
+    problem, gains = stored_gains(designs, design)
     try:
         simulation = simulate(problem, gains, steps, seed=seed, max_steps=settings.max_simulation_steps)
     except ProblemError as error:  # the engine's limit on steps, which are a query parameter here

@@ -7,22 +7,22 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import StreamingResponse
-from sqlalchemy.orm import Session
 
 from dse_engine import FieldError, ProblemError
 from dse_engine.io import plots
+from service import links, studies
 from service.api import events
-from service.api.deps import OWNER, CallerDep, DatabaseDep, ReadSession, RepositoryDep, SettingsDep
+from service.api.deps import SettingsDep, StudiesDep
 from service.api.files import IMAGE_MEDIA_TYPES, IMAGE_RESPONSE, Format, Height, Width
 from service.api.lookups import refusal
 from service.api.polling import LINK_HEADER, RETRY_AFTER_HEADER, page_links, retry_after
-from service.db.models import Study
 from service.db.types import utc_now
 from service.errors import ApiError, problem_responses, summary
 from service.schemas.studies import StudyDetail, StudyLinks, StudyPage, StudyRequest, StudySummary
-from service.status import Status
-from service.store import studies
-from service.store.repository import MAX_DESIGN_ID, DesignRepository, IdempotencyConflict, QueueFull
+from service.store.base import MAX_ID
+from service.store.records import StudyRecord
+from service.store.repository import IdempotencyConflict, QueueFull
+from service.store.studies import StudyStore
 
 router = APIRouter(prefix="/studies", tags=["studies"], responses=problem_responses(422))
 
@@ -32,17 +32,21 @@ def _of_the_request(field: str) -> bool:
     return field.split("[", 1)[0].split(".", 1)[0] in ("changes", "objective")
 
 
-def _detail(session: Session, study: Study) -> StudyDetail:
-    document, _, failed = studies.answer(session, study)
+def _detail(study: StudyRecord) -> StudyDetail:
+    document, failed = studies.answer(study)
     return StudyDetail(
         **dict(document), id=study.id, created_at=study.created_at, failed_designs=failed, links=StudyLinks.of(study.id)
     )
 
 
-def _find(session: Session, study_id: int) -> Study:
-    study = studies.get(session, study_id, session.info.get(OWNER))
+def _unknown(study_id: int) -> ApiError:
+    return ApiError(404, f"Study {study_id} does not exist; GET /studies lists the studies.")
+
+
+def _find(store: StudyStore, study_id: int) -> StudyRecord:
+    study = store.get(study_id)
     if study is None:
-        raise ApiError(404, f"Study {study_id} does not exist; GET /studies lists the studies.")
+        raise _unknown(study_id)
     return study
 
 
@@ -56,9 +60,8 @@ def _find(session: Session, study_id: int) -> Study:
 def submit_study(
     request: StudyRequest,
     response: Response,
-    repository: RepositoryDep,
+    store: StudiesDep,
     settings: SettingsDep,
-    caller: CallerDep,
     idempotency_key: Annotated[
         str | None,
         Header(min_length=1, max_length=255, description="The same key with the same body returns the same study."),
@@ -66,17 +69,19 @@ def submit_study(
 ) -> StudyDetail:
     problem = request.problem.to_problem(settings.limits)
     try:
-        submission = studies.submit_study(
-            repository,
+        study = studies.new_study(
             request.problem,
             problem,
             request.changes,
             request.objective,
+            max_candidates=settings.max_study_candidates,
+        )
+        submission = store.submit(
+            study,
             idempotency_key,
             utc_now(),
-            owner=caller.owner,
+            limits=settings.limits,
             max_unfinished=settings.max_queued_per_client,
-            max_candidates=settings.max_study_candidates,
         )
     except studies.TooManyCandidates as many:
         raise ApiError(
@@ -97,13 +102,11 @@ def submit_study(
             title="Invalid study request",
             errors=error.errors,
         ) from None
-    study = submission.study
-    response.headers["Location"] = f"/studies/{study.id}"
+    response.headers["Location"] = links.study_path(submission.study.id)
     if not submission.created:
         response.headers["Idempotent-Replayed"] = "true"
-    with repository.database.reading() as session:
-        detail = _detail(session, session.get(Study, study.id))
-    response.headers.update(retry_after(Status(detail.status).is_final(), settings.retry_after_seconds))
+    detail = _detail(submission.study)
+    response.headers.update(retry_after(submission.study.status.is_final(), settings.retry_after_seconds))
     return detail
 
 
@@ -111,16 +114,15 @@ def submit_study(
 def list_studies(
     request: Request,
     response: Response,
-    session: ReadSession,
-    caller: CallerDep,
+    store: StudiesDep,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
-    offset: Annotated[int, Query(ge=0, le=MAX_DESIGN_ID)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> StudyPage:
-    rows, total = studies.page(session, limit, offset, caller.only_own)
+    rows, total = store.page(limit, offset)
     items = [
         StudySummary(
             id=row.id,
-            status=studies.status(row, DesignRepository.of_study(session, row.id)),
+            status=row.status,
             objective=row.objective,
             total=row.total,
             created_at=row.created_at,
@@ -137,9 +139,10 @@ def list_studies(
     summary="Status, progress and the ranked results so far",
     responses={**problem_responses(404), 200: {"headers": RETRY_AFTER_HEADER}},
 )
-def get_study(study_id: int, response: Response, session: ReadSession, settings: SettingsDep) -> StudyDetail:
-    detail = _detail(session, _find(session, study_id))
-    response.headers.update(retry_after(Status(detail.status).is_final(), settings.retry_after_seconds))
+def get_study(study_id: int, response: Response, store: StudiesDep, settings: SettingsDep) -> StudyDetail:
+    study = _find(store, study_id)
+    detail = _detail(study)
+    response.headers.update(retry_after(study.status.is_final(), settings.retry_after_seconds))
     return detail
 
 
@@ -152,16 +155,12 @@ def get_study(study_id: int, response: Response, session: ReadSession, settings:
 )
 def study_events(
     study_id: int,
-    database: DatabaseDep,
-    caller: CallerDep,
+    store: StudiesDep,
     settings: SettingsDep,
     last_event_id: events.LastEventId = None,
 ) -> StreamingResponse:
-    # Its own short read, not the request's session, which would stay open as long as the stream.
-    with database.reading() as session:
-        session.info[OWNER] = caller.only_own
-        _find(session, study_id)
-    snapshot = partial(events.study_snapshot, database, study_id, caller.only_own)
+    _find(store, study_id)
+    snapshot = partial(events.study_snapshot, store, study_id)
     return events.event_stream(snapshot, last_event_id, settings)
 
 
@@ -170,11 +169,11 @@ def study_events(
     summary="Cancel what has not run; running candidates stop at their next iteration",
     responses=problem_responses(404),
 )
-def cancel_study(study_id: int, repository: RepositoryDep, session: ReadSession) -> StudyDetail:
-    study = _find(session, study_id)
-    studies.request_cancel_study(repository, study, utc_now())
-    with repository.database.reading() as fresh:
-        return _detail(fresh, fresh.get(Study, study.id))
+def cancel_study(study_id: int, store: StudiesDep) -> StudyDetail:
+    study = store.cancel(study_id, utc_now())
+    if study is None:
+        raise _unknown(study_id)
+    return _detail(study)
 
 
 @router.get(
@@ -186,10 +185,10 @@ def cancel_study(study_id: int, repository: RepositoryDep, session: ReadSession)
 def ranking_plot(
     study_id: int,
     format: Format,
-    session: ReadSession,
+    store: StudiesDep,
     width: Width = plots.DEFAULT_WIDTH,
     height: Height = plots.DEFAULT_HEIGHT,
 ) -> Response:
-    document, _, _ = studies.answer(session, _find(session, study_id))
+    document, _ = studies.answer(_find(store, study_id))
     image = plots.ranking_plot(document, format=format.value, width=width, height=height)
     return Response(image, media_type=IMAGE_MEDIA_TYPES[format])

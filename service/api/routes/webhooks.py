@@ -5,25 +5,21 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Response
-from sqlalchemy.orm import Session
 
 from dse_engine import FieldError
-from service.api.deps import OWNER, CallerDep, DatabaseDep, ReadSession, SettingsDep
-from service.db.models import WebhookEndpoint
+from service import links
+from service.api.deps import SettingsDep, WebhooksDep
 from service.db.types import utc_now
 from service.errors import ApiError, problem_responses
 from service.schemas.webhooks import Delivery, DeliveryPage, WebhookCreated, WebhookList, WebhookRequest, WebhookSummary
-from service.store import webhooks as store
+from service.store.base import MAX_ID
 from service.webhooks.addresses import AddressPolicy, Refused
 
 router = APIRouter(prefix="/webhooks", tags=["webhooks"], responses=problem_responses(422))
 
 
-def _find(session: Session, endpoint_id: int) -> WebhookEndpoint:
-    endpoint = store.get_endpoint(session, endpoint_id, session.info.get(OWNER))
-    if endpoint is None:
-        raise ApiError(404, f"Webhook {endpoint_id} does not exist; GET /webhooks lists yours.")
-    return endpoint
+def _unknown(endpoint_id: int) -> ApiError:
+    return ApiError(404, f"Webhook {endpoint_id} does not exist; GET /webhooks lists yours.")
 
 
 @router.post(
@@ -33,7 +29,7 @@ def _find(session: Session, endpoint_id: int) -> WebhookEndpoint:
     response_description="Created; the answer holds the signing secret, which is never shown again.",
 )
 def create_webhook(
-    request: WebhookRequest, response: Response, database: DatabaseDep, settings: SettingsDep, caller: CallerDep
+    request: WebhookRequest, response: Response, store: WebhooksDep, settings: SettingsDep
 ) -> WebhookCreated:
     policy = AddressPolicy.of(settings)
     try:
@@ -41,20 +37,22 @@ def create_webhook(
     except Refused as refused:
         error = FieldError("url", f"url: {refused}")
         raise ApiError(422, f"The request is invalid: {error}.", title="Invalid request", errors=[error]) from None
-    endpoint = store.create_endpoint(database, request.url, list(request.events), caller.only_own, utc_now())
-    response.headers["Location"] = f"/webhooks/{endpoint.id}"
-    return WebhookCreated(**dict(WebhookSummary.from_row(endpoint)), secret=endpoint.secret)
+    endpoint = store.create(request.url, list(request.events), utc_now())
+    response.headers["Location"] = links.webhook_path(endpoint.id)
+    return WebhookCreated(**dict(WebhookSummary.of(endpoint)), secret=endpoint.secret)
 
 
 @router.get("", summary="List your endpoints (without their secrets)")
-def list_webhooks(session: ReadSession) -> WebhookList:
-    rows = store.endpoints(session, session.info.get(OWNER))
-    return WebhookList(items=[WebhookSummary.from_row(row) for row in rows])
+def list_webhooks(store: WebhooksDep) -> WebhookList:
+    return WebhookList(items=[WebhookSummary.of(endpoint) for endpoint in store.endpoints()])
 
 
 @router.get("/{endpoint_id}", summary="An endpoint (without its secret)", responses=problem_responses(404))
-def get_webhook(endpoint_id: int, session: ReadSession) -> WebhookSummary:
-    return WebhookSummary.from_row(_find(session, endpoint_id))
+def get_webhook(endpoint_id: int, store: WebhooksDep) -> WebhookSummary:
+    endpoint = store.get(endpoint_id)
+    if endpoint is None:
+        raise _unknown(endpoint_id)
+    return WebhookSummary.of(endpoint)
 
 
 @router.delete(
@@ -63,9 +61,9 @@ def get_webhook(endpoint_id: int, session: ReadSession) -> WebhookSummary:
     summary="Delete an endpoint and its undelivered messages",
     responses=problem_responses(404),
 )
-def delete_webhook(endpoint_id: int, database: DatabaseDep, caller: CallerDep) -> Response:
-    if not store.delete_endpoint(database, endpoint_id, caller.only_own):
-        raise ApiError(404, f"Webhook {endpoint_id} does not exist; GET /webhooks lists yours.")
+def delete_webhook(endpoint_id: int, store: WebhooksDep) -> Response:
+    if not store.delete(endpoint_id):
+        raise _unknown(endpoint_id)
     return Response(status_code=204)
 
 
@@ -76,11 +74,12 @@ def delete_webhook(endpoint_id: int, database: DatabaseDep, caller: CallerDep) -
 )
 def list_deliveries(
     endpoint_id: int,
-    session: ReadSession,
+    store: WebhooksDep,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
-    offset: Annotated[int, Query(ge=0, le=store.MAX_ENDPOINT_ID)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> DeliveryPage:
-    endpoint = _find(session, endpoint_id)
-    rows, total = store.deliveries(session, endpoint.id, limit, offset)
-    items = [Delivery.from_rows(message, attempts) for message, attempts in rows]
-    return DeliveryPage(items=items, total=total, limit=limit, offset=offset)
+    found = store.deliveries(endpoint_id, limit, offset)
+    if found is None:
+        raise _unknown(endpoint_id)
+    messages, total = found
+    return DeliveryPage(items=[Delivery.of(message) for message in messages], total=total, limit=limit, offset=offset)
