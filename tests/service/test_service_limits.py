@@ -1,19 +1,25 @@
 """Documented limits: request body size (413), simulation steps and problem sizes
 (422), unfinished designs per client (429); every refusal is problem+json and the
-server keeps serving afterwards. Runs on SQLite and on PostgreSQL."""
+server keeps serving afterwards. A design runs under the limits it was submitted
+under, whichever worker runs it. Runs on SQLite and on PostgreSQL."""
 
 from __future__ import annotations
 
 import json
+import pickle
 
 import pytest
 from service_problems import ENDLESS, quick
 from service_support import wait_iterating, wait_status
 from test_service_api import assert_problem
 
-from dse_engine import StochasticLimits
+from dse_engine import Limits, ProblemDocument, StochasticLimits
 from dse_engine.simulation.deterministic import MAX_STEPS
 from service.config import Settings
+from service.db.database import Database
+from service.db.types import utc_now
+from service.jobs import remote
+from service.store.repository import DesignStore
 
 pytestmark = pytest.mark.both_databases  # every test here runs on SQLite and on PostgreSQL
 
@@ -97,3 +103,46 @@ def test_unfinished_designs_per_client_are_limited(make_client) -> None:
     wait_status(client, running, "cancelled")
     assert client.post("/designs", json=quick(a=1.3)).status_code == 202
     assert client.get("/designs").json()["total"] == 3
+
+
+def _programs(client, design_id: int) -> list[str]:
+    return [row["program"] for row in client.get(f"/designs/{design_id}/history").json()["iterations"]]
+
+
+def test_a_design_routes_under_the_limits_it_was_submitted_under(make_client, database: Database) -> None:
+    """Under DSE_MAX_BLOCK_DIAGONAL_STACKED_STATES = 1, ``auto`` designs quick() (N·n_x = 2) with the
+    factor-width certificate; under the engine's defaults, with the block-diagonal SDP. A worker process
+    is given only the database's URL: the limits travel with the design, so a worker of a server
+    configured otherwise runs it as the server that accepted it would have."""
+    low = make_client(max_block_diagonal_stacked_states=1, workers=1)
+    # Keeps low's only worker busy (full Q: not routed by that limit), so that another server's worker runs the next.
+    busy = low.post("/designs", json={**ENDLESS, "options": {**ENDLESS["options"], "lyapunov": "full"}}).json()["id"]
+    wait_iterating(low, busy)
+    routed = low.post("/designs", json=quick()).json()["id"]
+
+    default = make_client(workers=1)  # the engine's default limits
+    done = wait_status(default, routed, "succeeded")
+    assert done["outcome"] == "feasible" and done["certificate"]["lyapunov"] == "factor_width"
+    assert _programs(default, routed) == ["factor_width"]
+    designs = DesignStore(database)
+    assert designs.get(routed).worker_id != designs.get(busy).worker_id  # run by the default server's worker
+
+    control = default.post("/designs", json=quick()).json()["id"]
+    assert wait_status(default, control, "succeeded")["certificate"]["lyapunov"] == "block_diagonal"
+    assert _programs(default, control) == ["block_diagonal"]
+    low.post(f"/designs/{busy}/cancel")
+    wait_status(low, busy, "cancelled")
+
+
+def test_the_limits_travel_with_a_claim_to_a_dask_task(database: Database, database_url: str) -> None:
+    """The Dask backend pickles the claim to the task, which opens its own connection: the claim carries the
+    design's limits, so the task routes as the server that accepted the design."""
+    designs = DesignStore(database)
+    document = ProblemDocument.model_validate(quick())
+    design_id = designs.submit(document, None, utc_now(), limits=Limits(max_block_diagonal_stacked_states=1)).design.id
+    claim = pickle.loads(pickle.dumps(designs.claim_next("dask-dispatch-token", utc_now())))
+    assert claim.limits["max_block_diagonal_stacked_states"] == 1
+    assert remote.run_design(database_url, claim, 0.25) == remote.DONE
+    design, history = designs.history(design_id)
+    assert design.certificate["lyapunov"] == "factor_width"
+    assert [row.record.program for row in history] == ["factor_width"]
