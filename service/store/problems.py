@@ -2,19 +2,31 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import asdict, fields
 from typing import Any
 
 from dse_engine import DesignLimits, Problem, ProblemLimits, parse_problem
 from dse_engine.synthesis import ladder
-from service.db.models import Design
+from service.store.records import DesignRecord
 
-# A stored problem passed the limits in force when it was submitted; today's
-# limits must not make it unreadable or stop it from running (the unbounded limits).
+# A stored problem passed the limits in force when it was submitted; today's limits must not make it unreadable
+# or stop it from running (the unbounded limits).
 
 
-def run_limits(problem: Problem) -> DesignLimits:
-    """The limits a stored design runs under: :func:`dse_engine.synthesis.ladder.run_limits` with the accepted ones."""
-    return ladder.run_limits(problem.options, DesignLimits(), DesignLimits.unbounded())
+def limits_document(limits: DesignLimits) -> dict[str, int]:
+    """The design limits as the designs row stores them: by field name."""
+    return asdict(limits)
+
+
+def run_limits(problem: Problem, submitted: Mapping[str, int] | None = None) -> DesignLimits:
+    """The limits a stored design runs under: those the server had when it was submitted (:func:`limits_document`),
+    which accepted it, so that ``auto`` routes as the server was configured; for a design stored without them,
+    :func:`dse_engine.synthesis.ladder.run_limits` with the engine's defaults and the accepted ones."""
+    if submitted is None:
+        return ladder.run_limits(problem.options, DesignLimits(), DesignLimits.unbounded())
+    known = {limit.name for limit in fields(DesignLimits)}
+    return DesignLimits(**{name: value for name, value in submitted.items() if name in known})
 
 
 def accepted_problem(document: dict[str, Any]) -> Problem:
@@ -22,5 +34,5 @@ def accepted_problem(document: dict[str, Any]) -> Problem:
     return parse_problem(document, ProblemLimits.unbounded())
 
 
-def stored_problem(design: Design) -> Problem:
+def stored_problem(design: DesignRecord) -> Problem:
     return accepted_problem(design.problem)
