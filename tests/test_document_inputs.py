@@ -93,6 +93,15 @@ def test_text_in_b_and_in_a_covariance_is_refused() -> None:
     assert any(field.startswith("options.noise.measurement") for field in errors)
 
 
+@pytest.mark.parametrize("value", [0, 1, "true", "yes"])
+def test_a_flag_is_true_or_false_as_json_writes_them(value: object) -> None:
+    document = two_nodes(edges=[])
+    document["options"] = {"loss_margin": value}
+    assert list(errors_of(document)) == ["options.loss_margin"]
+    document["options"] = {"loss_margin": True}
+    assert parse_problem(document).options.loss_margin is True
+
+
 def test_integers_and_floats_stay_numbers() -> None:
     document = two_nodes(edges=[])
     document["system"]["A"] = [[1, 2], [3, 4.5]]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictBool, Tag
 from pydantic_core import PydanticCustomError
 
 
@@ -137,7 +137,7 @@ class DesignOptions(BaseModel):
             " min_variance minimises a bound on the lossy steady-state MSE. Block-diagonal programs only."
         ),
     )
-    loss_margin: bool = Field(
+    loss_margin: StrictBool = Field(  # true or false as JSON writes them, not 0 or "yes"
         False,
         description=(
             "Also compute performance.loss_margin, the largest uniform loss probability the designed gains stay"
