@@ -96,8 +96,8 @@ def paper_story() -> PaperStory:
     """Algorithm 1 from the LMI start on G_a, G_b (edge 2→4) and G_a with C4′, as one study on two workers.
 
     Each of the three designs is one to two minutes of CCL iterations, so they run once per session:
-    the study test (tests/test_studies.py) asserts on the study, and the G_b test of
-    tests/test_design.py on the design of its 2→4 candidate, which is Algorithm 1 on G_b.
+    tests/test_studies.py, the one module that reads it (so that a parallel run computes it once), asserts on the
+    study and on the design of its 2→4 candidate, which is Algorithm 1 on G_b.
     """
     problem = paper_problem("ga").with_options(DesignOptions(start="lmi"))
     return PaperStory(problem, study(problem, list(PaperStory.changes), workers=2))

@@ -16,7 +16,6 @@ from dse_engine import (
     StopReason,
     design,
     error_matrix,
-    paper_problem,
     simulate,
     verify,
 )
@@ -106,26 +105,6 @@ def test_block_diagonal_mode_is_one_sdp(paper_designs):
     assert result.iterations == 0
     assert len(result.history) == 1
     assert_honest(result)
-
-
-@pytest.mark.slow
-def test_paper_algorithm_1_finds_gains_for_gb(paper_story):
-    # G_b is G_a with edge 2→4, so its design from the paper's start is the 2→4 candidate of
-    # the paper's study (tests/test_studies.py): minutes of CCL iterations, run once per session.
-    problem, result = paper_story.gb()
-    paper = paper_problem("gb")
-    assert np.array_equal(problem.A, paper.A)
-    assert all(np.array_equal(mine, theirs) for mine, theirs in zip(problem.C, paper.C, strict=True))
-    assert problem.node_ids == paper.node_ids and set(problem.edges) == set(paper.edges)
-    assert problem.options == DesignOptions(start="lmi")
-    assert result.start == "lmi"
-    assert result.outcome is Outcome.FEASIBLE
-    assert result.stop_reason in (StopReason.NMI, StopReason.TOLERANCE)
-    assert result.iterations > 1
-    assert_honest(result)
-    assert_lemma_1(result, problem)
-    assert [r.index for r in result.history] == list(range(result.iterations + 1))
-    assert_errors_vanish(problem, result.gains)
 
 
 @pytest.mark.slow

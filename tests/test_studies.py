@@ -16,6 +16,7 @@ import networkx as nx
 import numpy as np
 import pytest
 import scipy.linalg
+from test_design import assert_errors_vanish, assert_honest, assert_lemma_1
 
 import dse_engine.studies.study as study_module
 from dse_engine import DesignOptions, Problem, ProblemError, paper_problem, verify
@@ -24,7 +25,7 @@ from dse_engine.model.gains import Gains
 from dse_engine.studies.changes import EdgeChange, SensorChange, apply_change, candidate_changes
 from dse_engine.studies.study import CandidateResult, Figures, Floors, Progress, floors, rank, study, summarise
 from dse_engine.studies.wording import describe, label, progress_line
-from dse_engine.synthesis.result import Outcome
+from dse_engine.synthesis.result import Outcome, StopReason
 
 EDGE_24 = EdgeChange(kind="add_edge", source="2", target="4")
 NOT_24 = EdgeChange(kind="remove_edge", source="2", target="4")
@@ -422,7 +423,7 @@ def test_with_the_papers_start_the_papers_two_changes_make_algorithm_1_succeed(p
     # Algorithm 1 from the LMI start finds no gains on G_a; the paper recovers feasibility
     # with edge 2→4 (G_b) or with C4′. Each run is minutes of CCL iterations, so the study
     # is restricted to those two (the fast tests above cover larger candidate lists), and
-    # it runs once per session (conftest.paper_story): tests/test_design.py reads its G_b design.
+    # it runs once per session (conftest.paper_story); the next test reads its G_b design.
     problem, document = paper_story.problem, paper_story.document
     assert problem.options == DesignOptions(start="lmi") and problem.edges == paper_problem("ga").edges
     studied = [r.change for r in document.results]
@@ -432,3 +433,24 @@ def test_with_the_papers_start_the_papers_two_changes_make_algorithm_1_succeed(p
     assert EDGE_24 in working and C4_PRIME in working
     assert "makes the design feasible" in document.summary
     assert verified(problem, document.best.change, document.best)
+
+
+@pytest.mark.slow
+def test_paper_algorithm_1_finds_gains_for_gb(paper_story):
+    # G_b is G_a with edge 2→4, so its design from the paper's start is the 2→4 candidate of
+    # the paper's study: minutes of CCL iterations, run once (this module holds every test that reads the study,
+    # so that a parallel run computes it on one worker only).
+    problem, result = paper_story.gb()
+    paper = paper_problem("gb")
+    assert np.array_equal(problem.A, paper.A)
+    assert all(np.array_equal(mine, theirs) for mine, theirs in zip(problem.C, paper.C, strict=True))
+    assert problem.node_ids == paper.node_ids and set(problem.edges) == set(paper.edges)
+    assert problem.options == DesignOptions(start="lmi")
+    assert result.start == "lmi"
+    assert result.outcome is Outcome.FEASIBLE
+    assert result.stop_reason in (StopReason.NMI, StopReason.TOLERANCE)
+    assert result.iterations > 1
+    assert_honest(result)
+    assert_lemma_1(result, problem)
+    assert [r.index for r in result.history] == list(range(result.iterations + 1))
+    assert_errors_vanish(problem, result.gains)
