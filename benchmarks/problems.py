@@ -15,6 +15,7 @@ Graphs:
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 
 from dse_engine import DesignOptions, Problem, ProblemLimits
 
@@ -68,6 +69,38 @@ def lossy_ring_problem(nodes: int, seed: int = 3, radius: float = 1.5) -> Proble
     edges = [(ids[i], ids[(i + 1) % nodes]) for i in range(nodes)]
     edges += [(ids[(i + 1) % nodes], ids[i]) for i in range(nodes)]
     return Problem.build(A, [np.eye(3)[[i % 3]] for i in range(nodes)], edges, node_ids=ids)
+
+
+def oscillator_chain(masses: int, damping: float, period: float) -> np.ndarray:
+    """A chain of ``masses`` unit masses joined by unit springs (the ends to walls) with light damping ``damping``,
+    sampled by zero-order hold with ``period``: A = expm(A_c·h), 2·masses states (positions, then velocities)."""
+    K = 2 * np.eye(masses) - np.eye(masses, k=1) - np.eye(masses, k=-1)
+    A_c = np.block([[np.zeros((masses, masses)), np.eye(masses)], [-K, -damping * K - damping * np.eye(masses)]])
+    return scipy.linalg.expm(A_c * period)
+
+
+def stiff_chain_problem(options: DesignOptions | None = None) -> Problem:
+    """Stiff (issue 31): a 10-state chain of lightly damped oscillators (ζ ≈ 0.01) sampled finely (h = 0.05), so
+    every eigenvalue of A sits near 1, on a 4-node ring; node i measures the positions of masses i and i + 1
+    (N·n_x = 40)."""
+    A = oscillator_chain(5, 0.02, 0.05)
+    C = [np.eye(10)[[i, i + 1]] for i in range(4)]
+    ids = [str(i + 1) for i in range(4)]
+    edges = [(ids[i], ids[(i + 1) % 4]) for i in range(4)]
+    return Problem.build(A, C, edges, node_ids=ids, options=options, limits=LIMITS)
+
+
+def stiff_pair_problem(options: DesignOptions | None = None) -> Problem:
+    """Stiff (issue 31): two lightly damped coupled oscillators (4 states, h = 0.1) on a 3-node ring; node 1
+    measures the first position, node 2 the second, node 3 the first velocity (N·n_x = 12)."""
+    A = oscillator_chain(2, 0.02, 0.1)
+    C = [np.eye(4)[[0]], np.eye(4)[[1]], np.eye(4)[[2]]]
+    ids = ["1", "2", "3"]
+    edges = [("1", "2"), ("2", "3"), ("3", "1")]
+    return Problem.build(A, C, edges, node_ids=ids, options=options, limits=LIMITS)
+
+
+STIFF_PROBLEMS = {"stiff_chain": stiff_chain_problem, "stiff_pair": stiff_pair_problem}
 
 
 def hard_ring_problem(seed: int, options: DesignOptions | None = None) -> Problem:

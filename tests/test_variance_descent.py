@@ -7,6 +7,9 @@ gains of any kind have a lower MSE, so a design within 1 % of it is within 1 % o
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -18,10 +21,15 @@ from dse_engine.checks.performance import noise_covariance, steady_state_covaria
 from dse_engine.checks.verification import error_dynamics, spectral_radius, verify
 from dse_engine.model.gains import Gains, error_matrix
 from dse_engine.synthesis.block_program import BlockProgram
+from dse_engine.synthesis.descent import descend, relative_gradient_norm
 from dse_engine.synthesis.structured_gains import StructuredGains
 from dse_engine.synthesis.variance_descent import certify, exact_mse_and_gradient, minimise_mse
 
+sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+from problems import STIFF_PROBLEMS
+
 NOISE = {"process": 0.01, "measurement": 0.1}
+STIFF = {name: build for name, build in STIFF_PROBLEMS.items()}
 
 
 def ring(A, C, options: DesignOptions | None = None) -> Problem:
@@ -116,12 +124,12 @@ def test_the_descent_never_returns_a_higher_mse_and_stays_below_its_limit():
     problem = small_random_problem(rng)
     gains = random_stable_gains(rng, problem)
     start = exact_mse(problem, gains)
-    descended, mse = minimise_mse(problem, gains, limit=0.9)
+    found = minimise_mse(problem, gains, limit=0.9)
+    descended, mse = found.gains, found.mse
     assert_allclose(mse, exact_mse(problem, descended), rtol=1e-9)
     assert mse < start
     assert spectral_radius(error_matrix(problem, descended)) < 0.9
-    _, mse_again = minimise_mse(problem, descended, limit=0.9)  # from where it stopped: no worse
-    assert mse_again <= mse
+    assert minimise_mse(problem, descended, limit=0.9).mse <= mse  # from where it stopped: no worse
 
 
 @pytest.mark.parametrize("build", [modal_ring, hidden_mode_plant], ids=["modal_ring", "hidden_mode"])
@@ -196,3 +204,68 @@ def test_certify_without_a_rate_gives_the_stein_solution_whose_bound_is_the_exac
     assert_allclose(X - S.T @ X @ S, np.eye(S.shape[0]), atol=1e-9)
     assert_allclose(np.trace(noise_covariance(problem, gains) @ X), exact_mse(problem, gains), rtol=1e-9)
     assert certify(problem, dynamics, rate=spectral_radius(S) * 0.99) is None  # no Q certifies a rate below ρ(S)
+
+
+def test_descend_converges_on_an_ill_scaled_quadratic_and_keeps_out_of_its_barrier():
+    """f = Σ d_k (θ_k − 1)² with d over eight decades, ∞ where θ_0 > 1.5: the relative gradient norm reaches
+    10⁻⁶, no iterate leaves the region, and the report says so."""
+    d = np.logspace(-4, 4, 12)
+    seen = []
+
+    def objective(theta):
+        seen.append(theta[0])
+        if theta[0] > 1.5:
+            return np.inf, np.zeros_like(theta)
+        return float(d @ (theta - 1) ** 2) + 1.0, 2 * d * (theta - 1)
+
+    report = descend(objective, np.zeros(12), metric=np.diag(1 / (2 * d)) * 10)
+    assert report.reason == "converged" and report.gradient_norm <= 1e-6
+    value, gradient = objective(report.theta)
+    assert relative_gradient_norm(report.theta, value, gradient) <= 1e-6
+    assert_allclose(report.theta, 1.0, atol=1e-5)
+    assert "relative gradient norm" in report.describe() and report.value <= report.start_value
+
+
+def _independent_descent(problem: Problem, gains: Gains, steps: int = 300) -> float:
+    """Plain backtracking gradient steps on the exact MSE (exact_mse_and_gradient), every iterate stable; the MSE
+    reached."""
+    value, gradient = exact_mse_and_gradient(problem, gains)
+    vector = StructuredGains(problem, gains.W)
+    theta, g = vector.pack(gains), vector.pack(gradient)
+    step = 1.0
+    for _ in range(steps):
+        for _ in range(60):
+            trial = exact_mse_and_gradient(problem, vector.unpack(theta - step * g))
+            if trial is not None and trial[0] <= value - 1e-4 * step * float(g @ g):
+                break
+            step /= 2
+        else:
+            return value
+        theta = theta - step * g
+        value, g = trial[0], vector.pack(trial[1])
+        step *= 4
+    return value
+
+
+@pytest.mark.parametrize("name", list(STIFF))
+def test_min_variance_converges_on_stiff_plants(name):
+    """Finely sampled, lightly damped plants (every |λ(A)| within 0.002 of 1): min_variance returns gains at which
+    the exact-MSE gradient's relative norm is ≤ 10⁻⁶, or from which an independent descent lowers the MSE by less
+    than 10⁻⁶ relative; and it is within 0.1 % of the information floor, which that descent does not beat."""
+    problem = STIFF[name](DesignOptions(objective="min_variance", noise=NOISE))
+    result = design(problem)
+    assert result.outcome == "feasible"
+    gains = result.numeric_gains(problem)
+    assert verify(problem, gains).passed
+    mse, gradient = exact_mse_and_gradient(problem, gains)
+    vector = StructuredGains(problem, gains.W)
+    converged = relative_gradient_norm(vector.pack(gains), mse, vector.pack(gradient)) <= 1e-6
+    assert converged or _independent_descent(problem, gains) >= mse * (1 - 1e-6)
+    floor = sum(information_floor_mse(problem).values())
+    assert floor * (1 - 1e-9) <= mse <= 1.001 * floor
+    assert_allclose(sum(result.performance.steady_state_mse.values()), mse, rtol=1e-9)
+    # the history says what the descent did
+    (row,) = [row for row in result.history if row.program == "min_variance_descent"]
+    for said in ("iterations", "exact MSE", "relative gradient norm", "stopped because"):
+        assert said in row.note
+    assert row.objective == pytest.approx(mse, rel=1e-9)

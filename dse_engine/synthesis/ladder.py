@@ -47,7 +47,14 @@ FACTOR_WIDTH_FROM = 100  # N·n_x from which auto tries the factor-width certifi
 COARSE_FROM = 100  # N·n_x from which one SDP takes tens of seconds (80 s on the 10×10 ring): at most 4 steps
 POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs eigenvectors of S per step)
 DESCENT_MAX_STACKED = 100  # N·n_x up to which min_variance descends the exact MSE (two Stein solves per step)
-DESCENT_RADIUS = 0.99  # ρ(S) the MSE descent may reach unless its start is above (variance_descent)
+DESCENT_ITERATIONS = 500  # the MSE descent's budget: BFGS iterations, …
+DESCENT_EVALUATIONS = 4000  # … and evaluations of the MSE and its gradient (two Stein solves of size N·n_x each)
+DESCENT_TOLERANCE = 1e-6  # its stopping rule: the relative gradient norm ‖∇J‖·‖θ‖/J
+# ρ(S) the MSE descent may reach unless its start is above (variance_descent), in order: where the gains at the
+# first fail the independent verification (X − SᵀXS ⪰ δI not resolved in floating point), the descent is run
+# again under the next (without options.rate).
+DESCENT_RADII = (0.999, 0.99)
+DESCENT_RADIUS = DESCENT_RADII[0]
 BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
 LARGE_TOLERANCE = 0.1  # the same from COARSE_FROM on
 BISECTION_STEPS = 8
@@ -521,15 +528,35 @@ def _min_variance(problem: Problem, limits: DesignLimits, previous: bool) -> lis
             ),
         ]
     rate = problem.options.rate
-    keeps = f"ρ(S) ≤ {rate:g}, certified" if rate is not None else f"ρ(S) ≤ max({DESCENT_RADIUS:g}, its start's)"
+    keeps = (
+        f"ρ(S) < {rate:g}, certified"
+        if rate is not None
+        else (
+            f"ρ(S) < max({DESCENT_RADII[0]:g}, its start's), again under {DESCENT_RADII[1]:g} if those gains fail the"
+            " verification"
+        )
+    )
+    budget = MappingProxyType(
+        {"iterations": DESCENT_ITERATIONS, "evaluations": DESCENT_EVALUATIONS, "tolerance": DESCENT_TOLERANCE}
+    )
     what = (
         f"BFGS on the exact MSE over the structured gains from the kept design (N·n_x ≤ {DESCENT_MAX_STACKED},"
-        f" {keeps}; in place of the SCS retry), certified afresh by a full Q; kept only if verified and of"
-        " lower exact MSE"
+        f" {keeps}; in place of the SCS retry): a backtracking line search keeps every iterate inside, it stops at"
+        f" a relative gradient norm ≤ {DESCENT_TOLERANCE:g} or after {DESCENT_ITERATIONS} iterations /"
+        f" {DESCENT_EVALUATIONS} evaluations (two Stein solves each); kept if the gains verify and lower the exact"
+        + (" MSE and a full Q certifies the rate" if rate is not None else " MSE, a full Q certifying them if found")
     )
     return [
         *rungs,
-        Rung(Program.MIN_VARIANCE_DESCENT, "full", what, Stage.MIN_VARIANCE, "min_variance.mse_descent", kept),
+        Rung(
+            Program.MIN_VARIANCE_DESCENT,
+            "full",
+            what,
+            Stage.MIN_VARIANCE,
+            "min_variance.mse_descent",
+            kept,
+            settings=budget,
+        ),
     ]
 
 

@@ -4,7 +4,9 @@ The min-variance SDP (retried rescaled, then with SCS where the plan has no desc
 design and the robust start's, the lower exact MSE is kept: with Q spanning many decades (the paper's G_a: 1 to
 10⁹) the gains recovered from the SDP can be less accurate than the bound it proves, and the choice rests on
 exact figures only. Where the plan has it, a descent on the exact MSE from the kept design follows, whose gains
-replace it if they verify and lower the exact MSE. With lost messages the exact figure is the lossy MSE.
+replace it if they pass the independent verification and lower the exact MSE; their certificate is a full Q
+certifying an MSE bound where one is found, else the verification's own Lyapunov matrix. With lost messages
+the exact figure is the lossy MSE.
 """
 
 from __future__ import annotations
@@ -14,19 +16,16 @@ import numpy as np
 from dse_engine.checks.loss import certified_mean_square_rate, mean_square_refusal
 from dse_engine.checks.verification import GainsCheck, certified_rate, error_dynamics, verify_gains
 from dse_engine.synthesis.block_program import BlockProgram
-from dse_engine.synthesis.ladder import Program, Rung
+from dse_engine.synthesis.ladder import DESCENT_RADII, Program, Rung
 from dse_engine.synthesis.rate import node_scalings
 from dse_engine.synthesis.run import DesignRun, Step
 from dse_engine.synthesis.solver import Iterate, SolveReport
 from dse_engine.synthesis.state import DesignState, Kept
-from dse_engine.synthesis.variance_descent import certify, minimise_mse
+from dse_engine.synthesis.variance_descent import certify, descent_limit, minimise_mse
 
 DESCENT_GAIN = 1e-6  # relative MSE decrease below which the SDP's design (and its certificate) is kept
 
-DESCENT_NOTE = (
-    "BFGS on the exact MSE without an SDP, its objective the exact MSE of the descended gains; they are kept only"
-    " if they verify, lower the exact MSE and a full Q certifies them"
-)
+DESCENT_NOTE = "BFGS on the exact MSE without an SDP, its objective the exact MSE of the descended gains"
 
 
 def min_variance_sdp(state: DesignState, rung: Rung) -> None:
@@ -48,35 +47,61 @@ def min_variance_sdp(state: DesignState, rung: Rung) -> None:
 
 
 def mse_descent(state: DesignState, rung: Rung) -> None:
-    """BFGS on the exact MSE from the kept gains; the descended gains replace them if they verify, a full Q
-    certifies them (and options.rate) and they lower the exact MSE."""
+    """The exact MSE descended from the kept gains (the rung's budget); the descended gains replace them if they
+    pass the independent verification and lower the exact MSE (with options.rate, if a full Q certifies it)."""
     kept = state.kept
-    descended = _descended_design(state.run, kept.check, _exact_mse(state, kept.check))
+    radii = DESCENT_RADII if state.problem.options.rate is None else DESCENT_RADII[:1]
+    for radius in radii:  # the next only if the gains under this one fail the verification
+        descended, verified = _descended_design(state.run, rung, kept.check, _exact_mse(state, kept.check), radius)
+        if verified:
+            break
     if descended is not None:
         point, check = descended
         state.kept = Kept(point, kept.how + ", then descended (BFGS on the exact MSE)", "full", check)
 
 
-def _descended_design(run: DesignRun, check: GainsCheck, before: float) -> tuple[Iterate, GainsCheck] | None:
-    """The gains of a descent on the exact MSE from those ``check`` verified (whose exact MSE is ``before``), with
-    a full Q certifying them (and options.rate), and their verification; None unless they verify and lower the
-    exact MSE."""
-    problem, rate = run.problem, run.problem.options.rate
-    candidate, _ = minimise_mse(problem, check.dynamics.gains, limit=rate, stop=run.stop_requested)
-    dynamics = error_dynamics(problem, candidate)
+def _descended_design(
+    run: DesignRun, rung: Rung, check: GainsCheck, before: float, radius: float
+) -> tuple[tuple[Iterate, GainsCheck] | None, bool]:
+    """The gains of a descent on the exact MSE from those ``check`` verified (whose exact MSE is ``before``) and
+    their verification, with a full Q: :func:`certify`'s, else (without options.rate) the verification's own Stein
+    solution X − SᵀXS = I, the Lyapunov matrix the independent check proved stability with. None unless they
+    verify, lower the exact MSE by more than :data:`DESCENT_GAIN` and (with options.rate) a Q certifies it; and whether
+    the descended gains passed the verification. The descent keeps ρ(S) < :func:`descent_limit` at ``radius``."""
+    problem, rate, settings = run.problem, run.problem.options.rate, rung.settings
+    found = minimise_mse(
+        problem,
+        check.dynamics.gains,
+        limit=descent_limit(problem, check.dynamics.gains, rate, radius),
+        iterations=settings["iterations"],
+        evaluations=settings["evaluations"],
+        tolerance=settings["tolerance"],
+        stop=run.stop_requested,
+    )
+    dynamics = error_dynamics(problem, found.gains)
     descended = verify_gains(problem, dynamics)
-    Q = certify(problem, dynamics, rate, descended.stein) if dynamics.spectral_radius < (rate or 1.0) else None
-    point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=candidate) if Q is not None else None
     after = exact_mse(run, descended)
+    lower = after < before * (1 - DESCENT_GAIN)
+    Q = None
+    if descended.passed and lower and dynamics.spectral_radius < (rate or 1.0):
+        Q = certify(problem, dynamics, rate, descended.stein)
+        if Q is None and rate is None:
+            Q = descended.stein  # passed the independent check: a Lyapunov matrix of S
+    point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=found.gains) if Q is not None else None
     # the row's objective is the exact MSE of the descended gains, the figure the descent minimises
-    status = "certified" if point is not None else "uncertified"
     objective = after if np.isfinite(after) else None
-    report = SolveReport(status, objective, 0.0)
-    note = DESCENT_NOTE if point is not None else f"{DESCENT_NOTE}; no full Q certifies these gains: not kept"
-    run.record(Step(Program.MIN_VARIANCE_DESCENT, report, objective, point, dynamics, candidate, note=note))
-    if point is None or not descended.passed or not after < before * (1 - DESCENT_GAIN):
-        return None
-    return point, descended
+    note = f"{DESCENT_NOTE}: {found.describe()}"
+    if point is not None:
+        note += "; kept"
+    elif not descended.passed:
+        note += "; not kept: they fail the independent verification (" + "; ".join(descended.verification.reasons) + ")"
+    elif not lower:
+        note += f"; not kept: the exact MSE is not lower by more than {DESCENT_GAIN:g} (relative)"
+    else:
+        note += f"; not kept: no full Q certifies the rate {rate:g}"
+    report = SolveReport("certified" if point is not None else "uncertified", objective, 0.0)
+    run.record(Step(Program.MIN_VARIANCE_DESCENT, report, objective, point, dynamics, found.gains, note=note))
+    return ((point, descended) if point is not None else None), descended.passed
 
 
 def _exact_mse(state: DesignState, check: GainsCheck) -> float:

@@ -8,33 +8,44 @@ J = tr(VX) and
     dJ = 2 tr(X S Σ_e dSᵀ) + tr(X dV),    dV_ii = d(L_iΣ_iL_iᵀ),
 
 so ∂J/∂S = 2XSΣ_e (pulled back to the gains by :class:`StructuredGains`) and ∂J/∂L_i gains
-2X_iiL_iΣ_i from the measurement noise. BFGS starts from a block-diagonal Hessian estimate
-(:func:`_metric`); a step that leaves ρ(S) < ``limit`` is rejected (J = ∞ there), and J → ∞ as
-ρ(S) → 1, so the search stays stable. The gains it returns carry no Lyapunov matrix: :func:`certify`
-gives them one, X for S/μ, whose bound tr(VX)/δ is the exact MSE when μ = 1.
+2X_iiL_iΣ_i from the measurement noise. The descent (:func:`dse_engine.synthesis.descent.descend`: BFGS
+with a backtracking line search, stopped on the relative gradient norm or its budget) starts from a
+block-diagonal Hessian estimate (:func:`_metric`); a trial step that leaves ρ(S) < ``limit`` is a failed
+trial (J = ∞ there), and J → ∞ as ρ(S) → 1, so every iterate is stable. The gains it returns carry no
+Lyapunov matrix: :func:`certify` gives them one, X for S/μ, whose bound tr(VX)/δ is the exact MSE when μ = 1.
 """
 
 from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
-from scipy.optimize import OptimizeResult, minimize
 
 from dse_engine.checks.performance import mse_bound, noise_covariance
-from dse_engine.checks.verification import ErrorDynamics, certified_rate, lyapunov_certificate
+from dse_engine.checks.verification import (
+    MIN_DECREASE,
+    ErrorDynamics,
+    certified_rate,
+    lyapunov_certificate,
+    lyapunov_decrease,
+)
 from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
+from dse_engine.synthesis.descent import TOLERANCE, DescentReport, descend
 from dse_engine.synthesis.ladder import DESCENT_RADIUS
 from dse_engine.synthesis.structured_gains import StructuredGains
 
-ITERATIONS = 200  # BFGS iterations at most: each costs two Stein solves of size N·n_x
+# The descent's default budget (the plan's rung states its own): an evaluation is two Stein solves of size N·n_x.
+ITERATIONS = 500
+EVALUATIONS = 4000
+RESOLVED = 0.01  # an iterate's Stein certificate must have its rounding bound below this fraction of its decrease
+LIMIT_BAND = 1e-4  # a ρ(S) within this fraction of the search's limit is at the limit
 FRACTIONS = (1.0, 0.999, 0.99, 0.9, 0.5)  # certify(): μ = ρ + f·(target − ρ)
 RATE_SLACK = 0.01  # certify(): how much looser an MSE bound may be to certify a rate below 1 as well
-STALL, STALL_GAIN = 10, 1e-6  # stop once STALL iterations together lowered the MSE by less than this fraction
 
 
 def exact_mse_and_gradient(problem: Problem, gains: Gains) -> tuple[float, Gains] | None:
@@ -63,7 +74,8 @@ def _radius(S: Matrix) -> float:
 
 
 class _Objective:
-    """J and ∂J/∂θ at θ, ∞ where ρ(S) ≥ ``limit``."""
+    """J and ∂J/∂θ at θ, ∞ where ρ(S) ≥ ``limit`` or where the verification's Stein certificate (X − SᵀXS = I, the
+    adjoint X) would not be resolved in floating point with a margin (:data:`RESOLVED`): every iterate verifies."""
 
     def __init__(self, problem: Problem, vector: StructuredGains, limit: float):
         self.problem, self.vector, self.limit = problem, vector, limit
@@ -78,6 +90,9 @@ class _Objective:
         if solutions is None:
             return np.inf, np.zeros_like(theta)
         covariance, adjoint = solutions
+        decrease, rounding = lyapunov_decrease(S, adjoint)  # adjoint is the verification's X: X − SᵀXS = I
+        if not (decrease >= MIN_DECREASE and rounding < RESOLVED * decrease):
+            return np.inf, np.zeros_like(theta)  # gains the independent check could not verify: outside the search
         value = float(np.trace(covariance))
         gradient = self.vector.pull_back(2 * adjoint @ S @ covariance)
         start = 0  # θ begins with vec L_1, …, vec L_N: their share of dV
@@ -136,46 +151,73 @@ def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> np.
     return inverse
 
 
+@dataclass(frozen=True)
+class MseDescent:
+    """What :func:`minimise_mse` found: the best gains met, their exact MSE and ρ(S), the report, the limit."""
+
+    gains: Gains
+    mse: float
+    radius: float
+    report: DescentReport
+    limit: float
+
+    @property
+    def at_limit(self) -> bool:
+        """Whether the gains sit on the search's bound ρ(S) < limit (the descent may then stop short of a gradient
+        zero: the bound, not the MSE, holds it)."""
+        return self.radius >= self.limit * (1 - LIMIT_BAND)
+
+    def describe(self) -> str:
+        """The history note's account: iterations, the MSE before and after, the gradient norm, why it stopped."""
+        text = self.report.describe().replace("objective", "exact MSE", 1)
+        if self.at_limit and self.report.reason != "converged":
+            text += f", with ρ(S) = {self.radius:.6g} at the search's limit {self.limit:.6g}"
+        return text
+
+
+def descent_limit(problem: Problem, gains: Gains, rate: float | None = None, radius: float = DESCENT_RADIUS) -> float:
+    """The bound on ρ(S) the descent keeps: options.rate when required, else max(``radius``, ρ(S) of the start).
+
+    Where a mode no sensor sees feeds little noise, the MSE keeps falling (by well under 0.1 %) as ρ(S) → 1,
+    towards gains whose errors never die out and whose verification cannot be resolved in floating point; on a
+    finely sampled, lightly damped plant (every |λ(A)| near 1) the optimum itself has ρ(S) ≈ 0.998.
+    """
+    if rate is not None:
+        return rate
+    vector = StructuredGains(problem, gains.W)
+    return max(radius, _radius(vector.error_matrix(gains)) * (1 + 1e-9))
+
+
 def minimise_mse(
     problem: Problem,
     gains: Gains,
     *,
     limit: float | None = None,
     iterations: int = ITERATIONS,
+    evaluations: int = EVALUATIONS,
+    tolerance: float = TOLERANCE,
     stop: Callable[[], bool] | None = None,
-) -> tuple[Gains, float]:
-    """BFGS on tr Σ_e from ``gains`` (ρ(S) < ``limit`` throughout); the best gains met and their MSE.
-
-    ``limit`` defaults to max(DESCENT_RADIUS, ρ(S) of ``gains``) (0.99, :mod:`dse_engine.synthesis.ladder`):
-    where a mode no sensor sees feeds little noise, the MSE keeps falling (by well under 1 %) as ρ(S) → 1,
-    towards gains whose errors never die out and whose verification cannot be resolved in floating point.
-    Returns ``gains`` themselves when no step lowers the MSE.
-    """
+) -> MseDescent:
+    """The exact MSE descended from ``gains`` (ρ(S) < ``limit`` throughout) by :func:`descend`, with the block metric
+    of :func:`_metric` as its first inverse Hessian; the best gains met (``gains`` themselves when no step lowers
+    the MSE). ``limit`` defaults to :func:`descent_limit`."""
     vector = StructuredGains(problem, gains.W)
     if limit is None:
-        limit = max(DESCENT_RADIUS, _radius(vector.error_matrix(gains)) * (1 + 1e-9))
+        limit = descent_limit(problem, gains)
     objective = _Objective(problem, vector, limit)
     theta = vector.pack(gains)
-    best = [theta, objective.mse_and_gradient(theta)[0]]
-
-    def evaluate(point: np.ndarray) -> tuple[float, np.ndarray]:
-        value, gradient = objective.mse_and_gradient(point)
-        if value < best[1]:
-            best[:] = [point.copy(), value]
-        return value, gradient
-
-    values: list[float] = []
-
-    def halt(intermediate_result: OptimizeResult) -> None:
-        values.append(float(intermediate_result.fun))
-        stalled = len(values) > STALL and values[-1 - STALL] - values[-1] < STALL_GAIN * values[-1]
-        if stalled or (stop is not None and stop()):
-            raise StopIteration
-
-    options = {"maxiter": iterations, "hess_inv0": _metric(problem, vector, theta)}
     with np.errstate(all="ignore"):
-        minimize(evaluate, theta, jac=True, method="BFGS", callback=halt, options=options)
-    return vector.unpack(best[0]), best[1]
+        report = descend(
+            objective.mse_and_gradient,
+            theta,
+            metric=_metric(problem, vector, theta),
+            tolerance=tolerance,
+            iterations=iterations,
+            evaluations=evaluations,
+            stop=stop,
+        )
+    descended = vector.unpack(report.theta)
+    return MseDescent(descended, report.value, _radius(vector.error_matrix(descended)), report, limit)
 
 
 def certify(
