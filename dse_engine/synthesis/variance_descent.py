@@ -43,6 +43,7 @@ from dse_engine.synthesis.structured_gains import StructuredGains
 ITERATIONS = 500
 EVALUATIONS = 4000
 RESOLVED = 0.01  # an iterate's Stein certificate must have its rounding bound below this fraction of its decrease
+BELOW_RATE = 1 - 1e-4  # with options.rate the descent keeps ρ(S) < rate·BELOW_RATE
 LIMIT_BAND = 1e-4  # a ρ(S) within this fraction of the search's limit is at the limit
 FRACTIONS = (1.0, 0.999, 0.99, 0.9, 0.5)  # certify(): μ = ρ + f·(target − ρ)
 RATE_SLACK = 0.01  # certify(): how much looser an MSE bound may be to certify a rate below 1 as well
@@ -176,14 +177,15 @@ class MseDescent:
 
 
 def descent_limit(problem: Problem, gains: Gains, rate: float | None = None, radius: float = DESCENT_RADIUS) -> float:
-    """The bound on ρ(S) the descent keeps: options.rate when required, else max(``radius``, ρ(S) of the start).
+    """The bound on ρ(S) the descent keeps: just below options.rate when required (:data:`BELOW_RATE`: at the rate
+    itself no Q certifies it in floating point), else max(``radius``, ρ(S) of the start).
 
     Where a mode no sensor sees feeds little noise, the MSE keeps falling (by well under 0.1 %) as ρ(S) → 1,
     towards gains whose errors never die out and whose verification cannot be resolved in floating point; on a
     finely sampled, lightly damped plant (every |λ(A)| near 1) the optimum itself has ρ(S) ≈ 0.998.
     """
     if rate is not None:
-        return rate
+        return rate * BELOW_RATE
     vector = StructuredGains(problem, gains.W)
     return max(radius, _radius(vector.error_matrix(gains)) * (1 + 1e-9))
 
