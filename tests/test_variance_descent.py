@@ -227,16 +227,18 @@ def test_descend_converges_on_an_ill_scaled_quadratic_and_keeps_out_of_its_barri
 
 
 def _independent_descent(problem: Problem, gains: Gains, steps: int = 300) -> float:
-    """Plain backtracking gradient steps on the exact MSE (exact_mse_and_gradient), every iterate stable; the MSE
-    reached."""
+    """Plain backtracking gradient steps on the exact MSE (exact_mse_and_gradient), every iterate passing the
+    independent verification (so among the gains a design may return); the MSE reached."""
     value, gradient = exact_mse_and_gradient(problem, gains)
     vector = StructuredGains(problem, gains.W)
     theta, g = vector.pack(gains), vector.pack(gradient)
     step = 1.0
     for _ in range(steps):
         for _ in range(60):
-            trial = exact_mse_and_gradient(problem, vector.unpack(theta - step * g))
-            if trial is not None and trial[0] <= value - 1e-4 * step * float(g @ g):
+            candidate = vector.unpack(theta - step * g)
+            trial = exact_mse_and_gradient(problem, candidate)
+            decreases = trial is not None and trial[0] <= value - 1e-4 * step * float(g @ g)
+            if decreases and verify(problem, candidate).passed:
                 break
             step /= 2
         else:
@@ -250,8 +252,8 @@ def _independent_descent(problem: Problem, gains: Gains, steps: int = 300) -> fl
 @pytest.mark.parametrize("name", list(STIFF))
 def test_min_variance_converges_on_stiff_plants(name):
     """Finely sampled, lightly damped plants (every |λ(A)| within 0.002 of 1): min_variance returns gains at which
-    the exact-MSE gradient's relative norm is ≤ 10⁻⁶, or from which an independent descent lowers the MSE by less
-    than 10⁻⁶ relative; and it is within 0.1 % of the information floor, which that descent does not beat."""
+    the exact-MSE gradient's relative norm is ≤ 10⁻⁶, or from which an independent descent (every iterate verified)
+    lowers the MSE by less than 10⁻⁶ relative; and it is within 0.1 % of the information floor."""
     problem = STIFF[name](DesignOptions(objective="min_variance", noise=NOISE))
     result = design(problem)
     assert result.outcome == "feasible"

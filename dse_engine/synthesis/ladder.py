@@ -47,8 +47,8 @@ FACTOR_WIDTH_FROM = 100  # N·n_x from which auto tries the factor-width certifi
 COARSE_FROM = 100  # N·n_x from which one SDP takes tens of seconds (80 s on the 10×10 ring): at most 4 steps
 POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs eigenvectors of S per step)
 DESCENT_MAX_STACKED = 100  # N·n_x up to which min_variance descends the exact MSE (two Stein solves per step)
-DESCENT_ITERATIONS = 500  # the MSE descent's budget: BFGS iterations, …
-DESCENT_EVALUATIONS = 4000  # … and evaluations of the MSE and its gradient (two Stein solves of size N·n_x each)
+DESCENT_ITERATIONS = 1500  # the MSE descent's budget: BFGS iterations, …
+DESCENT_EVALUATIONS = 10000  # … and evaluations of the MSE and its gradient (two Stein solves of size N·n_x each)
 DESCENT_TOLERANCE = 1e-6  # its stopping rule: the relative gradient norm ‖∇J‖·‖θ‖/J
 # ρ(S) the MSE descent may reach unless its start is above (variance_descent), in order: where the gains at the
 # first fail the independent verification (X − SᵀXS ⪰ δI not resolved in floating point), the descent is run

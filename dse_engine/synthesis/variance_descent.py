@@ -40,8 +40,8 @@ from dse_engine.synthesis.ladder import DESCENT_RADIUS
 from dse_engine.synthesis.structured_gains import StructuredGains
 
 # The descent's default budget (the plan's rung states its own): an evaluation is two Stein solves of size N·n_x.
-ITERATIONS = 500
-EVALUATIONS = 4000
+ITERATIONS = 1500
+EVALUATIONS = 10000
 RESOLVED = 0.01  # an iterate's Stein certificate must have its rounding bound below this fraction of its decrease
 BELOW_RATE = 1 - 1e-4  # with options.rate the descent keeps ρ(S) < rate·BELOW_RATE
 LIMIT_BAND = 1e-4  # a ρ(S) within this fraction of the search's limit is at the limit
@@ -52,7 +52,7 @@ RATE_SLACK = 0.01  # certify(): how much looser an MSE bound may be to certify a
 def exact_mse_and_gradient(problem: Problem, gains: Gains) -> tuple[float, Gains] | None:
     """J = tr Σ_e of ``gains`` and ∂J/∂(L_i, M_ij) as gains-shaped matrices; None unless ρ(S) < 1."""
     vector = StructuredGains(problem, gains.W)
-    value, gradient = _Objective(problem, vector, limit=1.0).mse_and_gradient(vector.pack(gains))
+    value, gradient = _Objective(problem, vector, limit=1.0, resolved=False).mse_and_gradient(vector.pack(gains))
     if not np.isfinite(value):
         return None
     return value, vector.unpack(gradient)
@@ -69,17 +69,25 @@ def _stein_pair(problem: Problem, gains: Gains, S: Matrix) -> tuple[Matrix, Matr
     return (covariance, adjoint) if finite and np.trace(covariance) > 0 else None
 
 
+def _resolved(S: Matrix, X: Matrix, margin: float = 1.0) -> bool:
+    """Whether the Stein certificate X of S is resolved with ``margin``·:data:`RESOLVED` to spare: its decrease
+    λ_min(X − SᵀXS) reaches the verification's minimum and its rounding bound is below RESOLVED·margin of it."""
+    decrease, rounding = lyapunov_decrease(S, X)
+    return decrease >= MIN_DECREASE and rounding < margin * RESOLVED * decrease
+
+
 def _radius(S: Matrix) -> float:
     """ρ(S) at a point of the search (the search's own figure; the verification computes its own)."""
     return float(np.max(np.abs(np.linalg.eigvals(S))))
 
 
 class _Objective:
-    """J and ∂J/∂θ at θ, ∞ where ρ(S) ≥ ``limit`` or where the verification's Stein certificate (X − SᵀXS = I, the
-    adjoint X) would not be resolved in floating point with a margin (:data:`RESOLVED`): every iterate verifies."""
+    """J and ∂J/∂θ at θ, ∞ where ρ(S) ≥ ``limit`` or (``resolved``) where the verification's Stein certificate
+    (X − SᵀXS = I, the adjoint X) would not be resolved in floating point with a margin (:data:`RESOLVED`), so
+    that every iterate of the descent verifies."""
 
-    def __init__(self, problem: Problem, vector: StructuredGains, limit: float):
-        self.problem, self.vector, self.limit = problem, vector, limit
+    def __init__(self, problem: Problem, vector: StructuredGains, limit: float, resolved: bool = True):
+        self.problem, self.vector, self.limit, self.resolved = problem, vector, limit, resolved
 
     def mse_and_gradient(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
         problem, n = self.problem, self.problem.n_states
@@ -91,8 +99,7 @@ class _Objective:
         if solutions is None:
             return np.inf, np.zeros_like(theta)
         covariance, adjoint = solutions
-        decrease, rounding = lyapunov_decrease(S, adjoint)  # adjoint is the verification's X: X − SᵀXS = I
-        if not (decrease >= MIN_DECREASE and rounding < RESOLVED * decrease):
+        if self.resolved and not _resolved(S, adjoint):
             return np.inf, np.zeros_like(theta)  # gains the independent check could not verify: outside the search
         value = float(np.trace(covariance))
         gradient = self.vector.pull_back(2 * adjoint @ S @ covariance)
@@ -161,6 +168,7 @@ class MseDescent:
     radius: float
     report: DescentReport
     limit: float
+    rounding_bound: bool = False  # whether the gains sit near the search's bound on the Stein certificate's rounding
 
     @property
     def at_limit(self) -> bool:
@@ -173,6 +181,11 @@ class MseDescent:
         text = self.report.describe().replace("objective", "exact MSE", 1)
         if self.at_limit and self.report.reason != "converged":
             text += f", with ρ(S) = {self.radius:.6g} at the search's limit {self.limit:.6g}"
+        if self.rounding_bound and self.report.reason != "converged":
+            text += (
+                ", with the Stein certificate's rounding bound near its limit in the search (larger gains would not"
+                " verify in floating point)"
+            )
         return text
 
 
@@ -219,7 +232,10 @@ def minimise_mse(
             stop=stop,
         )
     descended = vector.unpack(report.theta)
-    return MseDescent(descended, report.value, _radius(vector.error_matrix(descended)), report, limit)
+    S = vector.error_matrix(descended)
+    solutions = _stein_pair(problem, descended, S)
+    near = solutions is not None and not _resolved(S, solutions[1], margin=0.5)
+    return MseDescent(descended, report.value, _radius(S), report, limit, near)
 
 
 def certify(
