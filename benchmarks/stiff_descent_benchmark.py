@@ -44,7 +44,7 @@ def main() -> None:
         mse = sum(result.performance.steady_state_mse.values()) if result.performance else float("nan")
         rows = [row for row in result.history if row.program == "min_variance_descent"]
         note = rows[-1].note if rows else ""
-        found = re.search(r"(\d+) iterations .* exact MSE ([\d.e+-]+) → ([\d.e+-]+).*stopped because ([^,;]+)", note)
+        found = re.search(r"(\d+) iterations .* exact MSE ([\d.e+-]+) → ([\d.e+-]+).*stopped because ([^;]+)", note)
         before = float(found.group(2)) / floor if found else float("nan")
         iterations, why = (found.group(1), found.group(4)) if found else ("–", "no descent")
         radius = result.performance.spectral_radius if result.performance else float("nan")

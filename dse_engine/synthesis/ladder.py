@@ -541,10 +541,15 @@ def _min_variance(problem: Problem, limits: DesignLimits, previous: bool) -> lis
     )
     what = (
         f"BFGS on the exact MSE over the structured gains from the kept design (N·n_x ≤ {DESCENT_MAX_STACKED},"
-        f" {keeps}; in place of the SCS retry): a backtracking line search keeps every iterate inside, it stops at"
+        f" {keeps}; in place of the SCS retry): a Wolfe line search keeps every iterate inside and its Stein"
+        " certificate resolved in floating point; it stops at"
         f" a relative gradient norm ≤ {DESCENT_TOLERANCE:g} or after {DESCENT_ITERATIONS} iterations /"
         f" {DESCENT_EVALUATIONS} evaluations (two Stein solves each); kept if the gains verify and lower the exact"
-        + (" MSE and a full Q certifies the rate" if rate is not None else " MSE, a full Q certifying them if found")
+        + (
+            " MSE and a full Q certifies the rate"
+            if rate is not None
+            else " MSE, certified by a full Q if one is found, else by the verification's Stein solution"
+        )
     )
     return [
         *rungs,

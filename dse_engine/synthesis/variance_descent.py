@@ -42,7 +42,11 @@ from dse_engine.synthesis.structured_gains import StructuredGains
 # The descent's default budget (the plan's rung states its own): an evaluation is two Stein solves of size N·n_x.
 ITERATIONS = 1500
 EVALUATIONS = 10000
-RESOLVED = 0.01  # an iterate's Stein certificate must have its rounding bound below this fraction of its decrease
+# An iterate's Stein certificate has its rounding bound below this fraction of its decrease, so the MSE bound it
+# proves, tr(VX)/(decrease − rounding), is within 2 % of the exact MSE tr(VX) (1/(1 − 0.018) ≈ 1.018; the decrease
+# itself is 1 up to rounding). A tighter margin keeps gains the old search reached (0.01: a random 3-node plant
+# ended 2·10⁻⁶ higher), a looser one loosens the bound (0.1: up to 11 %).
+RESOLVED = 0.018
 BELOW_RATE = 1 - 1e-4  # with options.rate the descent keeps ρ(S) < rate·BELOW_RATE
 LIMIT_BAND = 1e-4  # a ρ(S) within this fraction of the search's limit is at the limit
 FRACTIONS = (1.0, 0.999, 0.99, 0.9, 0.5)  # certify(): μ = ρ + f·(target − ρ)
