@@ -271,3 +271,39 @@ def test_min_variance_converges_on_stiff_plants(name):
     for said in ("iterations", "exact MSE", "relative gradient norm", "stopped because"):
         assert said in row.note
     assert row.objective == pytest.approx(mse, rel=1e-9)
+
+
+def test_descend_stops_on_its_budget_and_says_so():
+    """The Rosenbrock valley from (−1.2, 1): with 3 iterations the budget stops it, and the report says which."""
+
+    def rosenbrock(theta):
+        x, y = theta
+        value = (1 - x) ** 2 + 100 * (y - x * x) ** 2 + 1.0
+        return value, np.array([-2 * (1 - x) - 400 * x * (y - x * x), 200 * (y - x * x)])
+
+    short = descend(rosenbrock, np.array([-1.2, 1.0]), iterations=3)
+    assert short.reason == "iterations" and short.iterations == 3 and "iteration budget" in short.describe()
+    assert descend(rosenbrock, np.array([-1.2, 1.0]), evaluations=5).reason == "evaluations"
+    full = descend(rosenbrock, np.array([-1.2, 1.0]))
+    assert full.reason == "converged" and full.value < short.value <= short.start_value
+    assert_allclose(full.theta, [1.0, 1.0], atol=1e-5)
+
+
+def test_the_gradient_matches_finite_differences_on_a_stiff_plant():
+    """At the stiff pair's min-variance SDP gains (the descent's start, 2 % above the floor; A's modes within 0.002
+    of the unit circle), along random directions."""
+    problem = STIFF["stiff_pair"](DesignOptions(objective="min_variance", noise=NOISE))
+    program = BlockProgram(problem, "min_variance", plant_scaled=True)
+    assert program.solve().usable
+    gains = program.iterate().gains
+    value, gradient = exact_mse_and_gradient(problem, gains)
+    vector = StructuredGains(problem, gains.W)
+    theta, analytic = vector.pack(gains), vector.pack(gradient)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        direction = rng.normal(size=theta.size)
+        direction *= 1e-6 * np.linalg.norm(theta) / np.linalg.norm(direction)
+        plus = exact_mse(problem, vector.unpack(theta + direction))
+        minus = exact_mse(problem, vector.unpack(theta - direction))
+        assert abs(analytic @ direction) > 1e-9 * value  # off the optimum: the derivative is resolved
+        assert_allclose((plus - minus) / 2, analytic @ direction, rtol=1e-5)
