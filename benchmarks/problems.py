@@ -100,7 +100,21 @@ def stiff_pair_problem(options: DesignOptions | None = None) -> Problem:
     return Problem.build(A, C, edges, node_ids=ids, options=options, limits=LIMITS)
 
 
-STIFF_PROBLEMS = {"stiff_chain": stiff_chain_problem, "stiff_pair": stiff_pair_problem}
+def sparse_chain_problem(options: DesignOptions | None = None) -> Problem:
+    """Stiff (issue 31): the 10-state chain with lighter damping (0.002) and h = 0.05 on a 4-node ring, each node
+    measuring one position (masses 1, 3, 5, 2); the earlier descent ended 1.1 % above the floor (N·n_x = 40)."""
+    A = oscillator_chain(5, 0.002, 0.05)
+    C = [np.eye(10)[[k]] for k in (0, 2, 4, 1)]
+    ids = [str(i + 1) for i in range(4)]
+    edges = [(ids[i], ids[(i + 1) % 4]) for i in range(4)]
+    return Problem.build(A, C, edges, node_ids=ids, options=options, limits=LIMITS)
+
+
+STIFF_PROBLEMS = {
+    "stiff_chain": stiff_chain_problem,
+    "sparse_chain": sparse_chain_problem,
+    "stiff_pair": stiff_pair_problem,
+}
 
 
 def hard_ring_problem(seed: int, options: DesignOptions | None = None) -> Problem:
