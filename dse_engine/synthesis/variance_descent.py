@@ -8,39 +8,55 @@ J = tr(VX) and
     dJ = 2 tr(X S Σ_e dSᵀ) + tr(X dV),    dV_ii = d(L_iΣ_iL_iᵀ),
 
 so ∂J/∂S = 2XSΣ_e (pulled back to the gains by :class:`StructuredGains`) and ∂J/∂L_i gains
-2X_iiL_iΣ_i from the measurement noise. BFGS starts from a block-diagonal Hessian estimate
-(:func:`_metric`); a step that leaves ρ(S) < ``limit`` is rejected (J = ∞ there), and J → ∞ as
-ρ(S) → 1, so the search stays stable. The gains it returns carry no Lyapunov matrix: :func:`certify`
-gives them one, X for S/μ, whose bound tr(VX)/δ is the exact MSE when μ = 1.
+2X_iiL_iΣ_i from the measurement noise. The descent (:func:`dse_engine.synthesis.descent.descend`: BFGS
+with a backtracking line search, stopped on the relative gradient norm or its budget) starts from a
+block-diagonal Hessian estimate (:func:`_metric`); a trial step that leaves ρ(S) < ``limit`` is a failed
+trial (J = ∞ there), and J → ∞ as ρ(S) → 1, so every iterate is stable. The gains it returns carry no
+Lyapunov matrix: :func:`certify` gives them one, X for S/μ, whose bound tr(VX)/δ is the exact MSE when μ = 1.
 """
 
 from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
-from scipy.optimize import OptimizeResult, minimize
 
 from dse_engine.checks.performance import mse_bound, noise_covariance
-from dse_engine.checks.verification import ErrorDynamics, certified_rate, lyapunov_certificate
+from dse_engine.checks.verification import (
+    MIN_DECREASE,
+    ErrorDynamics,
+    certified_rate,
+    lyapunov_certificate,
+    lyapunov_decrease,
+)
 from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
+from dse_engine.synthesis.descent import TOLERANCE, DescentReport, descend
 from dse_engine.synthesis.ladder import DESCENT_RADIUS
 from dse_engine.synthesis.structured_gains import StructuredGains
 
-ITERATIONS = 200  # BFGS iterations at most: each costs two Stein solves of size N·n_x
+# The descent's default budget (the plan's rung states its own): an evaluation is two Stein solves of size N·n_x.
+ITERATIONS = 1500
+EVALUATIONS = 10000
+# An iterate's Stein certificate has its rounding bound below this fraction of its decrease, so the MSE bound it
+# proves, tr(VX)/(decrease − rounding), is within 2 % of the exact MSE tr(VX) (1/(1 − 0.018) ≈ 1.018; the decrease
+# itself is 1 up to rounding). A tighter margin keeps gains the old search reached (0.01: a random 3-node plant
+# ended 2·10⁻⁶ higher), a looser one loosens the bound (0.1: up to 11 %).
+RESOLVED = 0.018
+BELOW_RATE = 1 - 1e-4  # with options.rate the descent keeps ρ(S) < rate·BELOW_RATE
+LIMIT_BAND = 1e-4  # a ρ(S) within this fraction of the search's limit is at the limit
 FRACTIONS = (1.0, 0.999, 0.99, 0.9, 0.5)  # certify(): μ = ρ + f·(target − ρ)
 RATE_SLACK = 0.01  # certify(): how much looser an MSE bound may be to certify a rate below 1 as well
-STALL, STALL_GAIN = 10, 1e-6  # stop once STALL iterations together lowered the MSE by less than this fraction
 
 
 def exact_mse_and_gradient(problem: Problem, gains: Gains) -> tuple[float, Gains] | None:
     """J = tr Σ_e of ``gains`` and ∂J/∂(L_i, M_ij) as gains-shaped matrices; None unless ρ(S) < 1."""
     vector = StructuredGains(problem, gains.W)
-    value, gradient = _Objective(problem, vector, limit=1.0).mse_and_gradient(vector.pack(gains))
+    value, gradient = _Objective(problem, vector, limit=1.0, resolved=False).mse_and_gradient(vector.pack(gains))
     if not np.isfinite(value):
         return None
     return value, vector.unpack(gradient)
@@ -57,16 +73,25 @@ def _stein_pair(problem: Problem, gains: Gains, S: Matrix) -> tuple[Matrix, Matr
     return (covariance, adjoint) if finite and np.trace(covariance) > 0 else None
 
 
+def _resolved(S: Matrix, X: Matrix, margin: float = 1.0) -> bool:
+    """Whether the Stein certificate X of S is resolved with ``margin``·:data:`RESOLVED` to spare: its decrease
+    λ_min(X − SᵀXS) reaches the verification's minimum and its rounding bound is below RESOLVED·margin of it."""
+    decrease, rounding = lyapunov_decrease(S, X)
+    return decrease >= MIN_DECREASE and rounding < margin * RESOLVED * decrease
+
+
 def _radius(S: Matrix) -> float:
     """ρ(S) at a point of the search (the search's own figure; the verification computes its own)."""
     return float(np.max(np.abs(np.linalg.eigvals(S))))
 
 
 class _Objective:
-    """J and ∂J/∂θ at θ, ∞ where ρ(S) ≥ ``limit``."""
+    """J and ∂J/∂θ at θ, ∞ where ρ(S) ≥ ``limit`` or (``resolved``) where the verification's Stein certificate
+    (X − SᵀXS = I, the adjoint X) would not be resolved in floating point with a margin (:data:`RESOLVED`), so
+    that every iterate of the descent verifies."""
 
-    def __init__(self, problem: Problem, vector: StructuredGains, limit: float):
-        self.problem, self.vector, self.limit = problem, vector, limit
+    def __init__(self, problem: Problem, vector: StructuredGains, limit: float, resolved: bool = True):
+        self.problem, self.vector, self.limit, self.resolved = problem, vector, limit, resolved
 
     def mse_and_gradient(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
         problem, n = self.problem, self.problem.n_states
@@ -78,6 +103,8 @@ class _Objective:
         if solutions is None:
             return np.inf, np.zeros_like(theta)
         covariance, adjoint = solutions
+        if self.resolved and not _resolved(S, adjoint):
+            return np.inf, np.zeros_like(theta)  # gains the independent check could not verify: outside the search
         value = float(np.trace(covariance))
         gradient = self.vector.pull_back(2 * adjoint @ S @ covariance)
         start = 0  # θ begins with vec L_1, …, vec L_N: their share of dV
@@ -136,46 +163,83 @@ def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> np.
     return inverse
 
 
+@dataclass(frozen=True)
+class MseDescent:
+    """What :func:`minimise_mse` found: the best gains met, their exact MSE and ρ(S), the report, the limit."""
+
+    gains: Gains
+    mse: float
+    radius: float
+    report: DescentReport
+    limit: float
+    rounding_bound: bool = False  # whether the gains sit near the search's bound on the Stein certificate's rounding
+
+    @property
+    def at_limit(self) -> bool:
+        """Whether the gains sit on the search's bound ρ(S) < limit (the descent may then stop short of a gradient
+        zero: the bound, not the MSE, holds it)."""
+        return self.radius >= self.limit * (1 - LIMIT_BAND)
+
+    def describe(self) -> str:
+        """The history note's account: iterations, the MSE before and after, the gradient norm, why it stopped."""
+        text = self.report.describe().replace("objective", "exact MSE", 1)
+        if self.at_limit and self.report.reason != "converged":
+            text += f", with ρ(S) = {self.radius:.6g} at the search's limit {self.limit:.6g}"
+        if self.rounding_bound and self.report.reason != "converged":
+            text += (
+                ", with the Stein certificate's rounding bound near its limit in the search (larger gains would not"
+                " verify in floating point)"
+            )
+        return text
+
+
+def descent_limit(problem: Problem, gains: Gains, rate: float | None = None, radius: float = DESCENT_RADIUS) -> float:
+    """The bound on ρ(S) the descent keeps: just below options.rate when required (:data:`BELOW_RATE`: at the rate
+    itself no Q certifies it in floating point), else max(``radius``, ρ(S) of the start).
+
+    Where a mode no sensor sees feeds little noise, the MSE keeps falling (by well under 0.1 %) as ρ(S) → 1,
+    towards gains whose errors never die out and whose verification cannot be resolved in floating point; on a
+    finely sampled, lightly damped plant (every |λ(A)| near 1) the optimum itself has ρ(S) ≈ 0.998.
+    """
+    if rate is not None:
+        return rate * BELOW_RATE
+    vector = StructuredGains(problem, gains.W)
+    return max(radius, _radius(vector.error_matrix(gains)) * (1 + 1e-9))
+
+
 def minimise_mse(
     problem: Problem,
     gains: Gains,
     *,
     limit: float | None = None,
     iterations: int = ITERATIONS,
+    evaluations: int = EVALUATIONS,
+    tolerance: float = TOLERANCE,
     stop: Callable[[], bool] | None = None,
-) -> tuple[Gains, float]:
-    """BFGS on tr Σ_e from ``gains`` (ρ(S) < ``limit`` throughout); the best gains met and their MSE.
-
-    ``limit`` defaults to max(DESCENT_RADIUS, ρ(S) of ``gains``) (0.99, :mod:`dse_engine.synthesis.ladder`):
-    where a mode no sensor sees feeds little noise, the MSE keeps falling (by well under 1 %) as ρ(S) → 1,
-    towards gains whose errors never die out and whose verification cannot be resolved in floating point.
-    Returns ``gains`` themselves when no step lowers the MSE.
-    """
+) -> MseDescent:
+    """The exact MSE descended from ``gains`` (ρ(S) < ``limit`` throughout) by :func:`descend`, with the block metric
+    of :func:`_metric` as its first inverse Hessian; the best gains met (``gains`` themselves when no step lowers
+    the MSE). ``limit`` defaults to :func:`descent_limit`."""
     vector = StructuredGains(problem, gains.W)
     if limit is None:
-        limit = max(DESCENT_RADIUS, _radius(vector.error_matrix(gains)) * (1 + 1e-9))
+        limit = descent_limit(problem, gains)
     objective = _Objective(problem, vector, limit)
     theta = vector.pack(gains)
-    best = [theta, objective.mse_and_gradient(theta)[0]]
-
-    def evaluate(point: np.ndarray) -> tuple[float, np.ndarray]:
-        value, gradient = objective.mse_and_gradient(point)
-        if value < best[1]:
-            best[:] = [point.copy(), value]
-        return value, gradient
-
-    values: list[float] = []
-
-    def halt(intermediate_result: OptimizeResult) -> None:
-        values.append(float(intermediate_result.fun))
-        stalled = len(values) > STALL and values[-1 - STALL] - values[-1] < STALL_GAIN * values[-1]
-        if stalled or (stop is not None and stop()):
-            raise StopIteration
-
-    options = {"maxiter": iterations, "hess_inv0": _metric(problem, vector, theta)}
     with np.errstate(all="ignore"):
-        minimize(evaluate, theta, jac=True, method="BFGS", callback=halt, options=options)
-    return vector.unpack(best[0]), best[1]
+        report = descend(
+            objective.mse_and_gradient,
+            theta,
+            metric=_metric(problem, vector, theta),
+            tolerance=tolerance,
+            iterations=iterations,
+            evaluations=evaluations,
+            stop=stop,
+        )
+    descended = vector.unpack(report.theta)
+    S = vector.error_matrix(descended)
+    solutions = _stein_pair(problem, descended, S)
+    near = solutions is not None and not _resolved(S, solutions[1], margin=0.5)
+    return MseDescent(descended, report.value, _radius(S), report, limit, near)
 
 
 def certify(
