@@ -1,4 +1,4 @@
-"""A quasi-Newton descent on a smooth objective with a barrier: BFGS with a backtracking line search.
+"""A quasi-Newton descent on a smooth objective with a barrier: BFGS with a weak Wolfe line search.
 
 :func:`descend` knows nothing of observers: it takes a callable θ ↦ (f(θ), ∇f(θ)) that returns f = ∞ outside
 the region where it is defined (for the MSE descent, ρ(S) ≥ the search's limit), and a starting point.
@@ -7,8 +7,8 @@ the region where it is defined (for the MSE descent, ρ(S) ≥ the search's limi
   metric of :func:`dse_engine.synthesis.variance_descent._metric`), else the identity rescaled after the
   first step by sᵀy/yᵀy. On stiff plants the gains' entries span decades and the identity's steps are
   wrong by orders of magnitude: the metric makes the first steps of the right size.
-- **Line search**: Armijo backtracking from the full quasi-Newton step, halving (at most
-  :data:`BACKTRACKS` times); a trial point where f = ∞ (outside the region) is a failed trial, so every
+- **Line search**: a weak Wolfe step from the full quasi-Newton step, by bracketing and bisection (at most
+  :data:`BACKTRACKS` trials); a trial point where f = ∞ (outside the region) is too long a step, so every
   iterate stays inside. The BFGS update is skipped when the curvature sᵀy is not positive.
 - **Stopping**: the relative gradient norm ‖∇f‖·‖θ‖/|f| ≤ ``tolerance`` (the change of f relative to f
   per relative change of θ); else the budget (``iterations``, ``evaluations``); else a line search that
@@ -100,7 +100,7 @@ def descend(
     evaluations: int = 5000,
     stop: Callable[[], bool] | None = None,
 ) -> DescentReport:
-    """Minimise ``objective`` from ``theta`` (where it must be finite) by BFGS with a backtracking line search.
+    """Minimise ``objective`` from ``theta`` (where it must be finite) by BFGS with a weak Wolfe line search.
 
     ``metric`` is the first inverse-Hessian estimate (symmetric positive definite), the identity if None. The
     best point met is returned, never one of higher value than the start.

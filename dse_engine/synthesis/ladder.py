@@ -166,7 +166,8 @@ class Rung:
     """One program of the plan: its history-row name, the certificate its answer carries, why it is there, when it
     runs and what runs it.
 
-    ``action`` names a function of :data:`ACTIONS` (called with the run's state and this rung); None for a
+    ``action`` names a function of a stage module, ``"<module>.<function>"``
+    (:data:`dse_engine.synthesis.design.STAGE_MODULES`), called with the run's state and this rung; None for a
     program that an earlier rung runs and records itself (``records``: the bisection's retry). ``records`` are the
     history-row programs the action may write besides ``program``. ``settings`` are the figures the plan fixes
     for the action (a target rate, a bracket, a solver).

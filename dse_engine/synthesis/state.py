@@ -1,7 +1,8 @@
 """The state one design run shares between the rungs of its plan: what the rungs found so far.
 
-Each rung's action (:data:`dse_engine.synthesis.ladder.ACTIONS`) reads and updates a :class:`DesignState`;
-each rung's condition reads it; :func:`dse_engine.design` concludes from it once the plan is run.
+Each rung's action (a function of a stage module, :data:`dse_engine.synthesis.design.STAGE_MODULES`) reads and
+updates a :class:`DesignState`; each rung's condition reads it; :func:`dse_engine.design` concludes from it once
+the plan is run.
 """
 
 from __future__ import annotations
