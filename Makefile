@@ -29,11 +29,12 @@ $(STAMP): uv.lock pyproject.toml | $(UV)
 run: $(STAMP)
 	$(BIN)/dse serve --host 127.0.0.1 --port 8000
 
-# ruff, then the documentation site (a broken link, anchor or API reference fails), then the suite.
+# ruff, then the documentation site (a broken link, anchor or API reference fails), then the suite on one
+# process per core, each module's tests on one of them (its servers and module fixtures are built once).
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(MAKE) --no-print-directory docs
-	$(BIN)/pytest
+	$(BIN)/pytest -n auto --dist loadscope
 
 # The documentation site, built into site/ (ignored by git) with --strict; it fetches nothing.
 docs: $(STAMP)
@@ -49,7 +50,7 @@ test-latest: $(UV)
 	$(UV) pip install --quiet --python $(LATEST)/bin/python --upgrade -e '.[dev]'
 	$(UV) pip list --python $(LATEST)/bin/python | grep -Ei '^(clarabel|cvxpy|numpy|scipy|fastapi|sqlalchemy) '
 	$(LATEST)/bin/ruff check .
-	DSE_TEST_LATEST=1 $(LATEST)/bin/pytest
+	DSE_TEST_LATEST=1 $(LATEST)/bin/pytest -n auto --dist loadscope
 
 example: $(STAMP)
 	$(BIN)/dse example paper
