@@ -32,20 +32,26 @@ def statements(nodes: list[ast.stmt]) -> Iterator[ast.stmt]:
                 yield from statements([child])
 
 
-def imported(module: str, path: Path, modules: set[str]) -> set[str]:
-    """The modules of ``modules`` that ``module`` imports anywhere (a package's __init__ included)."""
+def import_names(module: str, path: Path, nodes: Iterator[ast.AST]) -> set[str]:
+    """The module names the import statements among ``nodes`` name (relative ones resolved against ``module``)."""
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     names: set[str] = set()
-    for statement in statements(ast.parse(path.read_text(encoding="utf-8")).body):
-        if isinstance(statement, ast.Import):
-            names.update(alias.name for alias in statement.names)
-        elif isinstance(statement, ast.ImportFrom):
-            base = statement.module or ""
-            if statement.level:  # from . import x, from ..y import z
-                anchor = package.split(".")[: len(package.split(".")) - statement.level + 1]
+    for node in nodes:
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # from . import x, from ..y import z
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
                 base = ".".join([*anchor, *([base] if base else [])])
             names.add(base)
-            names.update(f"{base}.{alias.name}" for alias in statement.names)
+            names.update(f"{base}.{alias.name}" for alias in node.names)
+    return names
+
+
+def imported(module: str, path: Path, modules: set[str]) -> set[str]:
+    """The modules of ``modules`` that ``module`` imports anywhere (a package's __init__ included)."""
+    names = import_names(module, path, statements(ast.parse(path.read_text(encoding="utf-8")).body))
     found = set()
     for name in names:
         parts = name.split(".")

@@ -6,35 +6,19 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from test_service_imports import ROOT, import_names, module_name
+
 ORM = ("sqlalchemy", "service.db.models")
 SESSIONS = ("reading", "writing")  # service.db.database.Database's sessions: how a table is read
 
 
 def modules(*packages: str) -> dict[str, Path]:
-    found = {}
-    for package in packages:
-        for path in (ROOT / package).rglob("*.py"):
-            parts = path.relative_to(ROOT).with_suffix("").parts
-            found[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
-    return found
+    return {module_name(path): path for package in packages for path in (ROOT / package).rglob("*.py")}
 
 
 def imports(module: str, path: Path) -> set[str]:
-    """Every module ``module`` names in an import statement, wherever the statement is."""
-    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-    names: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:  # from . import x, from ..y import z
-                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
-                base = ".".join([*anchor, *([base] if base else [])])
-            names.add(base)
-            names.update(f"{base}.{alias.name}" for alias in node.names)
-    return names
+    """Every module ``module`` names in an import statement, wherever the statement is (``TYPE_CHECKING`` too)."""
+    return import_names(module, path, ast.walk(ast.parse(path.read_text(encoding="utf-8"))))
 
 
 def session_calls(path: Path) -> list[int]:
