@@ -20,13 +20,13 @@ RUN useradd --create-home --uid 10001 dse \
 WORKDIR /app
 # Dependencies first, so that a change to the code does not reinstall them.
 COPY pyproject.toml uv.lock README.md* ./
-RUN uv sync --locked --no-install-project
+RUN uv sync --locked --no-install-project --compile-bytecode
 COPY dse_engine dse_engine
 COPY dse_cli dse_cli
 COPY service service
 COPY migrations migrations
 COPY alembic.ini ./
-RUN uv sync --locked
+RUN uv sync --locked --compile-bytecode
 ENV PATH=/app/.venv/bin:$PATH
 
 # The SQLite database (DSE_DATABASE_URL defaults to dse.db in the working directory)

@@ -21,8 +21,10 @@ $(UV):
 	$(TOOLS)/bin/pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
 
 # --locked: refuse to install when uv.lock no longer matches pyproject.toml (run `make lock`).
-$(STAMP): uv.lock pyproject.toml | $(UV)
-	$(UV) sync --locked --extra dev --python $(PYTHON)
+# --compile-bytecode: where PYTHONDONTWRITEBYTECODE=1 is set, nothing else caches it, and every process (a worker,
+# a server, a command) would compile site-packages from source again (benchmarks/import_startup.py).
+$(STAMP): uv.lock pyproject.toml Makefile | $(UV)
+	$(UV) sync --locked --extra dev --python $(PYTHON) --compile-bytecode
 	touch $(STAMP)
 
 # The service on its embedded default (SQLite file dse.db, worker processes), on port 8000.
@@ -47,7 +49,7 @@ lock: $(UV)
 # The suite against the newest releases, in .venv-latest, without touching uv.lock or .venv.
 test-latest: $(UV)
 	$(UV) venv --quiet --python $(PYTHON) $(LATEST)
-	$(UV) pip install --quiet --python $(LATEST)/bin/python --upgrade -e '.[dev]'
+	$(UV) pip install --quiet --python $(LATEST)/bin/python --upgrade --compile-bytecode -e '.[dev]'
 	$(UV) pip list --python $(LATEST)/bin/python | grep -Ei '^(clarabel|cvxpy|numpy|scipy|fastapi|sqlalchemy) '
 	$(LATEST)/bin/ruff check .
 	DSE_TEST_LATEST=1 $(LATEST)/bin/pytest -n auto --dist loadscope

@@ -82,6 +82,20 @@ def test_make_run_and_make_test_install_the_locked_environment_first():
         assert "$(STAMP)" in prerequisites, f"make {target} does not install the environment first"
     _, install = makefile_target("$(STAMP)")
     assert any("sync --locked" in line for line in install), f"{stamp} is not installed from uv.lock"
+    assert any("--compile-bytecode" in line for line in install), f"{stamp} is installed without bytecode"
+
+
+def test_the_installed_packages_carry_their_bytecode():
+    # PYTHONDONTWRITEBYTECODE=1 (many containers and CI runners) means no process caches what it compiles: without
+    # bytecode from the install, every worker, server and command compiles site-packages from source again.
+    import importlib.util
+
+    import cvxpy
+    import fastapi
+
+    for module in (cvxpy, fastapi):
+        cached = Path(importlib.util.cache_from_source(module.__file__))
+        assert cached.exists(), f"{module.__name__} has no bytecode at {cached.name}: install with `make`"
 
 
 def test_make_test_builds_the_documentation_strictly():
