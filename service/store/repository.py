@@ -177,12 +177,10 @@ class DesignStore(Store):
         designs queued or running.
         """
         digest = request_hash(document)
-        owner = self.caller.owner
         try:
             with self._writing() as session:
-                if idempotency_key is not None and (existing := self._by_key(session, idempotency_key)) is not None:
-                    check_replay(existing, idempotency_key, digest, owner)
-                    return Submission(DesignRecord.from_row(existing), created=False)
+                if idempotency_key is not None and (earlier := self._replay(session, idempotency_key, digest)):
+                    return earlier
                 self._reserve_queue(session, 1, max_unfinished)
                 design = self._add_queued(
                     session,
@@ -197,15 +195,17 @@ class DesignStore(Store):
         except IntegrityError:
             # Another request with the same key won the race between our read and insert.
             with self._reading() as session:
-                existing = self._by_key(session, idempotency_key or "")
-                if existing is None:
+                if (earlier := self._replay(session, idempotency_key or "", digest)) is None:
                     raise
-                check_replay(existing, idempotency_key or "", digest, owner)
-                return Submission(DesignRecord.from_row(existing), created=False)
+                return earlier
 
-    @staticmethod
-    def _by_key(session: Session, key: str) -> Design | None:
-        return session.scalars(select(Design).where(Design.idempotency_key == key)).first()
+    def _replay(self, session: Session, key: str, digest: str) -> Submission | None:
+        """The design an earlier request with Idempotency-Key ``key`` queued, if any (:func:`check_replay`)."""
+        existing = session.scalars(select(Design).where(Design.idempotency_key == key)).first()
+        if existing is None:
+            return None
+        check_replay(existing, key, digest, self.caller.owner)
+        return Submission(DesignRecord.from_row(existing), created=False)
 
     def _add_queued(
         self,

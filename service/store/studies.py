@@ -70,9 +70,8 @@ class StudyStore(Store):
         digest, owner = study.request_hash, self.caller.owner
         try:
             with self._writing() as session:
-                if idempotency_key is not None and (existing := self._by_key(session, idempotency_key)) is not None:
-                    check_replay(existing, idempotency_key, digest, owner)
-                    return StudySubmission(self._record(session, existing), created=False)
+                if idempotency_key is not None and (earlier := self._replay(session, idempotency_key, digest)):
+                    return earlier
                 designs = self._designs
                 designs._reserve_queue(session, len(study.candidates) + 1, max_unfinished)  # the base design too
                 row = Study(
@@ -95,15 +94,17 @@ class StudyStore(Store):
         except IntegrityError:
             # Another request with the same key won the race between our read and insert.
             with self._reading() as session:
-                existing = self._by_key(session, idempotency_key or "")
-                if existing is None:
+                if (earlier := self._replay(session, idempotency_key or "", digest)) is None:
                     raise
-                check_replay(existing, idempotency_key or "", digest, owner)
-                return StudySubmission(self._record(session, existing), created=False)
+                return earlier
 
-    @staticmethod
-    def _by_key(session: Session, key: str) -> Study | None:
-        return session.scalars(select(Study).where(Study.idempotency_key == key)).first()
+    def _replay(self, session: Session, key: str, digest: str) -> StudySubmission | None:
+        """The study an earlier request with Idempotency-Key ``key`` made, if any (:func:`check_replay`)."""
+        existing = session.scalars(select(Study).where(Study.idempotency_key == key)).first()
+        if existing is None:
+            return None
+        check_replay(existing, key, digest, self.caller.owner)
+        return StudySubmission(self._record(session, existing), created=False)
 
     @staticmethod
     def _record(session: Session, study: Study) -> StudyRecord:
