@@ -3,9 +3,23 @@ design's routing limits (:class:`dse_engine.synthesis.ladder.DesignLimits`) shar
 
 from __future__ import annotations
 
+import os
 import sys
 from dataclasses import dataclass, fields
 from typing import Self
+
+
+def machine_memory_mb() -> int:
+    """The machine's physical memory in MB (4096 where the platform does not say)."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2**20)
+    except (ValueError, OSError, AttributeError):
+        return 4096
+
+
+# What one design may use by default from a notebook or the command line: half the machine (the service sets a
+# share per worker, DSE_WORKER_MEMORY_MB).
+DEFAULT_MEMORY_BUDGET_MB = machine_memory_mb() // 2
 
 
 class SizeLimits:

@@ -36,7 +36,7 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Literal
 
 from dse_engine.errors import FieldError, ProblemError
-from dse_engine.model.limits import SizeLimits
+from dse_engine.model.limits import DEFAULT_MEMORY_BUDGET_MB, SizeLimits
 from dse_engine.model.options import DesignOptions
 from dse_engine.model.problem import Problem
 
@@ -78,6 +78,8 @@ class DesignLimits(SizeLimits):
     # Largest N·n_x for lyapunov = "full": one CCL iteration there takes about 30 s and
     # 1.9 GB on 2 cores, and the cost grows like (N·n_x)^6 (benchmarks/design_benchmark.py).
     max_full_stacked_states: int = 40
+    # The memory one design may use, in MB: a rung whose estimated peak is above it is not run.
+    memory_budget_mb: int = DEFAULT_MEMORY_BUDGET_MB
 
 
 class Program(StrEnum):
