@@ -10,8 +10,8 @@ pass the Evaluation (``GainsCheck.dynamics`` is one), not the pieces.
 
 Routing by size, N·n_x (the one table; the solvers' own tuning stays with them):
 
-- the Stein certificate uses the blocked solver of :mod:`~dse_engine.checks.stein` from
-  BLOCKED_STEIN_STATES on, scipy's below (and where the blocked one declines);
+- the Stein certificate and the steady-state covariance use the blocked solver of
+  :mod:`~dse_engine.checks.stein` from BLOCKED_STEIN_STATES on, scipy's below (and where the blocked one declines);
 - the stationary second moment with lost messages is a dense solve of (I − T) vec Σ = vec V, T formed
   ((N·n_x)² square), up to DENSE_MOMENT_STATES, and beyond by :class:`~dse_engine.checks.second_moment.
   SecondMoment` (GMRES on the block-diagonal spread, to its SOLVE_TOLERANCE); mean-square stability is
@@ -92,7 +92,9 @@ def steady_state_covariance(S: Matrix, V: Matrix, radius: float | None = None) -
         return None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LinAlgWarning)
-        covariance = solve_discrete_lyapunov(S, V)
+        covariance = solve_stein(S.T, V) if S.shape[0] >= BLOCKED_STEIN_STATES else None
+        if covariance is None:  # small, or the blocked solver declined: scipy's own
+            covariance = solve_discrete_lyapunov(S, V)
     covariance = (covariance + covariance.T) / 2
     return covariance if np.all(np.isfinite(covariance)) else None
 

@@ -53,6 +53,51 @@ def solve_stein(S: Matrix, Q: Matrix) -> Matrix | None:
     return U @ Y @ U.T
 
 
+def stein_pair(S: Matrix, V: Matrix, W: Matrix) -> tuple[Matrix, Matrix, np.ndarray] | None:
+    """Σ with SΣSᵀ − Σ = −V and X with SᵀXS − X = −W from one factorisation, and the eigenvalues of S; or None.
+
+    The two equations share the Cayley transform B = (S − I)(S + I)⁻¹ of :func:`solve_stein`: Σ's is that of
+    Sᵀ, whose transform is Bᵀ. With Bᵀ = U R Uᵀ (one real Schur form), B = (UJ)(J Rᵀ J)(UJ)ᵀ for the reversal
+    J, and J Rᵀ J is upper quasi-triangular again: one Schur form serves both solves (the descent on the exact
+    MSE needs both at every step). The eigenvalues of S are (1 + β)/(1 − β) over those β of R.
+    """
+    n = S.shape[0]
+    identity = np.eye(n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LinAlgWarning)
+        plus = lu_factor(S + identity, check_finite=False)
+    if not np.all(np.diag(plus[0])) or not np.all(np.isfinite(S)):
+        return None
+    B = lu_solve(plus, S - identity)
+    R, U = schur(B.T, output="real")
+    reversed_R, reversed_U = R[::-1, ::-1].T, U[:, ::-1]  # J Rᵀ J and U J
+    # X (a = S): C = 2 (Sᵀ + I)⁻¹ W (S + I)⁻¹, Bᵀ X + X B = −C.  Σ (a = Sᵀ): C' = 2 (S + I)⁻¹ V (Sᵀ + I)⁻¹.
+    C = 2.0 * lu_solve(plus, lu_solve(plus, W, trans=1).T, trans=1).T
+    C_sigma = 2.0 * lu_solve(plus, lu_solve(plus, V).T).T
+    try:
+        X = U @ _sylvester(R, R, U.T @ (-C) @ U) @ U.T
+        sigma = reversed_U @ _sylvester(reversed_R, reversed_R, reversed_U.T @ (-C_sigma) @ reversed_U) @ reversed_U.T
+    except _Unscaled:
+        return None
+    beta = np.linalg.eigvals(R) if n <= BLOCK else _quasi_triangular_eigenvalues(R)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        eigenvalues = (1 + beta) / (1 - beta)
+    return (sigma + sigma.T) / 2, (X + X.T) / 2, eigenvalues
+
+
+def _quasi_triangular_eigenvalues(R: Matrix) -> np.ndarray:
+    """The eigenvalues of a real quasi-triangular R from its 1×1 and 2×2 diagonal blocks."""
+    values, k, n = [], 0, R.shape[0]
+    while k < n:
+        if k + 1 < n and R[k + 1, k] != 0:
+            values.extend(np.linalg.eigvals(R[k : k + 2, k : k + 2]))
+            k += 2
+        else:
+            values.append(R[k, k])
+            k += 1
+    return np.asarray(values, dtype=complex)
+
+
 def _split(T: Matrix) -> int:
     """A cut near the middle of quasi-triangular T that does not split a 2×2 block."""
     k = T.shape[0] // 2
