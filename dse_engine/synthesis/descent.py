@@ -4,9 +4,12 @@
 the region where it is defined (for the MSE descent, ρ(S) ≥ the search's limit), and a starting point.
 
 - **Scaling**: the first inverse-Hessian estimate is the caller's ``metric`` (for the MSE, the block
-  metric of :func:`dse_engine.synthesis.variance_descent._metric`), else the identity rescaled after the
+  metric of :mod:`dse_engine.synthesis.variance_descent`), else the identity rescaled after the
   first step by sᵀy/yᵀy. On stiff plants the gains' entries span decades and the identity's steps are
   wrong by orders of magnitude: the metric makes the first steps of the right size.
+- **Memory**: the inverse-Hessian estimate is a dense matrix (BFGS) unless ``memory`` is given; then it is
+  the last ``memory`` steps' pairs (s, y) on top of the metric (L-BFGS, the two-loop recursion), and the
+  metric may be an operator (a callable v ↦ H₀v): with 10⁵ gains a dense estimate would take 80 GB.
 - **Line search**: a weak Wolfe step from the full quasi-Newton step, by bracketing and bisection (at most
   :data:`BACKTRACKS` trials); a trial point where f = ∞ (outside the region) is too long a step, so every
   iterate stays inside. The BFGS update is skipped when the curvature sᵀy is not positive.
@@ -24,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 Objective = Callable[[np.ndarray], tuple[float, np.ndarray]]
+Metric = np.ndarray | Callable[[np.ndarray], np.ndarray]  # H₀, dense or as an operator v ↦ H₀v
 
 TOLERANCE = 1e-6  # relative gradient norm at which the descent has converged
 BACKTRACKS = 40  # halvings of a step before the line search gives up (2⁻⁴⁰ ≈ 10⁻¹²)
@@ -90,11 +94,70 @@ def _wolfe_step(
     return best, spent
 
 
+class _DenseEstimate:
+    """BFGS's inverse-Hessian estimate as a dense matrix, from the metric (or the identity, rescaled once)."""
+
+    def __init__(self, metric: np.ndarray | None, size: int):
+        self.initial, self.size = metric, size
+        self.reset()
+
+    def reset(self) -> None:
+        self.inverse = self.initial.copy() if self.initial is not None else np.eye(self.size)
+        self.scaled = self.initial is not None  # the identity is rescaled after the first step
+
+    def direction(self, gradient: np.ndarray) -> np.ndarray:
+        return -self.inverse @ gradient
+
+    def update(self, s: np.ndarray, y: np.ndarray, curvature: float) -> None:
+        if not self.scaled:
+            self.inverse *= curvature / float(y @ y)
+            self.scaled = True
+        rho = 1.0 / curvature
+        Hy = self.inverse @ y
+        self.inverse += (rho * rho * float(y @ Hy) + rho) * np.outer(s, s) - rho * (np.outer(Hy, s) + np.outer(s, Hy))
+
+
+class _LimitedEstimate:
+    """L-BFGS: the last ``memory`` pairs (s, y) on top of H₀ (the metric, or the identity scaled by sᵀy/yᵀy)."""
+
+    def __init__(self, metric: Metric | None, memory: int):
+        if isinstance(metric, np.ndarray):
+            dense = metric
+            metric = lambda v: dense @ v  # noqa: E731
+        self.metric, self.memory = metric, memory
+        self.reset()
+
+    def reset(self) -> None:
+        self.pairs: list[tuple[np.ndarray, np.ndarray, float]] = []
+        self.gamma = 1.0
+
+    def _initial(self, v: np.ndarray) -> np.ndarray:
+        return self.metric(v) if self.metric is not None else self.gamma * v
+
+    def direction(self, gradient: np.ndarray) -> np.ndarray:
+        q, alphas = gradient.copy(), []
+        for s, y, rho in reversed(self.pairs):
+            alpha = rho * float(s @ q)
+            q -= alpha * y
+            alphas.append(alpha)
+        r = self._initial(q)
+        for (s, y, rho), alpha in zip(self.pairs, reversed(alphas), strict=True):
+            r += (alpha - rho * float(y @ r)) * s
+        return -r
+
+    def update(self, s: np.ndarray, y: np.ndarray, curvature: float) -> None:
+        self.pairs.append((s, y, 1.0 / curvature))
+        if len(self.pairs) > self.memory:
+            self.pairs.pop(0)
+        self.gamma = curvature / float(y @ y)
+
+
 def descend(
     objective: Objective,
     theta: np.ndarray,
     *,
-    metric: np.ndarray | None = None,
+    metric: Metric | None = None,
+    memory: int | None = None,
     tolerance: float = TOLERANCE,
     iterations: int = 500,
     evaluations: int = 5000,
@@ -102,17 +165,19 @@ def descend(
 ) -> DescentReport:
     """Minimise ``objective`` from ``theta`` (where it must be finite) by BFGS with a weak Wolfe line search.
 
-    ``metric`` is the first inverse-Hessian estimate (symmetric positive definite), the identity if None. The
-    best point met is returned, never one of higher value than the start.
+    ``metric`` is the first inverse-Hessian estimate (symmetric positive definite), the identity if None;
+    ``memory``: keep that many step pairs instead of a dense estimate (L-BFGS; ``metric`` may then be an
+    operator). The best point met is returned, never one of higher value than the start.
     """
     theta = np.array(theta, dtype=float)
     value, gradient = objective(theta)
     count = 1
     if not np.isfinite(value):
         raise ValueError("descend: the objective is not finite at the start")
-    start_value, initial = value, metric
-    inverse = metric.copy() if metric is not None else np.eye(theta.size)
-    scaled = metric is not None  # the identity is rescaled after the first step
+    if memory is None and metric is not None and not isinstance(metric, np.ndarray):
+        raise ValueError("descend: a metric given as an operator needs memory (L-BFGS)")
+    start_value = value
+    estimate = _DenseEstimate(metric, theta.size) if memory is None else _LimitedEstimate(metric, memory)
     reason, iteration, restarted = "iterations", 0, False
     while True:
         norm = relative_gradient_norm(theta, value, gradient)
@@ -125,11 +190,12 @@ def descend(
         if stop is not None and stop():
             reason = "stopped"
             break
-        direction = -inverse @ gradient
+        direction = estimate.direction(gradient)
         slope = float(gradient @ direction)
         if not slope < 0:  # the estimate lost positive definiteness to rounding: restart from the metric
-            inverse = initial.copy() if initial is not None else np.eye(theta.size)
-            direction, slope = -inverse @ gradient, -float(inverse @ gradient @ gradient)
+            estimate.reset()
+            direction = estimate.direction(gradient)
+            slope = float(gradient @ direction)
         accepted, spent = _wolfe_step(objective, theta, value, direction, slope, evaluations - count)
         count += spent
         if accepted is None:
@@ -140,8 +206,7 @@ def descend(
                 reason = "line search"
                 break
             restarted = True  # once: from the metric, whose steps are of the right scale
-            inverse = initial.copy() if initial is not None else np.eye(theta.size)
-            scaled = initial is not None
+            estimate.reset()
             continue
         restarted = False
         trial, trial_value, trial_gradient = accepted
@@ -150,12 +215,7 @@ def descend(
         iteration += 1
         curvature = float(s @ y)
         if curvature > 1e-12 * float(np.linalg.norm(s) * np.linalg.norm(y)):
-            if not scaled:
-                inverse *= curvature / float(y @ y)
-                scaled = True
-            rho = 1.0 / curvature
-            Hy = inverse @ y
-            inverse += (rho * rho * float(y @ Hy) + rho) * np.outer(s, s) - rho * (np.outer(Hy, s) + np.outer(s, Hy))
+            estimate.update(s, y, curvature)
     return DescentReport(
         theta=theta,
         value=value,

@@ -24,7 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
+from dse_engine.checks.evaluation import BLOCKED_STEIN_STATES
 from dse_engine.checks.performance import mse_bound, noise_covariance
+from dse_engine.checks.stein import stein_pair
 from dse_engine.checks.verification import (
     MIN_DECREASE,
     ErrorDynamics,
@@ -35,7 +37,7 @@ from dse_engine.checks.verification import (
 from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
-from dse_engine.synthesis.descent import TOLERANCE, DescentReport, descend
+from dse_engine.synthesis.descent import TOLERANCE, DescentReport, Metric, descend
 from dse_engine.synthesis.ladder import DESCENT_RADIUS
 from dse_engine.synthesis.structured_gains import StructuredGains
 
@@ -51,6 +53,10 @@ BELOW_RATE = 1 - 1e-4  # with options.rate the descent keeps ρ(S) < rate·BELOW
 LIMIT_BAND = 1e-4  # a ρ(S) within this fraction of the search's limit is at the limit
 FRACTIONS = (1.0, 0.999, 0.99, 0.9, 0.5)  # certify(): μ = ρ + f·(target − ρ)
 RATE_SLACK = 0.01  # certify(): how much looser an MSE bound may be to certify a rate below 1 as well
+# Up to this many gains θ, BFGS keeps a dense inverse-Hessian estimate (θ² floats: 128 MB here); beyond, L-BFGS
+# with MEMORY pairs on top of the block metric applied as an operator (20 nodes × 40 states: θ ≈ 67 000, 36 GB dense).
+DENSE_PARAMETERS = 4000
+MEMORY = 10
 
 
 def exact_mse_and_gradient(problem: Problem, gains: Gains) -> tuple[float, Gains] | None:
@@ -62,15 +68,32 @@ def exact_mse_and_gradient(problem: Problem, gains: Gains) -> tuple[float, Gains
     return value, vector.unpack(gradient)
 
 
-def _stein_pair(problem: Problem, gains: Gains, S: Matrix) -> tuple[Matrix, Matrix] | None:
-    """Σ_e = SΣ_eSᵀ + V and X = SᵀXS + I (ρ(S) < 1 assumed); None when either is not finite or tr Σ_e ≤ 0."""
+def _stein_pair(
+    problem: Problem, gains: Gains, S: Matrix, radius: float | None = None
+) -> tuple[Matrix, Matrix, float] | None:
+    """Σ_e = SΣ_eSᵀ + V, X = SᵀXS + I and ρ(S) (``radius``, if known); None when ρ(S) ≥ 1 (below
+    :data:`BLOCKED_STEIN_STATES`) or either solution is not finite or tr Σ_e ≤ 0. The solutions mean something
+    only where ρ(S) < 1, which the caller tests on the radius returned.
+
+    From :data:`BLOCKED_STEIN_STATES` on, both from one real Schur form (:func:`stein_pair`, which gives S's
+    eigenvalues as well: 3–4× faster than two of scipy's solves and an eigenvalue problem at N·n_x = 800).
+    """
+    V, identity = noise_covariance(problem, gains), np.eye(S.shape[0])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LinAlgWarning)
-        covariance = solve_discrete_lyapunov(S, noise_covariance(problem, gains))
-        adjoint = solve_discrete_lyapunov(S.T, np.eye(S.shape[0]))
+        pair = stein_pair(S, V, identity) if S.shape[0] >= BLOCKED_STEIN_STATES else None
+        if pair is not None:
+            covariance, adjoint, eigenvalues = pair
+            radius = float(np.max(np.abs(eigenvalues)))
+        else:
+            radius = _radius(S) if radius is None else radius
+            if not radius < 1:
+                return None
+            covariance = solve_discrete_lyapunov(S, V)
+            adjoint = solve_discrete_lyapunov(S.T, identity)
     covariance, adjoint = (covariance + covariance.T) / 2, (adjoint + adjoint.T) / 2
     finite = np.all(np.isfinite(covariance)) and np.all(np.isfinite(adjoint))
-    return (covariance, adjoint) if finite and np.trace(covariance) > 0 else None
+    return (covariance, adjoint, radius) if finite and np.trace(covariance) > 0 else None
 
 
 def _resolved(S: Matrix, X: Matrix, margin: float = 1.0) -> bool:
@@ -97,12 +120,13 @@ class _Objective:
         problem, n = self.problem, self.problem.n_states
         gains = self.vector.unpack(theta)
         S = self.vector.error_matrix(gains)
-        if not _radius(S) < self.limit:
+        radius = _radius(S) if S.shape[0] < BLOCKED_STEIN_STATES else None  # large: from the Stein solves' Schur form
+        if radius is not None and not radius < self.limit:
+            return np.inf, np.zeros_like(theta)  # no Stein solve outside the region
+        solutions = _stein_pair(problem, gains, S, radius)
+        if solutions is None or not solutions[2] < self.limit:
             return np.inf, np.zeros_like(theta)
-        solutions = _stein_pair(problem, gains, S)
-        if solutions is None:
-            return np.inf, np.zeros_like(theta)
-        covariance, adjoint = solutions
+        covariance, adjoint, _ = solutions
         if self.resolved and not _resolved(S, adjoint):
             return np.inf, np.zeros_like(theta)  # gains the independent check could not verify: outside the search
         value = float(np.trace(covariance))
@@ -116,23 +140,49 @@ class _Objective:
         return value, gradient
 
 
-def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> np.ndarray | None:
-    """An inverse Hessian estimate at θ for BFGS's first steps, block-diagonal by the rows of S.
+def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> Metric | None:
+    """An inverse Hessian estimate at θ for the descent's first steps, block-diagonal by the rows of S.
 
     Node i's gains K_i = (L_i, M_ij, …) move row i of S only, dS_i = dK_iE_i (E_i: C_i at block column i,
     +I at column j and −I at column i for each M_ij). With Σ_e and X held fixed, J changes to second
     order by tr(X_ii dK_i R_i dK_iᵀ), R_i = E_iΣ_eE_iᵀ + blkdiag(Σ_i, 0) (the second from dV): that
     is the Hessian block 2·X_ii ⊗ R_i in row-major order. Without it BFGS starts from the identity,
     whose scale is wrong by orders of magnitude where the gains are (G_b: entries up to 10⁴).
+
+    Up to :data:`DENSE_PARAMETERS` gains, the dense matrix (for BFGS); beyond, the same as an operator
+    (:class:`_BlockMetric`, for L-BFGS), whose blocks are never formed.
     """
-    n, N = problem.n_states, problem.n_nodes
     gains = vector.unpack(theta)
     solutions = _stein_pair(problem, gains, vector.error_matrix(gains))
     if solutions is None:
         return None
-    covariance, adjoint = solutions
-    offsets = np.cumsum([0] + [rows * columns for rows, columns in vector.shapes])
+    covariance, adjoint, _ = solutions
+    if theta.size > DENSE_PARAMETERS:
+        return _BlockMetric.of(_node_blocks(problem, vector, covariance, adjoint))
     inverse = np.zeros((theta.size, theta.size))
+    for index, adjoint_block, R in _node_blocks(problem, vector, covariance, adjoint):
+        block = 2 * np.kron(adjoint_block, R)
+        try:
+            block_inverse = np.linalg.inv((block + block.T) / 2)
+        except np.linalg.LinAlgError:
+            return None
+        inverse[np.ix_(index, index)] = (block_inverse + block_inverse.T) / 2
+    if not np.all(np.isfinite(inverse)):
+        return None
+    try:
+        np.linalg.cholesky(inverse)  # BFGS refuses an estimate that rounding left indefinite: then it starts from I
+    except np.linalg.LinAlgError:
+        return None
+    return inverse
+
+
+def _node_blocks(
+    problem: Problem, vector: StructuredGains, covariance: Matrix, adjoint: Matrix
+) -> list[tuple[np.ndarray, Matrix, Matrix]]:
+    """Per node i: the positions in θ of K_i's entries in row-major order, X_ii and R_i (:func:`_metric`)."""
+    n, N = problem.n_states, problem.n_nodes
+    offsets = np.cumsum([0] + [rows * columns for rows, columns in vector.shapes])
+    blocks = []
     for i, c in enumerate(problem.C):
         p, in_edges = c.shape[0], problem.in_edges[i]
         width = p + n * len(in_edges)
@@ -147,19 +197,43 @@ def _metric(problem: Problem, vector: StructuredGains, theta: np.ndarray) -> np.
                 columns[a] = np.concatenate([columns[a], offsets[N + k] + a * n + np.arange(n)])
         R = E @ covariance @ E.T
         R[:p, :p] += problem.noise.measurement[i]
-        block = 2 * np.kron(adjoint[i * n : (i + 1) * n, i * n : (i + 1) * n], R)
-        index = np.concatenate(columns)
-        try:
-            block_inverse = np.linalg.inv((block + block.T) / 2)
-        except np.linalg.LinAlgError:
-            return None
-        inverse[np.ix_(index, index)] = (block_inverse + block_inverse.T) / 2
+        blocks.append((np.concatenate(columns), adjoint[i * n : (i + 1) * n, i * n : (i + 1) * n], R))
+    return blocks
+
+
+class _BlockMetric:
+    """The block metric of :func:`_metric` as an operator: (2·X_ii ⊗ R_i)⁻¹ vec K_i = vec(½·X_ii⁻¹ K_i R_i⁻¹)
+    (row-major vec), node by node, from the Cholesky factors of X_ii (n × n) and R_i (in-degree·n + p square)."""
+
+    def __init__(self, nodes: list[tuple[np.ndarray, Matrix, Matrix]]):
+        self.nodes = nodes  # (positions in θ, X_ii⁻¹, R_i⁻¹) per node
+
+    @classmethod
+    def of(cls, blocks: list[tuple[np.ndarray, Matrix, Matrix]]) -> _BlockMetric | None:
+        nodes = []
+        for index, adjoint_block, R in blocks:
+            try:
+                inverses = [_spd_inverse(adjoint_block), _spd_inverse(R)]
+            except np.linalg.LinAlgError:
+                return None  # rounding left a block indefinite: the descent starts from the identity
+            nodes.append((index, *inverses))
+        return cls(nodes)
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(v)
+        for index, adjoint_inverse, R_inverse in self.nodes:
+            K = v[index].reshape(adjoint_inverse.shape[0], R_inverse.shape[0])
+            out[index] = (0.5 * adjoint_inverse @ K @ R_inverse).ravel()
+        return out
+
+
+def _spd_inverse(matrix: Matrix) -> Matrix:
+    """The inverse of a symmetric positive definite matrix, by its Cholesky factor (LinAlgError if it is not)."""
+    factor = np.linalg.cholesky((matrix + matrix.T) / 2)
+    inverse_factor = np.linalg.inv(factor)
+    inverse = inverse_factor.T @ inverse_factor
     if not np.all(np.isfinite(inverse)):
-        return None
-    try:
-        np.linalg.cholesky(inverse)  # BFGS refuses an estimate that rounding left indefinite: then it starts from I
-    except np.linalg.LinAlgError:
-        return None
+        raise np.linalg.LinAlgError("not finite")
     return inverse
 
 
@@ -230,6 +304,7 @@ def minimise_mse(
             objective.mse_and_gradient,
             theta,
             metric=_metric(problem, vector, theta),
+            memory=MEMORY if theta.size > DENSE_PARAMETERS else None,
             tolerance=tolerance,
             iterations=iterations,
             evaluations=evaluations,
