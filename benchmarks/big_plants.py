@@ -5,14 +5,17 @@
   also its own position; each agent receives its two neighbours' estimates. N = agents nodes, n_x = 2·agents.
 - ``relative_chain(agents)``: the same on a path (the ends have one neighbour), the first agent anchored: hop
   distances up to agents − 1.
-- ``coupled_tanks(nodes, tanks)``: a chain of ``tanks`` coupled first-order tanks (lightly stable, 2 states each),
-  node k measuring the levels of the tanks k·tanks/nodes … and receiving from its two chain neighbours.
+- ``coupled_chain(nodes, subsystems)``: a chain of ``subsystems`` lightly damped oscillators (2 states each:
+  position and velocity; unit masses, unit springs between neighbours and to the walls at both ends, damping
+  0.1), sampled by zero-order hold at h = 0.1 (every |λ(A)| within 1 % of 1); node k measures the positions of
+  its own contiguous share of the subsystems and receives from its two chain neighbours. n_x = 2·subsystems.
 Process and measurement noise I throughout.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import expm
 
 from dse_engine import DesignOptions, Problem, ProblemLimits
 from dse_engine.model.options import NoiseSpec
@@ -57,3 +60,25 @@ def relative_ring(agents: int, options: DesignOptions | None = None) -> Problem:
 def relative_chain(agents: int, options: DesignOptions | None = None) -> Problem:
     neighbours = [[j for j in (i - 1, i + 1) if 0 <= j < agents] for i in range(agents)]
     return _build(np.eye(DIMENSIONS * agents), _relative_measurements(agents, neighbours), neighbours, options)
+
+
+SPRING, DAMPING, SAMPLE_PERIOD = 1.0, 0.1, 0.1
+
+
+def coupled_chain(nodes: int, subsystems: int, options: DesignOptions | None = None) -> Problem:
+    if subsystems < nodes:
+        raise ValueError("coupled_chain: every node needs at least one subsystem to measure")
+    n = 2 * subsystems
+    stiffness = SPRING * (2 * np.eye(subsystems) - np.eye(subsystems, k=1) - np.eye(subsystems, k=-1))
+    continuous = np.block(
+        [[np.zeros((subsystems, subsystems)), np.eye(subsystems)], [-stiffness, -DAMPING * np.eye(subsystems)]]
+    )
+    A = expm(continuous * SAMPLE_PERIOD)  # states ordered (positions, velocities)
+    shares = np.array_split(np.arange(subsystems), nodes)
+    C = []
+    for share in shares:
+        c = np.zeros((len(share), n))
+        c[np.arange(len(share)), share] = 1.0
+        C.append(c)
+    neighbours = [[j for j in (i - 1, i + 1) if 0 <= j < nodes] for i in range(nodes)]
+    return _build(A, C, neighbours, options)

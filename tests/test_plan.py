@@ -20,7 +20,7 @@ from problems import ring_problem
 NOISE = {"process": 0.01, "measurement": 0.1}
 START = ["rate_retry", "continuation", "margin_retry", "scs_retry"]  # the robust start after the plain SDP
 PLAIN = ["block_diagonal", *START]
-MIN_VARIANCE = [*PLAIN, "min_variance", "min_variance_rescaled"]  # then the descent up to N·n_x = 100, else SCS
+MIN_VARIANCE = [*PLAIN, "min_variance", "min_variance_rescaled"]  # then the descent (SCS instead with lost messages)
 BISECTION = ["bisection", "bisection_retry"]
 CONDITIONAL = {"continuation", "margin_retry", "scs_retry", "bisection_retry", "min_variance_rescaled", "ccl"}
 
@@ -37,10 +37,16 @@ TABLE = {
     ("gb", "min_variance", "auto"): [*MIN_VARIANCE, "min_variance_descent"],
     ("ring400", "feasible", "auto"): ["factor_width", *PLAIN],
     ("ring400", "fastest", "auto"): ["rate_descent", *START, *BISECTION],  # no polish above N·n_x = 100
-    ("ring400", "min_variance", "auto"): [*MIN_VARIANCE, "min_variance_scs"],
+    # above N·n_x = 100: the fixed point first, the SDPs only if its gains do not verify
+    ("ring400", "min_variance", "auto"): ["blue_start", *MIN_VARIANCE, "min_variance_descent"],
     ("ring1000", "feasible", "auto"): ["factor_width"],
     ("ring1000", "fastest", "auto"): ["factor_width"],
-    ("ring1000", "min_variance", "auto"): ["factor_width_min_variance", "factor_width"],
+    ("ring1000", "min_variance", "auto"): [
+        "blue_start",
+        "factor_width_min_variance",
+        "factor_width",
+        "min_variance_descent",
+    ],
     ("gb", "feasible", "block_diagonal"): PLAIN,
     ("gb", "feasible", "full"): [*PLAIN, "lmi_start", "ccl"],
     ("gb", "feasible", "factor_width"): ["factor_width"],
@@ -148,13 +154,14 @@ def test_plan_imports_no_solver():
 def test_the_plan_as_a_document(problems):
     document = plan(problems["ring1000"], options("min_variance")).to_dict()
     assert document["stacked_states"] == 1000 and document["lyapunov"] == "auto"
-    assert document["rungs"][0] == {
+    assert document["rungs"][0]["program"] == "blue_start"
+    assert document["rungs"][1] == {
         "program": "factor_width_min_variance",
         "certificate": "factor_width",
-        "reason": document["rungs"][0]["reason"],
+        "reason": document["rungs"][1]["reason"],
         "stage": "factor_width",
     }
-    assert "N·n_x = 1000 > 400" in document["rungs"][0]["reason"]
+    assert "N·n_x = 1000 > 400" in document["rungs"][1]["reason"]
 
 
 def scalar_ring(n_nodes: int, options: DesignOptions | None = None) -> Problem:

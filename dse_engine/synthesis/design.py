@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 from dse_engine.checks.analysis import analyze
 from dse_engine.model.problem import DesignOptions, Problem
-from dse_engine.synthesis import algorithm, fastest, min_variance, robust_start, scalable
+from dse_engine.synthesis import algorithm, blue_start, fastest, min_variance, robust_start, scalable
 from dse_engine.synthesis.ladder import DesignLimits, Rung, plan
 from dse_engine.synthesis.result import DesignResult, Outcome
 from dse_engine.synthesis.run import DesignRun, IterationCallback, StopRequest
@@ -21,6 +21,7 @@ from dse_engine.synthesis.state import DesignState
 
 # The modules whose functions the rungs name ("<module>.<function>").
 STAGE_MODULES = {
+    "blue_start": blue_start,
     "robust_start": robust_start,
     "fastest": fastest,
     "min_variance": min_variance,

@@ -20,6 +20,10 @@ order, routing rule and size threshold lives here:
 - ``feasible`` otherwise: Algorithm 1 (full Q) where it is affordable (N·n_x ≤
   ``limits.max_full_stacked_states``), the block-diagonal design where not, or when asked for.
 
+- ``auto`` without lost messages or a required rate, ``min_variance`` from N·n_x = :data:`BLUE_FROM` and the default
+  design from N·n_x = :data:`FACTOR_WIDTH_FROM` with n_x ≥ :data:`BLUE_STATES_FROM`: first the fixed point of the
+  best linear unbiased combination (:mod:`dse_engine.synthesis.blue`, no SDP), kept if its gains verify; the SDPs
+  above only if they do not; then, for ``min_variance``, the descent on the exact MSE from what is kept.
 - with lost messages (options.link_loss, some p > 0): the lossy block-diagonal programs of every objective
   (full cone; no factor-width certificate, no Algorithm 1, no ρ(S) polish), each rung's reason saying so.
 
@@ -46,9 +50,19 @@ if TYPE_CHECKING:
 FACTOR_WIDTH_FROM = 100  # N·n_x from which auto tries the factor-width certificate first (feasible)
 COARSE_FROM = 100  # N·n_x from which one SDP takes tens of seconds (80 s on the 10×10 ring): at most 4 steps
 POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs eigenvectors of S per step)
-DESCENT_MAX_STACKED = 100  # N·n_x up to which min_variance descends the exact MSE (two Stein solves per step)
 DESCENT_ITERATIONS = 1500  # the MSE descent's budget: BFGS iterations, …
 DESCENT_EVALUATIONS = 10000  # … and evaluations of the MSE and its gradient (two Stein solves of size N·n_x each)
+# Above N·n_x = 100 an evaluation costs about (N·n_x)³ flops several times over (one real Schur form, products):
+# the budget of evaluations is DESCENT_WORK / (N·n_x)³, at most DESCENT_EVALUATIONS (about 70 at N·n_x = 800).
+DESCENT_WORK = 3.6e10
+# From this N·n_x on, min_variance (lossless, no required rate, lyapunov auto) starts from the fixed point of the
+# best linear unbiased combination (no SDP; synthesis/blue.py) and runs an SDP only if its gains do not verify:
+# the block-diagonal min-variance SDP passes 9 GB at N·n_x = 200.
+BLUE_FROM = 101
+# The default design does the same from FACTOR_WIDTH_FROM on where the nodes carry this many states or more: the
+# factor-width SDP's blocks are 2·n_x square, and at 20 nodes × 40 states it passed 12 GB.
+BLUE_STATES_FROM = 20
+BLUE_ITERATIONS = 3000  # the recursion's budget (it converged within 50–130 steps on relative-measurement rings)
 DESCENT_TOLERANCE = 1e-6  # its stopping rule: the relative gradient norm ‖∇J‖·‖θ‖/J
 # ρ(S) the MSE descent may reach unless its start is above (variance_descent), in order: where the gains at the
 # first fail the independent verification (X − SᵀXS ⪰ δI not resolved in floating point), the descent is run
@@ -102,11 +116,13 @@ class Program(StrEnum):
     CCL = "ccl"
     FACTOR_WIDTH = "factor_width"
     FACTOR_WIDTH_MIN_VARIANCE = "factor_width_min_variance"
+    BLUE_START = "blue_start"
 
 
 class Stage(StrEnum):
     """A run of rungs toward one kind of answer; a stage's rungs are consecutive in the plan."""
 
+    BLUE = "blue_start"  # the best linear unbiased combination's fixed point (dse_engine.synthesis.blue_start)
     FACTOR_WIDTH = "factor_width"  # the block factor-width-two certificate (dse_engine.synthesis.scalable)
     FEASIBLE = "feasible"  # the robust start alone (dse_engine.synthesis.robust_start)
     FASTEST = "fastest"  # dse_engine.synthesis.fastest
@@ -116,6 +132,7 @@ class Stage(StrEnum):
 
 # The result's ``start`` once a rung of the stage runs (Algorithm 1 names its own: block_diagonal or lmi).
 STAGE_START: dict[Stage, str] = {
+    Stage.BLUE: "blue_start",
     Stage.FACTOR_WIDTH: "factor_width",
     Stage.FEASIBLE: "block_diagonal",
     Stage.FASTEST: "block_diagonal",
@@ -157,6 +174,11 @@ def started(state: DesignState) -> bool:
 def no_min_variance_design(state: DesignState) -> bool:
     """A start is kept but no min-variance SDP has given a verified design yet."""
     return state.kept is not None and not state.min_variance_found
+
+
+def started_without_min_variance_design(state: DesignState) -> bool:
+    """The robust start gave the kept point and no min-variance SDP has given a verified design yet."""
+    return started(state) and not state.min_variance_found
 
 
 def _run_by_an_earlier_rung(state: DesignState) -> bool:
@@ -260,7 +282,7 @@ def plan(problem: Problem, options: DesignOptions | None = None, limits: DesignL
         raise ProblemError(errors)
     rungs: list[Rung] = []
     for stage in _stages(problem, limits):
-        rungs.extend(_STAGE_RUNGS[stage](problem, limits, bool(rungs)))
+        rungs.extend(_STAGE_RUNGS[stage](problem, limits, rungs[-1].stage if rungs else None))
     if problem.loses_messages:
         rungs = [replace(rung, reason=rung.reason + LOSSY_REASON) for rung in rungs]
     _check_executable(rungs)
@@ -290,11 +312,18 @@ def _stages(problem: Problem, limits: DesignLimits) -> tuple[Stage, ...]:
         return (Stage.FACTOR_WIDTH,)
     first: tuple[Stage, ...] = ()
     if options.lyapunov == "auto":
+        if blue_first(problem):
+            first = (Stage.BLUE,)  # then the SDPs as below, each only if nothing is kept
         if stacked > limits.max_block_diagonal_stacked_states:
-            return (Stage.FACTOR_WIDTH,)  # no other program is affordable
+            # no other SDP is affordable; min_variance's descent follows what the first stages kept
+            return (
+                *first,
+                Stage.FACTOR_WIDTH,
+                *((Stage.MIN_VARIANCE,) if first and options.objective == "min_variance" else ()),
+            )
         # fastest and min_variance run on the less conservative block-diagonal programs wherever those are affordable.
         if options.objective == "feasible" and stacked >= FACTOR_WIDTH_FROM:
-            first = (Stage.FACTOR_WIDTH,)
+            first = (*first, Stage.FACTOR_WIDTH)
     if options.objective == "fastest":
         return (*first, Stage.FASTEST)
     if options.objective == "min_variance":
@@ -303,6 +332,24 @@ def _stages(problem: Problem, limits: DesignLimits) -> tuple[Stage, ...]:
     if options.rate is not None or options.lyapunov == "block_diagonal" or not affordable:
         return (*first, Stage.FEASIBLE)
     return (*first, Stage.ALGORITHM_1)
+
+
+def blue_first(problem: Problem) -> bool:
+    """Whether the plan starts from the best linear unbiased combination's fixed point (lyapunov auto): for
+    min_variance from N·n_x = :data:`BLUE_FROM` on, for the default design from :data:`FACTOR_WIDTH_FROM` on
+    with at least :data:`BLUE_STATES_FROM` states; without lost messages or a required rate (the recursion knows
+    neither)."""
+    options, stacked = problem.options, problem.stacked_states
+    if problem.loses_messages or options.rate is not None or options.objective == "fastest":
+        return False
+    if options.objective == "min_variance":
+        return stacked >= BLUE_FROM
+    return stacked >= FACTOR_WIDTH_FROM and problem.n_states >= BLUE_STATES_FROM
+
+
+def descent_evaluations(stacked_states: int) -> int:
+    """The MSE descent's budget of evaluations at this N·n_x (:data:`DESCENT_WORK`)."""
+    return int(min(DESCENT_EVALUATIONS, max(10, DESCENT_WORK / stacked_states**3)))
 
 
 def bisection_bracket(stacked_states: int) -> tuple[float, int]:
@@ -359,11 +406,49 @@ def _robust_start(stage: Stage, target: float, accept_plain: bool, after: str) -
     return rungs
 
 
-def _after(previous: bool) -> str:
-    return "if the factor-width certificate gave no verified gains: " if previous else ""
+_AFTER = {
+    Stage.FACTOR_WIDTH: "if the factor-width certificate gave no verified gains: ",
+    Stage.BLUE: "if the fixed point gave no verified gains: ",
+}
 
 
-def _factor_width(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
+def _after(previous: Stage | None) -> str:
+    """How a stage's first rungs say that they run only when the stage before gave nothing."""
+    return _AFTER.get(previous, "")
+
+
+def _blue(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
+    noise = "the problem's noise" if problem.noise is not None else "unit noise (Σ_w = I, Σ_i = I)"
+    why = (
+        f"N·n_x ≥ {BLUE_FROM}"
+        if problem.options.objective == "min_variance"
+        else f"N·n_x ≥ {FACTOR_WIDTH_FROM} with n_x ≥ {BLUE_STATES_FROM}"
+    )
+    return [
+        Rung(
+            Program.BLUE_START,
+            "full",
+            "the fixed point of the best linear unbiased combination at each node (a steady-state distributed"
+            f" Kalman filter's covariance recursion, with {noise}; no SDP), at most {BLUE_ITERATIONS} steps; its"
+            f" gains kept if they pass the independent verification, with its Stein solution as Q ({why})",
+            Stage.BLUE,
+            "blue_start.fixed_point_start",
+            settings=MappingProxyType({"iterations": BLUE_ITERATIONS}),
+        )
+    ]
+
+
+def _factor_width(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
+    rungs = _factor_width_rungs(problem, limits)
+    if previous is None:
+        return rungs
+    first, *rest = rungs  # the first says when the stage runs; the others' reasons say their own conditions
+    return [replace(first, reason=_after(previous) + first.reason, when=nothing_kept)] + [
+        replace(rung, when=nothing_kept) for rung in rest
+    ]
+
+
+def _factor_width_rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
     objective, stacked = problem.options.objective, problem.stacked_states
     if problem.options.lyapunov == "factor_width":
         why = "options.lyapunov 'factor_width'"
@@ -415,11 +500,11 @@ def _factor_width(problem: Problem, limits: DesignLimits, previous: bool) -> lis
     ]
 
 
-def _feasible(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
+def _feasible(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
     return _robust_start(Stage.FEASIBLE, problem.options.rate or 1.0, True, _after(previous))
 
 
-def _fastest(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
+def _fastest(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
     stacked, lossless = problem.stacked_states, not problem.loses_messages
     tolerance, steps = bisection_bracket(stacked)
     bracket = MappingProxyType({"tolerance": tolerance, "steps": steps})
@@ -486,50 +571,11 @@ def _fastest(problem: Problem, limits: DesignLimits, previous: bool) -> list[Run
     return rungs
 
 
-def _min_variance(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
-    rungs = _robust_start(Stage.MIN_VARIANCE, problem.options.rate or 1.0, True, _after(previous))
-    descent = not problem.loses_messages and problem.stacked_states <= DESCENT_MAX_STACKED
-    # the SDP that the descent follows stops early (its start is a candidate anyway); else the solver's default
-    iterations = MIN_VARIANCE_ITERATIONS if descent else None
-    reason = "the min-variance SDP (the robust start's design stays a candidate; the lower exact MSE is kept)"
-    action = "min_variance.min_variance_sdp"
-    rungs += [
-        Rung(
-            Program.MIN_VARIANCE,
-            "block_diagonal",
-            reason,
-            Stage.MIN_VARIANCE,
-            action,
-            kept,
-            settings=MappingProxyType({"solver": "CLARABEL", "rescaled": False, "max_iterations": iterations}),
-        ),
-        Rung(
-            Program.MIN_VARIANCE_RESCALED,
-            "block_diagonal",
-            "if it gave no verified design: the same, rescaled by the start's Q",
-            Stage.MIN_VARIANCE,
-            action,
-            no_min_variance_design,
-            settings=MappingProxyType({"solver": "CLARABEL", "rescaled": True, "max_iterations": iterations}),
-        ),
-    ]
-    if not descent:
-        # the descent lowers the MSE without loss, not the lossy MSE options.link_loss asks for
-        why = "lost messages" if problem.loses_messages else f"N·n_x > {DESCENT_MAX_STACKED}"
-        what = f"if still none: the same with SCS ({why}: no descent on the exact MSE)"
-        scs = MappingProxyType({"solver": "SCS", "rescaled": False, "max_iterations": None})
-        return [
-            *rungs,
-            Rung(
-                Program.MIN_VARIANCE_SCS,
-                "block_diagonal",
-                what,
-                Stage.MIN_VARIANCE,
-                action,
-                no_min_variance_design,
-                settings=scs,
-            ),
-        ]
+def _min_variance(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
+    lossless, stacked = not problem.loses_messages, problem.stacked_states
+    rungs = [] if previous is Stage.FACTOR_WIDTH else _min_variance_sdps(problem, previous)
+    if not lossless:
+        return rungs  # the descent lowers the MSE without loss, not the lossy MSE options.link_loss asks for
     rate = problem.options.rate
     keeps = (
         f"ρ(S) < {rate:g}, certified"
@@ -539,15 +585,16 @@ def _min_variance(problem: Problem, limits: DesignLimits, previous: bool) -> lis
             " verification"
         )
     )
+    evaluations = descent_evaluations(stacked)
     budget = MappingProxyType(
-        {"iterations": DESCENT_ITERATIONS, "evaluations": DESCENT_EVALUATIONS, "tolerance": DESCENT_TOLERANCE}
+        {"iterations": DESCENT_ITERATIONS, "evaluations": evaluations, "tolerance": DESCENT_TOLERANCE}
     )
     what = (
-        f"BFGS on the exact MSE over the structured gains from the kept design (N·n_x ≤ {DESCENT_MAX_STACKED},"
-        f" {keeps}; in place of the SCS retry): a Wolfe line search keeps every iterate inside and its Stein"
+        f"BFGS (L-BFGS where the gains are too many for a dense estimate) on the exact MSE over the structured gains"
+        f" from the kept design ({keeps}): a Wolfe line search keeps every iterate inside and its Stein"
         " certificate resolved in floating point; it stops at"
         f" a relative gradient norm ≤ {DESCENT_TOLERANCE:g} or after {DESCENT_ITERATIONS} iterations /"
-        f" {DESCENT_EVALUATIONS} evaluations (two Stein solves each); kept if the gains verify and lower the exact"
+        f" {evaluations} evaluations (two Stein solves each); kept if the gains verify and lower the exact"
         + (
             " MSE and a full Q certifies the rate"
             if rate is not None
@@ -568,7 +615,52 @@ def _min_variance(problem: Problem, limits: DesignLimits, previous: bool) -> lis
     ]
 
 
-def _algorithm_1(problem: Problem, limits: DesignLimits, previous: bool) -> list[Rung]:
+def _min_variance_sdps(problem: Problem, previous: Stage | None) -> list[Rung]:
+    """The robust start and the min-variance SDPs; after the fixed point, only if its gains did not verify."""
+    lossless, after_blue = not problem.loses_messages, previous is Stage.BLUE
+    rungs = _robust_start(Stage.MIN_VARIANCE, problem.options.rate or 1.0, True, _after(previous))
+    # the SDP that a full descent follows stops early (its start is a candidate anyway); else the solver's default
+    iterations = MIN_VARIANCE_ITERATIONS if lossless and problem.stacked_states <= COARSE_FROM else None
+    reason = "the min-variance SDP (the robust start's design stays a candidate; the lower exact MSE is kept)"
+    action = "min_variance.min_variance_sdp"
+    rungs += [
+        Rung(
+            Program.MIN_VARIANCE,
+            "block_diagonal",
+            ("if the robust start ran: " if after_blue else "") + reason,
+            Stage.MIN_VARIANCE,
+            action,
+            started if after_blue else kept,
+            settings=MappingProxyType({"solver": "CLARABEL", "rescaled": False, "max_iterations": iterations}),
+        ),
+        Rung(
+            Program.MIN_VARIANCE_RESCALED,
+            "block_diagonal",
+            "if it gave no verified design: the same, rescaled by the start's Q",
+            Stage.MIN_VARIANCE,
+            action,
+            started_without_min_variance_design if after_blue else no_min_variance_design,
+            settings=MappingProxyType({"solver": "CLARABEL", "rescaled": True, "max_iterations": iterations}),
+        ),
+    ]
+    if lossless:
+        return rungs
+    scs = MappingProxyType({"solver": "SCS", "rescaled": False, "max_iterations": None})
+    return [
+        *rungs,
+        Rung(
+            Program.MIN_VARIANCE_SCS,
+            "block_diagonal",
+            "if still none: the same with SCS (lost messages: no descent on the exact MSE)",
+            Stage.MIN_VARIANCE,
+            action,
+            no_min_variance_design,
+            settings=scs,
+        ),
+    ]
+
+
+def _algorithm_1(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
     rungs: list[Rung] = []
     lmi = "the starting LMI (iter_LMI) of Algorithm 1, as in the paper"
     if problem.options.start == "block_diagonal":
@@ -590,6 +682,7 @@ def _algorithm_1(problem: Problem, limits: DesignLimits, previous: bool) -> list
 
 
 _STAGE_RUNGS = {
+    Stage.BLUE: _blue,
     Stage.FACTOR_WIDTH: _factor_width,
     Stage.FEASIBLE: _feasible,
     Stage.FASTEST: _fastest,

@@ -16,7 +16,7 @@ import numpy as np
 from dse_engine.checks.loss import certified_mean_square_rate, mean_square_refusal
 from dse_engine.checks.verification import GainsCheck, certified_rate, error_dynamics, verify_gains
 from dse_engine.synthesis.block_program import BlockProgram
-from dse_engine.synthesis.ladder import DESCENT_RADII, Program, Rung
+from dse_engine.synthesis.ladder import COARSE_FROM, DESCENT_RADII, Program, Rung
 from dse_engine.synthesis.rate import node_scalings
 from dse_engine.synthesis.run import DesignRun, Step
 from dse_engine.synthesis.solver import Iterate, SolveReport
@@ -84,7 +84,9 @@ def _descended_design(
     lower = after < before * (1 - DESCENT_GAIN)
     Q = None
     if descended.passed and lower and dynamics.spectral_radius < (rate or 1.0):
-        Q = certify(problem, dynamics, rate, descended.stein)
+        # above COARSE_FROM without a rate, the verification's X at once: certify()'s search solves five more
+        large = rate is None and problem.stacked_states > COARSE_FROM
+        Q = descended.stein if large else certify(problem, dynamics, rate, descended.stein)
         if Q is None and rate is None:
             Q = descended.stein  # passed the independent check: a Lyapunov matrix of S
     point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=found.gains) if Q is not None else None

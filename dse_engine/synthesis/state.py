@@ -77,10 +77,11 @@ class DesignState:
         return self.run.problem
 
     def enter(self, rung: Rung) -> None:
-        """``rung`` runs now: the rows it records must be its own (:meth:`DesignRun.record`)."""
+        """``rung`` runs now: the rows it records must be its own (:meth:`DesignRun.record`). A stage entered
+        while nothing is kept names the result's start; one entered later improves on the kept design."""
         if rung.stage is not self.stage:
             self.stage = rung.stage
-            if rung.stage in STAGE_START:
+            if rung.stage in STAGE_START and self.kept is None:
                 self.run.start = STAGE_START[rung.stage]
         self.run.rung = rung
 
