@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import os
-from dataclasses import fields
+from dataclasses import fields, replace
 from functools import lru_cache
 from ipaddress import IPv4Network, IPv6Network, ip_network
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from dse_engine import DesignLimits, ProblemLimits, StochasticLimits
+from dse_engine.model.limits import machine_memory_mb
 
 _ENGINE_LIMITS = ProblemLimits()
 _ENGINE_DESIGN_LIMITS = DesignLimits()
@@ -23,6 +24,19 @@ def _cores() -> int:
     return os.cpu_count() or 1
 
 
+# The private writable memory (VmData) a worker process holds before its first design: its imports (numpy, scipy,
+# cvxpy) and thread stacks leave 213–295 MB, and the first small design (the paper's G_b) 259–339 MB, measured with
+# 1 and 2 BLAS threads. It counts against the worker's cap (DSE_WORKER_MEMORY_MB), so a design plans for the rest.
+WORKER_BASELINE_MB = 350
+SMALLEST_WORKER_MEMORY_MB = 512  # the baseline, and room for a small design
+
+
+def _worker_share(settings: dict[str, Any]) -> int:
+    """Three quarters of the machine's memory, shared among the workers: the rest is the server's, the database's
+    and the operating system's."""
+    return max(SMALLEST_WORKER_MEMORY_MB, int(0.75 * machine_memory_mb() / settings["workers"]))
+
+
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="DSE_", extra="ignore")
 
@@ -31,6 +45,22 @@ class Settings(BaseSettings):
         description="SQLAlchemy URL; the default is a SQLite file in the working directory.",
     )
     workers: int = Field(default_factory=_cores, ge=1, description="Designs solved at once, one process each.")
+    worker_memory_mb: int = Field(
+        default_factory=_worker_share,
+        ge=SMALLEST_WORKER_MEMORY_MB,
+        description="The most memory one worker process may hold, in MB: its private writable memory (heap, arrays,"
+        " thread stacks; RLIMIT_DATA) is capped there, about 350 MB of it taken before its first design. A design"
+        " that needs more ends failed, saying so, and the worker goes on with the next one; the machine, the API and"
+        " the other designs carry on. Default: three quarters of the machine's memory shared among DSE_WORKERS, at"
+        " least 512.",
+    )
+    design_memory_mb: int | None = Field(
+        None,
+        ge=1,
+        description="The memory each design plans for, in MB: the design's planner does not run a rung estimated"
+        " above it. Default: DSE_WORKER_MEMORY_MB less the 350 MB a worker holds before its first design. The"
+        " worker that runs a design applies its own value, not that of the server that accepted it.",
+    )
     worker_blas_threads: int | None = Field(
         None,
         ge=1,
@@ -168,9 +198,18 @@ class Settings(BaseSettings):
         return self._engine_limits(ProblemLimits)
 
     @property
+    def design_budget_mb(self) -> int:
+        """The memory each design plans for (DSE_DESIGN_MEMORY_MB, else what the worker's cap leaves)."""
+        if self.design_memory_mb is not None:
+            return self.design_memory_mb
+        # The baseline is a fixed cost of the process, not a share of it: a fraction of the cap would leave a small
+        # worker less than its baseline and keep gigabytes unplanned on a large one.
+        return max(self.worker_memory_mb // 4, self.worker_memory_mb - WORKER_BASELINE_MB)
+
+    @property
     def design_limits(self) -> DesignLimits:
         """Where each program stops being affordable: what a design is refused for, and how ``auto`` routes."""
-        return self._engine_limits(DesignLimits)
+        return replace(self._engine_limits(DesignLimits), memory_budget_mb=self.design_budget_mb)
 
     def _engine_limits(self, kind: type[_Limits]) -> _Limits:
         # A limit the engine adds before these settings name it keeps the engine's default.
