@@ -2,7 +2,9 @@
 
 Every ``heartbeat_seconds`` the supervisor
 1. requeues the design of a worker process that died and starts a new process
-   in its place,
+   in its place; a worker killed by a signal (the out-of-memory killer's SIGKILL,
+   a native library's abort at the memory cap, a crash) fails its design instead,
+   since running it again would most likely end the same way,
 2. renews the heartbeat of the designs its live workers are running, and
 3. requeues designs whose heartbeat is older than ``lease_seconds``: they were
    left ``running`` by a server that is gone (killed, or its machine lost).
@@ -14,6 +16,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import signal
 import threading
 import uuid
 from dataclasses import dataclass
@@ -28,6 +31,28 @@ from service.jobs.worker import worker_main
 logger = logging.getLogger(__name__)
 
 BLAS_THREADS = "OPENBLAS_NUM_THREADS"
+
+
+# Deaths by these signals are a deliberate stop from outside, not the design's doing: its design runs again.
+STOP_SIGNALS = frozenset({signal.SIGTERM, signal.SIGINT, signal.SIGHUP})
+
+
+def killed_by(number: int, memory_mb: int) -> str:
+    """Why a worker killed by signal ``number`` stopped (the ``reason`` of its design's failure)."""
+    try:
+        name = signal.Signals(number).name
+    except ValueError:
+        name = f"signal {number}"
+    if number == signal.SIGKILL:
+        cause = "SIGKILL, usually the kernel's out-of-memory killer"
+    elif number == signal.SIGABRT:
+        cause = (
+            "SIGABRT: native code aborted, as the solvers do when an allocation fails at this worker's memory"
+            f" budget of {memory_mb} MB (DSE_WORKER_MEMORY_MB)"
+        )
+    else:
+        cause = f"{name}, a crash in native code"
+    return f"its worker process was killed by signal {number} ({cause}) while it ran this design"
 
 
 def worker_blas_threads(settings: Settings, environment: dict[str, str], cores: int) -> int | None:
@@ -110,6 +135,8 @@ class WorkerPool(Backend):
                 self.settings.database_url,
                 worker_id,
                 self.settings.poll_seconds,
+                self.settings.worker_memory_mb,
+                self.settings.design_budget_mb,
             ),
             name=f"dse-worker-{index}",
             daemon=True,
@@ -122,12 +149,15 @@ class WorkerPool(Backend):
             for index, slot in enumerate(self._slots):
                 if slot.process.is_alive():
                     continue
-                reason = f"its worker process exited with code {slot.process.exitcode}"
+                exitcode = slot.process.exitcode
+                max_attempts = self.settings.max_attempts
+                if exitcode is not None and exitcode < 0 and -exitcode not in STOP_SIGNALS:
+                    reason = killed_by(-exitcode, self.settings.worker_memory_mb)
+                    max_attempts = 1  # a design that ends its worker is not run again
+                else:
+                    reason = f"its worker process exited with code {exitcode}"
                 requeued = self.designs.requeue_abandoned(
-                    utc_now(),
-                    reason,
-                    worker_ids=[slot.worker_id],
-                    max_attempts=self.settings.max_attempts,
+                    utc_now(), reason, worker_ids=[slot.worker_id], max_attempts=max_attempts
                 )
                 logger.error("worker %s died (%s); designs %s released", slot.worker_id, reason, requeued)
                 self._slots[index] = self._spawn(index)

@@ -6,13 +6,16 @@ belongs to the worker only while the design is still ``running`` in the attempt
 it claimed: every write checks that, and a worker whose run was taken away (the
 design was requeued after its lease expired) drops its result. A worker knows only
 the database: the limits a design routes under come with its claim, as the server
-that accepted it stored them (:func:`service.store.problems.run_limits`).
+that accepted it stored them (:func:`service.store.problems.run_limits`), but for the memory: the worker's own
+cap holds its process (:func:`cap_memory`) and its own budget is what the design plans for.
 """
 
 from __future__ import annotations
 
+import gc
 import logging
 import multiprocessing
+import resource
 import signal
 import time
 from collections.abc import Callable
@@ -30,8 +33,51 @@ class Interrupted(Exception):
     """The server has died; the run is left for the next server to requeue."""
 
 
-def worker_main(database_url: str, worker_id: str, poll_seconds: float) -> None:
-    """Entry point of a worker process: run designs until terminated or the server dies."""
+def cap_memory(memory_mb: int) -> None:
+    """Cap this process's private writable memory at ``memory_mb``: past it an allocation fails (MemoryError in
+    numpy; the native solvers abort the process) instead of the machine running out.
+
+    RLIMIT_DATA (heap, anonymous mappings and thread stacks since Linux 4.7), not RLIMIT_AS: a worker after its
+    imports measured VmData 213–295 MB but VmSize 402–483 MB, and after a first small design VmData 259–339 MB but
+    VmSize 574–654 MB, with 1–2 BLAS threads. VmSize also counts shared libraries and the address space that each
+    thread's malloc arena reserves without using it (64 MB a thread), so an address-space cap would have to allow
+    for a baseline that grows with the threads of BLAS and the solvers; the data cap counts what a design's arrays
+    take. A min_variance SDP at N·n_x = 200 (about 9 GB unbounded) stops at a 1024 MB data cap within seconds.
+    """
+    cap = memory_mb * 2**20
+    _, hard = resource.getrlimit(resource.RLIMIT_DATA)
+    if hard != resource.RLIM_INFINITY:
+        cap = min(cap, hard)  # a lower cap set from outside (ulimit, a container's) is kept
+    resource.setrlimit(resource.RLIMIT_DATA, (cap, cap))
+
+
+def out_of_memory(memory_mb: int | None) -> str:
+    """Why a design that ran out of memory failed; ``memory_mb`` is the worker's cap, None where it is not ours."""
+    budget = (
+        f"this worker's budget of {memory_mb} MB (DSE_WORKER_MEMORY_MB)"
+        if memory_mb is not None
+        else "what its process could allocate"
+    )
+    return (
+        f"The design needed more memory than {budget}; it was stopped there, and running it again would stop"
+        " at the same place. Give the workers more memory (fewer DSE_WORKERS, or a larger DSE_WORKER_MEMORY_MB on a"
+        " machine that has it), or design a smaller problem."
+    )
+
+
+def worker_main(
+    database_url: str,
+    worker_id: str,
+    poll_seconds: float,
+    memory_mb: int | None = None,
+    design_memory_mb: int | None = None,
+) -> None:
+    """Entry point of a worker process: run designs until terminated or the server dies.
+
+    ``memory_mb`` caps the process (:func:`cap_memory`); ``design_memory_mb`` is what each design plans for.
+    """
+    if memory_mb is not None:
+        cap_memory(memory_mb)
     # Ctrl-C in a terminal reaches the whole process group; the server decides when
     # its workers stop (it terminates them and requeues what they were running).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -51,7 +97,7 @@ def worker_main(database_url: str, worker_id: str, poll_seconds: float) -> None:
                 time.sleep(poll_seconds)
                 continue
             try:
-                run_claimed(designs, claim, interrupted)
+                run_claimed(designs, claim, interrupted, memory_mb, design_memory_mb)
             except Interrupted:
                 logger.info("design %s: interrupted in attempt %s", claim.design_id, claim.attempt)
                 break
@@ -61,9 +107,17 @@ def worker_main(database_url: str, worker_id: str, poll_seconds: float) -> None:
         database.dispose()
 
 
-def run_claimed(designs: DesignStore, claim: Claim, interrupted: Callable[[], bool]) -> None:
+def run_claimed(
+    designs: DesignStore,
+    claim: Claim,
+    interrupted: Callable[[], bool],
+    memory_mb: int | None = None,
+    design_memory_mb: int | None = None,
+) -> None:
     """Run one claimed design to its end and record how it ended.
 
+    ``memory_mb`` is the process's memory cap, named when the design runs out of memory; ``design_memory_mb``
+    the budget it plans for (None: the engine's default on this machine).
     Raises :class:`Interrupted` when the server has died, and :class:`TransitionError`
     when the run no longer belongs to this worker; in both cases nothing more is written.
     """
@@ -80,15 +134,25 @@ def run_claimed(designs: DesignStore, claim: Claim, interrupted: Callable[[], bo
             problem,
             on_iteration=lambda record: designs.record(claim, record, utc_now()),
             should_stop=should_stop,
-            limits=run_limits(problem, claim.limits),  # the server's, when the design was submitted
+            # the server's, when the design was submitted; the memory budget is this worker's
+            limits=run_limits(problem, claim.limits, design_memory_mb),
         )
     except (Interrupted, TransitionError):
         raise
+    except MemoryError:
+        # Nothing is formatted or logged here: the traceback holds the frames, and with them the arrays, of the
+        # numerics that ran out. They are freed when this clause ends, before the failure is written.
+        result = None
     except Exception as error:
         # The engine reports numerical trouble as an outcome, so anything raised is a
         # bug that running the design again would only repeat.
         logger.exception("design %s: attempt %s raised", claim.design_id, claim.attempt)
         designs.fail(claim, f"{type(error).__name__}: {error}", utc_now())
+        return
+    if result is None:
+        gc.collect()
+        logger.error("design %s: attempt %s ran out of memory (cap %s MB)", claim.design_id, claim.attempt, memory_mb)
+        designs.fail(claim, out_of_memory(memory_mb), utc_now())
         return
     designs.finish(claim, problem, result, utc_now())
     logger.info("design %s: %s (%s)", claim.design_id, result.outcome.value, result.message)

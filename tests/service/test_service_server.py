@@ -61,16 +61,18 @@ def test_a_design_running_when_the_server_is_killed_completes_after_restart(star
     assert [row["index"] for row in history["iterations"]] == list(range(INTERRUPTED_ITERATIONS + 1))
 
 
-def test_a_worker_killed_mid_design_is_replaced_and_the_design_runs_again(start_server) -> None:
+def test_a_worker_stopped_mid_design_is_replaced_and_the_design_runs_again(start_server) -> None:
+    """SIGTERM from outside (an operator, a supervisor) is no fault of the design's; a worker killed by another
+    signal fails its design (test_service_memory.py)."""
     server = start_server(workers=1)
     design_id = server.client.post("/designs", json=stubborn(INTERRUPTED_ITERATIONS)).json()["id"]
     wait_iterating(server.client, design_id)
     (worker,) = workers(server)
-    os.kill(worker, signal.SIGKILL)
+    os.kill(worker, signal.SIGTERM)
 
     done = wait_status(server.client, design_id, "succeeded", "failed")
     assert done["status"] == "succeeded" and done["attempt"] == 2
-    assert f"exited with code {-signal.SIGKILL}" in done["error"]
+    assert f"exited with code {-signal.SIGTERM}" in done["error"]
     assert server.client.get("/ready").json()["workers_alive"] == 1
 
 
