@@ -57,6 +57,7 @@ def capped(server, count: int) -> bool:
     return data_caps(server) == [str(WORKER_MEMORY_MB * 2**20)] * count
 
 
+@pytest.mark.slow  # designs the paper's G_b beside it
 def test_a_design_over_the_worker_memory_fails_and_the_server_carries_on(start_server) -> None:
     # The planner's budget is set far above the cap, so that nothing is skipped for its estimate: the cap itself
     # must stop the design.
