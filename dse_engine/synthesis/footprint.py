@@ -1,0 +1,329 @@
+"""What each program of the ladder costs, planned from the problem's dimensions before anything is built.
+
+:func:`sizes` gives the compiled SDP of a program exactly as cvxpy hands it to the solver (``get_problem_data``):
+its scalar variables (a symmetric k×k variable counts k(k+1)/2), the sides of its PSD cones in cvxpy's order, and
+its equality rows; from the dimensions alone, N nodes, n = n_x states, p_i outputs of node i, E edges, whether
+node i's measurement noise is nonzero (the min-variance Schur blocks) and the lossy edges (options.link_loss).
+:func:`estimate` turns them into a :class:`Footprint`, the peak memory and a rough wall time, by a model fitted
+to measured runs (the constants below, and the command that measured them).
+
+With d = N·n and s(k) = k(k+1)/2, the programs (dse_engine.synthesis.block_program, ccl):
+
+- block-diagonal feasibility (the robust start, the bisection): N·s(n) + n·Σp_i + E·n² variables; one cone of
+  side 2d (the LMI), then N of side n (Q̃_i ⪰ I). With m lossy edges: cones 2d + m·n and 2d, then the N.
+- the margin program (the rate descent): the same variables and one more (t); cones 2d, then N of side n.
+- min-variance: the block variables and s(p_i) for Y_i of each noisy node; cones 2d (2d + m·n and 2d with loss),
+  then n + p_i per noisy node.
+- factor width: the block variables and 2E·s(n) (Γ, Δ); cones N of side n, the Schur cones (min-variance),
+  then E + N of side 2n.
+- Algorithm 1 (lmi_start, ccl): 2·s(d) + N + E + n·Σp_i + E·n² variables; cones 2d, 2d, d; N equality rows.
+
+Memory. Clarabel's interior point method factors a KKT system in which every PSD cone of side k is a dense
+s(k)×s(k) block, after a chordal decomposition of the big LMI along the sparsity of Q and QS. The model's size
+metric is therefore Σ_cones s(k)² for the small cones and, for the LMI, the same over the cliques of its
+decomposition, estimated as N cliques of side (2 + mean in-degree)·n·... (:func:`_lmi_cliques`). Measured peak RSS
+is fitted as base + slope·metric (:data:`MODELS`). The programs without an SDP are dense linear algebra on
+m = d: the verification (a Stein solve and eigenvalues, a few m×m matrices), the descent on the exact MSE (two Stein
+solves an evaluation, and the BFGS inverse Hessian over θ = n·Σp_i + E·n² gains: θ² floats up to
+:data:`DENSE_METRIC_UP_TO`, L-BFGS memory of 20θ above), the ρ(S) polish (eigenvectors of S, BFGS over θ), and the
+forthcoming blue start (a fixed point of a covariance recursion: about 10 m×m matrices, an m³ step per iteration).
+
+Time is a power law scale·metric^power fitted alike, times the solves a rung typically makes; it is rough (a
+busy machine doubles it) and meant for "seconds or hours", not for deadlines.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dse_engine.model.problem import Problem
+
+MB = 2**20
+FLOAT = 8  # bytes
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """A program's estimated peak memory (MB, the whole process) and rough wall time (s)."""
+
+    memory_mb: float
+    seconds: float
+
+    def to_dict(self) -> dict[str, float]:
+        return {"memory_mb": round(self.memory_mb), "seconds": _round(self.seconds)}
+
+    def describe(self) -> str:
+        return f"~{_memory(self.memory_mb)}, ~{_duration(self.seconds)}"
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """The compiled program of a rung (an SDP) or its dense work (the programs without one)."""
+
+    variables: int  # scalar variables of the compiled SDP (θ for a descent, m for dense work)
+    cone_sides: tuple[int, ...] = ()  # PSD cones, in cvxpy's order
+    equalities: int = 0  # zero-cone rows
+    metric: float = 0.0  # the model's size metric (module docstring)
+
+    @property
+    def rows(self) -> int:
+        """Rows of the constraint matrix: the equalities and s(k) per PSD cone."""
+        return self.equalities + sum(_s(k) for k in self.cone_sides)
+
+
+def _s(k: int) -> int:
+    return k * (k + 1) // 2
+
+
+@dataclass(frozen=True)
+class Dimensions:
+    """What the sizes depend on: N, n, the outputs of each node, the edges (source, target), which nodes have
+    nonzero measurement noise, how many edges lose messages."""
+
+    nodes: int
+    states: int
+    outputs: tuple[int, ...]
+    edges: tuple[tuple[int, int], ...]
+    noisy: tuple[bool, ...]
+    lossy_edges: int = 0
+
+    @classmethod
+    def of(cls, problem: Problem) -> Dimensions:
+        outputs = tuple(int(c.shape[0]) for c in problem.C)
+        noise = problem.noise
+        noisy = tuple(p > 0 and noise is not None and bool(noise.measurement[i].any()) for i, p in enumerate(outputs))
+        lossy = int((problem.link_loss > 0).sum()) if problem.loses_messages else 0
+        edges = tuple((int(s), int(t)) for s, t in problem.edges)
+        return cls(problem.n_nodes, problem.n_states, outputs, edges, noisy, lossy)
+
+    @property
+    def stacked(self) -> int:
+        return self.nodes * self.states
+
+    @property
+    def gains(self) -> int:
+        """θ: the free entries of the structured gains, n·Σp_i + E·n² (W is held fixed)."""
+        return self.states * sum(self.outputs) + len(self.edges) * self.states**2
+
+    @property
+    def block_variables(self) -> int:
+        """Q̃_i (symmetric), G̃_i, H̃_ij."""
+        return self.nodes * _s(self.states) + self.gains
+
+
+# The SDP each program solves, by the name of its history rows.
+FEASIBLE, MARGIN, MIN_VARIANCE_SDP = "feasible", "margin", "min_variance"
+FACTOR_WIDTH_SDP, FACTOR_WIDTH_MIN_VARIANCE_SDP, FULL_Q = "factor_width", "factor_width_min_variance", "full_q"
+SDP_OF = {
+    "block_diagonal": FEASIBLE,
+    "rate_retry": FEASIBLE,
+    "continuation": FEASIBLE,
+    "margin_retry": FEASIBLE,
+    "scs_retry": FEASIBLE,
+    "bisection": FEASIBLE,
+    "bisection_retry": FEASIBLE,
+    "rate_descent": MARGIN,
+    "min_variance": MIN_VARIANCE_SDP,
+    "min_variance_rescaled": MIN_VARIANCE_SDP,
+    "min_variance_scs": MIN_VARIANCE_SDP,
+    "factor_width": FACTOR_WIDTH_SDP,
+    "factor_width_min_variance": FACTOR_WIDTH_MIN_VARIANCE_SDP,
+    "lmi_start": FULL_Q,
+    "ccl": FULL_Q,
+}
+
+
+def sdp_sizes(dims: Dimensions, sdp: str) -> Sizes:
+    """The compiled SDP ``sdp`` (a value of :data:`SDP_OF`) of a problem of dimensions ``dims``."""
+    N, n, d = dims.nodes, dims.states, dims.stacked
+    if sdp == FULL_Q:
+        variables = 2 * _s(d) + N + len(dims.edges) + dims.gains
+        return Sizes(variables, (2 * d, 2 * d, d), N)
+    schur = tuple(n + p for p, noisy in zip(dims.outputs, dims.noisy, strict=True) if noisy)
+    wells = sum(_s(p) for p, noisy in zip(dims.outputs, dims.noisy, strict=True) if noisy)  # the Y_i
+    variables = dims.block_variables
+    if sdp in (FACTOR_WIDTH_SDP, FACTOR_WIDTH_MIN_VARIANCE_SDP):
+        variables += 2 * len(dims.edges) * _s(n)
+        cones = (n,) * N + (schur if sdp == FACTOR_WIDTH_MIN_VARIANCE_SDP else ()) + (2 * n,) * (len(dims.edges) + N)
+        return Sizes(variables + (wells if sdp == FACTOR_WIDTH_MIN_VARIANCE_SDP else 0), cones)
+    lmi = (2 * d + dims.lossy_edges * n, 2 * d) if dims.lossy_edges else (2 * d,)
+    if sdp == MIN_VARIANCE_SDP:
+        return Sizes(variables + wells, lmi + schur)
+    if sdp == MARGIN:
+        return Sizes(variables + 1, lmi + (n,) * N)
+    return Sizes(variables, lmi + (n,) * N)
+
+
+def lmi_cliques(dims: Dimensions, lossy: bool = False) -> list[int]:
+    """The sides of the cliques of the chordal decomposition of the big LMI's sparsity, in n×n blocks, by
+    minimum-degree elimination on its block graph: blocks 0…N−1 the top (Q), N…2N−1 the bottom (QS), bottom i
+    coupled with top j where (QS)_ij ≠ 0 (j = i or an edge j → i); with loss, one more block per lossy edge coupled
+    with the tops of its two ends. A stand-in for the solver's own decomposition (which also merges cliques)."""
+    N = dims.nodes
+    neighbours: list[set[int]] = [set() for _ in range(2 * N)]
+
+    def couple(a: int, b: int) -> None:
+        neighbours[a].add(b)
+        neighbours[b].add(a)
+
+    for i in range(N):
+        couple(N + i, i)
+    for source, target in dims.edges:
+        couple(N + target, source)
+    if lossy:
+        for source, target in dims.edges[: dims.lossy_edges]:  # the count matters, not which edges
+            neighbours.append(set())
+            couple(len(neighbours) - 1, source)
+            couple(len(neighbours) - 1, target)
+    remaining = set(range(len(neighbours)))
+    cliques: list[set[int]] = []
+    while remaining:
+        v = min(remaining, key=lambda u: (len(neighbours[u]), u))
+        clique = {v} | neighbours[v]
+        if not any(clique <= kept for kept in cliques):
+            cliques.append(clique)
+        for a in neighbours[v]:
+            neighbours[a] |= neighbours[v] - {a}
+            neighbours[a].discard(v)
+        remaining.discard(v)
+    return [len(clique) for clique in cliques]
+
+
+def _kkt(sides) -> float:
+    """Σ s(k)² over cones of sides k: the entries of their dense blocks in the interior-point KKT system."""
+    return float(sum(_s(k) ** 2 for k in sides))
+
+
+DENSE_METRIC_UP_TO = 4000  # θ up to which the descent keeps a dense BFGS inverse Hessian (θ² floats); L-BFGS above
+DENSE_COPIES = 5  # θ×θ matrices a dense BFGS step holds at once (measured: 425 MB at θ = 3164)
+LBFGS_VECTORS = 20  # the floats per gain an L-BFGS memory keeps, about
+DESCENT_TYPICAL_EVALUATIONS = 300  # evaluations of a typical MSE descent (its budget is 10⁴: the estimate is rough)
+POLISH_TYPICAL_EVALUATIONS = 200  # 8 rounds of at most 25 BFGS iterations, most ending early
+BLUE_MATRICES = 10  # m×m matrices the blue start's covariance recursion keeps
+BLUE_TYPICAL_ITERATIONS = 50
+
+# Work that is not a ladder program but costs like one (keys of :func:`estimate` besides the programs).
+VERIFICATION, BLUE_START = "verification", "blue_start"
+DENSE = ("min_variance_descent", "polish", VERIFICATION, BLUE_START)
+
+
+def sizes(problem: Problem | Dimensions, program: str) -> Sizes:
+    """The compiled SDP of ``program`` (a :class:`~dse_engine.synthesis.ladder.Program` or a key of :data:`DENSE`)
+    and its size metric: Σ s(k)² over its small cones and the cliques of its big LMI (:func:`lmi_cliques`); for
+    dense work, the floats it keeps (``variables`` is then θ for the searches over the gains, m = N·n for the rest).
+    """
+    dims = problem if isinstance(problem, Dimensions) else Dimensions.of(problem)
+    n, m = dims.states, dims.stacked
+    if program in DENSE:
+        theta = dims.gains
+        if program == VERIFICATION:
+            return Sizes(m, metric=6.0 * m * m)
+        if program == BLUE_START:
+            return Sizes(m, metric=float(BLUE_MATRICES * m * m))
+        if program == "polish":  # scipy's BFGS: a dense inverse Hessian at any θ; eig's m×m work
+            return Sizes(theta, metric=float(6 * m * m + DENSE_COPIES * theta * theta))
+        # the MSE descent: its Stein pairs and workspace, and BFGS's dense inverse Hessian with its update's
+        # temporaries (about DENSE_COPIES θ×θ) up to DENSE_METRIC_UP_TO gains, an L-BFGS memory above
+        dense = theta <= DENSE_METRIC_UP_TO
+        metric_floats = DENSE_COPIES * theta * theta if dense else LBFGS_VECTORS * theta
+        return Sizes(theta, metric=float(10 * m * m + metric_floats))
+    sdp = SDP_OF[str(program)]
+    compiled = sdp_sizes(dims, sdp)
+    if sdp == FULL_Q or sdp in (FACTOR_WIDTH_SDP, FACTOR_WIDTH_MIN_VARIANCE_SDP):
+        metric = _kkt(compiled.cone_sides)
+    else:
+        big = 2 if dims.lossy_edges else 1
+        metric = _kkt(compiled.cone_sides[big:]) + _kkt(k * n for k in lmi_cliques(dims))
+        if dims.lossy_edges:
+            metric += _kkt(k * n for k in lmi_cliques(dims, lossy=True))
+    return Sizes(compiled.variables, compiled.cone_sides, compiled.equalities, metric)
+
+
+# The model of each program: which fitted constants estimate it.
+MODEL_OF = {
+    **{program: "block_lmi" for program, sdp in SDP_OF.items() if sdp in (FEASIBLE, MARGIN, MIN_VARIANCE_SDP)},
+    "factor_width": "factor_width",
+    "factor_width_min_variance": "factor_width",
+    "lmi_start": "full_q",
+    "ccl": "full_q",
+    "min_variance_descent": "descent",
+    "polish": "polish",
+    VERIFICATION: "verification",
+    BLUE_START: "blue_start",
+}
+
+# Fitted by `OPENBLAS_NUM_THREADS=1 python benchmarks/footprint_benchmark.py --fit` (benchmarks/results/footprint.json):
+# peak RSS of the whole process = base_mb + mb_per_metric·metric, one solve (one evaluation of a descent, one
+# iteration of the blue start) in seconds_scale·metric^seconds_power.
+MODELS: dict[str, dict[str, float]] = {
+    "block_lmi": {"base_mb": 200.0, "mb_per_metric": 4e-5, "seconds_scale": 1e-6, "seconds_power": 1.0},
+    "factor_width": {"base_mb": 200.0, "mb_per_metric": 4e-5, "seconds_scale": 1e-6, "seconds_power": 1.0},
+    "full_q": {"base_mb": 200.0, "mb_per_metric": 4e-5, "seconds_scale": 1e-6, "seconds_power": 1.0},
+    "descent": {"base_mb": 200.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 1e-8, "seconds_power": 1.5},
+    "polish": {"base_mb": 200.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 1e-8, "seconds_power": 1.5},
+    "verification": {"base_mb": 200.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 1e-8, "seconds_power": 1.5},
+    # not measured: the program is not written yet; 10 m×m matrices, an m³ step (about 10⁹ flop/s on one core)
+    "blue_start": {"base_mb": 200.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 1e-9, "seconds_power": 1.5},
+}
+
+
+def _solves(dims: Dimensions, program: str, problem: Problem | None) -> float:
+    """How many solves (evaluations, iterations) a rung of ``program`` typically makes."""
+    d = dims.stacked
+    if program in ("rate_descent", "bisection"):
+        return 4 if d >= 100 else 8  # ladder.bisection_bracket's steps
+    if program == "continuation":
+        return 4
+    if program == "factor_width" and problem is not None and problem.options.objective == "fastest":
+        return 12  # ladder.FACTOR_WIDTH_SOLVES
+    if program == "ccl":
+        return 10 if problem is None else min(10, problem.options.max_iterations)
+    if program == "min_variance_descent":
+        return DESCENT_TYPICAL_EVALUATIONS
+    if program == "polish":
+        return POLISH_TYPICAL_EVALUATIONS
+    if program == BLUE_START:
+        return BLUE_TYPICAL_ITERATIONS
+    return 1
+
+
+def _model(key: str, metric: float) -> Footprint:
+    constants = MODELS[key]
+    memory = constants["base_mb"] + constants["mb_per_metric"] * metric
+    return Footprint(memory, constants["seconds_scale"] * max(metric, 1.0) ** constants["seconds_power"])
+
+
+def estimate(problem: Problem | Dimensions, program: str) -> Footprint:
+    """The estimated peak memory of a rung of ``program`` on ``problem`` and its rough time: its solves (or
+    evaluations) and, after each solve of an SDP, the verification of the gains it gives."""
+    dims = problem if isinstance(problem, Dimensions) else Dimensions.of(problem)
+    full = None if isinstance(problem, Dimensions) else problem
+    one = _model(MODEL_OF[str(program)], sizes(dims, program).metric)
+    count = _solves(dims, str(program), full)
+    if str(program) in DENSE:
+        return Footprint(one.memory_mb, one.seconds * count)
+    check = _model(VERIFICATION, sizes(dims, VERIFICATION).metric)
+    return Footprint(max(one.memory_mb, check.memory_mb), (one.seconds + check.seconds) * count)
+
+
+def _round(seconds: float) -> float:
+    return round(seconds, 1) if seconds < 10 else float(round(seconds))
+
+
+def _memory(mb: float) -> str:
+    return f"{mb / 1024:.1f} GB" if mb >= 1024 else f"{mb:.0f} MB"
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.2g} s" if seconds < 10 else f"{seconds:.0f} s"
+    if seconds < 3600:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def format_memory(mb: float) -> str:
+    """``mb`` for a message: "850 MB", "9.1 GB"."""
+    return _memory(mb)
