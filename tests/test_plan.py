@@ -153,8 +153,12 @@ def test_the_plan_as_a_document(problems):
         "certificate": "factor_width",
         "reason": document["rungs"][0]["reason"],
         "stage": "factor_width",
+        "memory_mb": document["rungs"][0]["memory_mb"],
+        "seconds": document["rungs"][0]["seconds"],
+        "skipped": None,
     }
     assert "N·n_x = 1000 > 400" in document["rungs"][0]["reason"]
+    assert document["rungs"][0]["memory_mb"] > 0 and document["rungs"][0]["seconds"] > 0
 
 
 def scalar_ring(n_nodes: int, options: DesignOptions | None = None) -> Problem:

@@ -16,7 +16,8 @@ from dse_engine.model.problem import DesignOptions, Problem
 from dse_engine.synthesis import algorithm, fastest, min_variance, robust_start, scalable
 from dse_engine.synthesis.ladder import DesignLimits, Rung, plan
 from dse_engine.synthesis.result import DesignResult, Outcome
-from dse_engine.synthesis.run import DesignRun, IterationCallback, StopRequest
+from dse_engine.synthesis.run import DesignRun, IterationCallback, Step, StopRequest
+from dse_engine.synthesis.solver import SolveReport
 from dse_engine.synthesis.state import DesignState
 
 # The modules whose functions the rungs name ("<module>.<function>").
@@ -85,6 +86,15 @@ def design(
         if rung.action is None or not rung.when(state):
             continue
         state.enter(rung)
+        if rung.skipped:
+            skip(run, rung)
+            continue
         action(rung)(state, rung)
     run.rung = None
     return state.conclusion()
+
+
+def skip(run: DesignRun, rung: Rung) -> None:
+    """The history row of a rung that would run now but is not run: its estimated memory is above the budget."""
+    note = f"not run: {rung.skipped}"
+    run.record(Step(rung.program, SolveReport("skipped", None, 0.0), None, note=note))

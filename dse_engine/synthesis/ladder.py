@@ -39,6 +39,7 @@ from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.limits import DEFAULT_MEMORY_BUDGET_MB, SizeLimits
 from dse_engine.model.options import DesignOptions
 from dse_engine.model.problem import Problem
+from dse_engine.synthesis.footprint import Footprint, estimate, format_memory
 
 if TYPE_CHECKING:
     from dse_engine.synthesis.state import DesignState
@@ -183,17 +184,27 @@ class Rung:
     when: Condition = always
     records: tuple[Program, ...] = ()
     settings: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    footprint: Footprint | None = None  # its estimated peak memory and rough time (dse_engine.synthesis.footprint)
+    skipped: str | None = None  # why it is not run: its estimate is above the design's memory budget
 
     def writes(self, program: Program | str) -> bool:
         """Whether a history row of ``program`` may be recorded while this rung runs."""
         return program == self.program or program in self.records
 
-    def to_dict(self) -> dict[str, str]:
+    @property
+    def finds_gains(self) -> bool:
+        """Whether it can find gains when no rung before it has (the others improve on a kept design)."""
+        return self.action is not None and self.when in (always, nothing_kept, start_open)
+
+    def to_dict(self) -> dict[str, Any]:
+        footprint = self.footprint.to_dict() if self.footprint is not None else {"memory_mb": None, "seconds": None}
         return {
             "program": self.program.value,
             "certificate": self.certificate,
             "reason": self.reason,
             "stage": self.stage.value,
+            **footprint,
+            "skipped": self.skipped,
         }
 
 
@@ -238,7 +249,9 @@ class Plan:
         lines = [f"N·n_x = {self.stacked_states}, objective {self.objective}, lyapunov {self.lyapunov}:"]
         width = max(len(rung.program.value) for rung in self.rungs)
         for k, rung in enumerate(self.rungs, 1):
-            lines.append(f"{k:>3}. {rung.program.value:<{width}}  [{rung.certificate}]  {rung.reason}")
+            cost = f"  ({rung.footprint.describe()})" if rung.footprint is not None else ""
+            skipped = f"  SKIPPED: {rung.skipped}" if rung.skipped else ""
+            lines.append(f"{k:>3}. {rung.program.value:<{width}}  [{rung.certificate}]  {rung.reason}{cost}{skipped}")
         return "\n".join(lines)
 
     def __str__(self) -> str:
@@ -258,13 +271,33 @@ def plan(problem: Problem, options: DesignOptions | None = None, limits: DesignL
     limits = limits or DesignLimits()
     if errors := refusals(problem, limits):
         raise ProblemError(errors)
+    rungs = _rungs(problem, limits)
+    _check_executable(rungs)
+    return Plan(tuple(rungs), problem.stacked_states, problem.options.objective, problem.options.lyapunov)
+
+
+def _rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
+    """The rungs of the plan, each with its estimated footprint, skipped if that is above the memory budget."""
     rungs: list[Rung] = []
     for stage in _stages(problem, limits):
         rungs.extend(_STAGE_RUNGS[stage](problem, limits, bool(rungs)))
     if problem.loses_messages:
         rungs = [replace(rung, reason=rung.reason + LOSSY_REASON) for rung in rungs]
-    _check_executable(rungs)
-    return Plan(tuple(rungs), problem.stacked_states, problem.options.objective, problem.options.lyapunov)
+    return [_budgeted(replace(rung, footprint=estimate(problem, rung.program)), limits) for rung in rungs]
+
+
+def _budgeted(rung: Rung, limits: DesignLimits) -> Rung:
+    """The rung, marked skipped when its estimated peak memory is above ``limits.memory_budget_mb``."""
+    if rung.footprint is None or rung.footprint.memory_mb <= limits.memory_budget_mb:
+        return rung
+    return replace(rung, skipped=_over_budget(rung.footprint, limits))
+
+
+def _over_budget(footprint: Footprint, limits: DesignLimits) -> str:
+    return (
+        f"estimated {format_memory(footprint.memory_mb)} > the design's memory budget of"
+        f" {format_memory(limits.memory_budget_mb)}"
+    )
 
 
 def _check_executable(rungs: list[Rung]) -> None:
@@ -639,7 +672,29 @@ def refusals(problem: Problem, limits: DesignLimits | None = None) -> list[Field
                 " noise covariances whose steady-state error variance it minimises",
             )
         )
+    if not errors:
+        errors += _budget_refusals(problem, limits)
     return errors
+
+
+def _budget_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:
+    """Every rung that can find gains is above the memory budget: nothing the design would run can answer."""
+    sources = [rung for rung in _rungs(problem, limits) if rung.finds_gains]
+    if not sources or any(rung.skipped is None for rung in sources):
+        return []
+    least = min(sources, key=lambda rung: rung.footprint.memory_mb)
+    return [
+        FieldError(
+            "options",
+            f"no program that can find gains fits the design's memory budget: the least, {least.program.value}, is"
+            f" {least.skipped}; raise the budget (DesignLimits.memory_budget_mb), or design a smaller network"
+            + (
+                ", or use options.lyapunov 'factor_width', whose SDP grows linearly with the network"
+                if problem.options.lyapunov != "factor_width" and not problem.loses_messages
+                else ""
+            ),
+        )
+    ]
 
 
 def _lossy_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:
