@@ -48,7 +48,7 @@ PLAN = {
     "factor_width": [("relative", 4), ("relative", 6), ("relative", 8), ("ring", 20), ("ring", 40)],
     "factor_width_min_variance": [("relative", 4), ("relative", 6), ("relative", 8), ("ring", 40)],
     "lmi_start": [("relative", 3), ("ring", 2), ("ring", 3), ("ring", 4)],
-    "verification": [("stable", 6), ("stable", 10), ("stable", 14), ("stable", 18)],
+    "verification": [("stable", 6), ("stable", 10), ("stable", 14), ("stable", 18), ("stable", 24)],
     "min_variance_descent": [("stable", 3), ("stable", 5), ("stable", 7), ("stable", 9)],
     "polish": [("stable", 3), ("stable", 5), ("stable", 7)],
 }

@@ -18,15 +18,17 @@ With d = N·n and s(k) = k(k+1)/2, the programs (dse_engine.synthesis.block_prog
   then E + N of side 2n.
 - Algorithm 1 (lmi_start, ccl): 2·s(d) + N + E + n·Σp_i + E·n² variables; cones 2d, 2d, d; N equality rows.
 
-Memory. Clarabel's interior point method factors a KKT system in which every PSD cone of side k is a dense
-s(k)×s(k) block, after a chordal decomposition of the big LMI along the sparsity of Q and QS. The model's size
-metric is therefore Σ_cones s(k)² for the small cones and, for the LMI, the same over the cliques of its
-decomposition, estimated as N cliques of side (2 + mean in-degree)·n·... (:func:`_lmi_cliques`). Measured peak RSS
-is fitted as base + slope·metric (:data:`MODELS`). The programs without an SDP are dense linear algebra on
-m = d: the verification (a Stein solve and eigenvalues, a few m×m matrices), the descent on the exact MSE (two Stein
-solves an evaluation, and the BFGS inverse Hessian over θ = n·Σp_i + E·n² gains: θ² floats up to
-:data:`DENSE_METRIC_UP_TO`, L-BFGS memory of 20θ above), the ρ(S) polish (eigenvectors of S, BFGS over θ), and the
-forthcoming blue start (a fixed point of a covariance recursion: about 10 m×m matrices, an m³ step per iteration).
+Memory. Clarabel's interior-point method factors a KKT system in which every PSD cone of side k is a dense
+s(k)×s(k) block, after a chordal decomposition of the big LMI along the sparsity of Q and QS. The size metric is
+therefore Σ s(k)² over the small cones and over the cliques of the LMI's decomposition (:func:`lmi_cliques`, by
+minimum-degree elimination on its block graph; the full-Q programs of Algorithm 1 are dense, their cones whole).
+Peak RSS of the whole process is fitted as base + slope·metric (:data:`MODELS`). The programs without an SDP are
+dense linear algebra on m = N·n, their metric the floats they hold: the verification (a Stein solve and
+eigenvalues, a few m×m matrices), the descent on the exact MSE (two Stein solves an evaluation, and BFGS's inverse
+Hessian over θ = n·Σp_i + E·n² gains: about 5θ² floats up to :data:`DENSE_METRIC_UP_TO` gains, an L-BFGS memory of
+20θ above, where the descent is to switch), the ρ(S) polish (eigenvectors of S, scipy's dense BFGS over θ), and the
+forthcoming blue start (a fixed point of a covariance recursion: about 10 m×m matrices, an m³ step an iteration;
+not measured yet). Every SDP rung also verifies its gains: its estimate is the larger of the two.
 
 Time is a power law scale·metric^power fitted alike, times the solves a rung typically makes; it is rough (a
 busy machine doubles it) and meant for "seconds or hours", not for deadlines.
@@ -254,18 +256,19 @@ MODEL_OF = {
     BLUE_START: "blue_start",
 }
 
-# Fitted by `OPENBLAS_NUM_THREADS=1 python benchmarks/footprint_benchmark.py --fit` (benchmarks/results/footprint.json):
-# peak RSS of the whole process = base_mb + mb_per_metric·metric, one solve (one evaluation of a descent, one
-# iteration of the blue start) in seconds_scale·metric^seconds_power.
+# Fitted by `OPENBLAS_NUM_THREADS=1 python benchmarks/footprint_benchmark.py --fit` on 2 busy cores (its rows and the
+# fit in benchmarks/results/footprint.json; `--refit` fits the recorded rows again): peak RSS of the whole process
+# = base_mb + mb_per_metric·metric; one solve (one evaluation of a search over the gains) takes
+# seconds_scale·metric^seconds_power seconds.
 MODELS: dict[str, dict[str, float]] = {
-    "block_lmi": {"base_mb": 200.0, "mb_per_metric": 4e-5, "seconds_scale": 1e-6, "seconds_power": 1.0},
-    "factor_width": {"base_mb": 200.0, "mb_per_metric": 4e-5, "seconds_scale": 1e-6, "seconds_power": 1.0},
-    "full_q": {"base_mb": 200.0, "mb_per_metric": 4e-5, "seconds_scale": 1e-6, "seconds_power": 1.0},
-    "descent": {"base_mb": 200.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 1e-8, "seconds_power": 1.5},
-    "polish": {"base_mb": 200.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 1e-8, "seconds_power": 1.5},
-    "verification": {"base_mb": 200.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 1e-8, "seconds_power": 1.5},
+    "block_lmi": {"base_mb": 158, "mb_per_metric": 5.24e-05, "seconds_scale": 0.000143, "seconds_power": 0.76},
+    "factor_width": {"base_mb": 162, "mb_per_metric": 5.49e-05, "seconds_scale": 0.000712, "seconds_power": 0.637},
+    "full_q": {"base_mb": 153, "mb_per_metric": 4.47e-05, "seconds_scale": 2.29e-05, "seconds_power": 0.779},
+    "descent": {"base_mb": 114, "mb_per_metric": 6.22e-06, "seconds_scale": 1.4e-05, "seconds_power": 0.509},
+    "polish": {"base_mb": 101, "mb_per_metric": 7.75e-06, "seconds_scale": 4.78e-06, "seconds_power": 0.563},
+    "verification": {"base_mb": 102, "mb_per_metric": 1.61e-05, "seconds_scale": 0.00362, "seconds_power": 0.362},
     # not measured: the program is not written yet; 10 m×m matrices, an m³ step (about 10⁹ flop/s on one core)
-    "blue_start": {"base_mb": 200.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 1e-9, "seconds_power": 1.5},
+    "blue_start": {"base_mb": 150.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 1e-9, "seconds_power": 1.5},
 }
 
 
