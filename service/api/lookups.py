@@ -63,6 +63,8 @@ def stored_gains(designs: DesignStore, design: DesignRecord) -> tuple[Problem, G
     if gains is None:
         raise ApiError(500, f"Design {design.id} is feasible but its gains are missing from the database.")
     return problem, gains
+
+
 def refusal(error: IdempotencyConflict | QueueFull, retry_after: float, what: str) -> ApiError:
     """The problem+json answer to a submission (of a ``what``: design or study) that the store refused."""
     if isinstance(error, QueueFull):

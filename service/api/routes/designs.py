@@ -146,9 +146,7 @@ def list_designs(
     idempotency_key: Annotated[
         str | None, Query(min_length=1, max_length=255, description="Only the design submitted with this key.")
     ] = None,
-    study_id: Annotated[
-        int | None, Query(ge=1, le=MAX_ID, description="Only the designs of this study.")
-    ] = None,
+    study_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="Only the designs of this study.")] = None,
     created_after: CreatedQuery = None,
     created_before: CreatedQuery = None,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
