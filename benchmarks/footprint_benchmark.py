@@ -42,7 +42,15 @@ DESCENT_EVALUATIONS = 40  # the descent's measured budget (its time is reported 
 
 # (program, family, size): size is agents for relative/stable, nodes for ring.
 PLAN = {
-    "block_diagonal": [("relative", 3), ("relative", 4), ("relative", 5), ("relative", 6), ("ring", 10), ("ring", 20)],
+    "block_diagonal": [
+        ("relative", 3),
+        ("relative", 4),
+        ("relative", 5),
+        ("relative", 6),
+        ("ring", 10),
+        ("ring", 20),
+        ("ring", 30),
+    ],
     "rate_descent": [("relative", 3), ("relative", 4), ("relative", 5)],
     "min_variance": [("relative", 3), ("relative", 4), ("relative", 5), ("relative", 6), ("ring", 10)],
     "factor_width": [("relative", 4), ("relative", 6), ("relative", 8), ("ring", 20), ("ring", 40)],

@@ -261,7 +261,7 @@ MODEL_OF = {
 # = base_mb + mb_per_metric·metric; one solve (one evaluation of a search over the gains) takes
 # seconds_scale·metric^seconds_power seconds.
 MODELS: dict[str, dict[str, float]] = {
-    "block_lmi": {"base_mb": 158, "mb_per_metric": 5.24e-05, "seconds_scale": 0.000143, "seconds_power": 0.76},
+    "block_lmi": {"base_mb": 156, "mb_per_metric": 5.31e-05, "seconds_scale": 6.95e-05, "seconds_power": 0.813},
     "factor_width": {"base_mb": 162, "mb_per_metric": 5.49e-05, "seconds_scale": 0.000712, "seconds_power": 0.637},
     "full_q": {"base_mb": 153, "mb_per_metric": 4.47e-05, "seconds_scale": 2.29e-05, "seconds_power": 0.779},
     "descent": {"base_mb": 114, "mb_per_metric": 6.22e-06, "seconds_scale": 1.4e-05, "seconds_power": 0.509},
