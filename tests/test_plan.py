@@ -160,8 +160,12 @@ def test_the_plan_as_a_document(problems):
         "certificate": "factor_width",
         "reason": document["rungs"][1]["reason"],
         "stage": "factor_width",
+        "memory_mb": document["rungs"][1]["memory_mb"],
+        "seconds": document["rungs"][1]["seconds"],
+        "skipped": None,
     }
     assert "N·n_x = 1000 > 400" in document["rungs"][1]["reason"]
+    assert document["rungs"][1]["memory_mb"] > 0 and document["rungs"][1]["seconds"] > 0
 
 
 def scalar_ring(n_nodes: int, options: DesignOptions | None = None) -> Problem:
