@@ -123,8 +123,8 @@ def test_the_plan_carries_the_estimates():
 def test_a_skipped_rung_is_not_run_and_its_row_says_why(monkeypatch):
     from dse_engine.synthesis import ladder
 
-    def descent_too_large(problem, program):
-        found = footprint.estimate(problem, program)
+    def descent_too_large(problem, program, settings=None):
+        found = footprint.estimate(problem, program, settings)
         return replace(found, memory_mb=10**6) if program is Program.MIN_VARIANCE_DESCENT else found
 
     monkeypatch.setattr(ladder, "estimate", descent_too_large)

@@ -34,6 +34,7 @@ from dse_engine.model.weights import consensus_weights
 
 ITERATIONS = 3000  # the recursion's budget
 TOLERANCE = 1e-11  # converged once ‖P_{k+1} − P_k‖_F ≤ TOLERANCE·‖P_k‖_F
+STALL = 200  # steps without a new least change of P after which the recursion is stopped as not converging
 PRIOR_SCALE = 1e3  # the first P: this multiple of the plant's stationary-scale covariance, node errors independent
 
 
@@ -53,8 +54,8 @@ class BlueStart:
         if self.converged:
             return f"the recursion converged in {self.iterations} steps (relative change of P {self.change:.2g})"
         return (
-            f"the recursion did not converge in {self.iterations} steps (relative change of P {self.change:.2g});"
-            " its last gains are used"
+            f"the recursion did not converge in {self.iterations} steps (relative change of P {self.change:.2g}; it"
+            f" stops after {STALL} steps without a new least change); its last gains are used"
         )
 
 
@@ -87,7 +88,8 @@ def blue_fixed_point(
     rows: list[Matrix] = []
     gains_L: list[Matrix] = []
     change, done, steps = np.inf, False, 0
-    while steps < iterations:
+    least, least_at = np.inf, 0  # the least change of P so far, and its step
+    while steps < iterations and steps - least_at < STALL:
         steps += 1
         try:
             combined = [
@@ -104,6 +106,8 @@ def blue_fixed_point(
         if change <= tolerance:
             done = True
             break
+        if change < least:
+            least, least_at = change, steps
         if stop is not None and stop():
             break
     return BlueStart(_gains(problem, rows, gains_L, groups), steps, done, change, P)

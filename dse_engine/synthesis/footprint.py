@@ -36,8 +36,9 @@ busy machine doubles it) and meant for "seconds or hours", not for deadlines.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from dse_engine.model.problem import Problem
@@ -204,7 +205,15 @@ LBFGS_VECTORS = 20  # the floats per gain an L-BFGS memory keeps, about
 DESCENT_TYPICAL_EVALUATIONS = 300  # evaluations of a typical MSE descent (its budget is 10⁴: the estimate is rough)
 POLISH_TYPICAL_EVALUATIONS = 200  # 8 rounds of at most 25 BFGS iterations, most ending early
 BLUE_MATRICES = 10  # m×m matrices the blue start's covariance recursion keeps
-BLUE_TYPICAL_ITERATIONS = 50
+BLUE_TYPICAL_ITERATIONS = 100  # steps of its recursion (50–130 measured on relative-measurement rings and chains)
+# Seconds per flop of dense BLAS-3 work on one core, and the flops of the dense steps (the fits above were made at
+# sizes where the per-call overheads dominate, so the Schur forms and products of the large sizes are counted):
+# one step of the blue start's recursion is about 4·(in-degree + 1)·n·m² flops; one evaluation of the MSE descent
+# (one real Schur form and a dozen m×m products) about 60·m³. Measured (benchmarks/big_plants_benchmark.py, one
+# BLAS thread): the recursion about 0.07 s a step and the descent 1.6 s an evaluation at m = 800 (20 × 40).
+SECONDS_PER_FLOP = 5e-11
+DESCENT_FLOPS_PER_CUBE = 60
+BLUE_SECONDS_PER_FLOP = 2.5e-10  # its products are n × n by n × m blocks, far from BLAS-3's peak
 
 # Work that is not a ladder program but costs like one (keys of :func:`estimate` besides the programs).
 VERIFICATION, BLUE_START = "verification", "blue_start"
@@ -267,12 +276,12 @@ MODELS: dict[str, dict[str, float]] = {
     "descent": {"base_mb": 114, "mb_per_metric": 6.22e-06, "seconds_scale": 1.4e-05, "seconds_power": 0.509},
     "polish": {"base_mb": 101, "mb_per_metric": 7.75e-06, "seconds_scale": 4.78e-06, "seconds_power": 0.563},
     "verification": {"base_mb": 102, "mb_per_metric": 1.61e-05, "seconds_scale": 0.00362, "seconds_power": 0.362},
-    # not measured: the program is not written yet; 10 m×m matrices, an m³ step (about 10⁹ flop/s on one core)
-    "blue_start": {"base_mb": 150.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 1e-9, "seconds_power": 1.5},
+    # 10 m×m matrices; its time is the dense work of its steps (_dense_seconds)
+    "blue_start": {"base_mb": 150.0, "mb_per_metric": FLOAT / MB, "seconds_scale": 0.0, "seconds_power": 1.0},
 }
 
 
-def _solves(dims: Dimensions, program: str, problem: Problem | None) -> float:
+def _solves(dims: Dimensions, program: str, problem: Problem | None, settings: Mapping[str, Any]) -> float:
     """How many solves (evaluations, iterations) a rung of ``program`` typically makes."""
     d = dims.stacked
     if program in ("rate_descent", "bisection"):
@@ -284,12 +293,23 @@ def _solves(dims: Dimensions, program: str, problem: Problem | None) -> float:
     if program == "ccl":
         return 10 if problem is None else min(10, problem.options.max_iterations)
     if program == "min_variance_descent":
-        return DESCENT_TYPICAL_EVALUATIONS
+        return min(DESCENT_TYPICAL_EVALUATIONS, settings.get("evaluations", DESCENT_TYPICAL_EVALUATIONS))
     if program == "polish":
         return POLISH_TYPICAL_EVALUATIONS
     if program == BLUE_START:
         return BLUE_TYPICAL_ITERATIONS
     return 1
+
+
+def _dense_seconds(dims: Dimensions, program: str) -> float:
+    """The dense BLAS-3 work of one step of the blue start or one evaluation of the descent, in seconds."""
+    m = dims.stacked
+    if program == BLUE_START:
+        in_degree = len(dims.edges) / max(dims.nodes, 1)
+        return BLUE_SECONDS_PER_FLOP * 4 * (in_degree + 1) * dims.states * m * m
+    if program == "min_variance_descent":
+        return SECONDS_PER_FLOP * DESCENT_FLOPS_PER_CUBE * m**3
+    return 0.0
 
 
 def _model(key: str, metric: float) -> Footprint:
@@ -298,15 +318,16 @@ def _model(key: str, metric: float) -> Footprint:
     return Footprint(memory, constants["seconds_scale"] * max(metric, 1.0) ** constants["seconds_power"])
 
 
-def estimate(problem: Problem | Dimensions, program: str) -> Footprint:
+def estimate(problem: Problem | Dimensions, program: str, settings: Mapping[str, Any] | None = None) -> Footprint:
     """The estimated peak memory of a rung of ``program`` on ``problem`` and its rough time: its solves (or
-    evaluations) and, after each solve of an SDP, the verification of the gains it gives."""
+    evaluations; the rung's ``settings`` may bound them) and, after each solve of an SDP, the verification of the
+    gains it gives."""
     dims = problem if isinstance(problem, Dimensions) else Dimensions.of(problem)
     full = None if isinstance(problem, Dimensions) else problem
     one = _model(MODEL_OF[str(program)], sizes(dims, program).metric)
-    count = _solves(dims, str(program), full)
+    count = _solves(dims, str(program), full, settings or {})
     if str(program) in DENSE:
-        return Footprint(one.memory_mb, one.seconds * count)
+        return Footprint(one.memory_mb, (one.seconds + _dense_seconds(dims, str(program))) * count)
     check = _model(VERIFICATION, sizes(dims, VERIFICATION).metric)
     return Footprint(max(one.memory_mb, check.memory_mb), (one.seconds + check.seconds) * count)
 

@@ -54,8 +54,12 @@ POLISH_MAX_STACKED = 100  # N·n_x up to which the ρ(S) polish runs (it needs e
 DESCENT_ITERATIONS = 1500  # the MSE descent's budget: BFGS iterations, …
 DESCENT_EVALUATIONS = 10000  # … and evaluations of the MSE and its gradient (two Stein solves of size N·n_x each)
 # Above N·n_x = 100 an evaluation costs about (N·n_x)³ flops several times over (one real Schur form, products):
-# the budget of evaluations is DESCENT_WORK / (N·n_x)³, at most DESCENT_EVALUATIONS (about 70 at N·n_x = 800).
-DESCENT_WORK = 3.6e10
+# the budget of evaluations is DESCENT_WORK / (N·n_x)³, at most DESCENT_EVALUATIONS: 39 at N·n_x = 800, about a
+# minute (70 evaluations, two minutes, lowered the fixed point's MSE by 0.06 % on the 20-agent ring; 36 lowered the
+# factor-width SDP's by 0.006 % on 100 nodes × 10 states, in four minutes). No descent above DESCENT_MAX_STACKED,
+# where one evaluation takes a minute or more.
+DESCENT_WORK = 2e10
+DESCENT_MAX_STACKED = 2000
 # From this N·n_x on, min_variance (lossless, no required rate, lyapunov auto) starts from the fixed point of the
 # best linear unbiased combination (no SDP; synthesis/blue.py) and runs an SDP only if its gains do not verify:
 # the block-diagonal min-variance SDP passes 9 GB at N·n_x = 200.
@@ -305,7 +309,9 @@ def _rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
         rungs.extend(_STAGE_RUNGS[stage](problem, limits, rungs[-1].stage if rungs else None))
     if problem.loses_messages:
         rungs = [replace(rung, reason=rung.reason + LOSSY_REASON) for rung in rungs]
-    return [_budgeted(replace(rung, footprint=estimate(problem, rung.program)), limits) for rung in rungs]
+    return [
+        _budgeted(replace(rung, footprint=estimate(problem, rung.program, rung.settings)), limits) for rung in rungs
+    ]
 
 
 def _budgeted(rung: Rung, limits: DesignLimits) -> Rung:
@@ -382,7 +388,7 @@ def blue_first(problem: Problem) -> bool:
 
 def descent_evaluations(stacked_states: int) -> int:
     """The MSE descent's budget of evaluations at this N·n_x (:data:`DESCENT_WORK`)."""
-    return int(min(DESCENT_EVALUATIONS, max(10, DESCENT_WORK / stacked_states**3)))
+    return int(min(DESCENT_EVALUATIONS, max(10, DESCENT_WORK / stacked_states**3)))  # 20 at N·n_x = 1000
 
 
 def bisection_bracket(stacked_states: int) -> tuple[float, int]:
@@ -607,7 +613,7 @@ def _fastest(problem: Problem, limits: DesignLimits, previous: Stage | None) -> 
 def _min_variance(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
     lossless, stacked = not problem.loses_messages, problem.stacked_states
     rungs = [] if previous is Stage.FACTOR_WIDTH else _min_variance_sdps(problem, previous)
-    if not lossless:
+    if not lossless or stacked > DESCENT_MAX_STACKED:
         return rungs  # the descent lowers the MSE without loss, not the lossy MSE options.link_loss asks for
     rate = problem.options.rate
     keeps = (
