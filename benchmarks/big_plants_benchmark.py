@@ -44,12 +44,16 @@ def run_one(family: str, arguments: list[int], objective: str, budget_mb: int) -
     """One design in this process: its figures as a dict."""
     sys.path.insert(0, str(HERE))
     import big_plants
+    import numpy as np
 
     from dse_engine import DesignLimits, design
+    from dse_engine.checks.information_floor import information_floor_mse
+    from dse_engine.checks.verification import error_dynamics
+    from dse_engine.model.gains import Gains
 
-    problem = getattr(big_plants, family)(*arguments)
+    noisy = getattr(big_plants, family)(*arguments)  # process and measurement noise I
     update = {"objective": objective} if objective == "min_variance" else {"noise": None}
-    problem = problem.with_options(problem.options.model_copy(update=update))
+    problem = noisy.with_options(noisy.options.model_copy(update=update))
     started = time.perf_counter()
     try:
         result = design(problem, limits=DesignLimits(memory_budget_mb=budget_mb))
@@ -58,12 +62,12 @@ def run_one(family: str, arguments: list[int], objective: str, budget_mb: int) -
     seconds = time.perf_counter() - started
     figures = {"outcome": result.outcome, "seconds": seconds, "stacked_states": problem.stacked_states}
     floor = None
-    if result.performance is not None:
-        floor = result.performance.information_floor_mse
-        floor = sum(floor.values()) if floor else None
-        mse = sum(result.performance.steady_state_mse.values())
-        figures["mse"] = mse
-        if floor:
+    if result.gains is not None:
+        # the exact MSE of the returned gains under the family's noise (the default design is made without it)
+        floor = sum(information_floor_mse(noisy).values())
+        covariance = error_dynamics(noisy, Gains.from_document(result.gains, problem)).covariance()
+        figures["mse"] = mse = float(np.trace(covariance)) if covariance is not None else None
+        if floor and mse is not None:
             figures["mse_over_floor"] = mse / floor
         figures["spectral_radius"] = result.verification.spectral_radius
     rows = []

@@ -17,11 +17,12 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
-from dse_engine import DesignOptions, design
+from dse_engine import DesignLimits, DesignOptions, ProblemLimits, design
 from dse_engine.checks.evaluation import noise_covariance
 from dse_engine.checks.information_floor import information_floor_mse
 from dse_engine.checks.stein import stein_pair
 from dse_engine.checks.verification import error_dynamics, verify
+from dse_engine.errors import ProblemError
 from dse_engine.model.gains import Gains
 from dse_engine.model.options import NoiseSpec
 from dse_engine.model.problem import Problem
@@ -149,3 +150,26 @@ def test_where_the_recursion_does_not_converge_the_plan_falls_back_to_an_sdp_and
     assert result.history[-1].program == "factor_width"
     assert "factor" in result.start
     assert verify(problem, Gains.from_document(result.gains, problem)).passed
+
+
+def test_a_plant_of_3200_stacked_states_is_accepted_and_planned_where_a_program_fits():
+    ring = relative_ring(40)  # 40 nodes × 80 states
+    problem = Problem.build(
+        ring.A,
+        list(ring.C),
+        [(ring.node_ids[j], ring.node_ids[i]) for j, i in ring.edges],
+        node_ids=ring.node_ids,
+        options=ring.options.model_copy(update={"objective": "min_variance"}),
+        limits=ProblemLimits(),
+    )
+    assert problem.stacked_states == 3200
+    limits = DesignLimits(memory_budget_mb=8000)
+    ladder = plan(problem, limits=limits)
+    first = ladder.rungs[0]
+    assert first.program is Program.BLUE_START and first.skipped is None
+    assert first.footprint.memory_mb < limits.memory_budget_mb
+    assert all(rung.skipped for rung in ladder.rungs if rung.certificate == "factor_width")
+    with pytest.raises(ProblemError) as refused:  # the rate search has only SDPs, none of which fits
+        plan(problem.with_options(problem.options.model_copy(update={"objective": "fastest"})), limits=limits)
+    (error,) = refused.value.errors
+    assert error.field == "options" and "memory budget" in error.message

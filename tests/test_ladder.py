@@ -42,7 +42,5 @@ def test_each_size_limit_says_which_mode_takes_the_problem():
     noisy = DesignOptions(objective="min_variance", noise={"process": 0.1, "measurement": 0.1})
     assert refusals(scalar_ring(50, noisy, states=10)) == []  # the factor-width path takes it
     with pytest.raises(ProblemError) as refused:
-        Problem.build(np.eye(11), [np.eye(11)] * 100, limits=ProblemLimits())
-    assert "N·n_x = 100·11 = 1100 exceeds the limit of 1000" in str(refused.value) and "factor_width" in str(
-        refused.value
-    )
+        Problem.build(np.eye(41), [np.eye(41)] * 100, limits=ProblemLimits())
+    assert "N·n_x = 100·41 = 4100 exceeds the limit of 4000" in str(refused.value)

@@ -37,8 +37,10 @@ class ProblemLimits(SizeLimits):
 
     max_states: int = 100
     max_nodes: int = 100
-    # N·n_x, the side of Q: the factor-width path designs and verifies N·n_x = 1000 in minutes and about 1 GB.
-    max_stacked_states: int = 1000
+    # N·n_x, the side of Q. Dense m×m work (the verification, the blue start, the descent) takes minutes at 4000;
+    # which programs fit is the plan's business (its estimates against DesignLimits.memory_budget_mb, refusals):
+    # the factor-width path designs N·n_x = 1000 in minutes and about 1 GB, the blue start 20 × 40 in seconds.
+    max_stacked_states: int = 4000
     max_inputs: int = 100
     max_outputs_per_node: int = 100
     max_edges: int = 5_000

@@ -126,7 +126,7 @@ class Problem:
                 FieldError(
                     "nodes",
                     f"N·n_x = {len(C)}·{n} = {len(C) * n} exceeds the limit of {limits.max_stacked_states}"
-                    " stacked states, the most any mode designs (options.lyapunov 'auto' or 'factor_width');"
+                    " stacked states, the most any design verifies in reasonable time (dense N·n_x × N·n_x work);"
                     " split the network, or reduce the plant's order",
                 )
             )
