@@ -173,3 +173,12 @@ def test_a_plant_of_3200_stacked_states_is_accepted_and_planned_where_a_program_
         plan(problem.with_options(problem.options.model_copy(update={"objective": "fastest"})), limits=limits)
     (error,) = refused.value.errors
     assert error.field == "options" and "memory budget" in error.message
+
+
+def test_where_the_recursion_fails_and_no_sdp_fits_the_budget_the_result_says_so():
+    problem = coupled_chain(5, 10)
+    problem = problem.with_options(problem.options.model_copy(update={"noise": None}))
+    result = design(problem, limits=DesignLimits(memory_budget_mb=200))
+    assert result.outcome == "not_found"
+    assert [row.solver_status for row in result.history][1:] == ["skipped"] * (len(result.history) - 1)
+    assert "Not run: factor_width" in result.message and "memory budget" in result.message

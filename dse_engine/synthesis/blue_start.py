@@ -59,4 +59,11 @@ def fixed_point_start(state: DesignState, rung: Rung) -> None:
         f"The gains {HOW} fail the independent verification ({'; '.join(check.verification.reasons)}), and no"
         " later rung of the plan gave verified gains."
     )
+    if skipped := [later for later in state.plan.rungs if later.skipped]:
+        message += (
+            " Not run: "
+            + "; ".join(f"{later.program.value} ({later.skipped})" for later in skipped)
+            + ". Raise the design's memory budget (DesignLimits.memory_budget_mb; DSE_DESIGN_MEMORY_MB on the"
+            " service) or design a smaller network."
+        )
     state.failure = lambda: state.run.end(Outcome.NOT_FOUND, message, check.verification)
