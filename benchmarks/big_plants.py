@@ -65,13 +65,15 @@ def relative_chain(agents: int, options: DesignOptions | None = None) -> Problem
 SPRING, DAMPING, SAMPLE_PERIOD = 1.0, 0.1, 0.1
 
 
-def coupled_chain(nodes: int, subsystems: int, options: DesignOptions | None = None) -> Problem:
+def coupled_chain(
+    nodes: int, subsystems: int, options: DesignOptions | None = None, damping: float = DAMPING
+) -> Problem:
     if subsystems < nodes:
         raise ValueError("coupled_chain: every node needs at least one subsystem to measure")
     n = 2 * subsystems
     stiffness = SPRING * (2 * np.eye(subsystems) - np.eye(subsystems, k=1) - np.eye(subsystems, k=-1))
     continuous = np.block(
-        [[np.zeros((subsystems, subsystems)), np.eye(subsystems)], [-stiffness, -DAMPING * np.eye(subsystems)]]
+        [[np.zeros((subsystems, subsystems)), np.eye(subsystems)], [-stiffness, -damping * np.eye(subsystems)]]
     )
     A = expm(continuous * SAMPLE_PERIOD)  # states ordered (positions, velocities)
     shares = np.array_split(np.arange(subsystems), nodes)

@@ -175,10 +175,34 @@ def test_a_plant_of_3200_stacked_states_is_accepted_and_planned_where_a_program_
     assert error.field == "options" and "memory budget" in error.message
 
 
-def test_where_the_recursion_fails_and_no_sdp_fits_the_budget_the_result_says_so():
-    problem = coupled_chain(5, 10)
+def test_where_the_recursion_fails_and_no_sdp_fits_a_stable_plant_gets_the_open_loop_start():
+    problem = coupled_chain(5, 10)  # ρ(A) = 0.995
+    problem = problem.with_options(problem.options.model_copy(update={"noise": None}))
+    result = design(problem, limits=DesignLimits(memory_budget_mb=200))
+    assert result.outcome == "feasible", result.message
+    statuses = {row.program: row.solver_status for row in result.history}
+    assert statuses["blue_start"] == "uncertified" and statuses["open_loop"] == "certified"
+    assert {statuses[program] for program in statuses if program not in ("blue_start", "open_loop")} == {"skipped"}
+    gains = Gains.from_document(result.gains, problem)
+    assert verify(problem, gains).passed
+    assert all(not np.any(gain) for gain in gains.L)  # no measurement gains: S = W⊗A, whose ρ is ρ(A)
+    assert verify(problem, gains).spectral_radius == pytest.approx(np.max(np.abs(np.linalg.eigvals(problem.A))))
+
+
+def test_where_nothing_verifies_and_no_sdp_fits_the_result_says_what_was_not_run():
+    problem = coupled_chain(5, 10, damping=-0.02)  # slightly unstable: no open-loop start
     problem = problem.with_options(problem.options.model_copy(update={"noise": None}))
     result = design(problem, limits=DesignLimits(memory_budget_mb=200))
     assert result.outcome == "not_found"
     assert [row.solver_status for row in result.history][1:] == ["skipped"] * (len(result.history) - 1)
     assert "Not run: factor_width" in result.message and "memory budget" in result.message
+
+
+def test_min_variance_descends_from_the_open_loop_start_where_the_recursion_fails():
+    problem = coupled_chain(10, 10)  # N·n_x = 200, lightly damped oscillators: the recursion diverges
+    problem = problem.with_options(problem.options.model_copy(update={"objective": "min_variance"}))
+    result = design(problem)
+    assert [row.program for row in result.history] == ["blue_start", "open_loop", "min_variance_descent"]
+    assert result.outcome == "feasible" and result.verification.passed
+    floor = sum(result.performance.information_floor_mse.values())
+    assert floor * (1 - 1e-9) <= sum(result.performance.steady_state_mse.values()) <= 1.01 * floor

@@ -38,11 +38,12 @@ TABLE = {
     ("ring400", "feasible", "auto"): ["factor_width", *PLAIN],
     ("ring400", "fastest", "auto"): ["rate_descent", *START, *BISECTION],  # no polish above N·n_x = 100
     # above N·n_x = 100: the fixed point first, the SDPs only if its gains do not verify
-    ("ring400", "min_variance", "auto"): ["blue_start", *MIN_VARIANCE, "min_variance_descent"],
+    ("ring400", "min_variance", "auto"): ["blue_start", "open_loop", *MIN_VARIANCE, "min_variance_descent"],
     ("ring1000", "feasible", "auto"): ["factor_width"],
     ("ring1000", "fastest", "auto"): ["factor_width"],
     ("ring1000", "min_variance", "auto"): [
         "blue_start",
+        "open_loop",
         "factor_width_min_variance",
         "factor_width",
         "min_variance_descent",
@@ -154,18 +155,18 @@ def test_plan_imports_no_solver():
 def test_the_plan_as_a_document(problems):
     document = plan(problems["ring1000"], options("min_variance")).to_dict()
     assert document["stacked_states"] == 1000 and document["lyapunov"] == "auto"
-    assert document["rungs"][0]["program"] == "blue_start"
-    assert document["rungs"][1] == {
+    assert [rung["program"] for rung in document["rungs"][:2]] == ["blue_start", "open_loop"]
+    assert document["rungs"][2] == {
         "program": "factor_width_min_variance",
         "certificate": "factor_width",
-        "reason": document["rungs"][1]["reason"],
+        "reason": document["rungs"][2]["reason"],
         "stage": "factor_width",
-        "memory_mb": document["rungs"][1]["memory_mb"],
-        "seconds": document["rungs"][1]["seconds"],
+        "memory_mb": document["rungs"][2]["memory_mb"],
+        "seconds": document["rungs"][2]["seconds"],
         "skipped": None,
     }
-    assert "N·n_x = 1000 > 400" in document["rungs"][1]["reason"]
-    assert document["rungs"][1]["memory_mb"] > 0 and document["rungs"][1]["seconds"] > 0
+    assert "N·n_x = 1000 > 400" in document["rungs"][2]["reason"]
+    assert document["rungs"][2]["memory_mb"] > 0 and document["rungs"][2]["seconds"] > 0
 
 
 def scalar_ring(n_nodes: int, options: DesignOptions | None = None) -> Problem:

@@ -13,8 +13,10 @@ from __future__ import annotations
 import numpy as np
 
 from dse_engine.checks.verification import verify_gains
+from dse_engine.model.gains import Gains
 from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
+from dse_engine.model.weights import consensus_weights
 from dse_engine.synthesis.blue import blue_fixed_point
 from dse_engine.synthesis.ladder import Rung
 from dse_engine.synthesis.result import Outcome
@@ -23,6 +25,7 @@ from dse_engine.synthesis.solver import Iterate, SolveReport
 from dse_engine.synthesis.state import DesignState, Kept
 
 HOW = "from the fixed point of the best linear unbiased combination at each node (no SDP)"
+OPEN_LOOP_HOW = "from the open-loop prediction (no measurement or disagreement gains; the plant is stable)"
 
 
 def unit_noise(problem: Problem) -> Noise:
@@ -67,3 +70,26 @@ def fixed_point_start(state: DesignState, rung: Rung) -> None:
             " service) or design a smaller network."
         )
     state.failure = lambda: state.run.end(Outcome.NOT_FOUND, message, check.verification)
+
+
+def open_loop_start(state: DesignState, rung: Rung) -> None:
+    """L_i = 0 and M_ij = 0 with W uniform: S = W⊗A, whose eigenvalues are those of W times those of A, so it is
+    stable whenever A is (W is row-stochastic, ρ(W) = 1). A start the descent can improve on, verified like any
+    other; nothing is recorded when ρ(A) ≥ 1 (the rung's condition, which the plan cannot test without numerics)."""
+    problem = state.problem
+    if state.stopped() or not np.max(np.abs(np.linalg.eigvals(problem.A))) < 1:
+        return
+    n = problem.n_states
+    gains = Gains(
+        W=consensus_weights(problem, "uniform"),
+        L=tuple(np.zeros((n, c.shape[0])) for c in problem.C),
+        M=tuple(np.zeros((n, n)) for _ in problem.edges),
+    )
+    check = verify_gains(problem, gains)
+    Q = check.stein if check.passed else None
+    point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=gains) if Q is not None else None
+    note = "kept" if point is not None else "not kept: " + "; ".join(check.verification.reasons)
+    report = SolveReport("certified" if point is not None else "uncertified", None, 0.0)
+    state.run.record(Step(rung.program, report, None, point, check.dynamics, gains, note=note))
+    if point is not None:
+        state.kept = Kept(point, OPEN_LOOP_HOW, "full", check)

@@ -216,8 +216,8 @@ DESCENT_FLOPS_PER_CUBE = 60
 BLUE_SECONDS_PER_FLOP = 2.5e-10  # its products are n × n by n × m blocks, far from BLAS-3's peak
 
 # Work that is not a ladder program but costs like one (keys of :func:`estimate` besides the programs).
-VERIFICATION, BLUE_START = "verification", "blue_start"
-DENSE = ("min_variance_descent", "polish", VERIFICATION, BLUE_START)
+VERIFICATION, BLUE_START, OPEN_LOOP = "verification", "blue_start", "open_loop"
+DENSE = ("min_variance_descent", "polish", VERIFICATION, BLUE_START, OPEN_LOOP)
 
 
 def sizes(problem: Problem | Dimensions, program: str) -> Sizes:
@@ -229,7 +229,7 @@ def sizes(problem: Problem | Dimensions, program: str) -> Sizes:
     n, m = dims.states, dims.stacked
     if program in DENSE:
         theta = dims.gains
-        if program == VERIFICATION:
+        if program in (VERIFICATION, OPEN_LOOP):  # the open-loop start is its verification
             return Sizes(m, metric=6.0 * m * m)
         if program == BLUE_START:
             return Sizes(m, metric=float(BLUE_MATRICES * m * m))
@@ -262,6 +262,7 @@ MODEL_OF = {
     "min_variance_descent": "descent",
     "polish": "polish",
     VERIFICATION: "verification",
+    OPEN_LOOP: "verification",
     BLUE_START: "blue_start",
 }
 

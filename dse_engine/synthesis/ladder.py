@@ -122,6 +122,7 @@ class Program(StrEnum):
     FACTOR_WIDTH = "factor_width"
     FACTOR_WIDTH_MIN_VARIANCE = "factor_width_min_variance"
     BLUE_START = "blue_start"
+    OPEN_LOOP = "open_loop"
 
 
 class Stage(StrEnum):
@@ -309,9 +310,35 @@ def _rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
         rungs.extend(_STAGE_RUNGS[stage](problem, limits, rungs[-1].stage if rungs else None))
     if problem.loses_messages:
         rungs = [replace(rung, reason=rung.reason + LOSSY_REASON) for rung in rungs]
+    if rungs[0].program is Program.BLUE_START:
+        rungs = _with_open_loop(rungs, problem.options.objective == "min_variance")
     return [
         _budgeted(replace(rung, footprint=estimate(problem, rung.program, rung.settings)), limits) for rung in rungs
     ]
+
+
+def _with_open_loop(rungs: list[Rung], descends: bool) -> list[Rung]:
+    """The open-loop start where the fixed point gave no verified gains: a stable plant always has this verified
+    observer. For min_variance at once (the descent on the exact MSE starts from it: on chains of lightly damped
+    oscillators, where the recursion diverges, it reached the information floor in 22 s where the SDPs' design took
+    305 s and ended 0.4 % above it); for the default design last (it ignores the measurements, so an SDP's
+    design, which does not, comes first)."""
+    at = 1 if descends else len(rungs)
+    open_loop = Rung(
+        Program.OPEN_LOOP,
+        "full",
+        f"if {'the fixed point' if descends else 'still nothing'} gave no verified gains and ρ(A) < 1: the open-loop"
+        " prediction (L_i = 0, M_ij = 0, W uniform: each node predicts the average of its neighbourhood's"
+        " estimates), stable because the plant is; kept if it passes the independent verification",
+        rungs[at - 1].stage,
+        "blue_start.open_loop_start",
+        nothing_kept,
+    )
+    after = [
+        replace(rung, reason=rung.reason.replace(_AFTER[Stage.BLUE], "if neither gave verified gains: ", 1))
+        for rung in rungs[at:]
+    ]
+    return [*rungs[:at], open_loop, *after]
 
 
 def _budgeted(rung: Rung, limits: DesignLimits) -> Rung:
