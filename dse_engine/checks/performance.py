@@ -16,8 +16,8 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from dse_engine.checks.detectability import unobservable_subspace
-from dse_engine.checks.evaluation import Evaluation, evaluate, spectral_radius
+from dse_engine.checks.detectability import unobservable_modes
+from dse_engine.checks.evaluation import Evaluation, evaluate
 from dse_engine.checks.evaluation import noise_covariance as noise_covariance  # where the figures' callers look
 from dse_engine.checks.evaluation import steady_state_covariance as steady_state_covariance
 from dse_engine.checks.information_floor import InformationFloorError, information_floor_mse
@@ -36,10 +36,8 @@ HORIZON = 1000  # steps examined for settling_steps and peak_gain
 
 def rate_floor(problem: Problem) -> float:
     """Largest |λ| of A on the jointly unobservable subspace of (col C_i, A); 0 when observable."""
-    basis = unobservable_subspace(problem.A, problem.stacked_C(), problem.options.detectability_tolerance)
-    if basis.shape[1] == 0:
-        return 0.0
-    return spectral_radius(basis.T @ problem.A @ basis)
+    modes = unobservable_modes(problem.A, problem.stacked_C(), problem.options.detectability_tolerance)
+    return float(np.max(np.abs(modes))) if modes.size else 0.0
 
 
 def transient(S: Matrix, horizon: int = HORIZON) -> tuple[int | None, float]:

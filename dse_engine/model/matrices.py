@@ -16,6 +16,10 @@ from dse_engine.errors import FieldError
 Matrix = NDArray[np.float64]
 MatrixRows = list[list[float]]  # a matrix in JSON: a list of rows
 
+# The largest magnitude of a plant's entries: the design squares them (A², AᵀPA, the Gramians of its rank tests),
+# and 10^150 squared is 10^300, near the end of floating point (1.8·10^308).
+MAX_ENTRY = 1e150
+
 
 def count(number: int, singular: str, plural: str | None = None) -> str:
     """``count(1, 'row')`` → '1 row'; ``count(2, 'entry', 'entries')`` → '2 entries'."""
@@ -79,6 +83,22 @@ def as_matrix(
         errors.append(FieldError(name, f"{name} has {count(array.shape[1], 'column')} but {reason}"))
         return None
     return array
+
+
+def check_magnitude(matrix: Matrix, name: str, errors: list[FieldError]) -> bool:
+    """Whether every entry of ``matrix`` is at most :data:`MAX_ENTRY` in magnitude; if not, why, in ``errors``."""
+    if matrix.size == 0 or np.max(np.abs(matrix)) <= MAX_ENTRY:
+        return True
+    r, c = np.unravel_index(np.argmax(np.abs(matrix)), matrix.shape)
+    errors.append(
+        FieldError(
+            name,
+            f"{name}[{r}][{c}] is {matrix[r, c]:.6g}; entries must be at most {MAX_ENTRY:.0e} in magnitude:"
+            " beyond that the products the design and the detectability tests form (A², AᵀPA, CᵀC) overflow in"
+            " floating point, so no verdict on this plant could be trusted",
+        )
+    )
+    return False
 
 
 def as_vector(value: ArrayLike, name: str, length: int, errors: list[FieldError]) -> np.ndarray | None:

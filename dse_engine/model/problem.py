@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.limits import ProblemLimits
-from dse_engine.model.matrices import Matrix, as_matrix, count
+from dse_engine.model.matrices import Matrix, as_matrix, check_magnitude, count
 from dse_engine.model.noise import Noise, build_noise
 from dse_engine.model.options import DesignOptions, NoiseSpec
 from dse_engine.model.sampling import Sampling, van_loan, zero_order_hold
@@ -88,6 +88,8 @@ class Problem:
         errors: list[FieldError] = []
         a = as_matrix(A, "system.A", errors)
         n = None
+        if a is not None and not check_magnitude(a, "system.A", errors):
+            a = None
         if a is not None:
             if a.size == 0:
                 errors.append(FieldError("system.A", "system.A is empty; it must be n×n with n ≥ 1"))
@@ -105,7 +107,7 @@ class Problem:
         b = np.zeros((n or 0, 0))
         if B is not None and n is not None:
             checked = as_matrix(B, "system.B", errors, rows=n)
-            if checked is not None:
+            if checked is not None and check_magnitude(checked, "system.B", errors):
                 if checked.shape[1] > limits.max_inputs:
                     errors.append(
                         FieldError(
@@ -136,7 +138,7 @@ class Problem:
         for i, c in enumerate(C):
             name = f"nodes[{i}].C"
             checked = as_matrix(c, name, errors, columns=n, columns_reason=shape)
-            if checked is None:
+            if checked is None or not check_magnitude(checked, name, errors):
                 continue
             if checked.shape[0] > limits.max_outputs_per_node:
                 errors.append(
@@ -153,7 +155,7 @@ class Problem:
         if not errors and period is not None:
             sampling = Sampling(A=a, B=b, period=period)
             a, b = zero_order_hold(a, b, period)
-            if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))) or not check_magnitude(a, "system.A", []):
                 errors.append(
                     FieldError(
                         "system.sample_period",
