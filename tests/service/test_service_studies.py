@@ -97,10 +97,11 @@ def test_study_errors_are_titled_by_what_is_wrong_the_request_or_its_problem(mak
     broken = {**problem, "edges": [*problem["edges"], {"source": "1", "target": "9"}]}
     unsound = assert_problem(client.post("/studies", json={"problem": broken, "changes": ["remove_edge"]}), 422)
     assert unsound["title"] == "Invalid problem document"
-    assert all(not error["field"].startswith(("changes", "problem")) for error in unsound["errors"])
+    assert [error["field"] for error in unsound["errors"]] == ["problem.edges[6].target"]  # a path into the body
     noiseless = {"problem": problem, "changes": ["remove_edge"], "objective": "min_variance"}
     needs_noise = assert_problem(client.post("/studies", json=noiseless), 422)
-    assert needs_noise["title"] == "Invalid problem document" and needs_noise["errors"][0]["field"] == "options.noise"
+    assert needs_noise["title"] == "Invalid problem document"
+    assert needs_noise["errors"][0]["field"] == "problem.options.noise"
 
 
 def test_kinds_may_be_spelled_with_hyphens_and_are_stored_with_underscores(make_client) -> None:

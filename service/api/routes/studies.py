@@ -32,6 +32,15 @@ def _of_the_request(field: str) -> bool:
     return field.split("[", 1)[0].split(".", 1)[0] in ("changes", "objective")
 
 
+def _in_the_request(error: ProblemError) -> list[FieldError]:
+    """The errors with each field a path into the study request, as a type error's is: the problem's under
+    ``problem`` (``problem.system.A``), the study's own as they are."""
+    return [
+        e if _of_the_request(e.field) else FieldError(f"problem.{e.field}" if e.field else "problem", e.message)
+        for e in error.errors
+    ]
+
+
 def _detail(study: StudyRecord) -> StudyDetail:
     document, failed = studies.answer(study)
     return StudyDetail(
@@ -67,7 +76,10 @@ def submit_study(
         Header(min_length=1, max_length=255, description="The same key with the same body returns the same study."),
     ] = None,
 ) -> StudyDetail:
-    problem = request.problem.to_problem(settings.problem_limits)
+    try:
+        problem = request.problem.to_problem(settings.problem_limits)
+    except ProblemError as error:
+        raise ProblemError(_in_the_request(error)) from None
     try:
         study = studies.new_study(
             request.problem,
@@ -94,13 +106,11 @@ def submit_study(
     except (IdempotencyConflict, QueueFull) as refused:
         raise refusal(refused, settings.heartbeat_seconds, "study") from None
     except ProblemError as error:
+        errors = _in_the_request(error)
         if not any(_of_the_request(e.field) for e in error.errors):
-            raise  # options a design refuses: the problem document's fault, titled as for POST /designs
+            raise ProblemError(errors) from None  # options a design refuses: titled as for POST /designs
         raise ApiError(
-            422,
-            f"The study request is invalid: {summary(error.errors)}.",
-            title="Invalid study request",
-            errors=error.errors,
+            422, f"The study request is invalid: {summary(errors)}.", title="Invalid study request", errors=errors
         ) from None
     response.headers["Location"] = links.study_path(submission.study.id)
     if not submission.created:
