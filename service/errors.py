@@ -7,7 +7,12 @@ that does not validate, 404 for an unknown path, 405) and the engine's
 
 from __future__ import annotations
 
+import difflib
 import logging
+import math
+import re
+import types
+import typing
 from collections.abc import Sequence
 from http import HTTPStatus
 from typing import Any
@@ -15,6 +20,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel
 from starlette.exceptions import HTTPException
 
 from dse_engine import DseError, FieldError, ProblemError
@@ -97,8 +103,73 @@ def validation_errors(error: RequestValidationError, request: Request | None = N
         elif field == "body" and request is not None and (plainly := _unread_body(request, error.body)):
             result.append(plainly)
         else:
+            message = _plainly(item, request) or message
             result.append(FieldError(field, message if message.startswith(field) else f"{field}: {message}"))
     return result
+
+
+BOUNDS = {"greater_than", "greater_than_equal", "less_than", "less_than_equal", "finite_number"}
+
+
+def _plainly(item: dict[str, Any], request: Request | None) -> str | None:
+    """What pydantic says in its own terms, said of this API's inputs: a bound broken by NaN is a number that is
+    not finite, a text too long is counted in characters, an unknown key gets the closest allowed one."""
+    kind, given, context = item.get("type"), item.get("input"), item.get("ctx") or {}
+    if kind in BOUNDS and not isinstance(given, bool):
+        try:
+            finite = math.isfinite(float(given))
+        except (TypeError, ValueError):
+            finite = True
+        if not finite:
+            return f"must be a finite number, not {given!r}"
+    if kind == "too_long" and isinstance(given, str):  # a length checked after validation: pydantic says "items"
+        most = context.get("max_length") or re.search(r"at most (\d+)", item.get("msg", ""))
+        if most is not None:
+            return f"should have at most {most if isinstance(most, int) else most[1]} characters, not {len(given)}"
+    if kind == "extra_forbidden" and request is not None:
+        loc = tuple(item.get("loc", ()))
+        allowed = _allowed_keys(request, loc)
+        close = difflib.get_close_matches(str(loc[-1]), allowed, n=1) if loc else []
+        known = f"; the allowed keys are {', '.join(repr(key) for key in allowed)}" if allowed else ""
+        return f"is not a known key; did you mean {close[0]!r}?" if close else f"is not a known key{known}"
+    return None
+
+
+def _allowed_keys(request: Request, loc: Sequence[str | int]) -> list[str]:
+    """The keys the body model of the request's route allows at ``loc`` (a pydantic location, ending in the
+    unknown key); [] where the model cannot be followed there."""
+    body = getattr(request.scope.get("route"), "body_field", None)
+    model: Any = body.field_info.annotation if body is not None else None
+    for part in loc[1:-1]:
+        model = _within(model, part)
+    model = _within(model, None)
+    if not (isinstance(model, type) and issubclass(model, BaseModel)):
+        return []
+    return [field.alias or name for name, field in model.model_fields.items()]
+
+
+def _within(annotation: Any, part: str | int | None) -> Any:
+    """The type at ``part`` (a field name, a list index, a union member's name) of ``annotation``; ``None`` to
+    unwrap only Optional and Annotated."""
+    origin, arguments = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is typing.Annotated:
+        return _within(arguments[0], part)
+    if origin in (typing.Union, types.UnionType):
+        members = [a for a in arguments if a is not type(None)]
+        named = [a for a in members if getattr(a, "__name__", None) == part]
+        if named:
+            return named[0]
+        models = [a for a in members if isinstance(a, type) and issubclass(a, BaseModel)]
+        return _within(models[0] if len(models) == 1 else (members[0] if len(members) == 1 else None), part)
+    if part is None:
+        return annotation
+    if isinstance(part, int):
+        return arguments[0] if origin in (list, tuple, Sequence) and arguments else None
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        for name, field in annotation.model_fields.items():
+            if part in (name, field.alias):
+                return field.annotation
+    return None
 
 
 def _not_json(text: Any, item: dict[str, Any]) -> str:
@@ -118,6 +189,8 @@ def _unread_body(request: Request, body: Any) -> FieldError | None:
     """Why a body route got no JSON at all: no body, or a Content-Type that is not JSON
     (FastAPI then passes the bytes on unparsed, and the error would say only "not an object")."""
     send = "send the body as JSON with the header `Content-Type: application/json`"
+    if body is None and request.headers.get("content-length", "0") != "0":
+        return FieldError("body", "the body is JSON null; it must be a JSON object")
     if body is None or body == b"":
         return FieldError("body", f"the request has no body; {send}")
     if not isinstance(body, bytes):
@@ -146,6 +219,10 @@ async def _engine_error(request: Request, error: Exception) -> JSONResponse:
 async def _validation_error(request: Request, error: Exception) -> JSONResponse:
     assert isinstance(error, RequestValidationError)
     errors = validation_errors(error, request)
+    if any(e.field == "header.content-type" for e in errors):  # a body that is not JSON: the media type is refused
+        return problem_response(
+            request, 415, "Unsupported Media Type", f"The request is invalid: {summary(errors)}.", errors
+        )
     return problem_response(request, 422, "Invalid request", f"The request is invalid: {summary(errors)}.", errors)
 
 

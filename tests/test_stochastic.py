@@ -483,6 +483,7 @@ def test_a_mean_far_from_the_exact_value_is_flagged_with_its_standard_errors():
     for node in far:
         assert f"'{node}' ({gaps[node]:.3g})" in result.trust_note
     assert "Trust exact_steady_state_mse" in result.trust_note
+    assert result.trust_note.startswith("The Monte Carlo mean steady_state_mse is more than 4 standard errors")
     # The same runs long enough: within four standard errors, no note.
     settled = simulate_stochastic(problem, gains, 2000, options.model_copy(update={"runs": 50}))
     assert settled.trust_note is None

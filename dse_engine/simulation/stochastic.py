@@ -359,9 +359,9 @@ def trust_note(
         if far:
             listed = ", ".join(f"'{node_id}' ({gap:.3g})" for node_id, gap in far)
             notes.append(
-                f"steady_state_mse is more than {TRUST_STANDARD_ERRORS:g} standard errors from the exact value at"
-                f" node(s) {listed}: too few runs or steps (the mean starts at step {stats.window_start}), or"
-                " heavy tails"
+                f"the Monte Carlo mean steady_state_mse is more than {TRUST_STANDARD_ERRORS:g} standard errors"
+                f" from the exact value at node(s) {listed}: too few runs or steps (the mean starts at step"
+                f" {stats.window_start}), or heavy tails"
             )
     if not notes:
         return None

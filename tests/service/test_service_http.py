@@ -60,10 +60,10 @@ def test_head_is_answered_like_get_without_a_body(client: TestClient) -> None:
         assert head.content == b""
 
 
-def test_a_body_without_content_type_or_with_another_is_named_with_what_to_send(client: TestClient) -> None:
+def test_a_body_without_content_type_or_with_another_is_415_naming_what_to_send(client: TestClient) -> None:
     for headers, fragment in [({}, "no Content-Type header"), ({"content-type": "text/plain"}, "'text/plain'")]:
         for path in ("/designs", "/analyses"):
-            errors = problem(client.post(path, content=b'{"system": {}}', headers=headers), 422)["errors"]
+            errors = problem(client.post(path, content=b'{"system": {}}', headers=headers), 415)["errors"]
             assert [error["field"] for error in errors] == ["header.content-type"]
             assert fragment in errors[0]["message"]
             assert "Content-Type: application/json" in errors[0]["message"]
