@@ -30,7 +30,7 @@ class Backend(ABC):
 
     @abstractmethod
     def alive(self) -> int:
-        """How many of those workers are alive now."""
+        """How many of those workers are alive now and ready to start a design at once."""
 
     @abstractmethod
     def start(self) -> None:

@@ -21,6 +21,7 @@ import threading
 import uuid
 from dataclasses import dataclass
 from multiprocessing.process import BaseProcess
+from multiprocessing.synchronize import Event as EventType
 
 from service.config import Settings
 from service.db.database import Database
@@ -68,6 +69,7 @@ def worker_blas_threads(settings: Settings, environment: dict[str, str], cores: 
 class _Slot:
     worker_id: str
     process: BaseProcess
+    ready: EventType  # set by the worker once warmed up (service.jobs.worker.warm_up)
 
 
 class WorkerPool(Backend):
@@ -90,8 +92,9 @@ class WorkerPool(Backend):
         return self.settings.workers
 
     def alive(self) -> int:
+        """Workers alive and warmed up: a design submitted now starts at once on one that is free."""
         with self._lock:
-            return sum(slot.process.is_alive() for slot in self._slots)
+            return sum(slot.process.is_alive() and slot.ready.is_set() for slot in self._slots)
 
     def start(self) -> None:
         self.reap()
@@ -129,6 +132,7 @@ class WorkerPool(Backend):
     def _spawn(self, index: int) -> _Slot:
         self._generation += 1
         worker_id = f"{self._server_id}-{index}-{self._generation}"
+        ready = self._context.Event()
         process = self._context.Process(
             target=worker_main,
             args=(
@@ -137,12 +141,13 @@ class WorkerPool(Backend):
                 self.settings.poll_seconds,
                 self.settings.worker_memory_mb,
                 self.settings.design_budget_mb,
+                ready,
             ),
             name=f"dse-worker-{index}",
             daemon=True,
         )
         process.start()
-        return _Slot(worker_id, process)
+        return _Slot(worker_id, process, ready)
 
     def _replace_dead_workers(self) -> None:
         with self._lock:

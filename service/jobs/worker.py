@@ -19,8 +19,11 @@ import resource
 import signal
 import time
 from collections.abc import Callable
+from multiprocessing.synchronize import Event as EventType
 
-from dse_engine import design
+import numpy as np
+
+from dse_engine import Problem, design
 from service.db.database import Database
 from service.db.types import utc_now
 from service.store.problems import accepted_problem, run_limits
@@ -65,16 +68,25 @@ def out_of_memory(memory_mb: int | None) -> str:
     )
 
 
+def warm_up() -> None:
+    """Run one tiny design, so that the first real one starts at once: importing and first using the design stack
+    (cvxpy's canonicalisation, Clarabel, scipy's solvers) takes seconds in a fresh process, and a worker reports
+    itself ready (``ready``) only after it."""
+    design(Problem.build(0.5 * np.eye(1), [np.eye(1)], []))
+
+
 def worker_main(
     database_url: str,
     worker_id: str,
     poll_seconds: float,
     memory_mb: int | None = None,
     design_memory_mb: int | None = None,
+    ready: EventType | None = None,
 ) -> None:
     """Entry point of a worker process: run designs until terminated or the server dies.
 
-    ``memory_mb`` caps the process (:func:`cap_memory`); ``design_memory_mb`` is what each design plans for.
+    ``memory_mb`` caps the process (:func:`cap_memory`); ``design_memory_mb`` is what each design plans for;
+    ``ready`` is set once the worker has warmed up (:func:`warm_up`) and claims designs.
     """
     if memory_mb is not None:
         cap_memory(memory_mb)
@@ -82,6 +94,11 @@ def worker_main(
     # its workers stop (it terminates them and requeues what they were running).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.basicConfig(level=logging.INFO, format=f"%(levelname)s [{worker_id}] %(message)s")
+    started = time.perf_counter()
+    warm_up()
+    logger.info("warmed up in %.1f s: ready for designs", time.perf_counter() - started)
+    if ready is not None:
+        ready.set()
     parent = multiprocessing.parent_process()
 
     def interrupted() -> bool:

@@ -85,6 +85,7 @@ class Server:
         env = {**os.environ, "DSE_DATABASE_URL": database_url}
         env.update({f"DSE_{key.upper()}": str(value) for key, value in {**FAST, **settings}.items()})
         dse = Path(sys.executable).with_name("dse")
+        self.log_path = log
         self._log = log.open("ab")
         self.process = subprocess.Popen(
             [str(dse), "serve", "--port", str(self.port)],

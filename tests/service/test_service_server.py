@@ -89,3 +89,13 @@ def test_by_default_the_workers_share_the_cores_unless_the_environment_decides()
     assert worker_blas_threads(Settings(workers=4), {}, cores=2) == 1
     assert worker_blas_threads(Settings(workers=2), {"OPENBLAS_NUM_THREADS": "6"}, cores=8) is None
     assert worker_blas_threads(Settings(workers=2, worker_blas_threads=5), {"OPENBLAS_NUM_THREADS": "6"}, 8) == 5
+
+
+def test_ready_means_every_worker_has_warmed_up_its_design_stack(start_server) -> None:
+    """/ready counts a worker only once it has run its warm-up design (first use of the design stack takes seconds
+    in a fresh process), so that a design submitted then starts at once."""
+    server = start_server(workers=2)
+    wait_for(lambda: server.client.get("/ready").status_code == 200, "/ready")
+    assert server.client.get("/ready").json()["workers_alive"] == 2
+    log = server.log_path.read_text()
+    assert log.count("warmed up in") == 2, log

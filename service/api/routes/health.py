@@ -27,7 +27,7 @@ def ready(database: DatabaseDep, pool: PoolDep) -> Readiness:
     if alive < pool.size:
         raise ApiError(
             503,
-            f"{alive} of {pool.size} worker processes are alive; the others are restarting.",
+            f"{alive} of {pool.size} worker processes are alive and warmed up; the others are starting.",
             title="Not ready",
         )
     return Readiness(status="ready", database="ok", workers=pool.size, workers_alive=alive)
