@@ -110,14 +110,22 @@ def exported_names(export, problem: Problem, gains: Gains) -> set[str]:
         return set(archive.files)
 
 
-@pytest.mark.parametrize("export", [gains_to_mat, gains_to_npz])
-def test_awkward_ids_are_sanitised_into_valid_matlab_names(export):
+@pytest.mark.parametrize(
+    ("export", "parts"),
+    [
+        (gains_to_mat, ("sensor_1", "2_b", "node_3", "relay")),  # sanitised into MATLAB names
+        (gains_to_npz, ("sensor-1", "2.b", "node 3", "relay")),  # npz keys keep the ids as they are
+    ],
+)
+def test_awkward_ids_name_the_variables(export, parts):
     problem = awkward_problem()
     names = exported_names(export, problem, random_gains(problem))
-    assert {"L_sensor_1", "L_2_b", "L_node_3", "L_relay", "C_sensor_1", "C_2_b", "C_node_3", "C_relay"} <= names
-    assert {"M_sensor_1_2_b", "M_2_b_node_3", "M_node_3_relay", "M_relay_sensor_1", "M_sensor_1_node_3"} <= names
-    assert {"W", "S", "A", "B", "node_ids", "edges"} <= names
-    assert all(MATLAB_NAME.match(name) and len(name) <= MATLAB_NAME_LIMIT for name in names)
+    assert {f"{kind}_{part}" for kind in "LC" for part in parts} <= names
+    a, b, c, d = parts
+    assert {f"M_{a}_{b}", f"M_{b}_{c}", f"M_{c}_{d}", f"M_{d}_{a}", f"M_{a}_{c}"} <= names
+    assert {"W", "S", "A", "B", "node_ids", "edges", "node_variables", "edge_variables"} <= names
+    if export is gains_to_mat:
+        assert all(MATLAB_NAME.match(name) and len(name) <= MATLAB_NAME_LIMIT for name in names)
 
 
 def test_awkward_ids_round_trip_through_both_formats():
@@ -138,20 +146,78 @@ def test_sanitising_replaces_every_character_outside_ascii_letters_digits_and_un
     assert sanitise("12") == "12"  # valid after the L_ / C_ / M_ prefix
 
 
-def test_ids_that_collide_after_sanitising_are_refused_by_name():
-    problem = awkward_problem(("a-b", "a.b", "c", "d"))
-    with pytest.raises(ValueError, match=r"node ids 'a-b' and 'a\.b' both become 'a_b'"):
-        gains_to_mat(problem, random_gains(problem))
-    with pytest.raises(ValueError, match="rename one of the nodes"):
-        gains_to_npz(problem, random_gains(problem))
+ACCEPTED_IDS = ("a-b", "a_b", "ü", "a_b_2")  # the first three sanitise alike or to "_", the last is taken
 
 
-def test_edges_whose_names_collide_are_refused_by_name():
+def mat_tables(data: dict[str, np.ndarray]) -> tuple[list[tuple[str, str]], list[str]]:
+    nodes = [tuple(cell_strings(row)) for row in data["node_variables"]]
+    return nodes, cell_strings(data["edge_variables"])
+
+
+def test_ids_that_collide_after_sanitising_get_suffixes_in_node_order():
+    problem = awkward_problem(ACCEPTED_IDS)
+    names = variable_names(problem)
+    assert names.L == ("L_a_b", "L_a_b_2", "L__", "L_a_b_2_2")
+    assert names.C == ("C_a_b", "C_a_b_2", "C__", "C_a_b_2_2")
+    assert len(set(names.M)) == len(names.M) and all(MATLAB_NAME.match(name) for name in names.M)
+    assert tuple(f"L_{node_id}" for node_id in ACCEPTED_IDS) == variable_names(problem, "npz").L
+
+
+def test_every_accepted_id_round_trips_through_mat_with_its_table():
+    """Any ids: each gain is found by the tables node_variables / edge_variables, row for row with node_ids /
+    edges, and S rebuilds from them."""
+    problem = awkward_problem(ACCEPTED_IDS)
+    gains = random_gains(problem)
+    data = load_mat(gains_to_mat(problem, gains))
+    assert all(MATLAB_NAME.match(name) for name in data if not name.startswith("__"))
+    assert cell_strings(data["node_ids"]) == list(ACCEPTED_IDS)
+    nodes, edges = mat_tables(data)
+    assert data["node_variables"].shape == (4, 2) and data["edge_variables"].shape == (5, 1)
+    for (L_name, C_name), gain, c in zip(nodes, gains.L, problem.C, strict=True):
+        assert same_bits(data[L_name], gain) and same_bits(data[C_name], c)
+    assert all(same_bits(data[name], gain) for name, gain in zip(edges, gains.M, strict=True))
+    rebuilt = Gains(W=data["W"], L=tuple(data[L] for L, _ in nodes), M=tuple(data[name] for name in edges))
+    np.testing.assert_array_equal(error_matrix(problem, rebuilt), data["S"])
+
+
+def test_every_accepted_id_round_trips_through_npz_under_its_own_id():
+    problem = awkward_problem(ACCEPTED_IDS)
+    gains = random_gains(problem)
+    data = gains_to_npz(problem, gains)
+    with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+        assert archive["node_ids"].tolist() == list(ACCEPTED_IDS)
+        assert archive["node_variables"].tolist()[2] == ["L_ü", "C_ü"]
+        assert same_bits(archive["L_a-b"], gains.L[0]) and same_bits(archive["L_ü"], gains.L[2])
+    again = gains_from_npz(data, problem)
+    assert all(same_bits(a, b) for a, b in zip((*again.L, *again.M), (*gains.L, *gains.M), strict=True))
+
+
+def test_edges_whose_names_collide_get_a_suffix_in_edge_order():
     # a → b_c and a_b → c both spell M_a_b_c.
     problem = Problem.build([[0.5]], [[[1.0]]] * 4, [("a", "b_c"), ("a_b", "c")], node_ids=["a", "b_c", "a_b", "c"])
-    expected = "edge 'a' → 'b_c' and the gain M of edge 'a_b' → 'c' both get the variable name 'M_a_b_c'"
-    with pytest.raises(ValueError, match=re.escape(expected)):
-        gains_to_mat(problem, random_gains(problem))
+    for format in ("mat", "npz"):
+        assert variable_names(problem, format).M == ("M_a_b_c", "M_a_b_c_2")
+    gains = random_gains(problem)
+    data = load_mat(gains_to_mat(problem, gains))
+    assert same_bits(data["M_a_b_c"], gains.M[0]) and same_bits(data["M_a_b_c_2"], gains.M[1])
+    assert mat_tables(data)[1] == ["M_a_b_c", "M_a_b_c_2"]
+
+
+def test_npz_written_before_the_name_tables_still_reads():
+    """Archives without node_variables used the sanitised names."""
+    problem = awkward_problem()
+    gains = random_gains(problem)
+    with np.load(io.BytesIO(written := gains_to_npz(problem, gains))) as archive:
+        kept = {name: archive[name] for name in archive.files if name not in ("node_variables", "edge_variables")}
+    legacy = variable_names(problem, "mat")
+    fresh = variable_names(problem, "npz")
+    for old, new in zip((*legacy.L, *legacy.C, *legacy.M), (*fresh.L, *fresh.C, *fresh.M), strict=True):
+        kept[old] = kept.pop(new)
+    buffer = io.BytesIO()
+    np.savez(buffer, **kept)
+    assert written != buffer.getvalue()
+    again = gains_from_npz(buffer.getvalue(), problem)
+    assert all(same_bits(a, b) for a, b in zip((*again.L, *again.M), (*gains.L, *gains.M), strict=True))
 
 
 def test_names_longer_than_matlab_allows_are_shortened_with_a_digest():
@@ -183,7 +249,7 @@ def test_every_array_an_npz_lacks_is_listed():
     problem = awkward_problem()
     with np.load(io.BytesIO(gains_to_npz(problem, random_gains(problem)))) as archive:
         kept = {name: archive[name] for name in archive.files}
-    names = variable_names(problem)
+    names = variable_names(problem, "npz")
     del kept["W"], kept[names.M[0]]
     buffer = io.BytesIO()
     np.savez(buffer, **kept)

@@ -123,7 +123,8 @@ classdef DseClient < handle
 
     function g = gains(obj, id)
       % g = c.gains(id)  The verified gains as the service's .mat file, loaded: W, L_<node>, M_<source>_<target>,
-      % S, A, B, C_<node>, node_ids, edges. An error (409) unless the design succeeded as feasible.
+      % S, A, B, C_<node>, node_ids, edges, node_variables (the L_/C_ names of node i in row i), edge_variables.
+      % An error (409) unless the design succeeded as feasible.
       file = [tempname() '.mat'];
       cleanup = onCleanup(@() DseClient.remove(file));
       obj.request('GET', sprintf('/designs/%d/gains?format=mat', id), '', {}, file);

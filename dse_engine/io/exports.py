@@ -21,14 +21,25 @@ zero-order-hold discretisation e^{A_c h} and ∫₀ʰ e^{A_c s} ds B_c, and thre
 ``A_continuous`` (n×n) and ``B_continuous`` (n×m), the plant as given, and
 ``sample_period``, h (1×1 in ``.mat``, a 0-d array in ``.npz``).
 
-Variable names. MATLAB names may hold only ASCII letters, digits and ``_``, start
-with a letter and have at most 63 characters. Each node id is therefore
-*sanitised*: every other character (``-``, ``.``, spaces, non-ASCII letters) becomes
-``_``, so node ``sensor-2.b`` gives ``L_sensor_2_b``; the prefix makes ids with a
-leading digit valid. A name longer than 63 characters keeps its first 54 and ends
-in ``_`` plus the first 8 hex digits of the SHA-1 of the full sanitised name.
-When two ids, or two edges, give the same name, :class:`~dse_engine.errors.ExportError` says which:
-rename a node. ``node_ids`` and ``edges`` keep the ids as they are.
+Variable names, one rule for every id the problem accepts:
+
+- ``.mat``: MATLAB names may hold only ASCII letters, digits and ``_``, start with a
+  letter and have at most 63 characters. Each node id is therefore *sanitised*: every
+  other character (``-``, ``.``, spaces, non-ASCII letters such as ``ü``) becomes ``_``,
+  so node ``sensor-2.b`` gives ``L_sensor_2_b``; the ``L_`` / ``C_`` / ``M_`` prefix
+  makes ids with a leading digit valid. A name longer than 63 characters keeps its
+  first 54 and ends in ``_`` plus the first 8 hex digits of the SHA-1 of the full name.
+- ``.npz``: keys are arbitrary strings, so the ids are kept as they are (``L_sensor-2.b``).
+- Collisions, in both: the nodes take their names in the order of ``node_ids``, then
+  the edges in the order of ``edges``; a name already taken gets ``_2`` (or ``_3``, …,
+  the first not taken). So nodes ``a-b`` then ``a_b`` give ``L_a_b`` and ``L_a_b_2`` in
+  ``.mat``; edges ``a`` → ``b_c`` and ``a_b`` → ``c`` give ``M_a_b_c`` and ``M_a_b_c_2``.
+  A node's ``L_`` and ``C_`` names share the suffix.
+
+Two tables say which variable belongs to which id: ``node_variables`` (N×2, the
+names of node i's ``L`` and ``C`` in row i, the row of ``node_ids``) and
+``edge_variables`` (E×1, the name of edge k's ``M``, the row of ``edges``); cell arrays
+of char in ``.mat``, string arrays in ``.npz``. ``node_ids`` and ``edges`` keep the ids as they are.
 """
 
 from __future__ import annotations
@@ -42,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.io
 
-from dse_engine.errors import ExportError, FieldError, GainsError
+from dse_engine.errors import FieldError, GainsError
 from dse_engine.model.gains import Gains, GainsDocument, GainsLike, as_gains, error_matrix
 from dse_engine.model.problem import Problem
 
@@ -65,50 +76,69 @@ def sanitise(node_id: str) -> str:
     return _NOT_IN_NAME.sub("_", node_id)
 
 
-def _within_limit(name: str) -> str:
-    if len(name) <= MATLAB_NAME_LIMIT:
+def _within_limit(name: str, limit: int | None) -> str:
+    if limit is None or len(name) <= limit:
         return name
     digest = hashlib.sha1(name.encode(), usedforsecurity=False).hexdigest()[:_DIGEST_LENGTH]
-    return f"{name[: MATLAB_NAME_LIMIT - _DIGEST_LENGTH - 1]}_{digest}"
+    return f"{name[: limit - _DIGEST_LENGTH - 1]}_{digest}"
 
 
-def variable_names(problem: Problem) -> VariableNames:
-    """Names of the ``L_``, ``C_`` and ``M_`` variables, by the rule in the module docstring.
+class _Names:
+    """Names handed out in order; one already taken gets the first free suffix ``_2``, ``_3``, …"""
 
-    Raises
-    ------
-    ValueError
-        When two node ids sanitise alike, or two variables end up with one name.
-    """
-    parts: dict[str, str] = {}
-    for node_id in problem.node_ids:
-        part = sanitise(node_id)
-        if part in parts:
-            raise ExportError(
-                f"node ids '{parts[part]}' and '{node_id}' both become '{part}' in variable names (characters"
-                " other than ASCII letters, digits and _ are replaced by _); rename one of the nodes to export"
-            )
-        parts[part] = node_id
-    sanitised = [sanitise(node_id) for node_id in problem.node_ids]
-    ids = problem.node_ids
-    named: dict[str, str] = {}
+    def __init__(self, limit: int | None) -> None:
+        self.limit = limit
+        self.taken: set[str] = set()
 
-    def claim(name: str, what: str) -> str:
-        name = _within_limit(name)
-        if name in named:
-            raise ExportError(f"{named[name]} and {what} both get the variable name '{name}'; rename a node to export")
-        named[name] = what
+    def free(self, name: str) -> bool:
+        return _within_limit(name, self.limit) not in self.taken
+
+    def first_free(self, base: str, *prefixes: str) -> str:
+        """``base`` or ``base_k``, the first whose name is free under every prefix."""
+        candidate, k = base, 1
+        while not all(self.free(prefix + candidate) for prefix in prefixes):
+            k += 1
+            candidate = f"{base}_{k}"
+        return candidate
+
+    def claim(self, name: str) -> str:
+        name = _within_limit(name, self.limit)
+        base, k = name, 1
+        while name in self.taken:
+            k += 1
+            suffix = f"_{k}"
+            name = base + suffix
+            if self.limit is not None and len(name) > self.limit:
+                name = base[: self.limit - len(suffix)] + suffix
+        self.taken.add(name)
         return name
 
-    L = tuple(
-        claim(f"L_{part}", f"the gain L of node '{node_id}'") for part, node_id in zip(sanitised, ids, strict=True)
-    )
-    C = tuple(claim(f"C_{part}", f"C of node '{node_id}'") for part, node_id in zip(sanitised, ids, strict=True))
-    M = tuple(
-        claim(f"M_{sanitised[s]}_{sanitised[t]}", f"the gain M of edge '{ids[s]}' → '{ids[t]}'")
-        for s, t in problem.edges
-    )
+
+def variable_names(problem: Problem, format: str = "mat") -> VariableNames:
+    """Names of the ``L_``, ``C_`` and ``M_`` variables of a ``.mat`` or ``.npz`` file, by the rule in the
+    module docstring: every node id gets names, colliding ones a suffix."""
+    mat = format == "mat"
+    names = _Names(MATLAB_NAME_LIMIT if mat else None)
+    parts = []
+    for node_id in problem.node_ids:
+        part = names.first_free(sanitise(node_id) if mat else node_id, "L_", "C_")
+        names.claim(f"L_{part}")
+        names.claim(f"C_{part}")
+        parts.append(part)
+    L = tuple(_within_limit(f"L_{part}", names.limit) for part in parts)
+    C = tuple(_within_limit(f"C_{part}", names.limit) for part in parts)
+    M = tuple(names.claim(f"M_{parts[s]}_{parts[t]}") for s, t in problem.edges)
     return VariableNames(L=L, C=C, M=M)
+
+
+def _legacy_npz_names(problem: Problem) -> VariableNames:
+    """The names of archives written before the name tables: sanitised ids, no suffixes."""
+    parts = [sanitise(node_id) for node_id in problem.node_ids]
+    return VariableNames(
+        L=tuple(_within_limit(f"L_{part}", MATLAB_NAME_LIMIT) for part in parts),
+        C=tuple(_within_limit(f"C_{part}", MATLAB_NAME_LIMIT) for part in parts),
+        M=tuple(_within_limit(f"M_{parts[s]}_{parts[t]}", MATLAB_NAME_LIMIT) for s, t in problem.edges),
+    )
 
 
 def _check_fit(problem: Problem, gains: Gains) -> None:
@@ -120,11 +150,10 @@ def _check_fit(problem: Problem, gains: Gains) -> None:
         )
 
 
-def _matrices(problem: Problem, gains: GainsLike) -> dict[str, np.ndarray]:
+def _matrices(problem: Problem, gains: GainsLike, names: VariableNames) -> dict[str, np.ndarray]:
     """Every numeric variable of an export, float64, by name."""
     gains = as_gains(problem, gains)
     _check_fit(problem, gains)
-    names = variable_names(problem)
     arrays: dict[str, np.ndarray] = {"W": gains.W, "S": error_matrix(problem, gains), "A": problem.A, "B": problem.B}
     if problem.sampling is not None:
         sampling = problem.sampling
@@ -142,17 +171,16 @@ def _edge_ids(problem: Problem) -> list[tuple[str, str]]:
 def gains_to_npz(problem: Problem, gains: GainsLike) -> bytes:
     """The gains of ``problem`` as an ``.npz`` archive (``numpy.load`` reads it without pickle).
 
-    Variables and names as in the module docstring; ``node_ids`` is a string array of
-    shape (N,) and ``edges`` one of shape (E, 2).
-
-    Raises
-    ------
-    ExportError
-        When node ids collide after sanitising (see the module docstring).
+    Variables and names as in the module docstring (the ids unchanged in the keys);
+    ``node_ids`` is a string array of shape (N,), ``edges`` one of shape (E, 2),
+    ``node_variables`` (N, 2) and ``edge_variables`` (E, 1).
     """
-    arrays: dict[str, np.ndarray] = _matrices(problem, gains)
+    names = variable_names(problem, "npz")
+    arrays: dict[str, np.ndarray] = _matrices(problem, gains, names)
     arrays["node_ids"] = np.array(problem.node_ids, dtype=str)
     arrays["edges"] = np.array(_edge_ids(problem), dtype=str).reshape(len(problem.edges), 2)
+    arrays["node_variables"] = np.array(list(zip(names.L, names.C, strict=True)), dtype=str).reshape(-1, 2)
+    arrays["edge_variables"] = np.array(names.M, dtype=str).reshape(-1, 1)
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
@@ -171,16 +199,14 @@ def gains_to_mat(problem: Problem, gains: GainsLike) -> bytes:
     """The gains of ``problem`` as a MATLAB ``.mat`` file (format 5, read by ``load`` and ``scipy.io.loadmat``).
 
     Variables and names as in the module docstring; ``node_ids`` is a 1×N cell array
-    of char and ``edges`` an E×2 one.
-
-    Raises
-    ------
-    ExportError
-        When node ids collide after sanitising (see the module docstring).
+    of char, ``edges`` an E×2 one, ``node_variables`` N×2 and ``edge_variables`` E×1.
     """
-    variables: dict[str, np.ndarray] = _matrices(problem, gains)
+    names = variable_names(problem, "mat")
+    variables: dict[str, np.ndarray] = _matrices(problem, gains, names)
     variables["node_ids"] = _cell([problem.node_ids], problem.n_nodes)
     variables["edges"] = _cell(_edge_ids(problem), 2)
+    variables["node_variables"] = _cell(list(zip(names.L, names.C, strict=True)), 2)
+    variables["edge_variables"] = _cell([(name,) for name in names.M], 1)
     buffer = io.BytesIO()
     scipy.io.savemat(buffer, variables, format="5", do_compression=True)
     return buffer.getvalue()
@@ -195,12 +221,13 @@ def gains_from_npz(data: bytes, problem: Problem) -> Gains:
         When the archive is unreadable, was written for other nodes, or lacks or
         misshapes a gain.
     """
-    names = variable_names(problem)
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as archive:
             stored = {name: archive[name] for name in archive.files}
     except (ValueError, OSError, zipfile.BadZipFile) as error:
         raise GainsError(f"the data is not an .npz archive of gains: {error}") from None
+    # Archives without the name tables were written with sanitised ids.
+    names = variable_names(problem, "npz") if "node_variables" in stored else _legacy_npz_names(problem)
 
     ids = problem.node_ids
     if "node_ids" in stored and stored["node_ids"].tolist() != list(ids):

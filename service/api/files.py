@@ -8,9 +8,8 @@ from typing import Annotated, Any
 
 from fastapi import Path, Query, Response
 
-from dse_engine import ExportError, FieldError, Gains, Problem, gains_to_mat, gains_to_npz
+from dse_engine import Gains, Problem, gains_to_mat, gains_to_npz
 from dse_engine.io import plots
-from service.errors import ApiError
 from service.store.records import DesignRecord
 
 
@@ -35,8 +34,10 @@ GainsFormatQuery = Annotated[
     Query(
         description="`json` (the document below); `npz` for `numpy.load`; `mat` for MATLAB's `load` and"
         " `scipy.io.loadmat`. Both files hold `W`, `L_<node>`, `M_<source>_<target>`, the error matrix `S`,"
-        " `A`, `B`, `C_<node>`, `node_ids` and `edges` (characters other than letters, digits and `_` in a"
-        " node id become `_` in variable names).",
+        " `A`, `B`, `C_<node>`, `node_ids`, `edges` and the tables `node_variables` (the `L_`/`C_` names of"
+        " each node) and `edge_variables` (the `M_` name of each edge). In `mat`, characters other than ASCII"
+        " letters, digits and `_` in a node id become `_` in variable names, and a name already taken gets `_2`,"
+        " `_3`, …; in `npz` the ids are kept as they are.",
     ),
 ]
 GAINS_FILE_RESPONSE: dict[str, Any] = {
@@ -61,15 +62,6 @@ def _attachment(design_id: int, extension: str) -> dict[str, str]:
 
 
 def gains_file(design: DesignRecord, problem: Problem, gains: Gains, format: GainsFormat) -> Response:
-    """The verified gains as a ``.npz`` or ``.mat`` download."""
-    try:
-        data = _WRITERS[format](problem, gains)
-    except ExportError as error:  # node ids that collide as variable names
-        raise ApiError(
-            422,
-            f"Design {design.id} cannot be exported as {format}: {error}; format=json has the gains under"
-            " their node ids.",
-            title="Cannot export",
-            errors=[FieldError("query.format", str(error))],
-        ) from None
+    """The verified gains as a ``.npz`` or ``.mat`` download: every accepted node id has variable names."""
+    data = _WRITERS[format](problem, gains)
     return Response(data, media_type=GAINS_MEDIA_TYPES[format], headers=_attachment(design.id, format))

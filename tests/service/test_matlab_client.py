@@ -185,7 +185,7 @@ def test_paper_gb_from_octave(server: Server, tmp_path: Path) -> None:
 
     gains = client.get(f"/designs/{by_path}/gains").json()
     loaded = scipy.io.loadmat(tmp_path / "gains.mat")
-    names = {"W", "S", *(f"L_{node}" for node in gains["node_ids"])}
+    names = {"W", "S", "node_variables", "edge_variables", *(f"L_{node}" for node in gains["node_ids"])}
     names |= {f"M_{edge['source']}_{edge['target']}" for edge in gains["M"]}
     assert names <= set(loaded), sorted(set(loaded))
     np.testing.assert_array_equal(loaded["W"], np.array(gains["W"]))

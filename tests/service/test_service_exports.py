@@ -149,3 +149,45 @@ def test_openapi_documents_the_file_media_types(client: httpx.Client) -> None:
     )
     (format_parameter,) = [parameter for parameter in operation["parameters"] if parameter["name"] == "format"]
     assert format_parameter["in"] == "query"
+
+
+def renamed(document: dict[str, Any], names: dict[str, str]) -> dict[str, Any]:
+    """``document`` with node ids renamed (in the nodes and the edges)."""
+    return {
+        **document,
+        "nodes": [{**node, "id": names.get(node["id"], node["id"])} for node in document["nodes"]],
+        "edges": [{end: names.get(node_id, node_id) for end, node_id in edge.items()} for edge in document["edges"]],
+    }
+
+
+def test_ids_that_are_no_matlab_names_export_as_mat_and_npz(client: httpx.Client) -> None:
+    """G_b with nodes 'a-b', 'a_b' (the same MATLAB name once sanitised) and 'ü': both files download, the .mat
+    names its variables in node_variables / edge_variables, the .npz keeps the ids as they are."""
+    document = renamed(GB, {"1": "a-b", "2": "a_b", "3": "ü"})
+    design = finished(client, document)
+    assert design["outcome"] == "feasible", design
+    problem = parse_problem(document)
+    gains = Gains.from_document(client.get(f"/designs/{design['id']}/gains").json(), problem)
+
+    response = client.get(f"/designs/{design['id']}/gains", params={"format": "mat"})
+    assert response.status_code == 200, response.text
+    mat = scipy.io.loadmat(io.BytesIO(response.content))
+    assert [str(np.squeeze(cell)) for cell in mat["node_ids"].ravel()] == ["a-b", "a_b", "ü", "4", "5"]
+    nodes = [[str(np.squeeze(cell)) for cell in row] for row in mat["node_variables"]]
+    assert nodes[:3] == [["L_a_b", "C_a_b"], ["L_a_b_2", "C_a_b_2"], ["L__", "C__"]]
+    for (L_name, _), L in zip(nodes, gains.L, strict=True):
+        np.testing.assert_array_equal(mat[L_name], L)
+    edges = [str(np.squeeze(cell)) for cell in mat["edge_variables"].ravel()]
+    for name, M in zip(edges, gains.M, strict=True):
+        np.testing.assert_array_equal(mat[name], M)
+    assert spectral_radius(mat["S"]) < 1
+
+    response = client.get(f"/designs/{design['id']}/gains", params={"format": "npz"})
+    assert response.status_code == 200, response.text
+    with np.load(io.BytesIO(response.content), allow_pickle=False) as archive:
+        np.testing.assert_array_equal(archive["L_a-b"], gains.L[0])
+        np.testing.assert_array_equal(archive["L_ü"], gains.L[2])
+        np.testing.assert_array_equal(archive["M_a-b_a_b"], gains.M[0])
+    read = gains_from_npz(response.content, problem)
+    for ours, theirs in zip((*read.L, *read.M), (*gains.L, *gains.M), strict=True):
+        np.testing.assert_array_equal(ours, theirs)
