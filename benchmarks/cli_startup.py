@@ -8,7 +8,8 @@ httpx, which a remote command needs anyway; only the local commands load cvxpy, 
 matplotlib. Each figure is the best wall time of ``--runs`` fresh processes, the commands
 taken in turn so that a shared machine's load falls on all of them alike. ``dse status``
 asks a port nothing listens on, so it measures a remote command's whole start and its
-error path (exit 3) without a server.
+error path (exit 3) without a server. ``dse example paper --write-dir`` writes three JSON
+files and should cost no more than a remote command: it loads no solver.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import argparse
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -36,6 +38,7 @@ def commands() -> dict[str, list[str]]:
         "dse --help": [*dse, "--help"],
         "dse status --help": [*dse, "status", "--help"],
         f"dse status 1 --server {UNREACHABLE}": [*dse, "status", "1", "--server", UNREACHABLE],
+        "dse example paper --write-dir DIR": [*dse, "example", "paper", "--write-dir", tempfile.mkdtemp()],
         'python -c "import dse_engine"': [sys.executable, "-c", "import dse_engine"],
     }
 

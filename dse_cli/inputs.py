@@ -39,26 +39,82 @@ def load_gains(problem: Problem, path: str) -> Gains:
     return result.gains.to_gains(problem)
 
 
+# Flags that override the document's options, by DesignOptions field.
+OPTION_FLAGS = (
+    "max_iterations",
+    "tolerance",
+    "margin",
+    "start",
+    "lyapunov",
+    "objective",
+    "weights",
+    "rate",
+    "noise",
+    "link_loss",
+)
+
+
+def _json(text: str, flag: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ProblemError(f"{flag} '{text}' is neither numbers nor JSON: {error}") from None
+
+
+def noise_value(text: str) -> Any:
+    """``--noise``: ``PROCESS,MEASUREMENT`` (two variances σ², each σ²I) or the NoiseSpec as JSON."""
+    parts = text.split(",")
+    if len(parts) == 2 and not text.lstrip().startswith(("{", "[")):
+        try:
+            process, measurement = (float(part) for part in parts)
+        except ValueError:
+            pass
+        else:
+            return {"process": process, "measurement": measurement}
+    value = _json(text, "--noise")
+    if not isinstance(value, dict):
+        raise ProblemError(
+            f"--noise '{text}': give two variances PROCESS,MEASUREMENT (e.g. 0.01,0.1) or a JSON object"
+            ' {"process": …, "measurement": …}'
+        )
+    return value
+
+
+def loss_value(text: str) -> Any:
+    """``--link-loss``: one probability for every edge, or JSON ``{"<source>-><target>": p}``."""
+    return _json(text, "--link-loss")
+
+
+_PARSED = {"noise": noise_value, "link_loss": loss_value}
+
+
 def with_overrides(args: argparse.Namespace, problem: Problem) -> Problem:
-    """``problem`` with the options given as flags."""
+    """``problem`` with the options given as flags; :class:`ProblemError` names an option the flags make invalid."""
+    from dse_engine.model.document import errors_from_validation
+
     overrides = {
-        key: value
-        for key in ("max_iterations", "tolerance", "margin", "start", "lyapunov", "objective", "weights")
+        key: _PARSED[key](value) if key in _PARSED else value
+        for key in OPTION_FLAGS
         if (value := getattr(args, key, None)) is not None
     }
     if not overrides:
         return problem
-    options = problem.options.model_validate({**problem.options.model_dump(), **overrides})
+    try:
+        options = problem.options.model_validate({**problem.options.model_dump(), **overrides})
+    except ValidationError as error:
+        raise ProblemError(
+            [FieldError(f"options.{item.field}", f"options.{item}") for item in errors_from_validation(error)]
+        ) from None
     return problem.with_options(options)
 
 
 def stochastic_values(args: argparse.Namespace) -> dict[str, Any]:
-    """The Monte Carlo flags as StochasticOptions fields (JSON for noise and per-edge loss)."""
+    """The Monte Carlo flags as StochasticOptions fields."""
     values: dict[str, Any] = {"runs": args.runs, "seed": args.seed}
     if args.noise:
-        values["noise"] = json.loads(args.noise)
+        values["noise"] = noise_value(args.noise)
     if args.link_loss:
-        values["link_loss"] = json.loads(args.link_loss)
+        values["link_loss"] = loss_value(args.link_loss)
     return values
 
 
@@ -71,12 +127,17 @@ def validated_options(model: type[StochasticOptions], values: dict[str, Any]) ->
         raise ProblemError(errors_from_validation(error)) from None
 
 
+NOISE_HELP = (
+    "process and measurement variances σ² (each σ²I), e.g. 0.01,0.1, or the noise as JSON:"
+    ' \'{"process": 0.01, "measurement": {"1": 0.1}}\''
+)
+LOSS_HELP = 'loss probability per message: 0.01, or JSON {"1->2": 0.05}'
+
+
 def add_monte_carlo_flags(command: argparse.ArgumentParser) -> None:
     command.add_argument("--runs", type=int, default=1, help="Monte Carlo runs (default 1)")
-    command.add_argument(
-        "--noise", help='covariances as JSON, e.g. \'{"process": 0.01, "measurement": 0.1}\' (default: options.noise)'
-    )
-    command.add_argument("--link-loss", help='loss probability per message: 0.01, or JSON {"1->2": 0.05}')
+    command.add_argument("--noise", help=f"{NOISE_HELP} (default: options.noise)")
+    command.add_argument("--link-loss", help=LOSS_HELP)
 
 
 def option_choices(name: str) -> list[str]:
@@ -90,3 +151,12 @@ def add_method_flags(command: argparse.ArgumentParser) -> None:
     )
     command.add_argument("--lyapunov", choices=option_choices("lyapunov"), help="override options.lyapunov")
     command.add_argument("--objective", choices=option_choices("objective"), help="override options.objective")
+
+
+def add_problem_flags(command: argparse.ArgumentParser) -> None:
+    """Flags for the options that describe the problem rather than the method: noise, loss, required rate."""
+    command.add_argument("--noise", help=f"override options.noise: {NOISE_HELP}")
+    command.add_argument("--link-loss", help=f"override options.link_loss: {LOSS_HELP}")
+    command.add_argument(
+        "--rate", type=float, help="override options.rate: the ρ(S) the design must certify, in (0, 1)"
+    )

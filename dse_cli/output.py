@@ -51,7 +51,8 @@ def write_bytes(output: str, data: bytes) -> int:
     return EXIT_OK
 
 
-def _number(value: float | None, spec: str) -> str:
+def number(value: float | None, spec: str = ".4g") -> str:
+    """``value`` formatted, or a dash for a figure that does not exist."""
     return "—" if value is None else format(value, spec)
 
 
@@ -66,9 +67,9 @@ def print_iteration(row: dict[str, Any]) -> None:
     seconds, note = row.get("seconds"), row.get("note")
     print(
         f"index {row['index']:3d}  {row.get('program', 'ccl'):<14}"
-        f" objective = {_number(row['objective'], '.6g'):>10}"
-        f"  ‖QP−I‖ = {_number(row['complementarity_gap'], '.3e')}"
-        f"  ρ(S) = {_number(row['spectral_radius'], '.6f')}"
+        f" objective = {number(row['objective'], '.6g'):>10}"
+        f"  ‖QP−I‖ = {number(row['complementarity_gap'], '.3e')}"
+        f"  ρ(S) = {number(row['spectral_radius'], '.6f')}"
         f"  {_nmi(row['nmi_max_eigenvalue'], row['spectral_radius'])}  {row['solver_status']}"
         + (f"  {seconds:.2f} s" if seconds is not None else "")
         + (f"  ({note})" if note else ""),

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -254,7 +256,10 @@ def test_compare_names_the_centralised_floor_and_draws_the_comparison(gb_files, 
     floor = next(row for row in data["summary"] if row["estimator"] == "centralized_kalman")
     assert floor["ratio_to_centralized"] == 1.0
     assert picture.read_bytes().startswith(b"\x89PNG")
-    assert "centralized_kalman" in capsys.readouterr().err
+    summary = capsys.readouterr().out.splitlines()
+    assert summary[0].split()[:5] == ["estimator", "status", "final", "RMSE", "mean"]
+    assert [line.split()[0] for line in summary[1:5]] == [row["estimator"] for row in data["summary"]]
+    assert summary[-1].startswith("information floor: mean MSE")
     assert main([*arguments, "--estimators", "design,oracle"]) == EXIT_INVALID
     assert "estimators[1]" in capsys.readouterr().err
 
@@ -368,3 +373,68 @@ def test_design_takes_every_lyapunov_mode_the_engine_has(tmp_path, lyapunov):
     assert main(["design", str(problem), "--lyapunov", lyapunov, "-q", "-o", str(output)]) == EXIT_OK
     result = json.loads(output.read_text(encoding="utf-8"))
     assert result["outcome"] == "feasible" and result["verification"]["passed"]
+
+
+def test_compare_prints_the_summary_and_writes_the_series_only_with_output(gb_files, tmp_path, capsys):
+    """Without -o the terminal gets one line per estimator, not the per-step RMSE; -o FILE has the series."""
+    arguments = ["compare", *map(str, gb_files), "--steps", "50", "--noise", "0.01,0.1"]
+    assert main(arguments) == EXIT_OK
+    printed = capsys.readouterr().out
+    assert len(printed.splitlines()) == 6  # the header, four estimators, the information floor
+    design_row = printed.splitlines()[1].split()
+    assert design_row[:2] == ["design", "ok"] and float(design_row[2]) > 0  # its final RMSE
+    output = tmp_path / "comparison.json"
+    assert main([*arguments, "-o", str(output)]) == EXIT_OK
+    assert capsys.readouterr().out == printed
+    rmse = json.loads(output.read_text(encoding="utf-8"))["estimators"]["design"]["rmse"]
+    assert all(len(series) == 51 for series in rmse.values())
+    mean_final = np.mean([series[-1] for series in rmse.values()])
+    assert float(design_row[2]) == pytest.approx(mean_final, rel=1e-3)
+
+
+def test_design_flags_override_noise_loss_rate_and_objective(tmp_path, capsys):
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    output = tmp_path / "result.json"
+    flags = ["--noise", "0.01,0.1", "--objective", "min_variance", "--link-loss", "0.05", "--rate", "0.9"]
+    assert main(["design", str(problem), *flags, "-q", "-o", str(output)]) == EXIT_OK
+    result = json.loads(output.read_text(encoding="utf-8"))
+    performance = result["performance"]
+    assert result["outcome"] == "feasible" and performance["spectral_radius"] <= 0.9
+    assert performance["steady_state_mse"]["1"] > 0 and performance["lossy_steady_state_mse"]["1"] > 0  # noise, loss
+    assert any(row["program"].startswith("min_variance") for row in result["history"]), result["history"]
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--rate", "2"], "options.rate: "),
+        (["--noise", "0.01,x"], "--noise '0.01,x' is neither numbers nor JSON"),
+        (["--noise", "[1]"], "give two variances PROCESS,MEASUREMENT"),
+        (["--noise", '{"process": [[1, 0]]}'], "options.noise.process"),
+        (["--link-loss", '{"1->9": 0.1}'], "options.link_loss['1->9']: '1->9' is not an edge"),
+        (["--tolerance", "5"], "options.tolerance: Input should be less than or equal to 1"),
+    ],
+)
+def test_design_flags_that_make_the_options_invalid_exit_2_naming_the_option(tmp_path, capsys, flags, message):
+    problem = write_json(tmp_path / "problem.json", SCALAR_PROBLEM)
+    assert main(["design", str(problem), *flags, "--plan"]) == EXIT_INVALID
+    assert message in capsys.readouterr().err
+
+
+def test_noise_flag_takes_two_variances_or_the_document_json():
+    from dse_cli.inputs import noise_value
+
+    assert noise_value("0.01,0.1") == {"process": 0.01, "measurement": 0.1}
+    assert noise_value('{"process": 0.01, "measurement": {"1": 0.1}}') == {"process": 0.01, "measurement": {"1": 0.1}}
+
+
+def test_example_write_dir_imports_no_solver(tmp_path):
+    code = (
+        "import sys; from dse_cli.main import main;"
+        f" main(['example', 'paper', '--write-dir', {str(tmp_path)!r}]);"
+        " loaded = [name for name in ('cvxpy', 'scipy', 'matplotlib') if name in sys.modules];"
+        " assert not loaded, loaded"
+    )
+    finished = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert finished.returncode == 0, finished.stderr
+    assert sorted(path.name for path in tmp_path.iterdir()) == sorted(PAPER_CASES.values())

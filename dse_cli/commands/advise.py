@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dse_cli.inputs import option_choices, with_overrides
+from dse_cli.inputs import NOISE_HELP, noise_value, option_choices, with_overrides
 from dse_cli.output import EXIT_OK, EXIT_UNAVAILABLE, fail, write_json
 from dse_cli.remote import client
 from dse_engine.studies.wording import progress_line
@@ -28,14 +28,6 @@ def _changes(text: str) -> list[Any]:
     return [kind.strip() for kind in text.split(",") if kind.strip()]
 
 
-def _with_noise(args: argparse.Namespace, problem: Any) -> Any:
-    """The problem with ``--noise`` as its options.noise: a study with noise ranks by the information floor."""
-    if args.noise is None:
-        return problem
-    options = problem.options.model_validate({**problem.options.model_dump(), "noise": json.loads(args.noise)})
-    return problem.with_options(options)
-
-
 def _closing(document: dict[str, Any]) -> int:
     print(document["summary"], file=sys.stderr)
     return EXIT_OK
@@ -47,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
         return _remote(args, changes)
     from dse_engine import load_problem, study
 
-    problem = _with_noise(args, with_overrides(args, load_problem(args.problem)))
+    problem = with_overrides(args, load_problem(args.problem))  # --start and --noise
     progress = None if args.quiet else (lambda result, done: print(progress_line(result, done), file=sys.stderr))
     document = study(problem, changes, args.objective, workers=args.workers or os.cpu_count() or 1, on_result=progress)
     data = document.model_dump(mode="json")
@@ -58,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
 def _remote(args: argparse.Namespace, changes: list[Any]) -> int:
     problem = json.loads(Path(args.problem).read_text(encoding="utf-8"))
     if args.noise is not None:
-        problem["options"] = {**problem.get("options", {}), "noise": json.loads(args.noise)}
+        problem["options"] = {**problem.get("options", {}), "noise": noise_value(args.noise)}
     body = {
         "problem": problem,
         "changes": changes,
@@ -110,8 +102,7 @@ def add_command(commands: argparse._SubParsersAction) -> None:
     advise.add_argument("--start", choices=option_choices("start"), help="override options.start of every design")
     advise.add_argument(
         "--noise",
-        help='options.noise of every design as JSON, e.g. \'{"process": 0.01, "measurement": 0.1}\':'
-        " candidates then report their information floor",
+        help=f"options.noise of every design: {NOISE_HELP}; candidates then report their information floor",
     )
     advise.add_argument("--workers", type=int, help="local processes (default: the number of cores)")
     advise.add_argument("--output", "-o", help="write the study document (STUDY.json) here")

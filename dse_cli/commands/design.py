@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from dse_cli.inputs import add_method_flags, with_overrides
+from dse_cli.inputs import add_method_flags, add_problem_flags, with_overrides
 from dse_cli.output import EXIT_OK, ending, print_iteration, write_json
 from service.status import Status
 
@@ -39,6 +39,7 @@ def add_command(commands: argparse._SubParsersAction) -> None:
     design_cmd.add_argument("--tolerance", type=float, help="override options.tolerance")
     design_cmd.add_argument("--margin", type=float, help="override options.margin")
     add_method_flags(design_cmd)
+    add_problem_flags(design_cmd)
     design_cmd.add_argument("--quiet", "-q", action="store_true", help="no per-iteration progress")
     design_cmd.add_argument(
         "--plan", action="store_true", help="print the programs the design would try, in order, and solve nothing"

@@ -14,8 +14,6 @@ from dse_engine.examples import PAPER_CASES, paper_document, paper_problem
 
 
 def run(args: argparse.Namespace) -> int:
-    from dse_engine import analyze, design, simulate
-
     cases = list(PAPER_CASES) if args.case == "all" else [args.case]
     if args.write_dir:
         directory = Path(args.write_dir)
@@ -25,6 +23,8 @@ def run(args: argparse.Namespace) -> int:
             path.write_text(json.dumps(paper_document(case), indent=1) + "\n", encoding="utf-8")
             print(path)
         return EXIT_OK
+    from dse_engine import analyze, design, simulate  # here: writing the files needs no solver
+
     summary = []
     for case in cases:
         problem = with_overrides(args, paper_problem(case))
