@@ -249,8 +249,8 @@ class DseClient:
     def convergence_plot(
         self, design_id: int, format: ImageFormat = "png", width: int | None = None, height: int | None = None
     ) -> bytes:
-        """J_k − 2N·n_x and ‖Q_kP_k − I‖ per iteration, as PNG or SVG bytes (the server's default size
-        unless ``width`` and ``height`` in pixels are given)."""
+        """The design's history (ρ(S), each row's objective, ‖Q_kP_k − I‖ of CCL steps) as PNG or SVG bytes
+        (the server's default size unless ``width`` and ``height`` in pixels are given)."""
         params = _given(width=width, height=height)
         return self._request("GET", f"/designs/{design_id}/plots/convergence.{format}", params=params).content
 

@@ -121,7 +121,8 @@ def test_many_nodes_get_distinct_colours_and_no_legend():
 def test_convergence_figure_shows_the_excess_objective_and_the_gap_on_log_scales():
     history = [record(0, None, 5.0), record(1, 60.0, 1.0), record(2, 52.0, 0.1), record(3, 50.5, 1e-4)]
     figure = convergence_figure(history, 50.0)
-    objective_axes, gap_axes = figure.axes
+    rate_axes, objective_axes, gap_axes = figure.axes
+    assert rate_axes.get_title() == "Convergence of Algorithm 1"
     assert objective_axes.get_yscale() == gap_axes.get_yscale() == "log"
     (objective,) = objective_axes.get_lines()
     (gap,) = gap_axes.get_lines()
@@ -129,12 +130,15 @@ def test_convergence_figure_shows_the_excess_objective_and_the_gap_on_log_scales
     np.testing.assert_array_equal(objective.get_ydata(), [np.nan, 10.0, 2.0, 0.5])
     np.testing.assert_array_equal(gap.get_ydata(), [5.0, 1.0, 0.1, 1e-4])
     assert not objective_axes.texts and not gap_axes.texts
+    # ρ(S) is 0.9 on every row: one tick, said to be constant, not a log axis of rounding.
+    assert [label.get_text() for label in rate_axes.get_yticklabels()] == ["0.9"]
+    assert "constant within rounding: 0.9" in rate_axes.texts[0].get_text()
 
 
 def test_objectives_at_or_below_the_bound_are_noted_not_plotted():
     history = [record(0, None, 1.0), record(1, 51.0, 0.5), record(2, 50.0, 0.0), record(3, 50.0 - 1e-9, 1e-7)]
     figure = convergence_figure(history, 50.0)
-    objective_axes, gap_axes = figure.axes
+    _, objective_axes, gap_axes = figure.axes
     np.testing.assert_array_equal(objective_axes.get_lines()[0].get_ydata(), [np.nan, 1.0, np.nan, np.nan])
     assert "2 value(s) ≤ 0" in objective_axes.texts[0].get_text()
     np.testing.assert_array_equal(gap_axes.get_lines()[0].get_ydata(), [1.0, 0.5, np.nan, 1e-7])
@@ -146,14 +150,73 @@ def test_a_single_start_row_is_one_point_on_an_integer_axis(paper_designs):
     (start,) = result.history
     assert start.program == "block_diagonal" and start.objective > 0  # Σ tr Q_i, not a J_k
     figure = convergence_figure(result)
-    objective_axes, gap_axes = figure.axes
-    assert np.all(np.isnan(objective_axes.get_lines()[0].get_ydata()))
-    assert "only the start" in objective_axes.texts[0].get_text()
-    np.testing.assert_array_equal(gap_axes.get_lines()[0].get_ydata(), [result.history[0].complementarity_gap])
-    assert gap_axes.get_xlim() == (-0.5, 0.5) and list(gap_axes.get_xticks()) == [0]
+    rate_axes, objective_axes = figure.axes  # no CCL step: no ‖QP − I‖ panel
+    assert rate_axes.get_title() == "Design history: block diagonal"
+    np.testing.assert_array_equal(rate_axes.get_lines()[0].get_ydata(), [start.spectral_radius])
+    np.testing.assert_array_equal(objective_axes.get_lines()[0].get_ydata(), [start.objective])
+    assert [t.get_text() for t in objective_axes.get_legend().get_texts()] == ["SDP value: block_diagonal"]
+    assert objective_axes.get_xlim() == (-0.5, 0.5) and list(objective_axes.get_xticks()) == [0]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert png_size(convergence_plot(result)) == (800, 500)
+
+
+def fastest_history() -> list[IterationRecord]:
+    """The shape of a fastest design's history on G_b: the start, rate descent, bisection, polish; every
+    ‖QP − I‖ at rounding (1.1·10⁻¹⁶ give or take an ulp)."""
+
+    def row(index: int, program: str, objective: float | None, rho: float, gap: float | None) -> IterationRecord:
+        return IterationRecord(
+            index=index,
+            program=program,
+            objective=objective,
+            complementarity_gap=gap,
+            spectral_radius=rho,
+            nmi_max_eigenvalue=-1e-3,
+            solver_status="optimal",
+            seconds=0.1,
+        )
+
+    gaps = [1.1102230246251568e-16, 1.1102230246251565e-16, 1.110223025865103e-16, 1.1102230247937753e-16]
+    return [
+        row(0, "block_diagonal", 1.007e6, 0.6666, gaps[0]),
+        row(1, "rate_descent", 1.0, 0.4486, gaps[1]),
+        row(2, "rate_descent", 0.5, 0.0526, gaps[2]),
+        row(3, "bisection", 0.25, 0.0195, gaps[3]),
+        row(4, "polish", 9.7e-5, 9.7e-5, None),
+    ]
+
+
+def test_a_fastest_history_is_drawn_under_its_own_programs():
+    """Not "Convergence of Algorithm 1", no empty panel, no ‖QP − I‖ of rounding noise: ρ(S) of each row and
+    the objective of each program, named."""
+    figure = convergence_figure(fastest_history())
+    rate_axes, objective_axes = figure.axes
+    assert rate_axes.get_title() == "Design history: block diagonal, rate descent, bisection, polish"
+    assert rate_axes.get_yscale() == "log" and objective_axes.get_yscale() == "log"
+    np.testing.assert_array_equal(rate_axes.get_lines()[0].get_ydata(), [0.6666, 0.4486, 0.0526, 0.0195, 9.7e-5])
+    sdp, rate = objective_axes.get_lines()
+    np.testing.assert_array_equal(sdp.get_ydata(), [1.007e6, np.nan, np.nan, np.nan, np.nan])
+    np.testing.assert_array_equal(rate.get_ydata(), [np.nan, 1.0, 0.5, 0.25, np.nan])  # the polish's is its ρ(S)
+    legend = [t.get_text() for t in objective_axes.get_legend().get_texts()]
+    assert legend == ["SDP value: block_diagonal", "λ asked (rate programs): rate_descent, bisection"]
+    texts = [t.get_text() for axes in figure.axes for t in axes.texts]
+    assert not any("only the start" in text or "Algorithm 1" in text for text in texts)
+    assert png_size(convergence_plot(fastest_history())) == (800, 500)
+
+
+def test_rounding_noise_is_one_tick_never_a_spike():
+    """A CCL history whose ‖QP − I‖ sits at 1.1·10⁻¹⁶: one tick label, a note, no seven identical labels."""
+    history = [
+        record(k, 60.0 - k if k else None, gap)
+        for k, gap in enumerate(r.complementarity_gap for r in fastest_history()[:4])
+    ]
+    figure = convergence_figure(history, 50.0)
+    gap_axes = figure.axes[2]
+    figure.canvas.draw()
+    labels = [label.get_text() for label in gap_axes.get_yticklabels()]
+    assert labels == ["1.11022e-16"] and gap_axes.get_yscale() == "linear"
+    assert "constant within rounding" in gap_axes.texts[0].get_text()
 
 
 @pytest.mark.parametrize(("width", "height", "dpi"), SIZES)
@@ -169,7 +232,7 @@ def test_the_lower_bound_comes_from_the_result(paper_designs):
     assert result.objective_lower_bound == 2 * 5 * 5
     history = [record(0, None, 5.0), record(1, 60.0, 1.0)]
     result = type(result)(outcome=result.outcome, history=history, objective_lower_bound=50.0)
-    np.testing.assert_array_equal(convergence_figure(result).axes[0].get_lines()[0].get_ydata(), [np.nan, 10.0])
+    np.testing.assert_array_equal(convergence_figure(result).axes[1].get_lines()[0].get_ydata(), [np.nan, 10.0])
 
 
 def test_bad_arguments_are_value_errors():
@@ -242,4 +305,4 @@ def test_a_start_with_an_exact_complementary_point_still_renders():
     image = convergence_plot(history, 4.0, format="png", width=200, height=150)
     assert image.startswith(b"\x89PNG")
     figure = convergence_figure(history, 4.0)
-    assert "1 value(s) ≤ 0 not shown" in figure.axes[1].texts[0].get_text()
+    assert "1 value(s) ≤ 0 not shown" in figure.axes[2].texts[0].get_text()

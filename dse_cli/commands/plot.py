@@ -56,7 +56,9 @@ def add_command(commands: argparse._SubParsersAction) -> None:
     plot = commands.add_parser("plot", help="draw a design's convergence or its estimation errors (PNG or SVG)")
     kinds = plot.add_subparsers(dest="plot", required=True)
 
-    convergence = kinds.add_parser("convergence", help="each history row's objective and ‖Q_k P_k − I‖, log scale")
+    convergence = kinds.add_parser(
+        "convergence", help="the design's history: ρ(S), each row's objective, ‖Q_k P_k − I‖ of CCL steps"
+    )
     convergence.add_argument("result", nargs="?", help="RESULT.json written by `dse design`")
     add_picture_flags(convergence)
     convergence.set_defaults(run=run_convergence)

@@ -1,4 +1,4 @@
-"""Pictures of a design: Algorithm 1's convergence and the estimation errors (the paper's Fig. 3).
+"""Pictures of a design: its history, program by program, and the estimation errors (the paper's Fig. 3).
 
 Figures are built on :class:`matplotlib.figure.Figure` with an Agg canvas, never
 through pyplot, so nothing global (the backend, the current figure) changes and
@@ -77,6 +77,54 @@ def _note(axes: Axes, text: str) -> None:
     axes.text(0.99, 0.97, text, transform=axes.transAxes, ha="right", va="top", fontsize="small", color="0.35")
 
 
+# What the objective of a history row is, by program (dse_engine.synthesis.ladder.Program's values).
+_RATE_PROGRAMS = ("continuation", "rate_descent", "bisection", "bisection_retry")  # the λ each asked, ρ(S) ≤ λ
+_EXACT_MSE_PROGRAMS = ("blue_start", "min_variance_descent")  # the exact steady-state MSE of the row's gains
+_NO_OBJECTIVE = ("lmi_start", "polish")  # a feasibility LMI; the polish's figure is its ρ(S), in the top panel
+FLAT = 1e-12  # a panel whose values span less than this × their scale shows one value: the rest is rounding
+
+
+def _objective_kind(program: str) -> str | None:
+    if program in _NO_OBJECTIVE:
+        return None
+    if program == "ccl":
+        return r"$J_k - 2Nn_x$ (CCL)"
+    if program in _RATE_PROGRAMS:
+        return "λ asked (rate programs)"
+    if program in _EXACT_MSE_PROGRAMS:
+        return "exact MSE"
+    return "SDP value"
+
+
+def _programs(history: Sequence[IterationRecord]) -> list[str]:
+    """The programs of the history, in the order they first ran."""
+    return list(dict.fromkeys(record.program for record in history))
+
+
+def _scale_axis(axes: Axes, values: Sequence[np.ndarray], scale: float | None = None) -> None:
+    """A log scale for the finite values of the lines; one tick where they are equal within rounding.
+
+    ``scale`` is the size the values are measured against (1 for ‖QP − I‖, whose rounding is about 10⁻¹⁶);
+    by default the largest value.
+    """
+    finite = np.concatenate([np.asarray(v, dtype=np.float64) for v in values])
+    finite = finite[np.isfinite(finite)]
+    if finite.size == 0:  # a log axis needs a positive value to place its ticks: blank, with its note
+        axes.set_yticks([])
+        return
+    low, high = float(finite.min()), float(finite.max())
+    size = max(abs(low), abs(high)) if scale is None else max(scale, abs(low), abs(high))
+    if high - low <= FLAT * size:
+        middle = 0.5 * (low + high)
+        spread = abs(middle) if middle else 1.0
+        axes.set_ylim(middle - spread, middle + spread)
+        axes.set_yticks([middle], [f"{middle:.6g}"])
+        if finite.size > 1:
+            _note(axes, f"constant within rounding: {middle:.6g}")
+        return
+    axes.set_yscale("log")
+
+
 def convergence_figure(
     result_or_history: DesignResult | Sequence[IterationRecord],
     lower_bound: float | None = None,
@@ -85,21 +133,32 @@ def convergence_figure(
     height: int = DEFAULT_HEIGHT,
     dpi: float = DEFAULT_DPI,
 ) -> Figure:
-    """Two log-scale panels over the iterations k of Algorithm 1: J_k − 2N·n_x and ‖Q_k P_k − I‖.
+    """What each program of a design did, row by row of its history, under its own name.
+
+    Panels, over the row index k (log scales):
+
+    - ρ(S_k) of each row's gains, where recorded;
+    - each row's objective, one line per kind: J_k − 2N·n_x for Algorithm 1's CCL steps,
+      the λ asked for the rate programs (ρ(S) ≤ λ where solved), the exact MSE
+      for the blue start and the variance descent, the SDP's value for the others;
+      none for the paper's feasibility LMI and the polish (its figure is its ρ(S));
+    - ‖Q_k P_k − I‖ of Algorithm 1's rows (its start and the CCL steps), only when the
+      history has CCL steps.
+
+    The title names the programs in the order they ran ("Convergence of Algorithm 1"
+    when it has nothing but Algorithm 1). A panel whose values are equal within
+    rounding shows one tick and says so, never rounding noise as a curve.
 
     Parameters
     ----------
     result_or_history : DesignResult or sequence of IterationRecord
-        Only rows of CCL steps (``program`` "ccl") have an objective J_k; the start
-        and other programs are absent from the first panel. A history of one row is
-        one point per panel.
     lower_bound : float, optional
         2N·n_x, the bound J_k approaches (Lemma 1); taken from the result when omitted.
 
     Raises
     ------
     PlotError
-        For an empty history, a missing ``lower_bound`` when there are objectives, or a
+        For an empty history, a missing ``lower_bound`` when there are CCL steps, or a
         size out of range.
     """
     if isinstance(result_or_history, DesignResult):
@@ -110,43 +169,73 @@ def convergence_figure(
         history = list(result_or_history)
     if not history:
         raise PlotError("the history is empty: the design ended before Algorithm 1 produced a start point")
-    objectives = [record.objective if record.program == "ccl" else None for record in history]
-    has_objectives = any(objective is not None for objective in objectives)
-    if has_objectives and lower_bound is None:
+    ccl = [i for i, record in enumerate(history) if record.program == "ccl"]
+    if ccl and lower_bound is None:
         raise PlotError("lower_bound (2N·n_x) is needed to plot J_k − 2N·n_x")
 
     figure = _figure(width, height, dpi)
-    objective_axes, gap_axes = figure.subplots(2, 1, sharex=True)
+    panels = figure.subplots(3 if ccl else 2, 1, sharex=True, squeeze=False)[:, 0]
+    rate_axes, objective_axes = panels[0], panels[1]
     k = [record.index for record in history]
 
-    excess = [None if objective is None else objective - lower_bound for objective in objectives]
-    values, left_out = _positive(excess)
-    objective_axes.plot(k, values, marker="o", markersize=3, color="C0")
-    objective_axes.set_ylabel(r"$J_k - 2Nn_x$")
-    if not has_objectives:
-        _note(objective_axes, "only the start k = 0 is recorded; J_k exists from k = 1 on")
-    elif left_out:
+    rho, left_out = _positive([record.spectral_radius for record in history])
+    rate_axes.plot(k, rho, marker="o", markersize=3, color="C2")
+    rate_axes.set_ylabel(r"$\rho(S_k)$")
+    _scale_axis(rate_axes, [rho])
+    if left_out:
+        _note(rate_axes, f"{left_out} value(s) ≤ 0 not shown")
+
+    kinds: dict[str, list[float | None]] = {}
+    for i, record in enumerate(history):
+        kind = _objective_kind(record.program)
+        if kind is None or record.objective is None:
+            continue
+        value = (
+            record.objective - lower_bound if record.program == "ccl" and lower_bound is not None else record.objective
+        )
+        kinds.setdefault(kind, [None] * len(history))[i] = value
+    drawn, left_out = [], 0
+    for n, (kind, values) in enumerate(kinds.items()):
+        shown, dropped = _positive(values)
+        left_out += dropped
+        programs = _programs([record for record, value in zip(history, values, strict=True) if value is not None])
+        objective_axes.plot(k, shown, marker="o", markersize=3, color=f"C{n}", label=f"{kind}: {', '.join(programs)}")
+        drawn.append(shown)
+    objective_axes.set_ylabel("objective")
+    _scale_axis(objective_axes, drawn or [np.array([np.nan])])
+    if drawn:
+        objective_axes.legend(fontsize="small")
+    else:
+        _note(objective_axes, "no row has an objective (a feasibility LMI, a polish)")
+    if left_out:
         _note(objective_axes, f"{left_out} value(s) ≤ 0 (at the bound within solver accuracy) not shown")
 
-    values, left_out = _positive([record.complementarity_gap for record in history])
-    gap_axes.plot(k, values, marker="o", markersize=3, color="C1")
-    gap_axes.set_ylabel(r"$\|Q_k P_k - I\|$")
-    gap_axes.set_xlabel("iteration k")
-    if left_out:
-        _note(gap_axes, f"{left_out} value(s) ≤ 0 not shown (0: P = Q⁻¹ exactly)")
+    if ccl:
+        gap_axes = panels[2]
+        rows = set(ccl) | {max(ccl[0] - 1, 0)}  # the CCL steps and the start they iterate from
+        gaps = [record.complementarity_gap if i in rows else None for i, record in enumerate(history)]
+        values, left_out = _positive(gaps)
+        gap_axes.plot(k, values, marker="o", markersize=3, color="C1")
+        gap_axes.set_ylabel(r"$\|Q_k P_k - I\|$")
+        _scale_axis(gap_axes, [values], scale=1.0)
+        if left_out:
+            _note(gap_axes, f"{left_out} value(s) ≤ 0 not shown (0: P = Q⁻¹ exactly)")
 
-    for axes in (objective_axes, gap_axes):
-        # A log axis needs a positive value to place its ticks; a panel without one stays blank with its note.
-        if any(np.any(np.isfinite(line.get_ydata())) for line in axes.get_lines()):
-            axes.set_yscale("log")
-        else:
-            axes.set_yticks([])
+    bottom = panels[-1]
+    for axes in panels:
         axes.grid(True, which="major", alpha=0.3)
-    gap_axes.xaxis.set_major_locator(MaxNLocator(integer=True))
+    bottom.set_xlabel("iteration k" if ccl else "history row k")
+    bottom.xaxis.set_major_locator(MaxNLocator(integer=True))
     if len(history) == 1:  # otherwise the axis spans ±0.05 around the one point, in fractional ticks
-        gap_axes.set_xlim(k[0] - 0.5, k[0] + 0.5)
-        gap_axes.set_xticks(k)
-    objective_axes.set_title("Convergence of Algorithm 1")
+        bottom.set_xlim(k[0] - 0.5, k[0] + 0.5)
+        bottom.set_xticks(k)
+    programs = _programs(history)
+    others = [program for program in programs if program != "ccl"]
+    if ccl and (not others or others == programs[:1]):  # Algorithm 1 alone, after its start
+        title = "Convergence of Algorithm 1" + (f" (start: {others[0].replace('_', ' ')})" if others else "")
+    else:
+        title = "Design history: " + ", ".join(program.replace("_", " ") for program in programs)
+    rate_axes.set_title(title)
     return figure
 
 

@@ -339,7 +339,7 @@ def simulate_design(
 
 @plots_router.get(
     "/{design_id}/plots/convergence.{format}",
-    summary="Algorithm 1's convergence: J_k − 2N·n_x and ‖Q_kP_k − I‖ per iteration, log scale",
+    summary="The design's history, program by program: ρ(S), each row's objective, ‖Q_kP_k − I‖ of CCL steps",
     description="From the recorded history of the current attempt, so also while the design runs and for a"
     " design that ended without gains. 409 while no iteration is recorded.",
     response_class=Response,
