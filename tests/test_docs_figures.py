@@ -33,6 +33,7 @@ from typing import Any
 
 import pytest
 
+from dse_cli.inputs import noise_value
 from dse_cli.main import build_parser
 from dse_engine import (
     ComparisonOptions,
@@ -360,10 +361,9 @@ def test_paper_example_ga_block_diagonal_spectral_radius(paper_designs):
 # --- 2. the G_a advice ranking -----------------------------------------------------------------------------------
 
 ADVICE_SECTION = Section("guide/studies.md", "Studies: which edge or sensor to add, and which may go")
-ADVICE_NOISE = {"process": 0.01, "measurement": 0.1}
-ADVICE_COMMAND = (
-    "dse advise paper_ga.json --changes add-edge,add-sensor --noise '" + json.dumps(ADVICE_NOISE) + "' --workers 1"
-)
+ADVICE_FLAG = "0.01,0.1"  # `--noise PROCESS,MEASUREMENT`, read as `dse advise` reads it
+ADVICE_NOISE = noise_value(ADVICE_FLAG)
+ADVICE_COMMAND = f"dse advise paper_ga.json --changes add-edge,add-sensor --noise {ADVICE_FLAG} --workers 1"
 PAPER_CHANGES = {"the paper's C4′": C4_PRIME, "the paper's G_b": EDGE_24}  # the notes marking their rows
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import struct
 import subprocess
@@ -17,7 +18,8 @@ from matplotlib.image import imread
 from dse_cli.main import main
 from dse_cli.output import EXIT_INVALID, EXIT_OK
 from dse_engine import IterationRecord, SimulationResult, convergence_plot, error_plot, simulate
-from dse_engine.io.plots import convergence_figure, error_figure
+from dse_engine.io.plot_sizes import DEFAULT_HEIGHT, PIXEL_RANGE
+from dse_engine.io.plots import convergence_figure, error_figure, ranking_figure, ranking_height, ranking_plot
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 SVG_ROOT = "{http://www.w3.org/2000/svg}svg"
@@ -306,3 +308,47 @@ def test_a_start_with_an_exact_complementary_point_still_renders():
     assert image.startswith(b"\x89PNG")
     figure = convergence_figure(history, 4.0)
     assert "1 value(s) ≤ 0 not shown" in figure.axes[2].texts[0].get_text()
+
+
+# --- study ranking --------------------------------------------------------------------------
+
+
+def many_candidates(count: int) -> dict:
+    """A study document (its JSON form) with ``count`` feasible candidates ranked by their floors."""
+    results = [
+        {
+            "change": {"kind": "add_edge", "source": str(i % 7 + 1), "target": str(i // 7 + 1)},
+            "outcome": "feasible",
+            "spectral_radius": 0.5,
+            "floors": {"information_floor": 1e5 * (i + 1)},
+        }
+        for i in range(count)
+    ]
+    base = {"outcome": "feasible", "spectral_radius": 0.66, "floors": {"information_floor": 1e7}}
+    return {"objective": "feasible", "results": results, "base": base}
+
+
+@pytest.mark.parametrize("dpi", [72, 100, 150])
+def test_a_ranking_of_35_candidates_has_readable_labels_and_a_legend_off_the_bars(dpi):
+    figure = ranking_figure(many_candidates(35), dpi=dpi)
+    figure.canvas.draw()
+    (axes,) = figure.axes
+    labels = axes.get_yticklabels()
+    assert len(labels) == 35
+    eight_points = 8 * dpi / 72  # in pixels
+    assert min(label.get_fontsize() for label in labels) >= 8
+    boxes = sorted((label.get_window_extent() for label in labels), key=lambda box: box.y0)
+    assert min(box.height for box in boxes) >= 0.9 * eight_points  # drawn that tall, not shrunk
+    assert all(lower.y1 <= upper.y0 + 0.5 for lower, upper in itertools.pairwise(boxes))  # no two overlap
+    assert figure.get_size_inches()[1] * dpi > DEFAULT_HEIGHT  # the figure grew to hold them
+    legend = axes.get_legend().get_window_extent()
+    bars = [patch.get_window_extent() for patch in axes.patches]
+    assert len(bars) == 35 and not any(legend.overlaps(bar) for bar in bars)
+    assert legend.y0 >= axes.get_window_extent().y1 - 0.5  # above the axes, not on them
+    png = ranking_plot(many_candidates(35), dpi=dpi)
+    assert png_size(png) == (800, round(figure.get_size_inches()[1] * dpi))
+
+
+def test_a_short_ranking_keeps_the_requested_size():
+    assert png_size(ranking_plot(many_candidates(5))) == (800, 500)
+    assert ranking_height(40, 500, 100) == ranking_height(60, 500, 100) <= PIXEL_RANGE[1]

@@ -391,6 +391,17 @@ def comparison_plot(
 
 
 MAX_RANKING_BARS = 40  # more candidates than this: the best ones are shown, a note gives the count
+RANKING_LABEL_POINTS = 8.0  # the candidates' labels, in points at the rendered dpi
+_RANKING_ROW_POINTS = 1.6 * RANKING_LABEL_POINTS  # the height of a bar's row: its label and some space
+_RANKING_FRAME_INCHES = 1.6  # the title, the legend above the bars, the x axis and its label
+
+
+def ranking_height(candidates: int, height: int, dpi: float) -> int:
+    """The height in pixels of a ranking of ``candidates`` bars: ``height`` or more, so that each bar's row
+    holds an 8-point label (up to the largest picture allowed)."""
+    rows = min(candidates, MAX_RANKING_BARS)
+    needed = (rows * _RANKING_ROW_POINTS / 72 + _RANKING_FRAME_INCHES) * dpi
+    return int(min(max(height, np.ceil(needed)), PIXEL_RANGE[1]))
 
 
 def ranking_figure(
@@ -407,7 +418,8 @@ def ranking_figure(
     ρ(S), which the ranking does not use). ``study`` is a :class:`dse_engine.studies.study.StudyDocument`
     or its JSON form (a dict), with ``results`` ranked. Candidates with verified gains are green; the
     others grey, with their outcome written when they have no figure. The base problem's figure is a
-    dashed line.
+    dashed line, named in a legend above the bars. The figure is ``height`` pixels tall or taller, as
+    :func:`ranking_height` says, so that every label is 8 points at ``dpi``.
     """
     from dse_engine.studies.wording import label
 
@@ -430,7 +442,7 @@ def ranking_figure(
     else:
         name = r"$\rho(S)$" + (" (not what feasible ranks by)" if objective == "feasible" else "")
     shown = results[:MAX_RANKING_BARS]
-    figure = _figure(width, height, dpi)
+    figure = _figure(width, ranking_height(len(shown), height, dpi), dpi)
     axes = figure.subplots()
     if not shown:
         _note(axes, "no candidate has finished yet")
@@ -453,18 +465,19 @@ def ranking_figure(
             axes.text(left + (right - left) * 0.01, y, r["outcome"], va="center", fontsize="x-small", color="0.3")
     if base_value is not None:
         axes.axvline(base_value, color="C0", linestyle="--", label=f"base ({base['outcome']})")
-        axes.legend(fontsize="small", loc="lower right")
+        # above the bars, right-aligned, so that it covers none of them; the title is on the left
+        axes.legend(fontsize="small", loc="lower right", bbox_to_anchor=(1.0, 1.0), borderaxespad=0.2, frameon=False)
     if not floored and objective != "min_variance" and right > 1:
         axes.axvline(1.0, color="C3", linewidth=0.8)  # ρ(S) = 1: stability
     if floored:
         axes.set_xscale("log")
         right *= 2
     axes.set_xlim(left, right)
-    size = "small" if len(shown) <= 15 else "x-small" if len(shown) <= 30 else 5
-    axes.set_yticks(positions, [label(r["change"]) for r in shown], fontsize=size)
+    axes.set_yticks(positions, [label(r["change"]) for r in shown], fontsize=RANKING_LABEL_POINTS)
+    axes.set_ylim(positions[-1] - 0.6, positions[0] + 0.6)
     axes.set_xlabel(name)
     axes.grid(True, axis="x", alpha=0.3)
-    axes.set_title(f"Study ranking, objective {document.get('objective', 'feasible')}")
+    axes.set_title(f"Study ranking, objective {document.get('objective', 'feasible')}", loc="left")
     if len(results) > len(shown):
         _note(axes, f"the best {len(shown)} of {len(results)} candidates shown")
     return figure

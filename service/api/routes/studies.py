@@ -179,6 +179,8 @@ def cancel_study(study_id: int, store: StudiesDep) -> StudyDetail:
 @router.get(
     "/{study_id}/plots/ranking.{format}",
     summary="A bar per candidate: ρ(S) (or the total MSE for min_variance), the base problem as a line",
+    description="`height` is the least height: with many candidates the picture grows, up to the largest size"
+    " allowed, so that every candidate's label is 8 points tall; the base problem's line is named above the bars.",
     response_class=Response,
     responses={**IMAGE_RESPONSE, **problem_responses(404)},
 )
