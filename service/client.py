@@ -188,7 +188,7 @@ class DseClient:
         return self._json("GET", "/designs", params=params)
 
     def problem(self, design_id: int) -> dict[str, Any]:
-        """The problem document the design was submitted with, options included."""
+        """The problem document as validated and stored: defaults filled in, numbers as floats."""
         return self._json("GET", f"/designs/{design_id}/problem")
 
     def result(self, design_id: int) -> dict[str, Any]:

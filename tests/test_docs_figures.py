@@ -598,6 +598,31 @@ def test_http_walkthrough_analysis_of_gb():
     found.assert_none()
 
 
+def test_http_walkthrough_spectral_radius_of_gb(paper_designs):
+    """docs/service/walkthrough.md, steps 2 and 3 and the .mat: every ρ(S) it quotes for the design of G_b
+    ("ρ(S) = …" in the design's message, "spectral_radius …" of the gains, "max(abs(eig(S))) … # …")
+    is the verified ρ(S) that the CLI, the service and the Octave client print."""
+    section = docs_section(HTTP_SECTION)
+    quoted = [
+        *re.findall(rf"ρ\(S\) [=≈] ({FIGURE})", section),
+        *re.findall(rf"spectral_radius ({FIGURE})", section),
+        *re.findall(rf"# ({FIGURE})… < 1", section),
+    ]
+    assert len(quoted) >= 3, f"docs/service/walkthrough.md quotes ρ(S) of G_b {len(quoted)} times, expected 3 or more"
+    _, result = paper_designs("gb")
+    found = Discrepancies("the walk-through's ρ(S) of G_b")
+    for text in quoted:
+        found.figure("ρ(S)", text, verified_spectral_radius(result))
+    found.assert_none()
+
+
+def test_only_the_benchmarks_page_counts_the_tests():
+    """A count of the tests drifts with every commit: only the benchmarks page states one, as a measurement."""
+    pages = [ROOT / "README.md", *(path for path in DOCS.rglob("*.md") if path.name != "benchmarks.md")]
+    counting = [str(path.relative_to(ROOT)) for path in pages if re.search(r"\b\d[\d,]* tests\b", path.read_text())]
+    assert not counting, f"these pages state a number of tests: {counting}"
+
+
 def test_paper_example_analysis_bullets():
     """docs/guide/paper-example.md: the first two bullets, from `dse example paper` (`dse_engine.analyze`).
 

@@ -162,3 +162,24 @@ def test_each_bad_plot_parameter_is_named(designed, params: dict, field: str) ->
     assert field in errors, errors
     if field == "query.noise.proces":
         assert "did you mean 'process'?" in errors[field]
+
+
+def test_the_stored_problem_is_the_normalised_document_the_reference_describes(client) -> None:
+    """docs/reference/http.md: GET /designs/{id}/problem is the document as validated, not the bytes sent —
+    defaults filled in, unused keys null, integers as floats, ids as strings — and it can be submitted again."""
+    sent = {
+        "system": {"A": [[1, 0], [0, 2]]},
+        "nodes": [{"id": 1, "C": [[1, 0]]}, {"id": 2, "C": [[0, 1]]}],
+        "edges": [{"source": 1, "target": 2}, {"source": 2, "target": 1}],
+    }
+    design_id = client.post("/designs", json=sent).json()["id"]
+    stored = client.get(f"/designs/{design_id}/problem").json()
+    assert stored != sent
+    assert stored["system"]["A"] == [[1.0, 0.0], [0.0, 2.0]] and all(
+        isinstance(x, float) for row in stored["system"]["A"] for x in row
+    )
+    assert [node["id"] for node in stored["nodes"]] == ["1", "2"] and stored["graph"] is None
+    assert stored["options"]["max_iterations"] == 100 and stored["options"]["lyapunov"] == "auto"
+    again = client.post("/designs", json=stored)
+    assert again.status_code == 202, again.text
+    assert client.get(f"/designs/{again.json()['id']}/problem").json() == stored

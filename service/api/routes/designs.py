@@ -208,7 +208,10 @@ def design_events(
 
 @router.get(
     "/{design_id}/problem",
-    summary="The problem document the design was submitted with, options included",
+    summary="The problem document as validated and stored: defaults filled in, numbers as floats",
+    description="Not the bytes sent: every option with its value, unused keys as null (`graph` when `edges` were"
+    " given), numbers as floats and node ids as strings. It is a valid problem document: POST it to design the"
+    " same problem again.",
     responses=problem_responses(404),
 )
 def get_problem(design_id: int, designs: DesignsDep) -> ProblemDocument:
