@@ -33,6 +33,7 @@ from typing import Any
 
 import pytest
 
+from dse_cli.inputs import noise_value
 from dse_cli.main import build_parser
 from dse_engine import (
     ComparisonOptions,
@@ -360,10 +361,9 @@ def test_paper_example_ga_block_diagonal_spectral_radius(paper_designs):
 # --- 2. the G_a advice ranking -----------------------------------------------------------------------------------
 
 ADVICE_SECTION = Section("guide/studies.md", "Studies: which edge or sensor to add, and which may go")
-ADVICE_NOISE = {"process": 0.01, "measurement": 0.1}
-ADVICE_COMMAND = (
-    "dse advise paper_ga.json --changes add-edge,add-sensor --noise '" + json.dumps(ADVICE_NOISE) + "' --workers 1"
-)
+ADVICE_FLAG = "0.01,0.1"  # `--noise PROCESS,MEASUREMENT`, read as `dse advise` reads it
+ADVICE_NOISE = noise_value(ADVICE_FLAG)
+ADVICE_COMMAND = f"dse advise paper_ga.json --changes add-edge,add-sensor --noise {ADVICE_FLAG} --workers 1"
 PAPER_CHANGES = {"the paper's C4′": C4_PRIME, "the paper's G_b": EDGE_24}  # the notes marking their rows
 
 
@@ -596,6 +596,31 @@ def test_http_walkthrough_analysis_of_gb():
         marginal = "Assumption 1 (marginal joint detectability) holds" in findings
         found.equal("findings: Assumption 1 holds", report["marginally_jointly_detectable"], marginal)
     found.assert_none()
+
+
+def test_http_walkthrough_spectral_radius_of_gb(paper_designs):
+    """docs/service/walkthrough.md, steps 2 and 3 and the .mat: every ρ(S) it quotes for the design of G_b
+    ("ρ(S) = …" in the design's message, "spectral_radius …" of the gains, "max(abs(eig(S))) … # …")
+    is the verified ρ(S) that the CLI, the service and the Octave client print."""
+    section = docs_section(HTTP_SECTION)
+    quoted = [
+        *re.findall(rf"ρ\(S\) [=≈] ({FIGURE})", section),
+        *re.findall(rf"spectral_radius ({FIGURE})", section),
+        *re.findall(rf"# ({FIGURE})… < 1", section),
+    ]
+    assert len(quoted) >= 3, f"docs/service/walkthrough.md quotes ρ(S) of G_b {len(quoted)} times, expected 3 or more"
+    _, result = paper_designs("gb")
+    found = Discrepancies("the walk-through's ρ(S) of G_b")
+    for text in quoted:
+        found.figure("ρ(S)", text, verified_spectral_radius(result))
+    found.assert_none()
+
+
+def test_only_the_benchmarks_page_counts_the_tests():
+    """A count of the tests drifts with every commit: only the benchmarks page states one, as a measurement."""
+    pages = [ROOT / "README.md", *(path for path in DOCS.rglob("*.md") if path.name != "benchmarks.md")]
+    counting = [str(path.relative_to(ROOT)) for path in pages if re.search(r"\b\d[\d,]* tests\b", path.read_text())]
+    assert not counting, f"these pages state a number of tests: {counting}"
 
 
 def test_paper_example_analysis_bullets():

@@ -208,7 +208,10 @@ def design_events(
 
 @router.get(
     "/{design_id}/problem",
-    summary="The problem document the design was submitted with, options included",
+    summary="The problem document as validated and stored: defaults filled in, numbers as floats",
+    description="Not the bytes sent: every option with its value, unused keys as null (`graph` when `edges` were"
+    " given), numbers as floats and node ids as strings. It is a valid problem document: POST it to design the"
+    " same problem again.",
     responses=problem_responses(404),
 )
 def get_problem(design_id: int, designs: DesignsDep) -> ProblemDocument:
@@ -339,7 +342,7 @@ def simulate_design(
 
 @plots_router.get(
     "/{design_id}/plots/convergence.{format}",
-    summary="Algorithm 1's convergence: J_k − 2N·n_x and ‖Q_kP_k − I‖ per iteration, log scale",
+    summary="The design's history, program by program: ρ(S), each row's objective, ‖Q_kP_k − I‖ of CCL steps",
     description="From the recorded history of the current attempt, so also while the design runs and for a"
     " design that ended without gains. 409 while no iteration is recorded.",
     response_class=Response,
