@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -15,21 +16,60 @@ EXIT_INVALID = 2  # invalid input, or a request the service refused (4xx)
 EXIT_UNAVAILABLE = 3  # the service is unreachable or failed (5xx), or --timeout passed
 EXIT_INTERRUPTED = 130
 
-# What a user can change when a design ends without gains.
+STRENGTHEN = (
+    "strengthen the problem, as the trilemma says: more sensing at a node (rows of its C) or another edge;"
+    " `dse analyze` names the essential nodes and the redundant edges"
+)
+ALGORITHM_1_PROGRAMS = ("lmi_start", "ccl")
+
+# What a user can change when a design ends without gains, whatever the options (the others: outcome_hint).
 OUTCOME_HINTS = {
-    "not_found": "raise options.max_iterations, try the other options.start, or strengthen the problem, as the"
-    " trilemma says: more sensing at a node (rows of its C) or another edge; `dse analyze` names the essential"
-    " nodes and the redundant edges",
-    "lmi_infeasible": "with options.lyapunov 'block_diagonal' try 'auto' or 'full'; otherwise strengthen a node's"
-    " sensing or add an edge",
-    "solver_failed": "dse tried the formulations listed in the history; scale A and C to moderate magnitudes, try"
-    " the other options.start, or strengthen the problem (a sensor or an edge) so that it is better conditioned",
     "not_detectable": "add a sensor that sees the named mode at a node of the named component, or an edge into that"
     " component from a node that sees it; `dse analyze` lists the source components",
     Status.FAILED: "the run itself raised or its worker died; submit again, and if it repeats the server's log has"
     " the details",
     Status.CANCELLED: "submit again to run it",
 }
+
+
+def outcome_hint(key: str, options: Mapping[str, Any] | None = None, programs: Sequence[str] = ()) -> str | None:
+    """What the user can change after an ending without gains, given the options they ran with (the problem
+    document's ``options``) and the programs of the history: only what those options can take (options.start
+    and options.max_iterations where Algorithm 1 ran, a full Q only where a design can ask for it, never the
+    options the user already has)."""
+    if key in OUTCOME_HINTS:
+        return OUTCOME_HINTS[key]
+    options = options or {}
+    lossy, rate = options.get("link_loss") is not None, options.get("rate")
+    objective, lyapunov = options.get("objective", "feasible"), options.get("lyapunov", "auto")
+    algorithm_1 = any(program in ALGORITHM_1_PROGRAMS for program in programs)
+    other_start = "block_diagonal" if options.get("start") == "lmi" else "lmi"
+    changes: list[str] = []
+    if key == "not_found":
+        if algorithm_1:
+            changes += ["raise options.max_iterations", f"try options.start '{other_start}'"]
+        if rate is not None:
+            changes.append("raise options.rate to the best rate the message says is certified")
+        if lossy:
+            changes.append("lower options.link_loss")
+    elif key == "lmi_infeasible":
+        if lossy:
+            changes.append("lower options.link_loss (its programs have a block-diagonal Q only)")
+        elif objective == "feasible" and rate is None and lyapunov in ("block_diagonal", "factor_width"):
+            more = "'block_diagonal', 'auto' or 'full'" if lyapunov == "factor_width" else "'auto' or 'full'"
+            changes.append(f"try options.lyapunov {more} (a full Q: Algorithm 1, where the network is small enough)")
+        elif objective != "feasible" or rate is not None:
+            changes.append(
+                "objective 'feasible' without options.rate runs Algorithm 1 (a full Q, less conservative) where the"
+                " network is small enough"
+            )
+    elif key == "solver_failed":
+        changes.append("dse tried the formulations listed in the history; scale A and C to moderate magnitudes")
+        if algorithm_1:
+            changes.append(f"try options.start '{other_start}'")
+    else:
+        return None
+    return ", ".join(changes) + (", or " if changes else "") + STRENGTHEN
 
 
 def fail(message: str, code: int = EXIT_INVALID) -> int:
@@ -88,8 +128,16 @@ def _nmi(residual: float | None, radius: float | None) -> str:
     return f"NMI of Q: {verdict} (λmax(SᵀQS−Q) = {residual:+.3e})"
 
 
-def ending(status: str, outcome: str | None, message: str | None, error: str | None = None) -> tuple[int, str]:
-    """The exit code of a finished design and the lines that say how it ended (a hint when there are no gains)."""
+def ending(
+    status: str,
+    outcome: str | None,
+    message: str | None,
+    error: str | None = None,
+    options: Mapping[str, Any] | None = None,
+    programs: Sequence[str] = (),
+) -> tuple[int, str]:
+    """The exit code of a finished design and the lines that say how it ended (a hint when there are no gains,
+    :func:`outcome_hint` of the ``options`` it ran with and the ``programs`` of its history)."""
     ended = Status(status)
     if ended is Status.SUCCEEDED and outcome == "feasible":
         return EXIT_OK, f"feasible: {message}"
@@ -100,5 +148,5 @@ def ending(status: str, outcome: str | None, message: str | None, error: str | N
         line, key = f"failed: {error}", ended
     else:
         line, key = f"cancelled: {message or 'the design was cancelled'}", Status.CANCELLED
-    hint = OUTCOME_HINTS.get(key)
+    hint = outcome_hint(key, options, programs)
     return EXIT_NOT_FOUND, line + (f"\nhint: {hint}" if hint else "")

@@ -230,6 +230,36 @@ def test_every_ending_without_gains_has_a_hint(status, outcome, expected):
     assert first.startswith(f"{outcome or status}:")
 
 
+@pytest.mark.parametrize(
+    ("outcome", "options", "programs", "expected", "never"),
+    [
+        # lost messages: the lossy programs are block-diagonal only, and lyapunov 'full' is refused with them
+        ("lmi_infeasible", {"link_loss": 0.005}, ["block_diagonal"], "lower options.link_loss", ["'auto'", "'full'"]),
+        # a user who has auto (Algorithm 1 already ran) is not told to try auto
+        ("lmi_infeasible", {}, ["block_diagonal", "lmi_start"], "strengthen the problem", ["'auto'", "'full'"]),
+        ("lmi_infeasible", {"lyapunov": "block_diagonal"}, ["block_diagonal"], "'auto' or 'full'", []),
+        ("lmi_infeasible", {"objective": "fastest"}, ["rate_descent"], "objective 'feasible'", ["lyapunov"]),
+        ("not_found", {"rate": 0.05}, ["rate_retry"], "raise options.rate", ["options.start", "max_iterations"]),
+        ("not_found", {"start": "lmi"}, ["lmi_start", "ccl"], "try options.start 'block_diagonal'", []),
+        ("solver_failed", {"objective": "fastest"}, ["rate_descent"], "scale A and C", ["options.start"]),
+    ],
+)
+def test_the_hint_of_an_ending_is_one_the_options_can_follow(outcome, options, programs, expected, never):
+    code, lines = ending("succeeded", outcome, "how it ended", None, options, programs)
+    hint = lines.splitlines()[1]
+    assert code == 1 and expected in hint
+    assert not [words for words in never if words in hint], hint
+
+
+def test_design_refuses_a_link_loss_above_the_floor_at_once(tmp_path, capsys):
+    document = paper_document("gb")
+    document.setdefault("options", {})["link_loss"] = 0.05
+    assert main(["design", str(write_json(tmp_path / "lossy.json", document)), "-q"]) == EXIT_INVALID
+    error = capsys.readouterr().err
+    assert "options.link_loss" in error and "loss floor of this plant and graph is 0.01" in error
+    assert "hint" not in error
+
+
 def test_simulate_with_noise_and_lost_messages_adds_the_monte_carlo_statistics(gb_files, tmp_path):
     output = tmp_path / "noisy.json"
     noise = json.dumps({"process": 0.01, "measurement": 0.1})

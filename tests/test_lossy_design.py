@@ -12,11 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dse_engine import ProblemError, design, paper_document, paper_problem, parse_problem, plan
+from dse_engine import ProblemError, design, paper_document, paper_problem, parse_problem, plan, refusals
 from dse_engine.checks.loss import loss_floor, loss_margin
 from dse_engine.model.options import DesignOptions, NoiseSpec
 from dse_engine.model.problem import Problem
 from dse_engine.studies.changes import EdgeChange, apply_change
+from dse_engine.studies.study import screen
 from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.run import DesignRun
 from dse_engine.synthesis.solver import Iterate
@@ -87,20 +88,37 @@ def test_ring_plants_whose_default_design_tolerates_little_loss_are_designed_sta
 
 
 def test_the_loss_floor_of_g_b_is_one_percent_and_a_design_above_it_is_refused_with_the_reason():
+    """At or above the floor no gains are mean-square stable (a proof, dse_engine.checks.loss): refused before any
+    SDP, naming the floor, the node and the mode; just below it the design runs."""
     problem = paper_problem("gb")
     assert loss_floor(problem) == pytest.approx(0.01, rel=1e-9)
-    result = design(problem, DesignOptions(link_loss=0.02))
-    assert result.outcome in ("not_found", "lmi_infeasible")
-    assert result.gains is None and "loss floor is 0.01" in result.message
+    for link_loss in (0.02, 0.05, {"5->1": 0.5}):  # node 1's one in-edge is 5 → 1
+        with pytest.raises(ProblemError) as refused:
+            design(problem, DesignOptions(link_loss=link_loss))
+        (error,) = refused.value.errors
+        assert error.field == "options.link_loss"
+        assert "loss floor of this plant and graph is 0.01" in error.message and "node '1'" in error.message
+        assert "no gains of this observer are mean-square stable" in error.message
+    assert refusals(problem.with_options(DesignOptions(link_loss=0.0099))) == []
+    # node 4 receives from 3 and from 2: with 2 → 4 losing nothing it is never cut off
+    assert refusals(problem.with_options(DesignOptions(link_loss={"3->4": 0.5}))) == []
 
 
-def test_above_the_loss_floor_no_objective_claims_a_feasible_design():
+def test_above_the_loss_floor_every_objective_is_refused():
     problem = modal_ring()
     assert loss_floor(problem) == pytest.approx(0.5)
     for objective in ("feasible", "fastest", "min_variance"):
-        result = design(problem, DesignOptions(link_loss=0.6, objective=objective, noise=NOISE))
-        assert result.outcome in ("not_found", "lmi_infeasible"), (objective, result.message)
-        assert result.gains is None and "link_loss" in result.message
+        with pytest.raises(ProblemError) as refused:
+            plan(problem, DesignOptions(link_loss=0.6, objective=objective, noise=NOISE))
+        assert [error.field for error in refused.value.errors] == ["options.link_loss"], objective
+
+
+def test_a_study_candidate_above_the_loss_floor_is_answered_without_a_design():
+    problem = paper_problem("gb").with_options(DesignOptions(link_loss=0.02))
+    change = EdgeChange(kind="add_edge", source="1", target="3")
+    answer = screen(apply_change(problem, change), change)
+    assert answer is not None and answer.outcome == "not_found" and "loss floor" in answer.message
+    assert screen(paper_problem("gb").with_options(DesignOptions(link_loss=0.005)), change) is None
 
 
 def test_below_the_loss_floor_the_modal_ring_is_designed_mean_square_stable():

@@ -25,7 +25,9 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_OK
     progress = None if args.quiet else (lambda record: print_iteration(record.to_dict()))
     result = design(problem, on_iteration=progress)
-    code, closing = ending(Status.SUCCEEDED, result.outcome.value, result.message)
+    programs = [row.program for row in result.history]
+    options = problem.options.model_dump(mode="json")
+    code, closing = ending(Status.SUCCEEDED, result.outcome.value, result.message, options=options, programs=programs)
     print(f"{closing} ({result.seconds:.1f} s)", file=sys.stderr)
     write_json(result.to_document(), args.output)
     return code

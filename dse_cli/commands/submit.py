@@ -9,6 +9,7 @@ from pathlib import Path
 
 from dse_cli.output import EXIT_INTERRUPTED, EXIT_OK, EXIT_UNAVAILABLE, ending, fail, print_iteration, write_json
 from dse_cli.remote import add_server_flags, client, result_document
+from service.status import Status
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,9 +37,15 @@ def run(args: argparse.Namespace) -> int:
                 f" server: `dse status {design_id}` shows it, `dse cancel {design_id}` stops it",
                 EXIT_UNAVAILABLE,
             )
-        code, closing = ending(design["status"], design["outcome"], design["message"], design["error"])
+        # a failed or cancelled design has no RESULT.json (409), and the hints of its ending need no history
+        result = result_document(dse, design) if design["status"] == Status.SUCCEEDED else None
+        programs = [row.get("program", "ccl") for row in (result or {}).get("history") or []]
+        options = document.get("options") if isinstance(document, dict) else None
+        code, closing = ending(
+            design["status"], design["outcome"], design["message"], design["error"], options, programs
+        )
         print(closing, file=sys.stderr)
-        write_json(result_document(dse, design), args.output)
+        write_json(result if result is not None else result_document(dse, design), args.output)
         return code
 
 

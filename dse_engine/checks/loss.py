@@ -43,6 +43,8 @@ exact ρ(T_p) (:attr:`Evaluation.mean_square_radius`, which decides the outcome 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from dse_engine.checks.detectability import undetectable_modes
@@ -75,6 +77,43 @@ def loss_floor(problem: Problem) -> float:
         for mode in undetectable_modes(problem.A, C, tolerance):
             floor = min(floor, abs(mode) ** (-2.0 / degree))
     return floor
+
+
+@dataclass(frozen=True)
+class FloorCrossing:
+    """Why no gains can be mean-square stable at options.link_loss: node ``node`` loses all its ``degree``
+    in-messages with probability ``all_lost`` and then runs open loop on the mode ``mode`` it cannot see alone,
+    so E|z(t+1)|² ≥ all_lost·|mode|²·E|z(t)|² with all_lost·|mode|² ≥ 1 (the module docstring)."""
+
+    node: str
+    mode: complex
+    degree: int
+    all_lost: float  # the product of the node's in-edges' loss probabilities
+
+    @property
+    def growth(self) -> float:
+        return self.all_lost * abs(self.mode) ** 2
+
+
+def floor_crossing(problem: Problem) -> FloorCrossing | None:
+    """The node and mode at which options.link_loss is at or above the loss floor (per edge: the probability that
+    all of a node's in-messages are lost, times |λ|², is ≥ 1), the largest such growth; None when there is none
+    (or no message is lost). At a uniform loss p it is not None exactly when p ≥ :func:`loss_floor`."""
+    loss = problem.link_loss
+    if loss is None:
+        return None
+    worst: FloorCrossing | None = None
+    tolerance = problem.options.detectability_tolerance
+    for i, C in enumerate(problem.C):
+        incoming = [k for k, (_, target) in enumerate(problem.edges) if target == i]
+        all_lost = float(np.prod(loss[incoming])) if incoming else 0.0
+        if not all_lost > 0:
+            continue
+        for mode in undetectable_modes(problem.A, C, tolerance):
+            crossing = FloorCrossing(problem.node_ids[i], mode, len(incoming), all_lost)
+            if crossing.growth >= 1 and (worst is None or crossing.growth > worst.growth):
+                worst = crossing
+    return worst
 
 
 def loss_margin(problem: Problem, gains: GainsLike | Evaluation, tolerance: float = MARGIN_TOLERANCE) -> Margin:

@@ -50,7 +50,7 @@ from dse_engine.model.problem import Problem
 from dse_engine.studies.changes import CHANGE, Change, ChangeRequest, apply_change, candidate_changes
 from dse_engine.studies.wording import describe, floors_text, number, times
 from dse_engine.synthesis.design import design
-from dse_engine.synthesis.ladder import DesignLimits, refusals
+from dse_engine.synthesis.ladder import DesignLimits, loss_floor_refusal, refusals
 from dse_engine.synthesis.result import Outcome
 
 OBJECTIVES: tuple[str, ...] = get_args(Objective)
@@ -257,13 +257,17 @@ def rank(results: Iterable[CandidateResult], objective: Objective, *, lossy: boo
 
 
 def screen(candidate: Problem, change: Change) -> CandidateResult | None:
-    """The answer without any SDP when the analysis shows no observer can exist, else None; floors included."""
+    """The answer without any SDP when the analysis shows no observer can exist, or options.link_loss is at or
+    above the loss floor (no gains can be mean-square stable there), else None; floors included."""
     analysis = analyze(candidate)
-    if analysis.necessary_conditions_hold:
-        return None
-    return CandidateResult(
-        change=change, outcome=Outcome.NOT_DETECTABLE, message=analysis.findings[0], floors=floors(candidate)
-    )
+    if not analysis.necessary_conditions_hold:
+        return CandidateResult(
+            change=change, outcome=Outcome.NOT_DETECTABLE, message=analysis.findings[0], floors=floors(candidate)
+        )
+    if (refusal := loss_floor_refusal(candidate)) is not None:  # a design refuses it: no gains can work there
+        message = f"Not designed: {refusal.message}."
+        return CandidateResult(change=change, outcome=Outcome.NOT_FOUND, message=message, floors=floors(candidate))
+    return None
 
 
 def result_document(result: Any, problem: Problem) -> dict[str, Any]:

@@ -817,7 +817,29 @@ def _lossy_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:
                 " block-diagonal SDP, the only program with a lossy variant, solves in reasonable time and memory",
             )
         ]
-    return []
+    refusal = loss_floor_refusal(problem)
+    return [] if refusal is None else [refusal]
+
+
+def loss_floor_refusal(problem: Problem) -> FieldError | None:
+    """options.link_loss at or above the loss floor: no gains are mean-square stable there (a proof, not a
+    conservative test: dse_engine.checks.loss), so no program is run; a study's candidate is answered with it."""
+    from dse_engine.checks.loss import floor_crossing, loss_floor  # numpy: only for a problem that loses messages
+
+    crossing = floor_crossing(problem) if problem.loses_messages else None
+    if crossing is None:
+        return None
+    messages = "its in-message" if crossing.degree == 1 else f"all {crossing.degree} of its in-messages"
+    return FieldError(
+        "options.link_loss",
+        f"no gains of this observer are mean-square stable at this loss: node '{crossing.node}' loses"
+        f" {messages} in a step with probability {crossing.all_lost:.6g}, and then runs open loop on the mode"
+        f" |λ| = {abs(crossing.mode):.6g} that it cannot see alone, so its mean-square error grows by at least"
+        f" {crossing.all_lost:.6g}·|λ|² = {crossing.growth:.6g} ≥ 1 per step, whatever the gains. The loss floor"
+        f" of this plant and graph is {loss_floor(problem):.6g}: a uniform loss must be below it"
+        " (performance.loss_floor, dse_engine.checks.loss). Design for a lower loss, or let that node see the"
+        " mode itself (a sensor) or receive from more neighbours (an edge)",
+    )
 
 
 def run_limits(options: DesignOptions, default: DesignLimits, accepted: DesignLimits) -> DesignLimits:

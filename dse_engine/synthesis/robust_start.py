@@ -50,7 +50,7 @@ def plain_sdp(state: DesignState, rung: Rung) -> None:
     if check is not None and check.passed and mean_square_refusal(problem, check.dynamics) is None:
         _accept(state, Start(point, PLAIN_HOW, check=check))
     elif report.infeasible:
-        state.start = Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(problem, None))
+        state.start = Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(state, None))
 
 
 def rate_retry(state: DesignState, rung: Rung) -> None:
@@ -113,7 +113,7 @@ def outcome(state: DesignState) -> Start:
         )
     infeasible = [step.attempt.rate for step in steps if step.report.infeasible]
     if infeasible:
-        return Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(problem, max(infeasible)))
+        return Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(state, max(infeasible)))
     rows = ", ".join(state.plan.programs_of(state.stage, ROBUST_START))
     return Start(
         None,
@@ -150,20 +150,26 @@ def not_certified_message(problem: Problem, target: float, certified: float | No
     return f"No design certifies ρ(S) ≤ {target:g}: {best}."
 
 
-def _infeasible_message(problem: Problem, rate: float | None) -> str:
-    """Why the block-diagonal LMI (at ``rate``; None: plain stability) has no solution."""
+def _infeasible_message(state: DesignState, rate: float | None) -> str:
+    """Why the block-diagonal LMI (at ``rate``; None: plain stability) has no solution, and what is less
+    conservative where the user can ask for it."""
+    problem = state.problem
     at = "" if rate is None else f" at λ = {rate:.6g}"
     if problem.loses_messages:
         return (
             f"The lossy block-diagonal LMI is infeasible{at}: no Lyapunov function Σ e_iᵀQ_ie_i proves"
             f" mean-square decay at options.link_loss; {_loss_floor_clause(problem)}."
         )
-    if rate is None:
-        return (
-            "The block-diagonal LMI is infeasible: no Lyapunov function Σ e_iᵀQ_ie_i exists;"
-            " lyapunov = 'full' (Algorithm 1) is less conservative."
-        )
-    return (
-        f"The block-diagonal LMI is infeasible{at}: no Lyapunov function"
-        " Σ e_iᵀQ_ie_i certifies that rate; lyapunov = 'full' (Algorithm 1) is less conservative."
-    )
+    what = "exists" if rate is None else "certifies that rate"
+    return f"The block-diagonal LMI is infeasible{at}: no Lyapunov function Σ e_iᵀQ_ie_i {what}{_full_q(state)}."
+
+
+def _full_q(state: DesignState) -> str:
+    """The clause naming Algorithm 1 (full Q) as less conservative, when these options can ask for it: objective
+    feasible without options.rate (and without lost messages), within the size a full-Q design takes; else none."""
+    options, stacked = state.problem.options, state.problem.stacked_states
+    if options.lyapunov == "full" or stacked > state.limits.max_full_stacked_states:
+        return ""
+    if options.objective == "feasible" and options.rate is None:
+        return "; options.lyapunov 'full' (Algorithm 1, a full Q) is less conservative"
+    return "; Algorithm 1 (a full Q), less conservative, designs only objective 'feasible' without options.rate"

@@ -23,8 +23,15 @@ def test_a_bad_link_loss_is_refused_naming_its_key(make_client, link_loss, field
     assert [error["field"] for error in assert_problem(response, 422)["errors"]] == [field]
 
 
-def test_a_link_loss_above_the_floor_is_accepted_for_design(make_client) -> None:
-    """Refusing a loss the network cannot carry is the design's answer (not_found), not the door's."""
+def test_a_link_loss_above_the_floor_is_refused_before_it_is_queued(start_server) -> None:
+    """At or above the loss floor no gains are mean-square stable: the server (`dse serve`, real workers) answers
+    422 naming options.link_loss and the floor, and queues nothing; below it the design is accepted."""
+    server = start_server(workers=1)
     document = paper_document("gb")
-    document.setdefault("options", {})["link_loss"] = 0.02
-    assert make_client().post("/designs", json=document).status_code == 202
+    document.setdefault("options", {})["link_loss"] = 0.05
+    (error,) = assert_problem(server.client.post("/designs", json=document), 422)["errors"]
+    assert error["field"] == "options.link_loss"
+    assert "loss floor of this plant and graph is 0.01" in error["message"]
+    assert server.client.get("/designs").json()["total"] == 0
+    document["options"]["link_loss"] = 0.005
+    assert server.client.post("/designs", json=document).status_code == 202
