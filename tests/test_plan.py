@@ -236,3 +236,34 @@ def test_a_row_of_another_program_than_the_running_rungs_is_refused(problems):
     with pytest.raises(PlanDrift):
         run.record(Step(Program.CONTINUATION, report, 0.5))
     assert [row.program for row in run.history] == ["bisection_retry"]
+
+
+@pytest.mark.parametrize(
+    ("more", "field", "why"),
+    [
+        ({"start": "lmi", "lyapunov": "block_diagonal"}, "options.start", "options.lyapunov 'block_diagonal'"),
+        ({"start": "lmi", "lyapunov": "factor_width"}, "options.start", "options.lyapunov 'factor_width'"),
+        ({"start": "lmi", "objective": "fastest"}, "options.start", "objective 'fastest'"),
+        ({"start": "lmi", "rate": 0.5}, "options.start", "options.rate"),
+        ({"tolerance": 1e-3, "lyapunov": "block_diagonal"}, "options.tolerance", "options.lyapunov"),
+        ({"max_iterations": 5, "objective": "fastest"}, "options.max_iterations", "objective 'fastest'"),
+    ],
+)
+def test_an_option_of_algorithm_1_is_refused_where_the_design_does_not_run_it(problems, more, field, why):
+    """Refused, not silently ignored: the result would say start block_diagonal, or the CCL settings never apply."""
+    with pytest.raises(ProblemError) as refused:
+        plan(problems["gb"], DesignOptions(**more))
+    (error,) = refused.value.errors
+    assert error.field == field and "does not run Algorithm 1" in error.message and why in error.message
+
+
+def test_an_option_of_algorithm_1_is_taken_where_it_runs_or_left_at_its_default(problems):
+    gb = problems["gb"]
+    for more in ({"start": "lmi"}, {"tolerance": 1e-3, "max_iterations": 5}, {"lyapunov": "full", "start": "lmi"}):
+        assert Stage.ALGORITHM_1 in plan(gb, DesignOptions(**more)).stages
+    # the defaults, written out as a stored document has them, are no choice of the user's
+    assert plan(gb, DesignOptions(objective="fastest", start="block_diagonal", tolerance=1e-6, max_iterations=100))
+    # above N·n_x = 40, auto does not run Algorithm 1
+    with pytest.raises(ProblemError) as refused:
+        plan(gb, DesignOptions(start="lmi"), DesignLimits(max_full_stacked_states=10))
+    assert "N·n_x = 25 is above 10" in refused.value.errors[0].message

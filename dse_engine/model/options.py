@@ -70,9 +70,20 @@ class DesignOptions(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    max_iterations: int = Field(100, ge=1, le=10_000, description="Most CCL iterations after the LMI start.")
+    max_iterations: int = Field(
+        100,
+        ge=1,
+        le=10_000,
+        description="Most CCL iterations after the LMI start (Algorithm 1; refused where the design does not run it).",
+    )
     tolerance: float = Field(
-        1e-6, gt=0, le=1, description="Stop once the spectral norm ‖Q_k P_k − I‖ falls below this."
+        1e-6,
+        gt=0,
+        le=1,
+        description=(
+            "Stop once the spectral norm ‖Q_k P_k − I‖ falls below this (Algorithm 1; refused where the design"
+            " does not run it)."
+        ),
     )
     margin: float = Field(
         1e-6,
@@ -112,7 +123,9 @@ class DesignOptions(BaseModel):
         description=(
             "Start of Algorithm 1 in full mode. lmi: the feasibility LMI (iter_LMI), as in the paper."
             " block_diagonal: the complementary point Q_0 = diag(Q_i), P_0 = Q_0⁻¹ from the"
-            " block-diagonal SDP when it is feasible (else the lmi start)."
+            " block-diagonal SDP when it is feasible (else the lmi start). Refused where the design does not run"
+            " Algorithm 1 (any objective but feasible, options.rate, options.link_loss, lyapunov block_diagonal or"
+            " factor_width)."
         ),
     )
     detectability_tolerance: float = Field(1e-9, gt=0, le=1e-2, description="Relative tolerance of the PBH rank tests.")

@@ -763,6 +763,7 @@ def refusals(problem: Problem, limits: DesignLimits | None = None) -> list[Field
             )
         )
     errors += _lossy_refusals(problem, limits)
+    errors += _unused_option_refusals(problem, limits)
     if options.objective == "min_variance" and problem.noise is None:
         errors.append(
             FieldError(
@@ -774,6 +775,50 @@ def refusals(problem: Problem, limits: DesignLimits | None = None) -> list[Field
     if not errors:
         errors += _budget_refusals(problem, limits)
     return errors
+
+
+# Options that only Algorithm 1 (the full-Q iteration) reads, with what they set.
+ALGORITHM_1_OPTIONS = {
+    "start": "how Algorithm 1 starts",
+    "tolerance": "when Algorithm 1's CCL iteration stops (‖Q_k P_k − I‖ below it)",
+    "max_iterations": "how many CCL iterations Algorithm 1 runs at most",
+}
+
+
+def _unused_option_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:
+    """An option of Algorithm 1 set (to other than its default) where the plan does not run Algorithm 1: it could
+    never be used, so it is refused rather than ignored."""
+    options = problem.options
+    changed = [
+        name for name in ALGORITHM_1_OPTIONS if getattr(options, name) != DesignOptions.model_fields[name].default
+    ]
+    if not changed or Stage.ALGORITHM_1 in _stages(problem, limits):
+        return []
+    why = _no_algorithm_1(problem, limits)
+    return [
+        FieldError(
+            f"options.{name}",
+            f"options.{name} sets {ALGORITHM_1_OPTIONS[name]}, and this design does not run Algorithm 1 ({why}):"
+            " it runs for objective 'feasible' without options.rate or options.link_loss, with options.lyapunov"
+            f" 'full', or 'auto' up to N·n_x = {limits.max_full_stacked_states}; leave options.{name} out, or ask"
+            " for such a design",
+        )
+        for name in changed
+    ]
+
+
+def _no_algorithm_1(problem: Problem, limits: DesignLimits) -> str:
+    """Why the plan of these options has no Algorithm 1, in the user's terms."""
+    options = problem.options
+    if problem.loses_messages:
+        return "options.link_loss is designed with the block-diagonal programs"
+    if options.objective != "feasible":
+        return f"objective '{options.objective}' is designed with the block-diagonal programs"
+    if options.rate is not None:
+        return "options.rate is designed with the block-diagonal programs"
+    if options.lyapunov in ("block_diagonal", "factor_width"):
+        return f"options.lyapunov '{options.lyapunov}'"
+    return f"N·n_x = {problem.stacked_states} is above {limits.max_full_stacked_states}"
 
 
 def _budget_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:

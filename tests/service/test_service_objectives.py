@@ -53,3 +53,12 @@ def test_min_variance_on_the_factor_width_path_reports_a_bound_above_the_exact_m
     assert sum(design["performance"]["steady_state_mse"].values()) <= design["certificate"]["mse_bound"]
     rows = client.get(f"/designs/{design_id}/history").json()["iterations"]
     assert [row["program"] for row in rows] == ["factor_width_min_variance"]
+
+
+def test_a_start_the_design_cannot_use_is_refused_naming_it(make_client) -> None:
+    document = paper_document("gb")
+    document["options"] = {"objective": "fastest", "start": "lmi"}
+    response = make_client().post("/designs", json=document)
+    assert response.status_code == 422
+    (error,) = response.json()["errors"]
+    assert error["field"] == "options.start" and "does not run Algorithm 1" in error["message"]
