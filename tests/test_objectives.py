@@ -7,6 +7,7 @@ exact steady-state MSE of the same gains (discrete Lyapunov equation).
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -329,8 +330,22 @@ def test_an_unreachable_rate_ends_not_found_with_the_best_certified_rate():
     assert result.gains is None
     if result.outcome is Outcome.NOT_FOUND:
         assert "best rate certified is λ = " in result.message
-        best = float(result.message.split("λ = ")[1].rstrip("."))
+        best = float(re.search(r"best rate certified is λ = ([0-9.e+-]+)", result.message)[1])
         assert best >= 0.8
+        # the rate floor 0.8 is above the rate: then, and only then, the message sends the user to the sensors
+        assert "the rate floor is 0.8" in result.message and "add a sensor" in result.message
+
+
+def test_a_required_rate_gets_the_rate_descent_whatever_the_objective(paper_designs):
+    """On G_b the robust start's feasibility programs certify no better than λ = 0.156; fastest's rate descent
+    certifies 0.05, and the default objective with options.rate = 0.05 now runs it before giving up."""
+    problem, _ = paper_designs("gb")
+    result = design(problem, DesignOptions(rate=0.05))
+    assert_certified(problem, result)
+    # rate_bound is certified_rate(S, Q) recomputed from the returned gains and the design's Q
+    assert result.certificate.rate_bound <= 0.05 and result.verification.passed
+    assert "rate_descent" in [row.program for row in result.history]
+    assert "rate descent" in result.message
 
 
 def test_objectives_need_the_block_diagonal_programs():

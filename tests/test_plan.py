@@ -99,9 +99,12 @@ def test_the_other_routes_of_the_ladder(problems):
     gb = problems["gb"]
     assert plan(gb, options("feasible", start="lmi")).programs == (Program.LMI_START, Program.CCL)
     # A required rate is a block-diagonal design; below 1 the plain SDP (λ = 1) is skipped.
-    assert [r.program.value for r in plan(gb, options("feasible", rate=0.9)).rungs] == START
+    # If the robust start certifies no point at the rate, fastest's rate descent toward it, whatever the objective.
+    assert [r.program.value for r in plan(gb, options("feasible", rate=0.9)).rungs] == [*START, "rate_descent"]
     assert [r.program.value for r in plan(gb, options("feasible", rate=1.0)).rungs] == PLAIN
-    assert [r.program.value for r in plan(gb, options("min_variance", rate=0.9)).rungs][:1] == ["rate_retry"]
+    variance = [r.program.value for r in plan(gb, options("min_variance", rate=0.9)).rungs]
+    assert variance[:5] == [*START, "rate_descent"] and variance[5] == "min_variance"
+    assert "rate_descent" not in plan(gb, options("feasible", rate=0.9, link_loss=0.005)).programs
     # Where the full Q is not affordable, feasible is the block-diagonal design.
     small = DesignLimits(max_full_stacked_states=10)
     assert plan(gb, limits=small).stages == (Stage.FEASIBLE,)

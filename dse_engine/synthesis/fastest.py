@@ -70,7 +70,7 @@ def _keep_best(state: DesignState, found: str) -> None:
         point, how, check = state.kept.point, state.kept.how, state.kept.check
     rate = best.certified if best else search.certified(check.dynamics, point)
     if required is not None and (rate is None or rate > required):
-        state.answer = state.run.end(Outcome.NOT_FOUND, not_certified_message(problem, required, rate))
+        state.answer = state.run.end(Outcome.NOT_FOUND, not_certified_message(problem, required, rate, search))
         return
     state.kept, state.rate = Kept(point, how, "block_diagonal", check), rate
 

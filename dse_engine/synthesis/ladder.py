@@ -445,6 +445,28 @@ def _robust_start(stage: Stage, target: float, accept_plain: bool, after: str) -
     return rungs
 
 
+def _required_rate_descent(problem: Problem, stage: Stage) -> list[Rung]:
+    """A required rate below 1 (lossless) that the robust start did not certify gets fastest's rate descent, which
+    certifies rates the feasibility program fails on (rate.py), stopping once the rate is certified."""
+    rate = problem.options.rate
+    if rate is None or rate >= 1 or problem.loses_messages:
+        return []
+    tolerance, steps = bisection_bracket(problem.stacked_states)
+    return [
+        Rung(
+            Program.RATE_DESCENT,
+            "block_diagonal",
+            "if still no verified point certifying the target: objective 'fastest''s rate descent, the margin program"
+            f" from the best certified λ down, halving, at most {steps} solves, stopping once λ ≤ {rate:g} is"
+            " certified; its verified design of the least certified λ ≤ options.rate starts the design",
+            stage,
+            "robust_start.required_rate_descent",
+            nothing_kept,
+            settings=MappingProxyType({"tolerance": tolerance, "steps": steps, "target": rate}),
+        )
+    ]
+
+
 _AFTER = {
     Stage.FACTOR_WIDTH: "if the factor-width certificate gave no verified gains: ",
     Stage.BLUE: "if the fixed point gave no verified gains: ",
@@ -540,7 +562,8 @@ def _factor_width_rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
 
 
 def _feasible(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
-    return _robust_start(Stage.FEASIBLE, problem.options.rate or 1.0, True, _after(previous))
+    rungs = _robust_start(Stage.FEASIBLE, problem.options.rate or 1.0, True, _after(previous))
+    return rungs + _required_rate_descent(problem, Stage.FEASIBLE)
 
 
 def _fastest(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
@@ -658,6 +681,7 @@ def _min_variance_sdps(problem: Problem, previous: Stage | None) -> list[Rung]:
     """The robust start and the min-variance SDPs; after the fixed point, only if its gains did not verify."""
     lossless, after_blue = not problem.loses_messages, previous is Stage.BLUE
     rungs = _robust_start(Stage.MIN_VARIANCE, problem.options.rate or 1.0, True, _after(previous))
+    rungs += _required_rate_descent(problem, Stage.MIN_VARIANCE)
     # the SDP that a full descent follows stops early (its start is a candidate anyway); else the solver's default
     iterations = MIN_VARIANCE_ITERATIONS if lossless and problem.stacked_states <= COARSE_FROM else None
     reason = "the min-variance SDP (the robust start's design stays a candidate; the lower exact MSE is kept)"

@@ -33,7 +33,7 @@ from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
 from dse_engine.synthesis.bisection import Probe, bisect, improves
 from dse_engine.synthesis.block_program import BlockProgram, Goal
-from dse_engine.synthesis.ladder import Program
+from dse_engine.synthesis.ladder import BELOW_TARGET, Program
 from dse_engine.synthesis.run import Step
 from dse_engine.synthesis.solver import Iterate, SolveReport
 
@@ -166,19 +166,25 @@ class RateSearch:
             current = base
         return self.best if self.best is not None and self.best.certified <= target else None
 
-    def rate_descent(self, floor: float, tolerance: float, max_steps: int, ratio: float = 0.5) -> None:
+    def rate_descent(
+        self, floor: float, tolerance: float, max_steps: int, ratio: float = 0.5, goal: float | None = None
+    ) -> None:
         """The rate descent: solve the margin program at λ = ``ratio`` × the best certified rate (at λ = 1 first)
         and keep any better certificate; a step that brings none takes the square root of ``ratio`` (half the
         log-step) and the next starts in the best Q's coordinates. Ends after ``max_steps`` solves, once the step
-        is within ``tolerance``, or at ``floor`` (no design does better). Lossless problems only.
+        is within ``tolerance``, or at ``floor`` (no design does better); with a ``goal`` (a required rate), once
+        a rate ≤ it is certified, and no step asks below it. Lossless problems only.
         """
+        lowest = floor if goal is None else max(floor, goal * BELOW_TARGET)
         for _ in range(max_steps):
             if self.stop() or 1 - ratio < tolerance:
                 break
             incumbent = self.best.certified if self.best is not None else None
             if incumbent is not None and incumbent <= floor * (1 + tolerance):
                 break
-            rate = 1.0 if incumbent is None else max(floor, incumbent * ratio)
+            if incumbent is not None and goal is not None and incumbent <= goal:
+                break
+            rate = 1.0 if incumbent is None else max(lowest, incumbent * ratio)
             step = self.try_rate(Attempt(rate=rate, goal="margin"), Program.RATE_DESCENT)
             if incumbent is None and step.certified is None:
                 break  # not even λ = 1: the caller falls back on the robust start

@@ -18,11 +18,12 @@ when they also pass the exact second-moment test at that loss (:meth:`RateSearch
 from __future__ import annotations
 
 from dse_engine.checks.loss import loss_floor, mean_square_refusal
+from dse_engine.checks.performance import rate_floor
 from dse_engine.checks.verification import GainsCheck, spectral_radius, verify_gains
 from dse_engine.model.problem import Problem
 from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.ladder import BELOW_TARGET, ROBUST_START, Program, Rung
-from dse_engine.synthesis.rate import Attempt
+from dse_engine.synthesis.rate import Attempt, RateSearch
 from dse_engine.synthesis.result import DesignResult, Outcome
 from dse_engine.synthesis.run import DesignRun, Step
 from dse_engine.synthesis.solver import Iterate, SolveReport
@@ -89,6 +90,21 @@ def _retry(state: DesignState, rung: Rung, attempt) -> None:
         _accept(state, Start(step.point, how, check=search.check(step)))
 
 
+def required_rate_descent(state: DesignState, rung: Rung) -> None:
+    """fastest's rate descent toward options.rate, from the best point the robust start certified; its verified
+    design of the least certified rate ≤ options.rate starts the design."""
+    state.target = target = rung.settings["target"]
+    state.failure = lambda: failed(state)
+    if state.stopped():
+        return
+    search = state.rate_search()
+    search.rate_descent(rate_floor(state.problem), rung.settings["tolerance"], rung.settings["steps"], goal=target)
+    step = search.best_verified(at_most=target)
+    if step is not None:
+        how = f"from the rate descent (λ = {step.attempt.rate:.6g}), which certified options.rate"
+        _accept(state, Start(step.point, how, check=search.check(step)))
+
+
 def _accept(state: DesignState, start: Start) -> None:
     state.start = start
     state.kept = Kept(start.point, start.how, "block_diagonal", start.check)
@@ -101,7 +117,7 @@ def outcome(state: DesignState) -> Start:
     problem, search, target = state.problem, state.search, state.target
     best = search.best_verified() if search is not None else None
     if best:
-        return Start(None, "", Outcome.NOT_FOUND, not_certified_message(problem, target, best.certified))
+        return Start(None, "", Outcome.NOT_FOUND, not_certified_message(problem, target, best.certified, search))
     steps = search.steps if search is not None else []
     if problem.loses_messages and any(step.certified is not None for step in steps):
         return Start(
@@ -139,15 +155,33 @@ def _loss_floor_clause(problem: Problem) -> str:
     )
 
 
-def not_certified_message(problem: Problem, target: float, certified: float | None) -> str:
-    """Why no design is returned when none certifies ``target`` (``certified``: the best rate certified)."""
+def not_certified_message(
+    problem: Problem, target: float, certified: float | None, search: RateSearch | None = None
+) -> str:
+    """Why no design is returned when none certifies ``target`` (``certified``: the best rate certified; ``search``:
+    the rate search that tried, whose rate descent says how far the programs got), and what can change that: the
+    plant and graph only when the rate floor, which no gains beat, is at or above the target."""
     best = "no rate is certified" if certified is None else f"the best rate certified is λ = {certified:.6g}"
     if problem.loses_messages:
         return (
             f"No design certifies mean-square decay at options.link_loss with λ ≤ {target:g}: {best} (mean-square);"
             f" {_loss_floor_clause(problem)}."
         )
-    return f"No design certifies ρ(S) ≤ {target:g}: {best}."
+    floor = rate_floor(problem)
+    if floor >= target:
+        return (
+            f"No design certifies ρ(S) ≤ {target:g}: {best}, and the rate floor is {floor:.6g} (the largest |λ| of"
+            " the modes no sensor sees): no gains beat it; add a sensor that sees those modes, or ask a larger"
+            " options.rate."
+        )
+    descended = search is not None and any(step.attempt.goal == "margin" for step in search.steps)
+    tried = " (the rate descent of objective 'fastest' included)" if descended else ""
+    fastest = ", or objective 'fastest' for the least rate they certify"
+    fastest = "" if problem.options.objective == "fastest" else fastest
+    return (
+        f"No design certifies ρ(S) ≤ {target:g}: {best} by the block-diagonal programs{tried}, and the rate floor"
+        f" is {floor:.6g} (no sensor is missing for this rate): ask options.rate ≥ {certified or 1:.6g}{fastest}."
+    )
 
 
 def _infeasible_message(state: DesignState, rate: float | None) -> str:
