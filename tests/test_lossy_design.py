@@ -260,3 +260,21 @@ def test_the_final_gains_exact_mean_square_test_is_computed_once(monkeypatch):
     # at options.link_loss once (the margin's evaluations are at other, uniform probabilities)
     assert result.outcome == "feasible" and calls.count(problem.link_loss.tolist()) == 1
     assert result.performance.mean_square_spectral_radius == designed.performance.mean_square_spectral_radius
+
+
+def test_designing_for_a_light_loss_keeps_the_default_design_when_its_margin_is_larger():
+    """On G_b at p = 0.005 the lossy SDP's gains tolerate loss up to 0.0067 against the default design's 0.0099, for
+    a lossy MSE 1.2 % lower: feasible keeps the larger margin, and says what each gives."""
+    problem = paper_problem("gb").with_options(DesignOptions(link_loss=0.005, noise=NOISE))
+    result = design(problem)
+    assert result.outcome == "feasible", result.message
+    assert [row.program for row in result.history] == ["block_diagonal", "lossless_default"]
+    assert result.performance.loss_margin == pytest.approx(0.0099, abs=2e-4)
+    assert "kept over the design for the loss" in result.message
+    assert "loss margin 0.00665 for the design for the loss, 0.009901 for the default design" in result.message
+    assert "exact lossy MSE" in result.message
+    assert result.performance.mean_square_spectral_radius < 1  # the exact test at p, from the returned gains
+    # min_variance compares the exact lossy MSE: the default is its last candidate
+    noisy = DesignOptions(link_loss=0.005, objective="min_variance", noise=NOISE)
+    assert plan(paper_problem("gb"), noisy).programs[-1] == "lossless_default"
+    assert "lossless_default" not in plan(paper_problem("gb"), DesignOptions(link_loss=0.005, rate=0.9)).programs

@@ -121,6 +121,7 @@ FEASIBLE, MARGIN, MIN_VARIANCE_SDP = "feasible", "margin", "min_variance"
 FACTOR_WIDTH_SDP, FACTOR_WIDTH_MIN_VARIANCE_SDP, FULL_Q = "factor_width", "factor_width_min_variance", "full_q"
 SDP_OF = {
     "block_diagonal": FEASIBLE,
+    "lossless_default": FEASIBLE,  # the same SDP without loss (estimated with the lossy one's sizes: above it)
     "rate_retry": FEASIBLE,
     "continuation": FEASIBLE,
     "margin_retry": FEASIBLE,

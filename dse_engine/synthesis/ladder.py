@@ -122,6 +122,7 @@ class Program(StrEnum):
     FACTOR_WIDTH = "factor_width"
     FACTOR_WIDTH_MIN_VARIANCE = "factor_width_min_variance"
     BLUE_START = "blue_start"
+    LOSSLESS_DEFAULT = "lossless_default"
 
 
 class Stage(StrEnum):
@@ -307,8 +308,11 @@ def _rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
     rungs: list[Rung] = []
     for stage in _stages(problem, limits):
         rungs.extend(_STAGE_RUNGS[stage](problem, limits, rungs[-1].stage if rungs else None))
-    if problem.loses_messages:
-        rungs = [replace(rung, reason=rung.reason + LOSSY_REASON) for rung in rungs]
+    if problem.loses_messages:  # every rung but the default design's, which is solved without loss
+        rungs = [
+            rung if rung.program is Program.LOSSLESS_DEFAULT else replace(rung, reason=rung.reason + LOSSY_REASON)
+            for rung in rungs
+        ]
     return [
         _budgeted(replace(rung, footprint=estimate(problem, rung.program, rung.settings)), limits) for rung in rungs
     ]
@@ -563,7 +567,28 @@ def _factor_width_rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
 
 def _feasible(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
     rungs = _robust_start(Stage.FEASIBLE, problem.options.rate or 1.0, True, _after(previous))
-    return rungs + _required_rate_descent(problem, Stage.FEASIBLE)
+    return rungs + _required_rate_descent(problem, Stage.FEASIBLE) + _lossless_default(problem, Stage.FEASIBLE)
+
+
+def _lossless_default(problem: Problem, stage: Stage) -> list[Rung]:
+    """With lost messages and no required rate, the default design (the block-diagonal SDP without loss) is a
+    candidate: designing for a loss can lower the loss margin for little gain (docs/guide/lost-messages.md)."""
+    if not problem.loses_messages or problem.options.rate is not None:
+        return []
+    figure = "the larger loss margin (stable on all of [0, p])"
+    if stage is Stage.MIN_VARIANCE:
+        figure = "the lower exact lossy MSE"
+    return [
+        Rung(
+            Program.LOSSLESS_DEFAULT,
+            "block_diagonal",
+            "the default design's block-diagonal SDP without loss (λ = 1), its gains a candidate if mean-square stable"
+            f" at options.link_loss: of it and the lossy design, {figure} is kept, and the result says what each"
+            " gives",
+            stage,
+            "robust_start.lossless_default",
+        )
+    ]
 
 
 def _fastest(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
@@ -720,6 +745,7 @@ def _min_variance_sdps(problem: Problem, previous: Stage | None) -> list[Rung]:
             no_min_variance_design,
             settings=scs,
         ),
+        *_lossless_default(problem, Stage.MIN_VARIANCE),
     ]
 
 

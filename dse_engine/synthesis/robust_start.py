@@ -17,6 +17,10 @@ when they also pass the exact second-moment test at that loss (:meth:`RateSearch
 
 from __future__ import annotations
 
+from dataclasses import replace
+
+import numpy as np
+
 from dse_engine.checks.loss import loss_floor, mean_square_refusal
 from dse_engine.checks.performance import rate_floor
 from dse_engine.checks.verification import GainsCheck, spectral_radius, verify_gains
@@ -103,6 +107,57 @@ def required_rate_descent(state: DesignState, rung: Rung) -> None:
     if step is not None:
         how = f"from the rate descent (λ = {step.attempt.rate:.6g}), which certified options.rate"
         _accept(state, Start(step.point, how, check=search.check(step)))
+
+
+def lossless_default(state: DesignState, rung: Rung) -> None:
+    """The default design's SDP without loss as a candidate at options.link_loss: its gains, if they verify and are
+    mean-square stable at the loss, replace the lossy design's when better by the objective's figure (feasible: the
+    larger loss margin; min_variance: the lower exact lossy MSE), or give the design if the lossy programs gave
+    none; the kept design's ``how`` says what the two give."""
+    if state.stopped():
+        return
+    problem = state.problem
+    lossless = problem.with_options(problem.options.model_copy(update={"link_loss": None}))
+    program = BlockProgram(lossless)
+    report = program.solve()
+    point = program.iterate() if report.usable else None
+    check = verify_gains(problem, point.gains) if point is not None else None
+    state.run.record(Step.solved(Program.LOSSLESS_DEFAULT, report, point, check.dynamics if check else None))
+    if check is None or not check.passed or mean_square_refusal(problem, check.dynamics) is not None:
+        return
+    kept, default = state.kept, Kept(point, LOSSLESS_HOW, "block_diagonal", check)
+    if kept is None:
+        state.kept = default
+        return
+    by_mse = problem.options.objective == "min_variance"
+    mine, theirs = _candidate_figures(state, kept.check), _candidate_figures(state, check)
+    better = theirs[1] < mine[1] if by_mse else theirs[0] > mine[0]  # a tie keeps the lossy design
+    trade = _trade(mine, theirs)
+    if better:
+        how = f"{LOSSLESS_HOW}, kept over the design for the loss ({trade})"
+        state.kept = Kept(point, how, "block_diagonal", check)
+    else:
+        state.kept = replace(kept, how=f"{kept.how} (against the default design without loss: {trade})")
+
+
+LOSSLESS_HOW = "from the default design's block-diagonal SDP without loss"
+
+
+def _candidate_figures(state: DesignState, check: GainsCheck) -> tuple[float, float]:
+    """(loss margin, exact lossy MSE) of verified gains at options.link_loss; −∞ / ∞ where there is none."""
+    from dse_engine.synthesis.min_variance import exact_mse
+
+    margin = check.dynamics.loss_margin().value
+    mse = exact_mse(state.run, check) if state.problem.noise is not None else np.inf
+    return (-np.inf if margin is None else margin), mse
+
+
+def _trade(lossy: tuple[float, float], default: tuple[float, float]) -> str:
+    """What the design for the loss and the default design give: loss margins, and lossy MSEs with noise."""
+    text = f"loss margin {lossy[0]:.4g} for the design for the loss, {default[0]:.4g} for the default design"
+    if np.isfinite(lossy[1]) or np.isfinite(default[1]):
+        text += f"; exact lossy MSE {lossy[1]:.6g} and {default[1]:.6g} at options.link_loss"
+    return text
 
 
 def _accept(state: DesignState, start: Start) -> None:
