@@ -48,6 +48,9 @@ def outcome_hint(key: str, options: Mapping[str, Any] | None = None, programs: S
     if key == "not_found":
         if algorithm_1:
             changes += ["raise options.max_iterations", f"try options.start '{other_start}'"]
+        if rate is not None and not lossy and not algorithm_1:
+            # the message names a missing sensor only when the rate floor, which no gains beat, is at the rate
+            return "raise options.rate to the best rate the message says is certified, or act on what it says"
         if rate is not None:
             changes.append("raise options.rate to the best rate the message says is certified")
         if lossy:

@@ -239,7 +239,7 @@ def test_every_ending_without_gains_has_a_hint(status, outcome, expected):
         ("lmi_infeasible", {}, ["block_diagonal", "lmi_start"], "strengthen the problem", ["'auto'", "'full'"]),
         ("lmi_infeasible", {"lyapunov": "block_diagonal"}, ["block_diagonal"], "'auto' or 'full'", []),
         ("lmi_infeasible", {"objective": "fastest"}, ["rate_descent"], "objective 'feasible'", ["lyapunov"]),
-        ("not_found", {"rate": 0.05}, ["rate_retry"], "raise options.rate", ["options.start", "max_iterations"]),
+        ("not_found", {"rate": 0.05}, ["rate_retry"], "raise options.rate", ["options.start", "strengthen"]),
         ("not_found", {"start": "lmi"}, ["lmi_start", "ccl"], "try options.start 'block_diagonal'", []),
         ("solver_failed", {"objective": "fastest"}, ["rate_descent"], "scale A and C", ["options.start"]),
     ],
