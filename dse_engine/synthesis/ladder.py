@@ -123,6 +123,7 @@ class Program(StrEnum):
     FACTOR_WIDTH_MIN_VARIANCE = "factor_width_min_variance"
     BLUE_START = "blue_start"
     OPEN_LOOP = "open_loop"
+    LOSSLESS_DEFAULT = "lossless_default"
 
 
 class Stage(StrEnum):
@@ -308,8 +309,11 @@ def _rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
     rungs: list[Rung] = []
     for stage in _stages(problem, limits):
         rungs.extend(_STAGE_RUNGS[stage](problem, limits, rungs[-1].stage if rungs else None))
-    if problem.loses_messages:
-        rungs = [replace(rung, reason=rung.reason + LOSSY_REASON) for rung in rungs]
+    if problem.loses_messages:  # every rung but the default design's, which is solved without loss
+        rungs = [
+            rung if rung.program is Program.LOSSLESS_DEFAULT else replace(rung, reason=rung.reason + LOSSY_REASON)
+            for rung in rungs
+        ]
     if rungs[0].program is Program.BLUE_START:
         rungs = _with_open_loop(rungs, problem.options.objective == "min_variance")
     return [
@@ -472,6 +476,28 @@ def _robust_start(stage: Stage, target: float, accept_plain: bool, after: str) -
     return rungs
 
 
+def _required_rate_descent(problem: Problem, stage: Stage) -> list[Rung]:
+    """A required rate below 1 (lossless) that the robust start did not certify gets fastest's rate descent, which
+    certifies rates the feasibility program fails on (rate.py), stopping once the rate is certified."""
+    rate = problem.options.rate
+    if rate is None or rate >= 1 or problem.loses_messages:
+        return []
+    tolerance, steps = bisection_bracket(problem.stacked_states)
+    return [
+        Rung(
+            Program.RATE_DESCENT,
+            "block_diagonal",
+            "if still no verified point certifying the target: objective 'fastest''s rate descent, the margin program"
+            f" from the best certified λ down, halving, at most {steps} solves, stopping once λ ≤ {rate:g} is"
+            " certified; its verified design of the least certified λ ≤ options.rate starts the design",
+            stage,
+            "robust_start.required_rate_descent",
+            nothing_kept,
+            settings=MappingProxyType({"tolerance": tolerance, "steps": steps, "target": rate}),
+        )
+    ]
+
+
 _AFTER = {
     Stage.FACTOR_WIDTH: "if the factor-width certificate gave no verified gains: ",
     Stage.BLUE: "if the fixed point gave no verified gains: ",
@@ -567,7 +593,29 @@ def _factor_width_rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
 
 
 def _feasible(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
-    return _robust_start(Stage.FEASIBLE, problem.options.rate or 1.0, True, _after(previous))
+    rungs = _robust_start(Stage.FEASIBLE, problem.options.rate or 1.0, True, _after(previous))
+    return rungs + _required_rate_descent(problem, Stage.FEASIBLE) + _lossless_default(problem, Stage.FEASIBLE)
+
+
+def _lossless_default(problem: Problem, stage: Stage) -> list[Rung]:
+    """With lost messages and no required rate, the default design (the block-diagonal SDP without loss) is a
+    candidate: designing for a loss can lower the loss margin for little gain (docs/guide/lost-messages.md)."""
+    if not problem.loses_messages or problem.options.rate is not None:
+        return []
+    figure = "the larger loss margin (stable on all of [0, p])"
+    if stage is Stage.MIN_VARIANCE:
+        figure = "the lower exact lossy MSE"
+    return [
+        Rung(
+            Program.LOSSLESS_DEFAULT,
+            "block_diagonal",
+            "the default design's block-diagonal SDP without loss (λ = 1), its gains a candidate if mean-square stable"
+            f" at options.link_loss: of it and the lossy design, {figure} is kept, and the result says what each"
+            " gives",
+            stage,
+            "robust_start.lossless_default",
+        )
+    ]
 
 
 def _fastest(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
@@ -685,6 +733,7 @@ def _min_variance_sdps(problem: Problem, previous: Stage | None) -> list[Rung]:
     """The robust start and the min-variance SDPs; after the fixed point, only if its gains did not verify."""
     lossless, after_blue = not problem.loses_messages, previous is Stage.BLUE
     rungs = _robust_start(Stage.MIN_VARIANCE, problem.options.rate or 1.0, True, _after(previous))
+    rungs += _required_rate_descent(problem, Stage.MIN_VARIANCE)
     # the SDP that a full descent follows stops early (its start is a candidate anyway); else the solver's default
     iterations = MIN_VARIANCE_ITERATIONS if lossless and problem.stacked_states <= COARSE_FROM else None
     reason = "the min-variance SDP (the robust start's design stays a candidate; the lower exact MSE is kept)"
@@ -723,6 +772,7 @@ def _min_variance_sdps(problem: Problem, previous: Stage | None) -> list[Rung]:
             no_min_variance_design,
             settings=scs,
         ),
+        *_lossless_default(problem, Stage.MIN_VARIANCE),
     ]
 
 
@@ -790,6 +840,7 @@ def refusals(problem: Problem, limits: DesignLimits | None = None) -> list[Field
             )
         )
     errors += _lossy_refusals(problem, limits)
+    errors += _unused_option_refusals(problem, limits)
     if options.objective == "min_variance" and problem.noise is None:
         errors.append(
             FieldError(
@@ -801,6 +852,50 @@ def refusals(problem: Problem, limits: DesignLimits | None = None) -> list[Field
     if not errors:
         errors += _budget_refusals(problem, limits)
     return errors
+
+
+# Options that only Algorithm 1 (the full-Q iteration) reads, with what they set.
+ALGORITHM_1_OPTIONS = {
+    "start": "how Algorithm 1 starts",
+    "tolerance": "when Algorithm 1's CCL iteration stops (‖Q_k P_k − I‖ below it)",
+    "max_iterations": "how many CCL iterations Algorithm 1 runs at most",
+}
+
+
+def _unused_option_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:
+    """An option of Algorithm 1 set (to other than its default) where the plan does not run Algorithm 1: it could
+    never be used, so it is refused rather than ignored."""
+    options = problem.options
+    changed = [
+        name for name in ALGORITHM_1_OPTIONS if getattr(options, name) != DesignOptions.model_fields[name].default
+    ]
+    if not changed or Stage.ALGORITHM_1 in _stages(problem, limits):
+        return []
+    why = _no_algorithm_1(problem, limits)
+    return [
+        FieldError(
+            f"options.{name}",
+            f"options.{name} sets {ALGORITHM_1_OPTIONS[name]}, and this design does not run Algorithm 1 ({why}):"
+            " it runs for objective 'feasible' without options.rate or options.link_loss, with options.lyapunov"
+            f" 'full', or 'auto' up to N·n_x = {limits.max_full_stacked_states}; leave options.{name} out, or ask"
+            " for such a design",
+        )
+        for name in changed
+    ]
+
+
+def _no_algorithm_1(problem: Problem, limits: DesignLimits) -> str:
+    """Why the plan of these options has no Algorithm 1, in the user's terms."""
+    options = problem.options
+    if problem.loses_messages:
+        return "options.link_loss is designed with the block-diagonal programs"
+    if options.objective != "feasible":
+        return f"objective '{options.objective}' is designed with the block-diagonal programs"
+    if options.rate is not None:
+        return "options.rate is designed with the block-diagonal programs"
+    if options.lyapunov in ("block_diagonal", "factor_width"):
+        return f"options.lyapunov '{options.lyapunov}'"
+    return f"N·n_x = {problem.stacked_states} is above {limits.max_full_stacked_states}"
 
 
 def _budget_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:
@@ -844,7 +939,29 @@ def _lossy_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:
                 " block-diagonal SDP, the only program with a lossy variant, solves in reasonable time and memory",
             )
         ]
-    return []
+    refusal = loss_floor_refusal(problem)
+    return [] if refusal is None else [refusal]
+
+
+def loss_floor_refusal(problem: Problem) -> FieldError | None:
+    """options.link_loss at or above the loss floor: no gains are mean-square stable there (a proof, not a
+    conservative test: dse_engine.checks.loss), so no program is run; a study's candidate is answered with it."""
+    from dse_engine.checks.loss import floor_crossing, loss_floor  # numpy: only for a problem that loses messages
+
+    crossing = floor_crossing(problem) if problem.loses_messages else None
+    if crossing is None:
+        return None
+    messages = "its in-message" if crossing.degree == 1 else f"all {crossing.degree} of its in-messages"
+    return FieldError(
+        "options.link_loss",
+        f"no gains of this observer are mean-square stable at this loss: node '{crossing.node}' loses"
+        f" {messages} in a step with probability {crossing.all_lost:.6g}, and then runs open loop on the mode"
+        f" |λ| = {abs(crossing.mode):.6g} that it cannot see alone, so its mean-square error grows by at least"
+        f" {crossing.all_lost:.6g}·|λ|² = {crossing.growth:.6g} ≥ 1 per step, whatever the gains. The loss floor"
+        f" of this plant and graph is {loss_floor(problem):.6g}: a uniform loss must be below it"
+        " (performance.loss_floor, dse_engine.checks.loss). Design for a lower loss, or let that node see the"
+        " mode itself (a sensor) or receive from more neighbours (an edge)",
+    )
 
 
 def run_limits(options: DesignOptions, default: DesignLimits, accepted: DesignLimits) -> DesignLimits:

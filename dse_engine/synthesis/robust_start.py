@@ -17,12 +17,17 @@ when they also pass the exact second-moment test at that loss (:meth:`RateSearch
 
 from __future__ import annotations
 
+from dataclasses import replace
+
+import numpy as np
+
 from dse_engine.checks.loss import loss_floor, mean_square_refusal
+from dse_engine.checks.performance import rate_floor
 from dse_engine.checks.verification import GainsCheck, spectral_radius, verify_gains
 from dse_engine.model.problem import Problem
 from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.ladder import BELOW_TARGET, ROBUST_START, Program, Rung
-from dse_engine.synthesis.rate import Attempt
+from dse_engine.synthesis.rate import Attempt, RateSearch
 from dse_engine.synthesis.result import DesignResult, Outcome
 from dse_engine.synthesis.run import DesignRun, Step
 from dse_engine.synthesis.solver import Iterate, SolveReport
@@ -50,7 +55,7 @@ def plain_sdp(state: DesignState, rung: Rung) -> None:
     if check is not None and check.passed and mean_square_refusal(problem, check.dynamics) is None:
         _accept(state, Start(point, PLAIN_HOW, check=check))
     elif report.infeasible:
-        state.start = Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(problem, None))
+        state.start = Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(state, None))
 
 
 def rate_retry(state: DesignState, rung: Rung) -> None:
@@ -89,6 +94,72 @@ def _retry(state: DesignState, rung: Rung, attempt) -> None:
         _accept(state, Start(step.point, how, check=search.check(step)))
 
 
+def required_rate_descent(state: DesignState, rung: Rung) -> None:
+    """fastest's rate descent toward options.rate, from the best point the robust start certified; its verified
+    design of the least certified rate ≤ options.rate starts the design."""
+    state.target = target = rung.settings["target"]
+    state.failure = lambda: failed(state)
+    if state.stopped():
+        return
+    search = state.rate_search()
+    search.rate_descent(rate_floor(state.problem), rung.settings["tolerance"], rung.settings["steps"], goal=target)
+    step = search.best_verified(at_most=target)
+    if step is not None:
+        how = f"from the rate descent (λ = {step.attempt.rate:.6g}), which certified options.rate"
+        _accept(state, Start(step.point, how, check=search.check(step)))
+
+
+def lossless_default(state: DesignState, rung: Rung) -> None:
+    """The default design's SDP without loss as a candidate at options.link_loss: its gains, if they verify and are
+    mean-square stable at the loss, replace the lossy design's when better by the objective's figure (feasible: the
+    larger loss margin; min_variance: the lower exact lossy MSE), or give the design if the lossy programs gave
+    none; the kept design's ``how`` says what the two give."""
+    if state.stopped():
+        return
+    problem = state.problem
+    lossless = problem.with_options(problem.options.model_copy(update={"link_loss": None}))
+    program = BlockProgram(lossless)
+    report = program.solve()
+    point = program.iterate() if report.usable else None
+    check = verify_gains(problem, point.gains) if point is not None else None
+    state.run.record(Step.solved(Program.LOSSLESS_DEFAULT, report, point, check.dynamics if check else None))
+    if check is None or not check.passed or mean_square_refusal(problem, check.dynamics) is not None:
+        return
+    kept, default = state.kept, Kept(point, LOSSLESS_HOW, "block_diagonal", check)
+    if kept is None:
+        state.kept = default
+        return
+    by_mse = problem.options.objective == "min_variance"
+    mine, theirs = _candidate_figures(state, kept.check), _candidate_figures(state, check)
+    better = theirs[1] < mine[1] if by_mse else theirs[0] > mine[0]  # a tie keeps the lossy design
+    trade = _trade(mine, theirs)
+    if better:
+        how = f"{LOSSLESS_HOW}, kept over the design for the loss ({trade})"
+        state.kept = Kept(point, how, "block_diagonal", check)
+    else:
+        state.kept = replace(kept, how=f"{kept.how} (against the default design without loss: {trade})")
+
+
+LOSSLESS_HOW = "from the default design's block-diagonal SDP without loss"
+
+
+def _candidate_figures(state: DesignState, check: GainsCheck) -> tuple[float, float]:
+    """(loss margin, exact lossy MSE) of verified gains at options.link_loss; −∞ / ∞ where there is none."""
+    from dse_engine.synthesis.min_variance import exact_mse
+
+    margin = check.dynamics.loss_margin().value
+    mse = exact_mse(state.run, check) if state.problem.noise is not None else np.inf
+    return (-np.inf if margin is None else margin), mse
+
+
+def _trade(lossy: tuple[float, float], default: tuple[float, float]) -> str:
+    """What the design for the loss and the default design give: loss margins, and lossy MSEs with noise."""
+    text = f"loss margin {lossy[0]:.4g} for the design for the loss, {default[0]:.4g} for the default design"
+    if np.isfinite(lossy[1]) or np.isfinite(default[1]):
+        text += f"; exact lossy MSE {lossy[1]:.6g} and {default[1]:.6g} at options.link_loss"
+    return text
+
+
 def _accept(state: DesignState, start: Start) -> None:
     state.start = start
     state.kept = Kept(start.point, start.how, "block_diagonal", start.check)
@@ -101,7 +172,7 @@ def outcome(state: DesignState) -> Start:
     problem, search, target = state.problem, state.search, state.target
     best = search.best_verified() if search is not None else None
     if best:
-        return Start(None, "", Outcome.NOT_FOUND, not_certified_message(problem, target, best.certified))
+        return Start(None, "", Outcome.NOT_FOUND, not_certified_message(problem, target, best.certified, search))
     steps = search.steps if search is not None else []
     if problem.loses_messages and any(step.certified is not None for step in steps):
         return Start(
@@ -113,7 +184,7 @@ def outcome(state: DesignState) -> Start:
         )
     infeasible = [step.attempt.rate for step in steps if step.report.infeasible]
     if infeasible:
-        return Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(problem, max(infeasible)))
+        return Start(None, "", Outcome.LMI_INFEASIBLE, _infeasible_message(state, max(infeasible)))
     rows = ", ".join(state.plan.programs_of(state.stage, ROBUST_START))
     return Start(
         None,
@@ -139,31 +210,55 @@ def _loss_floor_clause(problem: Problem) -> str:
     )
 
 
-def not_certified_message(problem: Problem, target: float, certified: float | None) -> str:
-    """Why no design is returned when none certifies ``target`` (``certified``: the best rate certified)."""
+def not_certified_message(
+    problem: Problem, target: float, certified: float | None, search: RateSearch | None = None
+) -> str:
+    """Why no design is returned when none certifies ``target`` (``certified``: the best rate certified; ``search``:
+    the rate search that tried, whose rate descent says how far the programs got), and what can change that: the
+    plant and graph only when the rate floor, which no gains beat, is at or above the target."""
     best = "no rate is certified" if certified is None else f"the best rate certified is λ = {certified:.6g}"
     if problem.loses_messages:
         return (
             f"No design certifies mean-square decay at options.link_loss with λ ≤ {target:g}: {best} (mean-square);"
             f" {_loss_floor_clause(problem)}."
         )
-    return f"No design certifies ρ(S) ≤ {target:g}: {best}."
+    floor = rate_floor(problem)
+    if floor >= target:
+        return (
+            f"No design certifies ρ(S) ≤ {target:g}: {best}, and the rate floor is {floor:.6g} (the largest |λ| of"
+            " the modes no sensor sees): no gains beat it; add a sensor that sees those modes, or ask a larger"
+            " options.rate."
+        )
+    descended = search is not None and any(step.attempt.goal == "margin" for step in search.steps)
+    tried = " (the rate descent of objective 'fastest' included)" if descended else ""
+    fastest = ", or objective 'fastest' for the least rate they certify"
+    fastest = "" if problem.options.objective == "fastest" else fastest
+    return (
+        f"No design certifies ρ(S) ≤ {target:g}: {best} by the block-diagonal programs{tried}, and the rate floor"
+        f" is {floor:.6g} (no sensor is missing for this rate): ask options.rate ≥ {certified or 1:.6g}{fastest}."
+    )
 
 
-def _infeasible_message(problem: Problem, rate: float | None) -> str:
-    """Why the block-diagonal LMI (at ``rate``; None: plain stability) has no solution."""
+def _infeasible_message(state: DesignState, rate: float | None) -> str:
+    """Why the block-diagonal LMI (at ``rate``; None: plain stability) has no solution, and what is less
+    conservative where the user can ask for it."""
+    problem = state.problem
     at = "" if rate is None else f" at λ = {rate:.6g}"
     if problem.loses_messages:
         return (
             f"The lossy block-diagonal LMI is infeasible{at}: no Lyapunov function Σ e_iᵀQ_ie_i proves"
             f" mean-square decay at options.link_loss; {_loss_floor_clause(problem)}."
         )
-    if rate is None:
-        return (
-            "The block-diagonal LMI is infeasible: no Lyapunov function Σ e_iᵀQ_ie_i exists;"
-            " lyapunov = 'full' (Algorithm 1) is less conservative."
-        )
-    return (
-        f"The block-diagonal LMI is infeasible{at}: no Lyapunov function"
-        " Σ e_iᵀQ_ie_i certifies that rate; lyapunov = 'full' (Algorithm 1) is less conservative."
-    )
+    what = "exists" if rate is None else "certifies that rate"
+    return f"The block-diagonal LMI is infeasible{at}: no Lyapunov function Σ e_iᵀQ_ie_i {what}{_full_q(state)}."
+
+
+def _full_q(state: DesignState) -> str:
+    """The clause naming Algorithm 1 (full Q) as less conservative, when these options can ask for it: objective
+    feasible without options.rate (and without lost messages), within the size a full-Q design takes; else none."""
+    options, stacked = state.problem.options, state.problem.stacked_states
+    if options.lyapunov == "full" or stacked > state.limits.max_full_stacked_states:
+        return ""
+    if options.objective == "feasible" and options.rate is None:
+        return "; options.lyapunov 'full' (Algorithm 1, a full Q) is less conservative"
+    return "; Algorithm 1 (a full Q), less conservative, designs only objective 'feasible' without options.rate"
