@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from service_problems import ENDLESS, quick, stubborn
-from service_support import wait_status
+from service_support import wait_for, wait_status
 
 from service.db.database import Database
 from service.store.problems import stored_problem
@@ -175,6 +175,8 @@ def test_analysis_is_synchronous(client: TestClient) -> None:
 
 def test_health_ready_and_openapi(client: TestClient) -> None:
     assert client.get("/health").json() == {"status": "ok"}
+    # a worker counts once it has warmed up (one tiny design), which takes seconds after the start
+    wait_for(lambda: client.get("/ready").status_code == 200, "/ready")
     ready = client.get("/ready").json()
     assert ready["status"] == "ready" and ready["workers_alive"] == ready["workers"] == 1
     spec = client.get("/openapi.json").json()

@@ -9,7 +9,7 @@ import hashlib
 import pytest
 from fastapi.testclient import TestClient
 from service_problems import ENDLESS, quick
-from service_support import wait_iterating, wait_status
+from service_support import wait_for, wait_iterating, wait_status
 from sqlalchemy import select
 from test_service_api import assert_problem
 
@@ -47,7 +47,7 @@ def test_every_endpoint_but_health_needs_a_key(client: TestClient) -> None:
             response = client.request(method, path, headers=headers, json=quick())
             assert_problem(response, 401)
             assert response.headers["www-authenticate"] == "Bearer"
-    assert client.get("/ready", headers=bearer(BETA)).status_code == 200
+    wait_for(lambda: client.get("/ready", headers=bearer(BETA)).status_code == 200, "/ready with a key")
     assert client.post("/analyses", headers=bearer(ALPHA), json=quick()).status_code == 200
 
 

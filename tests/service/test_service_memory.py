@@ -85,7 +85,7 @@ def test_a_design_over_the_worker_memory_fails_and_the_server_carries_on(start_s
     gains = client.get(f"/designs/{gb}/gains").json()
     assert gains["verification"]["passed"] and gains["verification"]["spectral_radius"] < 1
 
-    wait_for(lambda: client.get("/ready").json()["workers_alive"] == 2, "the pool back to two workers")
+    wait_for(lambda: client.get("/ready").json().get("workers_alive") == 2, "the pool back to two workers")
     wait_for(lambda: capped(server, 2), "the new worker's memory capped")
     after = client.post("/designs", json=quick()).json()["id"]
     assert wait_status(client, after, "succeeded", "failed")["outcome"] == "feasible"
