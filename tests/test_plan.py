@@ -45,8 +45,7 @@ TABLE = {
         "open_loop",
         "factor_width_min_variance",
         "factor_width",
-        "min_variance_descent",
-    ],
+    ],  # no descent above N·n_x = 870
     ("gb", "feasible", "block_diagonal"): PLAIN,
     ("gb", "feasible", "full"): [*PLAIN, "lmi_start", "ccl"],
     ("gb", "feasible", "factor_width"): ["factor_width"],

@@ -55,11 +55,11 @@ DESCENT_ITERATIONS = 1500  # the MSE descent's budget: BFGS iterations, …
 DESCENT_EVALUATIONS = 10000  # … and evaluations of the MSE and its gradient (two Stein solves of size N·n_x each)
 # Above N·n_x = 100 an evaluation costs about (N·n_x)³ flops several times over (one real Schur form, products):
 # the budget of evaluations is DESCENT_WORK / (N·n_x)³, at most DESCENT_EVALUATIONS: 39 at N·n_x = 800, about a
-# minute (70 evaluations, two minutes, lowered the fixed point's MSE by 0.06 % on the 20-agent ring; 36 lowered the
-# factor-width SDP's by 0.006 % on 100 nodes × 10 states, in four minutes). No descent above DESCENT_MAX_STACKED,
-# where one evaluation takes a minute or more.
+# minute (70 evaluations, two minutes, lowered the fixed point's MSE by 0.06 % on the 20-agent ring). No descent
+# above DESCENT_MAX_STACKED, where the budget falls below 30 evaluations: on 100 nodes × 10 states 20 of them
+# (two and a half minutes) did not lower the factor-width SDP's MSE at all, and 36 by 0.006 %.
 DESCENT_WORK = 2e10
-DESCENT_MAX_STACKED = 2000
+DESCENT_MAX_STACKED = 870
 # From this N·n_x on, min_variance (lossless, no required rate, lyapunov auto) starts from the fixed point of the
 # best linear unbiased combination (no SDP; synthesis/blue.py) and runs an SDP only if its gains do not verify:
 # the block-diagonal min-variance SDP passes 9 GB at N·n_x = 200.
@@ -67,7 +67,7 @@ BLUE_FROM = 101
 # The default design does the same from FACTOR_WIDTH_FROM on where the nodes carry this many states or more: the
 # factor-width SDP's blocks are 2·n_x square, and at 20 nodes × 40 states it passed 12 GB.
 BLUE_STATES_FROM = 20
-BLUE_ITERATIONS = 3000  # the recursion's budget (it converged within 50–130 steps on relative-measurement rings)
+BLUE_ITERATIONS = 1000  # the recursion's budget (it converged within 50–130 steps on relative-measurement rings)
 DESCENT_TOLERANCE = 1e-6  # its stopping rule: the relative gradient norm ‖∇J‖·‖θ‖/J
 # ρ(S) the MSE descent may reach unless its start is above (variance_descent), in order: where the gains at the
 # first fail the independent verification (X − SᵀXS ⪰ δI not resolved in floating point), the descent is run
