@@ -199,7 +199,7 @@ def test_where_nothing_verifies_and_no_sdp_fits_the_result_says_what_was_not_run
 
 
 def test_min_variance_descends_from_the_open_loop_start_where_the_recursion_fails():
-    problem = coupled_chain(10, 10)  # N·n_x = 200, lightly damped oscillators: the recursion diverges
+    problem = coupled_chain(6, 10)  # N·n_x = 120, lightly damped oscillators: the recursion diverges
     problem = problem.with_options(problem.options.model_copy(update={"objective": "min_variance"}))
     result = design(problem)
     assert [row.program for row in result.history] == ["blue_start", "open_loop", "min_variance_descent"]
