@@ -206,3 +206,11 @@ def test_min_variance_descends_from_the_open_loop_start_where_the_recursion_fail
     assert result.outcome == "feasible" and result.verification.passed
     floor = sum(result.performance.information_floor_mse.values())
     assert floor * (1 - 1e-9) <= sum(result.performance.steady_state_mse.values()) <= 1.01 * floor
+
+
+def test_noise_free_measurements_at_a_node_still_give_a_verified_start():
+    ring = relative_ring(5)
+    noise = NoiseSpec(process=1.0, measurement={"1": 0.0, "2": 1.0, "3": 1.0, "4": 1.0, "5": 1.0})
+    problem = ring.with_options(ring.options.model_copy(update={"noise": noise}))
+    found = blue_fixed_point(problem)
+    assert found.converged and verify(problem, found.gains).passed

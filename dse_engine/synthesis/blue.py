@@ -35,6 +35,7 @@ from dse_engine.model.weights import consensus_weights
 ITERATIONS = 3000  # the recursion's budget
 TOLERANCE = 1e-11  # converged once ‖P_{k+1} − P_k‖_F ≤ TOLERANCE·‖P_k‖_F
 STALL = 200  # steps without a new least change of P after which the recursion is stopped as not converging
+JITTER = 1e-6  # relative regularisation of a singular measurement covariance (_definite)
 PRIOR_SCALE = 1e3  # the first P: this multiple of the plant's stationary-scale covariance, node errors independent
 
 
@@ -80,7 +81,7 @@ def blue_fixed_point(
     groups = [[i, *problem.in_neighbours[i]] for i in range(N)]
     informations, measurement_maps = [], []
     for c, sigma in zip(problem.C, noise.measurement, strict=True):
-        weighted = np.linalg.solve(sigma, c).T if c.shape[0] else np.zeros((n, 0))  # C_iᵀ Σ_i⁻¹
+        weighted = np.linalg.solve(_definite(sigma), c).T if c.shape[0] else np.zeros((n, 0))  # C_iᵀ Σ_i⁻¹
         informations.append(weighted @ c)
         measurement_maps.append(weighted)
     scale = PRIOR_SCALE * max(1.0, float(np.trace(process)) / n)
@@ -111,6 +112,16 @@ def blue_fixed_point(
         if stop is not None and stop():
             break
     return BlueStart(_gains(problem, rows, gains_L, groups), steps, done, change, P)
+
+
+def _definite(sigma: Matrix) -> Matrix:
+    """Σ_i, or where it is singular (noise-free measurements) Σ_i + JITTER·max(1, ‖Σ_i‖)·I: the recursion needs
+    Σ_i⁻¹, and its gains are a start that is verified and measured with the true noise anyway."""
+    try:
+        np.linalg.cholesky(sigma)
+        return sigma
+    except np.linalg.LinAlgError:
+        return sigma + JITTER * max(1.0, float(np.abs(sigma).max(initial=0.0))) * np.eye(sigma.shape[0])
 
 
 def _combination(
