@@ -23,7 +23,11 @@ order, routing rule and size threshold lives here:
 - ``auto`` without lost messages or a required rate, ``min_variance`` from N·n_x = :data:`BLUE_FROM` and the default
   design from N·n_x = :data:`FACTOR_WIDTH_FROM` with n_x ≥ :data:`BLUE_STATES_FROM`: first the fixed point of the
   best linear unbiased combination (:mod:`dse_engine.synthesis.blue`, no SDP), kept if its gains verify; the SDPs
-  above only if they do not; then, for ``min_variance``, the descent on the exact MSE from what is kept.
+  above only if they do not; the open-loop start (stable plants; for ``min_variance`` before the SDPs, for the
+  default design after them); then, for ``min_variance``, the descent on the exact MSE from what is kept.
+- every rung carries its estimated memory and time (:mod:`dse_engine.synthesis.footprint`); one above
+  ``limits.memory_budget_mb`` is skipped (a history row says why), and :func:`refusals` refuses a problem none of
+  whose gain-finding rungs fits.
 - with lost messages (options.link_loss, some p > 0): the lossy block-diagonal programs of every objective
   (full cone; no factor-width certificate, no Algorithm 1, no ρ(S) polish), each rung's reason saying so.
 
