@@ -64,7 +64,9 @@ def run_one(family: str, arguments: list[int], objective: str, budget_mb: int) -
     floor = None
     if result.gains is not None:
         # the exact MSE of the returned gains under the family's noise (the default design is made without it)
+        floor_started = time.perf_counter()
         floor = sum(information_floor_mse(noisy).values())
+        figures["floor_seconds"] = time.perf_counter() - floor_started
         covariance = error_dynamics(noisy, Gains.from_document(result.gains, problem)).covariance()
         figures["mse"] = mse = float(np.trace(covariance)) if covariance is not None else None
         if floor and mse is not None:
