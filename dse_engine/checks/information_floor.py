@@ -35,17 +35,31 @@ from dse_engine.model.problem import Problem
 # sensor), for which the floor is computed: 10⁴ steps take 0.5–3 s. Above it the floor is null.
 MAX_FLOOR_STEPS = 20_000
 
-_cache: weakref.WeakKeyDictionary[Problem, dict[tuple[Noise, int], dict[str, float]]] = weakref.WeakKeyDictionary()
+_FloorKey = tuple[Noise, int, tuple[int, ...] | None]  # noise, hops saved, link delays
+_cache: weakref.WeakKeyDictionary[Problem, dict[_FloorKey, dict[str, float]]] = weakref.WeakKeyDictionary()
 
 
 class InformationFloorError(ValueError):
     """The floor cannot be computed for this problem: no noise, too many steps, or no finite floor at some node."""
 
 
-def hop_distances(problem: Problem) -> list[dict[int, int]]:
-    """For each node i, {j: d(j, i)} over the nodes j that reach i along directed edges (i itself at 0)."""
-    reverse = digraph(problem.n_nodes, problem.edges).reverse(copy=False)
-    return [dict(nx.single_source_shortest_path_length(reverse, i)) for i in range(problem.n_nodes)]
+def hop_distances(problem: Problem, link_delay: Sequence[int] | None = None) -> list[dict[int, int]]:
+    """For each node i, {j: d(j, i)} over the nodes j that reach i along directed edges (i itself at 0).
+
+    With ``link_delay`` (steps per edge of ``problem.edges``) an edge counts 1 + its delay: a message that
+    arrives d steps late carries what its sender knew d steps earlier.
+    """
+    if link_delay is None or not any(link_delay):
+        reverse = digraph(problem.n_nodes, problem.edges).reverse(copy=False)
+        return [dict(nx.single_source_shortest_path_length(reverse, i)) for i in range(problem.n_nodes)]
+    reverse = nx.DiGraph()
+    reverse.add_nodes_from(range(problem.n_nodes))
+    for (j, i), d in zip(problem.edges, link_delay, strict=True):
+        reverse.add_edge(i, j, steps=1 + int(d))
+    return [
+        {j: int(length) for j, length in nx.single_source_dijkstra_path_length(reverse, i, weight="steps").items()}
+        for i in range(problem.n_nodes)
+    ]
 
 
 def information_matrix(C: Matrix, sigma: Matrix) -> Matrix:
@@ -105,12 +119,16 @@ def delayed_prediction(
     return P
 
 
-def information_floor_mse(problem: Problem, noise: Noise | None = None, *, hops_saved: int = 0) -> dict[str, float]:
+def information_floor_mse(
+    problem: Problem, noise: Noise | None = None, *, hops_saved: int = 0, link_delay: Sequence[int] | None = None
+) -> dict[str, float]:
     """Per node i, the least steady-state E‖x(t) − x̂_i(t)‖² of any estimator with the observer's timing.
 
     Node i knows y_j(τ) for τ ≤ t − 1 − max(d(j, i) − hops_saved, 0). ``hops_saved = 0`` is eq. (observer)'s
     timing; ``hops_saved = 1`` is that of a scheme that forwards a measurement in the step it is taken (the
-    Kalman consensus filter). ``noise``: the covariances, ``problem.noise`` by default. Cached per problem and noise.
+    Kalman consensus filter). ``link_delay``: steps per edge of ``problem.edges`` by which messages arrive late,
+    added to the hop distances (:func:`hop_distances`). ``noise``: the covariances, ``problem.noise`` by default.
+    Cached per problem, noise and delays.
 
     Raises
     ------
@@ -121,20 +139,21 @@ def information_floor_mse(problem: Problem, noise: Noise | None = None, *, hops_
     noise = problem.noise if noise is None else noise
     if noise is None:
         raise InformationFloorError("the information floor needs noise (options.noise)")
+    delays = tuple(int(d) for d in link_delay) if link_delay is not None and any(link_delay) else None
     cached = _cache.setdefault(problem, {})
-    if (noise, hops_saved) not in cached:
-        cached[noise, hops_saved] = _floor(problem, noise, hops_saved)
-    return dict(cached[noise, hops_saved])
+    if (noise, hops_saved, delays) not in cached:
+        cached[noise, hops_saved, delays] = _floor(problem, noise, hops_saved, delays)
+    return dict(cached[noise, hops_saved, delays])
 
 
-def _floor(problem: Problem, noise: Noise, hops_saved: int) -> dict[str, float]:
+def _floor(problem: Problem, noise: Noise, hops_saved: int, link_delay: tuple[int, ...] | None) -> dict[str, float]:
     n = problem.n_states
     floor = {}
     try:
         informations = [information_matrix(c, sigma) for c, sigma in zip(problem.C, noise.measurement, strict=True)]
     except KalmanError as error:
         raise InformationFloorError(f"no finite floor: {error}") from None
-    distances = hop_distances(problem)
+    distances = hop_distances(problem, link_delay)
     steps = sum(max(reach.values()) + 1 for reach in distances)
     if steps > MAX_FLOOR_STEPS:
         raise InformationFloorError(

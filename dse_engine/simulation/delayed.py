@@ -1,0 +1,43 @@
+"""The delayed error system run for many runs at once (Monte Carlo), and its per-node squared errors.
+
+Edge j → i delivers x̂_j d steps late and node i uses A^d x̂_j(t − d): the errors then follow the delayed error
+system z(t+1) = Z z(t) + G (w(t), v(t)) of :mod:`dse_engine.checks.delays` (whose Z is checked there against
+eq. (observer) run literally). Its runs are stepped by :class:`~dse_engine.simulation.stochastic.LinearErrorSystem`
+and only e(t), z's first N blocks, is measured. Before t = 0 the history is e(−k) = e(0) and w(−k) = 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from dse_engine.checks.delays import delayed_error_system
+from dse_engine.model.gains import Gains
+from dse_engine.model.matrices import Matrix
+from dse_engine.model.problem import Problem
+from dse_engine.simulation.stochastic import LinearErrorSystem
+
+
+class DelayedRecursion:
+    """``advance`` for :func:`~dse_engine.simulation.montecarlo.monte_carlo` with per-edge delays."""
+
+    def __init__(self, problem: Problem, gains: Gains, delays: Sequence[int]):
+        system = delayed_error_system(problem, gains, delays)
+        n = problem.n_states
+        self.nodes, self.n = problem.n_nodes, n
+        self.copies = (system.transition.shape[0] - system.error_states) // n  # z's blocks after e(t)
+        self.system = LinearErrorSystem(system.transition, system.noise_input[:, :n], system.noise_input[:, n:], n)
+
+    def start(self, e0: Matrix) -> Matrix:
+        """z(0) of runs starting at e(0) (runs, N·n): e(−k) = e(0), no noise before t = 0."""
+        runs, depth = e0.shape[0], self.copies // (self.nodes + 1)
+        return np.hstack([np.tile(e0, (1, depth + 1)), np.zeros((runs, depth * self.n))])
+
+    def advance(
+        self, z: Matrix, length: int, w: Matrix | None, v: Matrix | None, lost: np.ndarray | None
+    ) -> tuple[Matrix, Matrix]:
+        if lost is not None:
+            raise ValueError("late messages are simulated without lost messages")
+        z, squared = self.system.advance(z, length, w, v, None)
+        return z, squared[:, :, : self.nodes]
