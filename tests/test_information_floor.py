@@ -115,7 +115,9 @@ def test_hop_distances_of_the_paper_ring():
 def test_with_every_distance_zero_it_is_the_centralised_floor(case, monkeypatch):
     """d ≡ 0 with the same timing (every y_j(t − 1) at every node) is the existing centralised predictor."""
     problem = _paper(case)
-    monkeypatch.setattr(floor_module, "hop_distances", lambda p: [dict.fromkeys(range(p.n_nodes), 0)] * p.n_nodes)
+    monkeypatch.setattr(
+        floor_module, "hop_distances", lambda p, link_delay=None: [dict.fromkeys(range(p.n_nodes), 0)] * p.n_nodes
+    )
     floor = information_floor_mse(problem)
     central = centralized_kalman_mse(problem)
     for node_id in problem.node_ids:
@@ -126,7 +128,9 @@ def test_with_every_distance_zero_it_is_the_centralised_floor(case, monkeypatch)
 def test_with_every_distance_zero_on_random_problems(seed, monkeypatch):
     rng = np.random.default_rng(seed)
     problem = _random_problem(rng, N=3, n=3, radius=[0.8, 1.3, 2.0, 0.95][seed])
-    monkeypatch.setattr(floor_module, "hop_distances", lambda p: [dict.fromkeys(range(p.n_nodes), 0)] * p.n_nodes)
+    monkeypatch.setattr(
+        floor_module, "hop_distances", lambda p, link_delay=None: [dict.fromkeys(range(p.n_nodes), 0)] * p.n_nodes
+    )
     floor = information_floor_mse(problem)
     central = centralized_kalman_mse(problem)
     assert_allclose(list(floor.values()), list(central.values()), rtol=1e-9)
