@@ -10,7 +10,7 @@ from dse_engine import DesignOptions, Problem, design, paper_problem
 from dse_engine.checks.delays import delay_figures, delayed_error_system
 from dse_engine.checks.evaluation import evaluate, noise_covariance
 from dse_engine.checks.information_floor import information_floor_mse
-from dse_engine.errors import FieldError
+from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, error_matrix
 from dse_engine.model.link_delays import link_delays
 from dse_engine.simulation.delayed import DelayedRecursion
@@ -196,3 +196,44 @@ def test_link_delays_name_the_field_they_reject():
         "options.link_delay['1->2']",
         "options.link_delay",
     ]
+
+
+def test_a_design_for_late_messages_reports_the_delayed_system_and_its_figures_recheck():
+    problem = paper_problem("gb")
+    result = design(problem, problem.options.model_copy(update={"link_delay": 3}))
+    assert result.feasible and result.verification.passed
+    gains = result.numeric_gains(problem)
+    figures = delay_figures(problem, gains, [3] * len(problem.edges))
+    assert figures.certified_rate is not None and figures.certified_rate < 1
+    assert result.performance.spectral_radius == pytest.approx(figures.spectral_radius, rel=1e-12)
+    assert result.certificate.rate_bound == pytest.approx(figures.certified_rate, rel=1e-12)
+    assert result.performance.delayed_states == figures.augmented_states == 4 * 25 + 3 * 5
+    assert set(result.performance.link_delay.values()) == {3}
+    assert "delayed error system" in result.message
+    assert [row.program for row in result.history][-1].startswith("delay_")
+
+
+def test_min_variance_for_late_messages_lowers_the_delayed_mse_towards_its_floor():
+    problem, _ = _ring(6)
+    options = problem.options.model_copy(update={"objective": "min_variance", "link_delay": 2})
+    result = design(problem, options)
+    assert result.feasible
+    delays = [2] * len(problem.edges)
+    undelayed = design(problem, options.model_copy(update={"link_delay": None})).numeric_gains(problem)
+    start = delay_figures(problem, undelayed, delays)
+    mse = result.performance.steady_state_mse
+    rechecked = delay_figures(problem, result.numeric_gains(problem), delays).node_mse
+    assert mse == pytest.approx(dict(zip(problem.node_ids, rechecked, strict=True)), rel=1e-9)
+    floor = information_floor_mse(problem, link_delay=delays)
+    assert result.performance.information_floor_mse == pytest.approx(floor, rel=1e-12)
+    assert sum(floor.values()) <= sum(mse.values()) * (1 + 1e-9)
+    if start.stable:
+        assert sum(mse.values()) <= start.steady_state_mse * (1 + 1e-9)
+
+
+def test_link_delay_is_refused_with_link_loss_or_a_rate_and_out_of_range():
+    problem, _ = _ring(0)
+    for update in ({"link_delay": 2, "link_loss": 0.01}, {"link_delay": 2, "rate": 0.5}, {"link_delay": -1}):
+        with pytest.raises(ProblemError) as caught:
+            problem.with_options(problem.options.model_copy(update=update))
+        assert [error.field for error in caught.value.errors] == ["options.link_delay"]

@@ -104,3 +104,15 @@ class Performance(BaseModel):
         ),
     )
     loss_note: str | None = Field(None, description="Why a loss figure is null, or how to read loss_margin.")
+    link_delay: dict[str, int] | None = Field(
+        None,
+        description=(
+            "With options.link_delay: the steps each edge '<source>-><target>' delivers late. spectral_radius,"
+            " settling_steps, peak_gain and steady_state_mse are then those of the delayed error system (the"
+            " errors augmented by their delayed copies and the process noise of the delay), and"
+            " information_floor_mse counts each edge as 1 + its delay hops. Null without delays."
+        ),
+    )
+    delayed_states: int | None = Field(
+        None, description="With options.link_delay: the size of the delayed error system, (D + 1)·N·n_x + D·n_x."
+    )

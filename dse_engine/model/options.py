@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictBool, Tag
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictBool, StrictInt, Tag
 from pydantic_core import PydanticCustomError
 
 
@@ -148,6 +148,18 @@ class DesignOptions(BaseModel):
             " of the neighbour's. Every objective then designs for that loss: a feasible design is mean-square"
             " stable at it (checked exactly from the gains), fastest certifies a mean-square decay rate,"
             " min_variance minimises a bound on the lossy steady-state MSE. Block-diagonal programs only."
+        ),
+    )
+    link_delay: StrictInt | dict[str, StrictInt] | None = Field(
+        None,
+        description=(
+            "Design for late messages: the steps d ≥ 0 by which every edge delivers its messages late, or"
+            " {'<source>-><target>': d} per edge (edges not listed: 0). Node i then uses A^d x̂_j(t − d) (plus the"
+            " known inputs of those d steps) in place of x̂_j(t). The gains designed without delays are the start"
+            " of a local search on the delayed error system (augmented by the delayed copies): feasible keeps it"
+            " stable, min_variance lowers its exact MSE, fastest its spectral radius; verification and"
+            " performance are then those of the delayed error system, which the result says. Not with"
+            " link_loss or rate."
         ),
     )
     loss_margin: StrictBool = Field(  # true or false as JSON writes them, not 0 or "yes"

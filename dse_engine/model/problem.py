@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike
 
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.limits import ProblemLimits
+from dse_engine.model.link_delays import link_delays
 from dse_engine.model.matrices import Matrix, as_matrix, check_magnitude, count
 from dse_engine.model.noise import Noise, build_noise
 from dse_engine.model.options import DesignOptions, NoiseSpec
@@ -167,6 +168,8 @@ class Problem:
             noise = _noise(chosen.noise, n, tuple(ids), tuple(c.shape[0] for c in cs), sampling, errors)
         if not errors and chosen.link_loss is not None:
             loss_probabilities(chosen.link_loss, ids, edge_list, errors, "options.link_loss")
+        if not errors:
+            _check_delays(chosen, ids, edge_list, errors)
         if errors:
             raise ProblemError(errors)
         return cls(
@@ -257,6 +260,17 @@ class Problem:
             raise ProblemError(errors)
         return loss
 
+    @cached_property
+    def link_delays(self) -> tuple[int, ...] | None:
+        """options.link_delay as steps per edge of :attr:`edges`; None when not given or zero on every edge."""
+        if self.options.link_delay is None:
+            return None
+        errors: list[FieldError] = []
+        delays = link_delays(self.options.link_delay, self.node_ids, self.edges, errors)
+        if errors:  # only for a Problem made without build() or with_options(), which check it
+            raise ProblemError(errors)
+        return delays if any(delays) else None
+
     @property
     def loses_messages(self) -> bool:
         """Whether some message may be lost: options.link_loss gives some edge a probability above 0 (a link_loss
@@ -278,9 +292,30 @@ class Problem:
         noise = None if options.noise is None else self.noise_of(options.noise, errors)
         if options.link_loss is not None:
             loss_probabilities(options.link_loss, self.node_ids, self.edges, errors, "options.link_loss")
+        _check_delays(options, self.node_ids, self.edges, errors)
         if errors:
             raise ProblemError(errors)
         return Problem(self.A, self.B, self.C, self.node_ids, self.edges, options, noise, self.sampling)
+
+
+def _check_delays(
+    options: DesignOptions, node_ids: Sequence[str], edges: Sequence[tuple[int, int]], errors: list[FieldError]
+) -> None:
+    """options.link_delay's values, and the options it cannot be combined with (yet)."""
+    if options.link_delay is None:
+        return
+    delays = link_delays(options.link_delay, node_ids, edges, errors)
+    if not any(delays):
+        return
+    for name, value in (("link_loss", options.link_loss), ("rate", options.rate)):
+        if value is not None:
+            errors.append(
+                FieldError(
+                    "options.link_delay",
+                    f"options.link_delay cannot be combined with options.{name}: designs for late messages are"
+                    " certified for delays alone",
+                )
+            )
 
 
 def loss_probabilities(

@@ -33,13 +33,14 @@ from dse_engine.model.gains import Gains, GainsLike, as_gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
-from dse_engine.synthesis.descent import DescentReport, descend
+from dse_engine.synthesis.descent import DescentReport, Objective, descend
 from dse_engine.synthesis.structured_gains import StructuredGains
 from dse_engine.synthesis.variance_descent import _metric
 
 STABLE_RADIUS = 0.98  # the stabilising search stops once ρ(Z) is this far inside the unit circle
-RADIUS_ITERATIONS = 300
-MSE_ITERATIONS = 300
+ITERATIONS = 300  # of each search
+RADIUS_SEARCH = "spectral radius of the delayed error system"
+MSE_SEARCH = "steady-state MSE of the delayed error system"
 EVALUATIONS = 3000
 STEP_FRACTION = 0.01
 
@@ -94,7 +95,7 @@ class DelayedGains:
         on_Z = np.real(np.conj(value) / (radius * denominator) * np.outer(np.conj(u), v))
         return radius, self.pull_back(on_Z)
 
-    def mse_objective(self, noise: Noise) -> Callable[[np.ndarray], tuple[float, np.ndarray]]:
+    def mse_objective(self, noise: Noise) -> Objective:
         """θ ↦ (J, ∂J/∂θ), J = tr Cov e(t) of the delayed system under ``noise``; ∞ where ρ(Z) ≥ 1."""
         n_v = self.outputs[-1] - self.outputs[0]
         psi = np.zeros((self.problem.n_states + n_v,) * 2)
@@ -137,40 +138,34 @@ def design_for_delays(
     delays: Sequence[int],
     noise: Noise | None = None,
     *,
+    objective: str = "feasible",
     stop: Callable[[], bool] | None = None,
 ) -> DelayDesign:
-    """Gains for ``delays`` (one per edge of ``problem.edges``) from ``start`` (W kept): stabilise the delayed
-    error system until ρ(Z) ≤ STABLE_RADIUS, then lower its exact MSE under ``noise`` (problem.noise by default;
-    without one, the stable gains are the answer). The figures are recomputed from the gains returned."""
+    """Gains for ``delays`` (one per edge of ``problem.edges``) from ``start`` (W kept).
+
+    The delayed error system is first made stable (ρ(Z) ≤ STABLE_RADIUS); then ``objective`` "min_variance"
+    lowers its exact MSE under ``noise`` (problem.noise by default), "fastest" its spectral radius, and
+    "feasible" keeps the stable gains. The figures are recomputed from the gains returned.
+    """
     start = as_gains(problem, start)
     noise = problem.noise if noise is None else noise
     structure = DelayedGains(problem, start.W, delays)
     theta = structure.vector.pack(start)
     searches: list[tuple[str, DescentReport]] = []
+
+    def search(name: str, function: Objective, theta: np.ndarray, until: Callable[[], bool] | None) -> np.ndarray:
+        metric = _first_metric(problem, structure, function, theta)
+        report = descend(function, theta, metric=metric, iterations=ITERATIONS, evaluations=EVALUATIONS, stop=until)
+        searches.append((name, report))
+        return report.theta
+
     radius = _RadiusSearch(structure)
-    if radius(theta)[0] > STABLE_RADIUS:
-        report = descend(
-            radius,
-            theta,
-            metric=_first_metric(problem, structure, radius, theta),
-            iterations=RADIUS_ITERATIONS,
-            evaluations=EVALUATIONS,
-            stop=lambda: radius.lowest <= STABLE_RADIUS or (stop is not None and stop()),
-        )
-        searches.append(("spectral radius of the delayed error system", report))
-        theta = report.theta
-    if noise is not None and structure.radius_and_gradient(theta)[0] < 1:
-        objective = structure.mse_objective(noise)
-        report = descend(
-            objective,
-            theta,
-            metric=_first_metric(problem, structure, objective, theta),
-            iterations=MSE_ITERATIONS,
-            evaluations=EVALUATIONS,
-            stop=stop,
-        )
-        searches.append(("steady-state MSE of the delayed error system", report))
-        theta = report.theta
+    if objective == "fastest":
+        theta = search(RADIUS_SEARCH, radius, theta, stop)
+    elif radius(theta)[0] > STABLE_RADIUS:
+        theta = search(RADIUS_SEARCH, radius, theta, lambda: radius.lowest <= STABLE_RADIUS or bool(stop and stop()))
+    if objective == "min_variance" and noise is not None and radius(theta)[0] < 1:
+        theta = search(MSE_SEARCH, structure.mse_objective(noise), theta, stop)
     gains = structure.vector.unpack(theta)
     return DelayDesign(gains, delay_figures(problem, gains, delays, noise), tuple(searches))
 
@@ -178,7 +173,7 @@ def design_for_delays(
 def _first_metric(
     problem: Problem,
     structure: DelayedGains,
-    objective: Callable[[np.ndarray], tuple[float, np.ndarray]],
+    objective: Objective,
     theta: np.ndarray,
 ) -> Matrix:
     """The first inverse-Hessian estimate: the MSE descent's block metric of the gains without delays (their

@@ -15,6 +15,7 @@ from dse_engine.checks.analysis import analyze
 from dse_engine.model.problem import DesignOptions, Problem
 from dse_engine.synthesis import algorithm, blue_start, fastest, min_variance, robust_start, scalable
 from dse_engine.synthesis.ladder import DesignLimits, Rung, plan
+from dse_engine.synthesis.late_messages import for_late_messages
 from dse_engine.synthesis.result import DesignResult, Outcome
 from dse_engine.synthesis.run import DesignRun, IterationCallback, Step, StopRequest
 from dse_engine.synthesis.solver import SolveReport
@@ -72,6 +73,10 @@ def design(
     if options is not None:
         problem = problem.with_options(options)
     limits = limits or DesignLimits()
+    if problem.link_delays is not None:  # the design without delays is the delay search's start
+        undelayed = problem.with_options(problem.options.model_copy(update={"link_delay": None}))
+        base = design(undelayed, on_iteration=on_iteration, should_stop=should_stop, limits=limits)
+        return for_late_messages(problem, base, on_iteration=on_iteration, should_stop=should_stop)
     ladder = plan(problem, limits=limits)  # raises ProblemError as refusals() says
     run = DesignRun(problem, on_iteration, should_stop)
     analysis = analyze(problem)
