@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from dse_engine import Gains, Problem, ProblemError, error_matrix, paper_problem, simulate
+from dse_engine import Gains, Problem, ProblemError, design, error_matrix, paper_problem, simulate
 from dse_engine.simulation.deterministic import MAX_STEPS
 
 UNSTABLE_A = np.array([[1.1, 1.0], [0.0, 0.7]])
@@ -266,3 +266,11 @@ def test_malformed_x0_is_a_problem_error_naming_it(x0):
     with pytest.raises(ProblemError) as raised:
         simulate(problem, contracting_gains(problem, seed=16), 5, x0=x0)
     assert [error.field for error in raised.value.errors] == ["x0"]
+
+
+def test_a_negative_seed_is_refused_by_name():
+    problem = paper_problem("gb")
+    gains = design(problem).gains
+    with pytest.raises(ProblemError) as caught:
+        simulate(problem, gains, 5, seed=-1)
+    assert [error.field for error in caught.value.errors] == ["seed"]

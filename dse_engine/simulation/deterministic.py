@@ -80,6 +80,9 @@ def _initial_states(
     problem: Problem, x0: ArrayLike | None, xhat0: ArrayLike | None, seed: int | None, errors: list[FieldError]
 ) -> tuple[np.ndarray, np.ndarray]:
     n, N = problem.n_states, problem.n_nodes
+    if seed is not None and seed < 0:  # numpy refuses a negative seed with a bare ValueError
+        errors.append(FieldError("seed", f"seed must be ≥ 0, got {seed}"))
+        seed = 0
     rng = np.random.default_rng(seed)
     x = rng.standard_normal(n) if x0 is None else as_vector(x0, "x0", n, errors)
     if xhat0 is None:
