@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from dse_engine import DesignOptions, Problem, design, paper_problem
+from dse_engine import DesignOptions, Problem, StochasticOptions, design, paper_problem, simulate_stochastic
 from dse_engine.checks.delays import delay_figures, delayed_error_system
 from dse_engine.checks.evaluation import evaluate, noise_covariance
 from dse_engine.checks.information_floor import information_floor_mse
@@ -237,3 +237,17 @@ def test_link_delay_is_refused_with_link_loss_or_a_rate_and_out_of_range():
         with pytest.raises(ProblemError) as caught:
             problem.with_options(problem.options.model_copy(update=update))
         assert [error.field for error in caught.value.errors] == ["options.link_delay"]
+
+
+def test_a_stochastic_simulation_with_late_messages_estimates_the_delayed_mse():
+    problem, gains = _ring(2)
+    options = StochasticOptions(link_delay={"1->2": 1, "4->1": 2}, runs=2000, seed=3)
+    result = simulate_stochastic(problem, gains, 600, options)
+    delays = link_delays({"1->2": 1, "4->1": 2}, problem.node_ids, problem.edges, [])
+    exact = delay_figures(problem, gains, delays).node_mse
+    assert result.exact_steady_state_mse == pytest.approx(dict(zip(problem.node_ids, exact, strict=True)), rel=1e-9)
+    assert result.steady_state_mse == pytest.approx(result.exact_steady_state_mse, rel=0.05)
+    assert result.trust_note is None
+    with pytest.raises(ProblemError) as caught:
+        simulate_stochastic(problem, gains, 10, StochasticOptions(link_delay=1, link_loss=0.1))
+    assert [error.field for error in caught.value.errors] == ["link_delay"]

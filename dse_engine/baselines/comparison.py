@@ -339,6 +339,8 @@ def compare(
     if not (np.isfinite(gain) and gain > 0):
         errors.append(FieldError("consensus_gain", f"consensus_gain must be a finite number > 0, got {gain}"))
     setup = prepare(problem, options, options.steps, limits=limits, errors=errors)
+    if setup.delays is not None:  # the baselines' timing has no late messages
+        raise ProblemError([FieldError("link_delay", "comparisons run without late messages; link_delay must be 0")])
     if setup.noise is None or noise_scale(setup.noise) == 0:
         raise ProblemError([FieldError("noise", "a comparison needs noise: give noise here or in options.noise")])
     x0 = np.random.default_rng(setup.seed).standard_normal((setup.runs, problem.n_states))

@@ -42,6 +42,17 @@ CovarianceSpec = Annotated[
 ]
 
 
+def _delay_form(value: Any) -> str:
+    return "per_edge" if isinstance(value, dict) else "steps"
+
+
+# Steps late for every edge, or per edge '<source>-><target>'; an error's path says which form (…link_delay.steps).
+DelaySpec = Annotated[
+    Annotated[StrictInt, Tag("steps")] | Annotated[dict[str, StrictInt], Tag("per_edge")],
+    Discriminator(_delay_form),
+]
+
+
 class NoiseSpec(BaseModel):
     """Covariances as the problem document gives them."""
 
@@ -150,7 +161,7 @@ class DesignOptions(BaseModel):
             " min_variance minimises a bound on the lossy steady-state MSE. Block-diagonal programs only."
         ),
     )
-    link_delay: StrictInt | dict[str, StrictInt] | None = Field(
+    link_delay: DelaySpec | None = Field(
         None,
         description=(
             "Design for late messages: the steps d ≥ 0 by which every edge delivers its messages late, or"

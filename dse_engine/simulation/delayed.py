@@ -2,8 +2,8 @@
 
 Edge j → i delivers x̂_j d steps late and node i uses A^d x̂_j(t − d): the errors then follow the delayed error
 system z(t+1) = Z z(t) + G (w(t), v(t)) of :mod:`dse_engine.checks.delays` (whose Z is checked there against
-eq. (observer) run literally). Its runs are stepped by :class:`~dse_engine.simulation.stochastic.LinearErrorSystem`
-and only e(t), z's first N blocks, is measured. Before t = 0 the history is e(−k) = e(0) and w(−k) = 0.
+eq. (observer) run literally), stepped for all runs at once; only e(t), z's first N blocks, is measured. Before
+t = 0 the history is e(−k) = e(0) and w(−k) = 0.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from dse_engine.checks.delays import delayed_error_system
 from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
-from dse_engine.simulation.stochastic import LinearErrorSystem
 
 
 class DelayedRecursion:
@@ -26,8 +25,10 @@ class DelayedRecursion:
         system = delayed_error_system(problem, gains, delays)
         n = problem.n_states
         self.nodes, self.n = problem.n_nodes, n
-        self.copies = (system.transition.shape[0] - system.error_states) // n  # z's blocks after e(t)
-        self.system = LinearErrorSystem(system.transition, system.noise_input[:, :n], system.noise_input[:, n:], n)
+        self.states = system.transition.shape[0]
+        self.copies = (self.states - system.error_states) // n  # z's blocks after e(t)
+        self.transition_t = system.transition.T.copy()
+        self.process_t, self.measurement_t = system.noise_input[:, :n].T.copy(), system.noise_input[:, n:].T.copy()
 
     def start(self, e0: Matrix) -> Matrix:
         """z(0) of runs starting at e(0) (runs, N·n): e(−k) = e(0), no noise before t = 0."""
@@ -39,5 +40,14 @@ class DelayedRecursion:
     ) -> tuple[Matrix, Matrix]:
         if lost is not None:
             raise ValueError("late messages are simulated without lost messages")
-        z, squared = self.system.advance(z, length, w, v, None)
-        return z, squared[:, :, : self.nodes]
+        runs = z.shape[0]
+        squared = np.empty((length, runs, self.nodes))
+        for k in range(length):
+            z = z @ self.transition_t
+            if w is not None:
+                z += w[k] @ self.process_t
+            if v is not None and self.measurement_t.size:
+                z += v[k] @ self.measurement_t
+            errors = z[:, : self.nodes * self.n].reshape(runs, self.nodes, self.n)
+            squared[k] = np.einsum("rbk,rbk->rb", errors, errors)
+        return z, squared

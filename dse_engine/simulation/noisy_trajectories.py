@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
@@ -81,6 +82,9 @@ def stochastic_trajectories(
     xs0, x_hats0, errors = initial_states(problem, runs, max(options.seed, 0), x0, xhat0)
     u = _input_sequence(problem, inputs, steps if 0 <= steps <= limits.max_steps else 0, errors)
     setup = prepare(problem, options, steps, limits=limits, errors=errors)
+    if setup.delays is not None:
+        message = "trajectories are written without late messages; ask for the statistics alone with link_delay"
+        raise ProblemError([FieldError("link_delay", message)])
     w, v, lost = run_zero_draws(problem, setup)
     A, B, C, N, n = problem.A, problem.B, problem.C, problem.n_nodes, problem.n_states
     offsets = np.cumsum([0, *(c.shape[0] for c in C)])

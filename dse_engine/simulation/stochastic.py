@@ -26,13 +26,17 @@ from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.linalg import block_diag
 
+from dse_engine.checks.delays import delay_figures
 from dse_engine.checks.evaluation import EXACT_LOSSY_STATES, NOT_MEAN_SQUARE_STABLE, Evaluation, evaluate
 from dse_engine.checks.fourth_moment import fourth_moment
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
+from dse_engine.model.link_delays import link_delays
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise, NoiseSpec
+from dse_engine.model.options import DelaySpec
 from dse_engine.model.problem import Problem, loss_probabilities
+from dse_engine.simulation.delayed import DelayedRecursion
 from dse_engine.simulation.deterministic import MAX_STEPS, _initial_states, _input_sequence
 from dse_engine.simulation.draws import Draws
 from dse_engine.simulation.montecarlo import Statistics, divergence_threshold, monte_carlo
@@ -64,6 +68,14 @@ class StochasticOptions(BaseModel):
             " message uses its own estimate in place of the neighbour's in every term of the observer."
         ),
     )
+    link_delay: DelaySpec = Field(
+        0,
+        description=(
+            "Steps d ≥ 0 by which every edge delivers its messages late, or {'<source>-><target>': d} per edge"
+            " (edges not listed: 0): node i uses A^d x̂_j(t − d) in place of x̂_j(t), as options.link_delay. The"
+            " exact steady-state MSE is then that of the delayed error system. Not with link_loss."
+        ),
+    )
     runs: int = Field(1, description="Monte Carlo runs.")
     seed: int = Field(0, description="Seed of every random draw: the same request gives the same numbers.")
 
@@ -77,6 +89,7 @@ class Setup:
     seed: int
     noise: Noise | None
     loss: Matrix  # (E,), the loss probability of each edge of problem.edges
+    delays: tuple[int, ...] | None = None  # steps late per edge of problem.edges; None when no edge is late
 
     def draws(self, width: int) -> Draws:
         return Draws(self.noise, self.loss, self.runs, self.steps, self.seed, width)
@@ -121,9 +134,13 @@ def prepare(
     if options.noise is not None:
         noise = problem.noise_of(options.noise, errors, field="noise")
     loss = loss_probabilities(options.link_loss, problem.node_ids, problem.edges, errors, "link_loss")
+    delays = link_delays(options.link_delay, problem.node_ids, problem.edges, errors, "link_delay")
+    if any(delays) and np.any(loss > 0):
+        errors.append(FieldError("link_delay", "link_delay cannot be combined with link_loss in a simulation"))
     if errors:
         raise ProblemError(errors)
-    return Setup(steps=steps, runs=options.runs, seed=options.seed, noise=noise, loss=loss)
+    late = delays if any(delays) else None
+    return Setup(steps=steps, runs=options.runs, seed=options.seed, noise=noise, loss=loss, delays=late)
 
 
 TRUST_STANDARD_ERRORS = 4.0  # a Monte Carlo mean further than this from the exact value is not to be trusted
@@ -244,6 +261,7 @@ class StochasticResult(BaseModel):
     )
     exact_steady_state_mse: dict[str, float | None] = Field(
         description="Stationary E‖x − x̂_i‖² without lost messages (discrete Lyapunov equation); null if ρ(S) ≥ 1."
+        " With link_delay, that of the delayed error system; null if it is not stable."
     )
     realised_loss_rate: float | None = Field(description="Lost messages over messages sent; null without edges.")
     steady_state_stderr: dict[str, float | None] = Field(
@@ -400,6 +418,8 @@ def simulate_stochastic(
     if inputs is not None:
         _input_sequence(problem, inputs, steps if 0 <= steps <= bounds.max_steps else 0, errors)
     setup = prepare(problem, options, steps, limits=limits, errors=errors)
+    if setup.delays is not None:
+        return _simulate_late_messages(problem, gains, setup, e0)
     evaluation = Evaluation(problem, gains)
     system = design_system(problem, gains)
     blocks = e0.reshape(setup.runs, problem.n_nodes, problem.n_states)
@@ -424,6 +444,39 @@ def simulate_stochastic(
         exact_steady_state_mse=_per_node(exact, ids),
         exact_lossy_steady_state_mse=_per_node(lossy, ids),
         trust_note=trust_note(problem, gains, setup, stats, lossy, reason),
+        realised_loss_rate=draws.realised_loss_rate(),
+        **statistics_fields(stats, ids),
+    )
+
+
+def _simulate_late_messages(problem: Problem, gains: Gains, setup: Setup, e0: Matrix) -> StochasticResult:
+    """The Monte Carlo runs with late messages (:mod:`dse_engine.simulation.delayed`), against the delayed error
+    system's exact MSE (:func:`~dse_engine.checks.delays.delay_figures`)."""
+    recursion = DelayedRecursion(problem, gains, setup.delays)
+    blocks = e0.reshape(setup.runs, problem.n_nodes, problem.n_states)
+    squared0 = np.einsum("rbk,rbk->rb", blocks, blocks)
+    figures = delay_figures(problem, gains, setup.delays, setup.noise)
+    exact = None if figures.node_mse is None else np.array(figures.node_mse)
+    if exact is None and figures.stable and setup.noise is None:
+        exact = np.zeros(problem.n_nodes)  # stable without noise: the errors vanish
+    threshold = divergence_threshold(squared0, noise_scale(setup.noise), None if exact is None else exact.max())
+    draws = setup.draws(recursion.states)
+    stats = monte_carlo(recursion.advance, recursion.start(e0), squared0, draws, threshold)
+    ids = problem.node_ids
+    note = divergence_note(stats, threshold)
+    reason = None if exact is not None else figures.note
+    if note is None and not figures.stable:
+        note = (
+            "With these delays the errors are not stable (ρ of the delayed error system ≥ 1), so steady_state_mse"
+            " is the mean over the last half of this horizon, not a stationary value."
+        )
+    return StochasticResult.model_construct(
+        steps=setup.steps,
+        error_norms=_series(stats.first_run, ids),
+        precision_note=note,
+        exact_steady_state_mse=_per_node(exact, ids),
+        exact_lossy_steady_state_mse=None,
+        trust_note=trust_note(problem, gains, setup, stats, exact, reason),
         realised_loss_rate=draws.realised_loss_rate(),
         **statistics_fields(stats, ids),
     )

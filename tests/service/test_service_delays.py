@@ -1,0 +1,50 @@
+"""options.link_delay over HTTP: a design for late messages on a real server, its figures re-checked from the
+served gains, a simulation with late messages, and bad values refused by name."""
+
+from __future__ import annotations
+
+import pytest
+from service_support import finished
+from test_service_api import assert_problem
+
+from dse_engine import Gains, NoiseSpec, paper_document, parse_problem
+from dse_engine.checks.delays import delay_figures
+
+
+def test_a_design_for_messages_three_steps_late_is_served_and_its_figures_recheck(start_server) -> None:
+    server = start_server(workers=1)
+    document = paper_document("gb")
+    document.setdefault("options", {})["link_delay"] = 3
+    design = finished(server.client, document)
+    assert (design["status"], design["outcome"]) == ("succeeded", "feasible")
+    result = server.client.get(f"/designs/{design['id']}/result").json()
+    assert result["verification"]["passed"] and "delayed error system" in result["message"]
+    problem = parse_problem(document)
+    gains = Gains.from_document(server.client.get(f"/designs/{design['id']}/gains").json(), problem)
+    figures = delay_figures(problem, gains, [3] * len(problem.edges))
+    assert figures.certified_rate is not None and figures.certified_rate < 1
+    assert result["performance"]["spectral_radius"] == pytest.approx(figures.spectral_radius, rel=1e-12)
+    assert result["performance"]["delayed_states"] == figures.augmented_states
+    body = {"steps": 200, "runs": 50, "noise": {"process": 0.01, "measurement": 0.1}, "link_delay": 3}
+    simulation = server.client.post(f"/designs/{design['id']}/simulations", json=body)
+    assert simulation.status_code == 200
+    noise = problem.noise_of(NoiseSpec(process=0.01, measurement=0.1), [])
+    exact = delay_figures(problem, gains, [3] * len(problem.edges), noise)
+    assert list(simulation.json()["exact_steady_state_mse"].values()) == pytest.approx(exact.node_mse, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("update", "field"),
+    [
+        ({"link_delay": -1}, "options.link_delay"),
+        ({"link_delay": {"1->3": 1}}, "options.link_delay['1->3']"),  # G_b has no edge 1 → 3
+        ({"link_delay": 1.5}, "options.link_delay.steps"),  # the form it was read as, as noise's paths say
+        ({"link_delay": {"1->2": "2"}}, "options.link_delay.per_edge.1->2"),
+        ({"link_delay": 2, "link_loss": 0.001}, "options.link_delay"),
+    ],
+)
+def test_a_bad_link_delay_is_refused_naming_its_field(make_client, update, field) -> None:
+    document = paper_document("gb")
+    document.setdefault("options", {}).update(update)
+    response = make_client().post("/designs", json=document)
+    assert [error["field"] for error in assert_problem(response, 422)["errors"]] == [field]
