@@ -64,6 +64,7 @@ nav:
       - Large networks: guide/large-networks.md
       - Simulations and the Kalman baselines: guide/simulations.md
       - Lost messages: guide/lost-messages.md
+      - Late messages: guide/late-messages.md
       - Studies: guide/studies.md
       - Exports and plots: guide/exports.md
       - Continuous-time plants: guide/continuous-time.md
