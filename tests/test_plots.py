@@ -117,6 +117,43 @@ def test_many_nodes_get_distinct_colours_and_no_legend():
     assert len({tuple(np.atleast_1d(line.get_color())) for line in axes.get_lines()}) == 20
 
 
+@pytest.fixture(scope="module")
+def continuous_design():
+    """The two-state continuous-time plant of test_continuous.py, sampled with h = 0.1 s, and its design."""
+    from test_continuous import H, continuous_document
+
+    from dse_engine import design, parse_problem
+
+    problem = parse_problem(continuous_document())
+    result = design(problem)
+    assert result.feasible, result.message
+    return problem, result, H
+
+
+def test_the_time_axis_of_a_continuous_time_plant_is_in_seconds(continuous_design, gb_simulation):
+    problem, result, h = continuous_design
+    axes = error_figure(simulate(problem, result.gains, 30, seed=0)).axes[0]
+    assert axes.get_xlabel() == f"time t = k·h [s] (h = {h:g} s)"
+    np.testing.assert_allclose(axes.get_lines()[0].get_xdata(), np.arange(31) * h, rtol=1e-12)
+    discrete = error_figure(gb_simulation).axes[0]  # a discrete-time plant keeps its steps
+    assert discrete.get_xlabel() == "step t"
+    np.testing.assert_array_equal(discrete.get_lines()[0].get_xdata(), np.arange(61))
+
+
+def test_a_comparison_plot_names_its_band_under_any_title_and_its_time_in_seconds(continuous_design):
+    from dse_engine import ComparisonOptions, compare, comparison_plot
+    from dse_engine.io.plots import COMPARISON_BAND, comparison_figure
+
+    problem, result, h = continuous_design
+    comparison = compare(problem, {"design": result.gains}, ComparisonOptions(steps=20, runs=4))
+    axes = comparison_figure(comparison, title="Design 7 against the Kalman baselines").axes[0]
+    assert axes.get_title() == f"Design 7 against the Kalman baselines ({COMPARISON_BAND})"
+    assert COMPARISON_BAND == "band: 5th–95th percentile over runs"
+    assert axes.get_xlabel() == f"time t = k·h [s] (h = {h:g} s)"
+    np.testing.assert_allclose(axes.get_lines()[0].get_xdata(), np.arange(21) * h, rtol=1e-12)
+    assert COMPARISON_BAND.encode() in comparison_plot(comparison, format="svg")
+
+
 # --- convergence plot -----------------------------------------------------------------------
 
 

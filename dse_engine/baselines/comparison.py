@@ -128,6 +128,7 @@ class ComparisonResult(BaseModel):
     information_floor: InformationFloor
     steps: int = Field(exclude=True)
     consensus_gain: float = Field(exclude=True)
+    sample_period: float | None = Field(None, exclude=True)  # h of a continuous-time plant, for the time axis
 
 
 def _check_names(names: list[str], gain_sets: Mapping[str, Gains], errors: list[FieldError]) -> None:
@@ -359,4 +360,5 @@ def compare(
         information_floor=information_floor,
         steps=setup.steps,
         consensus_gain=gain,
+        sample_period=problem.sample_period,
     )

@@ -77,6 +77,21 @@ def _note(axes: Axes, text: str) -> None:
     axes.text(0.99, 0.97, text, transform=axes.transAxes, ha="right", va="top", fontsize="small", color="0.35")
 
 
+def _time_axis(axes: Axes, steps: int, sample_period: float | None) -> np.ndarray:
+    """The abscissae of t = 0..``steps`` and their label: steps, or seconds k·h for a sampled continuous-time plant."""
+    k = np.arange(steps + 1)
+    if sample_period is None:
+        axes.set_xlabel("step t")
+        axes.xaxis.set_major_locator(MaxNLocator(integer=True))
+        return k
+    axes.set_xlabel(f"time t = k·h [s] (h = {sample_period:g} s)")
+    return k * sample_period
+
+
+# The comparison plot's shaded band, named on every comparison plot (the command line's and the service's).
+COMPARISON_BAND = "band: 5th–95th percentile over runs"
+
+
 # What the objective of a history row is, by program (dse_engine.synthesis.ladder.Program's values).
 _RATE_PROGRAMS = ("continuation", "rate_descent", "bisection", "bisection_retry")  # the λ each asked, ρ(S) ≤ λ
 _EXACT_MSE_PROGRAMS = ("blue_start", "min_variance_descent")  # the exact steady-state MSE of the row's gains
@@ -250,13 +265,14 @@ def error_figure(
     """The error norm ‖x(t) − x̂_i(t)‖ of every node over t = 0..T on a log scale, one line per node.
 
     Each line is labelled with its node id, in the order of ``simulation.node_ids``
-    (like the paper's Fig. 3, "Norm of estimation errors at each node").
+    (like the paper's Fig. 3, "Norm of estimation errors at each node"). For a sampled
+    continuous-time plant the time axis is in seconds, t = k·h.
     """
     norms = simulation.error_norms
     n_nodes = len(simulation.node_ids)
     figure = _figure(width, height, dpi)
     axes = figure.subplots()
-    steps = np.arange(norms.shape[0])
+    times = _time_axis(axes, norms.shape[0] - 1, simulation.sample_period)
     if n_nodes > len(matplotlib.rcParams["axes.prop_cycle"]):
         colors = list(matplotlib.colormaps["viridis"](np.linspace(0, 1, n_nodes)))
     else:
@@ -265,11 +281,9 @@ def error_figure(
     for i, node_id in enumerate(simulation.node_ids):
         values, dropped = _positive(norms[:, i].tolist())
         left_out += dropped
-        axes.plot(steps, values, label=node_id, color=colors[i], marker="o" if len(steps) <= 2 else None)
+        axes.plot(times, values, label=node_id, color=colors[i], marker="o" if len(times) <= 2 else None)
     axes.set_yscale("log")
-    axes.set_xlabel("step t")
     axes.set_ylabel(r"$\|x(t) - \hat{x}_i(t)\|$")
-    axes.xaxis.set_major_locator(MaxNLocator(integer=True))
     axes.grid(True, which="major", alpha=0.3)
     heading = title or "Estimation error at each node"
     if n_nodes <= MAX_LEGEND_ENTRIES:
@@ -343,12 +357,15 @@ def comparison_figure(
     """RMSE over t of every estimator on a log scale: its worst node, shaded between the 5th and 95th percentiles.
 
     The worst node is the one with the largest steady-state MSE. Estimators that
-    diverged or do not apply have no line; a note on the axes names them.
+    diverged or do not apply have no line; a note on the axes names them. The title,
+    ``title`` or a default, ends with what the band is (:data:`COMPARISON_BAND`); the
+    time axis is in seconds for a continuous-time plant.
     """
     figure = _figure(width, height, dpi)
     axes = figure.subplots()
     absent = []
-    drawn = 0
+    drawn, banded = 0, False
+    times = _time_axis(axes, comparison.steps, comparison.sample_period)
     for name, result in comparison.estimators.items():
         if result.status != "ok":
             absent.append(f"{name}: {result.status.replace('_', ' ')}")
@@ -357,20 +374,19 @@ def comparison_figure(
         color = f"C{drawn % 10}"
         drawn += 1
         rmse, _ = _positive(result.rmse[node])
-        steps = np.arange(rmse.size)
-        axes.plot(steps, rmse, color=color, label=f"{name} (node {node})")
+        axes.plot(times[: rmse.size], rmse, color=color, label=f"{name} (node {node})")
         if result.rmse_p05 is not None and result.rmse_p95 is not None:
             low, _ = _positive(result.rmse_p05[node])
             high, _ = _positive(result.rmse_p95[node])
-            axes.fill_between(steps, low, high, color=color, alpha=0.2, linewidth=0)
+            axes.fill_between(times[: low.size], low, high, color=color, alpha=0.2, linewidth=0)
+            banded = True
     axes.set_yscale("log")
-    axes.set_xlabel("step t")
     axes.set_ylabel(r"RMSE of $x(t) - \hat{x}_i(t)$, worst node")
-    axes.xaxis.set_major_locator(MaxNLocator(integer=True))
     axes.grid(True, which="major", alpha=0.3)
     if drawn:
         axes.legend(fontsize="small")
-    axes.set_title(title or "Estimators on the same noise: RMSE (band: 5th–95th percentile over runs)")
+    heading = title or "Estimators on the same noise: RMSE"
+    axes.set_title(f"{heading} ({COMPARISON_BAND})" if banded else heading)
     if absent:
         _note(axes, "; ".join(absent))
     return figure

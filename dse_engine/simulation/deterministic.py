@@ -56,6 +56,7 @@ class SimulationResult:
     x_hat: Matrix | None = None  # (valid + 1, N, n) estimates
     trajectory_steps: int | None = None  # last step at which the trajectories are trustworthy
     precision_note: str | None = None
+    sample_period: float | None = None  # h of a continuous-time plant: step t is at t·h seconds
 
     def to_document(self) -> SimulationDocument:
         trajectories = None
@@ -158,11 +159,13 @@ def simulate(
         exact[t + 1] = S @ exact[t]
     norms = np.linalg.norm(exact.reshape(steps + 1, N, n), axis=2)
     if not trajectories:
-        return SimulationResult(steps, problem.node_ids, norms)
+        return SimulationResult(steps, problem.node_ids, norms, sample_period=problem.sample_period)
 
     xs, x_hats = _plant_and_observers(problem, gains, x, x_hat, u)
     valid, note = _trustworthy_steps(xs, x_hats, exact.reshape(steps + 1, N, n), norms)
-    return SimulationResult(steps, problem.node_ids, norms, xs[: valid + 1], x_hats[: valid + 1], valid, note)
+    return SimulationResult(
+        steps, problem.node_ids, norms, xs[: valid + 1], x_hats[: valid + 1], valid, note, problem.sample_period
+    )
 
 
 def _plant_and_observers(

@@ -8,6 +8,7 @@ from service_support import wait_status
 from test_service_api import assert_problem
 
 from dse_engine import paper_document
+from dse_engine.io.plots import COMPARISON_BAND
 
 NOISE = {"process": 0.01, "measurement": 0.1}
 
@@ -104,3 +105,5 @@ def test_the_comparison_plot_is_a_picture(gb) -> None:
     assert png.status_code == 200 and png.content.startswith(b"\x89PNG")
     svg = client.get(f"/designs/{design_id}/plots/comparison.svg", params={"steps": 50, "runs": 5, "width": 300})
     assert svg.status_code == 200 and b'width="300px"' in svg.content
+    # the service's own title, and what the shaded band is, as on the command line's plot
+    assert f"<!-- Design {design_id} against the Kalman baselines ({COMPARISON_BAND}) -->".encode() in svg.content
