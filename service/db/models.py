@@ -131,6 +131,8 @@ class WebhookEndpoint(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     url: Mapped[str] = mapped_column(Text)
     events: Mapped[list[str]] = mapped_column(JSON)  # event types, e.g. ["design.finished"]
+    # design.finished also for the designs of studies (one per candidate); study.finished announces a study once
+    study_designs: Mapped[bool] = mapped_column(Boolean, default=False)
     secret: Mapped[str] = mapped_column(String(128))  # "whsec_" + base64; the HMAC key is its decoded bytes
     # The SHA-256 (hex) of the API key that made it, like designs.owner; NULL when the service has no keys.
     owner: Mapped[str | None] = mapped_column(String(64), index=True)

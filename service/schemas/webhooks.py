@@ -5,12 +5,16 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 from service import links
 from service.store.records import DeliveryRecord, EndpointRecord, MessageStatus
 
 Event = Literal["design.finished", "study.finished"]
+STUDY_DESIGNS = (
+    "Also send design.finished for each design of a study (the base problem's and one per candidate: dozens for"
+    " one study). False by default: a study is announced once by study.finished, and its results list its designs."
+)
 
 
 class WebhookRequest(BaseModel):
@@ -22,11 +26,19 @@ class WebhookRequest(BaseModel):
         " per event.",
     )
     events: list[Event] = Field(min_length=1, description="The events to receive.")
+    study_designs: bool = Field(False, description=STUDY_DESIGNS)
 
     @field_validator("events")
     @classmethod
     def _once_each(cls, events: list[Event]) -> list[Event]:
         return list(dict.fromkeys(events))
+
+    @field_validator("study_designs")
+    @classmethod
+    def _with_design_finished(cls, study_designs: bool, info: ValidationInfo) -> bool:
+        if study_designs and "design.finished" not in info.data.get("events", ["design.finished"]):
+            raise ValueError("study_designs chooses which design.finished messages are sent; events does not list it")
+        return study_designs
 
 
 class WebhookLinks(BaseModel):
@@ -38,6 +50,7 @@ class WebhookSummary(BaseModel):
     id: int
     url: str
     events: list[Event]
+    study_designs: bool = Field(description=STUDY_DESIGNS)
     enabled: bool = Field(description="False once the endpoint answered 410 Gone: it receives nothing more.")
     disabled_reason: str | None = None
     created_at: datetime
@@ -49,6 +62,7 @@ class WebhookSummary(BaseModel):
             id=endpoint.id,
             url=endpoint.url,
             events=list(endpoint.events),  # type: ignore[arg-type]
+            study_designs=endpoint.study_designs,
             enabled=endpoint.enabled,
             disabled_reason=endpoint.disabled_reason,
             created_at=endpoint.created_at,

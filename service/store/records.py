@@ -122,6 +122,7 @@ class EndpointRecord:
     id: int
     url: str
     events: tuple[str, ...]
+    study_designs: bool  # design.finished also for the designs of studies
     secret: str
     enabled: bool
     disabled_reason: str | None

@@ -34,8 +34,9 @@ EVENTS = (DESIGN_FINISHED, STUDY_FINISHED)
 # The outbox
 
 
-def _receivers(session: Session, owner: str | None, event: str) -> list[WebhookEndpoint]:
-    """The enabled endpoints that see ``owner``'s designs and take ``event``.
+def _receivers(session: Session, owner: str | None, event: str, of_study: bool) -> list[WebhookEndpoint]:
+    """The enabled endpoints that see ``owner``'s designs and take ``event``; for the ``design.finished`` of a
+    study's design (``of_study``), only those that asked for them (``study_designs``).
 
     An endpoint made with an API key sees that key's designs; one made without keys (owner NULL)
     sees the designs submitted without keys, never a key's.
@@ -47,14 +48,20 @@ def _receivers(session: Session, owner: str | None, event: str) -> list[WebhookE
         else (WebhookEndpoint.owner == owner)
     )
     rows = session.scalars(select(WebhookEndpoint).where(WebhookEndpoint.enabled.is_(True), seen_by)).all()
-    return [endpoint for endpoint in rows if event in endpoint.events]
+    return [endpoint for endpoint in rows if event in endpoint.events and (endpoint.study_designs or not of_study)]
 
 
 def _add_messages(
-    session: Session, event: str, owner: str | None, data: dict[str, Any], now: datetime, due: datetime
+    session: Session,
+    event: str,
+    owner: str | None,
+    data: dict[str, Any],
+    now: datetime,
+    due: datetime,
+    of_study: bool = False,
 ) -> None:
     body = json.dumps({"type": event, "timestamp": now.isoformat(), "data": data}, separators=(",", ":"))
-    for endpoint in _receivers(session, owner, event):
+    for endpoint in _receivers(session, owner, event, of_study):
         session.add(
             WebhookMessage(
                 id=new_message_id(),
@@ -71,12 +78,13 @@ def _add_messages(
 
 def enqueue_final(session: Session, design_id: int, now: datetime) -> None:
     """Write the messages of a design that has just become final, in the transaction that made it so:
-    ``design.finished``, and ``study.finished`` when it was the last unfinished design of a study."""
+    ``design.finished`` (for a study's design, to the endpoints that asked for them), and ``study.finished``
+    when it was the last unfinished design of a study."""
     design = session.execute(
         select(Design.status, Design.outcome, Design.owner, Design.study_id).where(Design.id == design_id)
     ).one()
     data = {"id": design_id, "status": design.status, "outcome": design.outcome, "links": links.design_links(design_id)}
-    _add_messages(session, DESIGN_FINISHED, design.owner, data, now, now)
+    _add_messages(session, DESIGN_FINISHED, design.owner, data, now, now, of_study=design.study_id is not None)
     if design.study_id is None:
         return
     # The study's row lock orders the transactions that end its designs: the last to commit sees
@@ -139,11 +147,17 @@ class WebhookStore(Store):
 
     # Endpoints
 
-    def create(self, url: str, events: list[str], now: datetime) -> EndpointRecord:
+    def create(self, url: str, events: list[str], now: datetime, study_designs: bool = False) -> EndpointRecord:
         """A new enabled endpoint of the caller's, with a new signing secret."""
         with self._writing() as session:
             endpoint = WebhookEndpoint(
-                url=url, events=events, secret=new_secret(), owner=self.caller.only_own, enabled=True, created_at=now
+                url=url,
+                events=events,
+                study_designs=study_designs,
+                secret=new_secret(),
+                owner=self.caller.only_own,
+                enabled=True,
+                created_at=now,
             )
             session.add(endpoint)
             session.flush()

@@ -56,3 +56,21 @@ def test_revision_0003_moves_the_options_into_the_stored_problem(database_url: s
         assert stored_problem(design).options.model_dump(exclude_unset=True) == options
     finally:
         database.dispose()
+
+
+def test_revision_0008_keeps_sending_the_designs_of_studies_to_the_endpoints_made_before(database_url: str) -> None:
+    command.upgrade(migrate.alembic_config(database_url), "0007")
+    engine = sa.create_engine(database_url)
+    try:
+        with engine.begin() as connection:
+            connection.execute(
+                sa.text(
+                    "INSERT INTO webhook_endpoints (url, events, secret, enabled, created_at)"
+                    " VALUES ('http://127.0.0.1/hook', '[\"design.finished\"]', 'whsec_x', true, '2026-01-01 00:00:00')"
+                )
+            )
+        migrate.upgrade(database_url)
+        with engine.connect() as connection:
+            assert connection.execute(sa.text("SELECT study_designs FROM webhook_endpoints")).scalars().all() == [True]
+    finally:
+        engine.dispose()

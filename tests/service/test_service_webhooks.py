@@ -86,8 +86,8 @@ def as_key(server: Server, key: str) -> httpx.Client:
     return httpx.Client(base_url=server.base_url, timeout=30, headers={"Authorization": f"Bearer {key}"})
 
 
-def register(client: httpx.Client, url: str, events: list[str] | None = None) -> dict[str, Any]:
-    response = client.post("/webhooks", json={"url": url, "events": events or ["design.finished"]})
+def register(client: httpx.Client, url: str, events: list[str] | None = None, **fields: Any) -> dict[str, Any]:
+    response = client.post("/webhooks", json={"url": url, "events": events or ["design.finished"], **fields})
     assert response.status_code == 201, response.text
     return response.json()
 
@@ -178,6 +178,38 @@ def test_a_finished_study_is_delivered_once(server: Server, receiver: Receiver) 
     # the message's links are the study document's own
     assert message["data"] == {"id": study["id"], "status": "succeeded", "links": finished["links"]}
     assert len(deliveries(server.client, endpoint["id"])) == 1  # not one per design of the study
+
+
+def test_a_studys_designs_send_design_finished_only_to_the_endpoints_that_ask_for_them(
+    server: Server, receiver: Receiver
+) -> None:
+    default = register(server.client, receiver.url("/own-designs"))
+    every = register(server.client, receiver.url("/every-design"), study_designs=True)
+    assert (default["study_designs"], every["study_designs"]) == (False, True)
+    study = server.client.post("/studies", json={"problem": quick(), "changes": ["remove_edge"]}).json()
+
+    def study_ended() -> dict[str, Any] | None:
+        document = server.client.get(f"/studies/{study['id']}").json()
+        return document if document["status"] == "succeeded" else None
+
+    finished = wait_for(study_ended, "the study")
+    design = server.client.post("/designs", json=quick(1.3)).json()
+    wait_status(server.client, design["id"], "succeeded")
+
+    # every message is in the outbox once its design has ended: one of the lone design for the default endpoint
+    (request,) = wait_for(lambda: receiver.at("/own-designs") or None, "the design's message")
+    assert verified(default["secret"], request)["data"]["id"] == design["id"]
+    assert len(deliveries(server.client, default["id"])) == 1
+    # and one per design for the other: the study's base problem, each candidate, the lone design
+    expected = finished["progress"]["total"] + 2
+    sent = wait_for(lambda: len(receiver.at("/every-design")) == expected and receiver.at("/every-design"), "all")
+    ids = sorted(verified(every["secret"], request)["data"]["id"] for request in sent)
+    assert len(set(ids)) == expected == len(deliveries(server.client, every["id"])) and ids[-1] == design["id"]
+
+    refused = server.client.post(
+        "/webhooks", json={"url": receiver.url("/x"), "events": ["study.finished"], "study_designs": True}
+    )
+    assert refused.status_code == 422 and [e["field"] for e in refused.json()["errors"]] == ["study_designs"]
 
 
 def refusal(response: httpx.Response) -> str:

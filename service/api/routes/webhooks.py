@@ -37,7 +37,7 @@ def create_webhook(
     except Refused as refused:
         error = FieldError("url", f"url: {refused}")
         raise ApiError(422, f"The request is invalid: {error}.", title="Invalid request", errors=[error]) from None
-    endpoint = store.create(request.url, list(request.events), utc_now())
+    endpoint = store.create(request.url, list(request.events), utc_now(), request.study_designs)
     response.headers["Location"] = links.webhook_path(endpoint.id)
     return WebhookCreated(**dict(WebhookSummary.of(endpoint)), secret=endpoint.secret)
 
