@@ -145,6 +145,7 @@ def test_a_running_design_has_a_convergence_plot_but_no_error_plot(client: httpx
         ("convergence.svg", {"height": PIXEL_RANGE[1] + 1}, "query.height"),
         ("errors.png", {"steps": MAX_STEPS + 1}, "query.steps"),
         ("errors.png", {"steps": -1}, "query.steps"),
+        ("errors.svg", {"seed": -1971}, "query.seed"),  # as the body of POST /designs/{id}/simulations
         ("errors.gif", {}, "path.format"),
     ],
 )

@@ -389,7 +389,7 @@ def error_plot(
     designs: DesignsDep,
     settings: SettingsDep,
     steps: Annotated[int, Query(ge=0, description="T: the plot covers t = 0..T.")] = 50,
-    seed: Annotated[int, Query(description="Seed for x(0) and x̂_i(0).")] = 0,
+    seed: Annotated[int, Query(ge=0, description="Seed for x(0) and x̂_i(0).")] = 0,
     width: Width = plots.DEFAULT_WIDTH,
     height: Height = plots.DEFAULT_HEIGHT,
 ) -> Response:
