@@ -6,8 +6,6 @@ import argparse
 import json
 import sys
 
-import httpx
-
 from dse_cli.commands import (
     advise,
     analyze,
@@ -28,7 +26,6 @@ from dse_cli.commands import (
 )
 from dse_cli.output import EXIT_INVALID, EXIT_UNAVAILABLE, fail
 from dse_engine import DseError
-from service.client import DseError as ServiceError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,20 +49,35 @@ def main(argv: list[str] | None = None) -> int:
         for item in error.errors:
             print(f"error: {item}", file=sys.stderr)
         return EXIT_INVALID
-    except ServiceError as error:
+    except (OSError, json.JSONDecodeError) as error:
+        return fail(str(error))
+    except Exception as error:
+        code = _remote_failure(error, args)
+        if code is None:
+            raise
+        return code
+
+
+def _remote_failure(error: Exception, args: argparse.Namespace) -> int | None:
+    """The exit code of an error answer of the service or of a failure to reach it; None for other errors.
+
+    httpx and the service's client are imported by the remote commands only (they cost a local design a
+    tenth of a second), so an error can be theirs only when they are loaded.
+    """
+    client, httpx = sys.modules.get("service.client"), sys.modules.get("httpx")
+    if client is not None and isinstance(error, client.DseError):
         for item in error.errors:
             print(f"error: {item.get('message') or item.get('field')}", file=sys.stderr)
         if not error.errors:
             print(f"error: {error}", file=sys.stderr)
         return EXIT_UNAVAILABLE if error.status >= 500 else EXIT_INVALID
-    except httpx.TransportError as error:
+    if httpx is not None and isinstance(error, httpx.TransportError):
         return fail(
             f"cannot reach the dse service at {args.server}: {error} (is `dse serve` running there? --server or"
             " DSE_SERVER names another)",
             EXIT_UNAVAILABLE,
         )
-    except (OSError, json.JSONDecodeError) as error:
-        return fail(str(error))
+    return None
 
 
 if __name__ == "__main__":

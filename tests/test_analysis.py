@@ -204,6 +204,30 @@ def test_cycle_feeding_a_chain_is_the_only_source():
     assert source_components(4, [(0, 1), (1, 0), (1, 2), (2, 3)]) == [[0, 1]]
 
 
+def test_the_graph_properties_agree_with_networkx_on_random_digraphs():
+    """An independent computation of every property, on 60 random digraphs of 1 to 8 nodes."""
+    import networkx as nx
+
+    from dse_engine.model.graph import hop_distances
+
+    rng = np.random.default_rng(7)
+    for _ in range(60):
+        n = int(rng.integers(1, 9))
+        pairs = [(i, j) for i in range(n) for j in range(n) if i != j]
+        edges = [pairs[k] for k in np.flatnonzero(rng.random(len(pairs)) < rng.uniform(0.1, 0.6))]
+        graph = nx.DiGraph(edges)
+        graph.add_nodes_from(range(n))
+        strong = nx.is_strongly_connected(graph)
+        assert is_strongly_connected(n, edges) == strong
+        expected = [e for e in edges if strong and nx.is_strongly_connected(nx.restricted_view(graph, [], [e]))]
+        assert redundant_edges(n, edges) == expected
+        condensed = nx.condensation(graph)
+        sources = [sorted(condensed.nodes[c]["members"]) for c in condensed if condensed.in_degree(c) == 0]
+        assert source_components(n, edges) == sorted(sources)
+        reverse = graph.reverse()
+        assert hop_distances(n, edges) == [dict(nx.single_source_shortest_path_length(reverse, i)) for i in range(n)]
+
+
 def test_blind_source_component_defeats_a_jointly_detectable_network():
     # A = [[2]]: only node "sensor" measures x. With edge blind → sensor, node "blind" hears
     # from no one and cannot see λ = 2, so its error grows as 2^t whatever the gains, although

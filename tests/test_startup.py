@@ -120,3 +120,25 @@ def test_the_facade_still_gives_submodules_and_refuses_unknown_names():
     assert plots.error_plot is dse_engine.error_plot
     with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
         dse_engine.not_a_name  # noqa: B018
+
+
+# What a local design has no use for: the service's stack, its client's HTTP library, plotting, Dask, test tools,
+# and networkx (the graph checks are scipy's).
+NOT_FOR_A_LOCAL_DESIGN = (
+    "httpx", "networkx", "matplotlib", "dask", "distributed", "fastapi", "starlette", "uvicorn", "sqlalchemy",
+    "alembic", "schemathesis", "hypothesis", "pytest",
+)  # fmt: skip
+
+
+def test_a_local_design_loads_the_solver_and_nothing_of_the_service(tmp_path):
+    problem, result = tmp_path / "gb.json", tmp_path / "result.json"
+    problem.write_text(json.dumps(dse_engine.paper_document("gb")), encoding="utf-8")
+    codes, heavy, done = fresh(f"""
+        codes["design"] = run(["design", {str(problem)!r}, "-q", "-o", {str(result)!r}])
+        print(json.dumps(sorted(sys.modules)))
+    """)
+    assert codes == {"design": EXIT_OK} and json.loads(result.read_text())["outcome"] == "feasible"
+    assert heavy == ["cvxpy", "scipy"]
+    loaded = json.loads(done.stdout.splitlines()[-2])
+    assert sorted({name.split(".")[0] for name in loaded} & set(NOT_FOR_A_LOCAL_DESIGN)) == []
+    assert [name for name in loaded if name.startswith("service.")] == ["service.status"]  # Status, an enum

@@ -22,11 +22,10 @@ from __future__ import annotations
 import weakref
 from collections.abc import Sequence
 
-import networkx as nx
 import numpy as np
 
 from dse_engine.checks.kalman import KalmanError, steady_state_predictor
-from dse_engine.model.graph import digraph
+from dse_engine.model import graph
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
@@ -44,8 +43,7 @@ class InformationFloorError(ValueError):
 
 def hop_distances(problem: Problem) -> list[dict[int, int]]:
     """For each node i, {j: d(j, i)} over the nodes j that reach i along directed edges (i itself at 0)."""
-    reverse = digraph(problem.n_nodes, problem.edges).reverse(copy=False)
-    return [dict(nx.single_source_shortest_path_length(reverse, i)) for i in range(problem.n_nodes)]
+    return graph.hop_distances(problem.n_nodes, problem.edges)
 
 
 def information_matrix(C: Matrix, sigma: Matrix) -> Matrix:

@@ -1,40 +1,40 @@
 """Properties of the communication digraph used by the paper's assumptions.
 
 An edge (source, target) means ``target`` receives ``source``'s estimate.
-Nodes are indices 0..N-1.
+Nodes are indices 0..N-1. The graph algorithms are scipy's (:mod:`scipy.sparse.csgraph`), which the
+solver stack loads anyway; networkx would cost every design a tenth of a second of imports.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-import networkx as nx
+import numpy as np
+from scipy.sparse import csr_array
+from scipy.sparse.csgraph import connected_components, shortest_path
 
 Edge = tuple[int, int]
 
 
-def digraph(n_nodes: int, edges: Sequence[Edge]) -> nx.DiGraph:
-    graph = nx.DiGraph()
-    graph.add_nodes_from(range(n_nodes))
-    graph.add_edges_from(edges)
-    return graph
+def adjacency(n_nodes: int, edges: Sequence[Edge]) -> csr_array:
+    """The N×N adjacency matrix: a 1 at (source, target) for each edge."""
+    sources, targets = (np.array(ends, dtype=np.int64) for ends in zip(*edges, strict=True)) if edges else ([], [])
+    return csr_array((np.ones(len(edges)), (sources, targets)), shape=(n_nodes, n_nodes))
+
+
+def _strong_components(n_nodes: int, edges: Sequence[Edge]) -> tuple[int, np.ndarray]:
+    """How many strongly connected components there are, and each node's component."""
+    return connected_components(adjacency(n_nodes, edges), directed=True, connection="strong")
 
 
 def is_strongly_connected(n_nodes: int, edges: Sequence[Edge]) -> bool:
     """Every node can reach every other along directed edges (a single node is)."""
-    return nx.is_strongly_connected(digraph(n_nodes, edges))
+    return _strong_components(n_nodes, edges)[0] == 1
 
 
 def redundant_edges(n_nodes: int, edges: Sequence[Edge]) -> list[Edge]:
     """Edges whose removal leaves a strongly connected graph strongly connected."""
-    graph = digraph(n_nodes, edges)
-    redundant = []
-    for edge in edges:
-        graph.remove_edge(*edge)
-        if nx.is_strongly_connected(graph):
-            redundant.append(edge)
-        graph.add_edge(*edge)
-    return redundant
+    return [edge for k, edge in enumerate(edges) if is_strongly_connected(n_nodes, [*edges[:k], *edges[k + 1 :]])]
 
 
 def is_minimal_strong_digraph(n_nodes: int, edges: Sequence[Edge]) -> bool:
@@ -48,7 +48,14 @@ def source_components(n_nodes: int, edges: Sequence[Edge]) -> list[list[int]]:
     Every node is reached from at least one of them; their nodes hear from no
     one else, so they must reconstruct the state on their own.
     """
-    graph = digraph(n_nodes, edges)
-    condensed = nx.condensation(graph)
-    components = [sorted(condensed.nodes[c]["members"]) for c in condensed.nodes if condensed.in_degree(c) == 0]
-    return sorted(components)
+    count, component = _strong_components(n_nodes, edges)
+    entered = {component[target] for source, target in edges if component[source] != component[target]}
+    members = [np.flatnonzero(component == c).tolist() for c in range(count) if c not in entered]
+    return sorted(members)
+
+
+def hop_distances(n_nodes: int, edges: Sequence[Edge]) -> list[dict[int, int]]:
+    """For each node i, {j: d(j, i)} over the nodes j that reach i along directed edges (i itself at 0)."""
+    distances = shortest_path(adjacency(n_nodes, edges), directed=True, unweighted=True)  # [j, i] = d(j, i)
+    reaches = np.isfinite(distances)
+    return [{j: int(distances[j, i]) for j in np.flatnonzero(reaches[:, i]).tolist()} for i in range(n_nodes)]
