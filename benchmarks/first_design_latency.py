@@ -4,7 +4,8 @@
     python benchmarks/first_design_latency.py --runs 5
 
 - ``dse design`` of the paper's G_b, as a fresh process, against the design's own ``seconds`` (its result):
-  the goal is a process within 2× of the design's work.
+  the goal is a process within 2× of the design's work. Beside it, a fresh ``python -c "import cvxpy"``: the
+  solver stack's own import, which every local design pays and no change to dse can remove.
 - ``dse serve`` with one worker on a fresh SQLite file: the time from ``/ready`` answering 200 to the first design's
   ``started_at`` (submitted right after), and from the server's start to ``/ready``. The goal: a first design
   started within 1 s of ``/ready``; the worker warms up (one tiny design) before it counts as ready.
@@ -42,6 +43,13 @@ def command_line(problem: Path, directory: Path) -> tuple[float, float]:
     subprocess.run([str(DSE), "design", str(problem), "-q", "-o", str(output)], check=True)
     wall = time.perf_counter() - started
     return wall, json.loads(output.read_text())["seconds"]
+
+
+def solver_import() -> float:
+    """Wall time of a fresh interpreter that imports cvxpy (which loads numpy, scipy and scipy.stats) and exits."""
+    started = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import cvxpy"], check=True)
+    return time.perf_counter() - started
 
 
 def free_port() -> int:
@@ -89,12 +97,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         directory = Path(scratch)
         problem = paper_gb(directory)
-        ratios, walls, works, to_ready, to_start = [], [], [], [], []
+        ratios, walls, works, solver, to_ready, to_start = [], [], [], [], [], []
         for run in range(runs):
             wall, work = command_line(problem, directory)
             walls.append(wall)
             works.append(work)
             ratios.append(wall / work)
+            solver.append(solver_import() / work)
             server_dir = directory / f"server-{run}"
             server_dir.mkdir()
             ready, start = first_design(problem, server_dir)
@@ -107,6 +116,7 @@ def main() -> None:
         print(summary("dse design, s", walls))
         print(summary("its design's seconds", works))
         print(summary("process / design", ratios))
+        print(summary("import cvxpy alone / design", solver))
         print(summary("server start → /ready, s", to_ready))
         print(summary("/ready → first design started, s", to_start))
 
