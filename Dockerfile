@@ -26,7 +26,7 @@ COPY dse_cli dse_cli
 COPY service service
 COPY migrations migrations
 COPY alembic.ini ./
-RUN uv sync --locked --compile-bytecode
+RUN uv sync --locked --compile-bytecode && .venv/bin/python -m compileall -q dse_engine dse_cli service
 ENV PATH=/app/.venv/bin:$PATH
 
 # The SQLite database (DSE_DATABASE_URL defaults to dse.db in the working directory)

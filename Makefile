@@ -22,9 +22,12 @@ $(UV):
 
 # --locked: refuse to install when uv.lock no longer matches pyproject.toml (run `make lock`).
 # --compile-bytecode: where PYTHONDONTWRITEBYTECODE=1 is set, nothing else caches it, and every process (a worker,
-# a server, a command) would compile site-packages from source again (benchmarks/import_startup.py).
+# a server, a command) would compile site-packages from source again (benchmarks/import_startup.py). The project
+# is installed editable, so its own packages are compiled here too (0.05–0.1 s of CPU of a `dse design`); a module
+# edited since is compiled from source again, as without it.
 $(STAMP): uv.lock pyproject.toml Makefile | $(UV)
 	$(UV) sync --locked --extra dev --python $(PYTHON) --compile-bytecode
+	$(BIN)/python -m compileall -q dse_engine dse_cli service
 	touch $(STAMP)
 
 # The service on its embedded default (SQLite file dse.db, worker processes), on port 8000.

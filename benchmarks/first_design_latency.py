@@ -5,7 +5,9 @@
 
 - ``dse design`` of the paper's G_b, as a fresh process, against the design's own ``seconds`` (its result):
   the goal is a process within 2× of the design's work. Beside it, a fresh ``python -c "import cvxpy"``: the
-  solver stack's own import, which every local design pays and no change to dse can remove.
+  solver stack's own import, which every local design pays and no change to dse can remove. The command's CPU
+  time too: compare a run after ``make`` with one after deleting the project's ``__pycache__`` folders to see
+  what compiling its own packages at install saves where ``PYTHONDONTWRITEBYTECODE=1`` is set.
 - ``dse serve`` with one worker on a fresh SQLite file: the time from ``/ready`` answering 200 to the first design's
   ``started_at`` (submitted right after), and from the server's start to ``/ready``. The goal: a first design
   started within 1 s of ``/ready``; the worker warms up (one tiny design) before it counts as ready.
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import socket
 import statistics
 import subprocess
@@ -36,13 +39,17 @@ def paper_gb(directory: Path) -> Path:
     return next(directory.glob("*gb*.json"))
 
 
-def command_line(problem: Path, directory: Path) -> tuple[float, float]:
-    """Wall time of ``dse design`` and the design's own seconds."""
+def command_line(problem: Path, directory: Path) -> tuple[float, float, float]:
+    """Wall time of ``dse design``, its CPU time (user + system, less sensitive to a shared machine's load), and
+    the design's own seconds."""
     output = directory / "result.json"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
     subprocess.run([str(DSE), "design", str(problem), "-q", "-o", str(output)], check=True)
     wall = time.perf_counter() - started
-    return wall, json.loads(output.read_text())["seconds"]
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return wall, cpu, json.loads(output.read_text())["seconds"]
 
 
 def solver_import() -> float:
@@ -97,10 +104,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         directory = Path(scratch)
         problem = paper_gb(directory)
-        ratios, walls, works, solver, to_ready, to_start = [], [], [], [], [], []
+        ratios, walls, cpus, works, solver, to_ready, to_start = [], [], [], [], [], [], []
         for run in range(runs):
-            wall, work = command_line(problem, directory)
+            wall, cpu, work = command_line(problem, directory)
             walls.append(wall)
+            cpus.append(cpu)
             works.append(work)
             ratios.append(wall / work)
             solver.append(solver_import() / work)
@@ -114,6 +122,7 @@ def main() -> None:
                 f" server ready after {ready:.2f} s, first design started {start:.2f} s after /ready"
             )
         print(summary("dse design, s", walls))
+        print(summary("dse design CPU, s", cpus))
         print(summary("its design's seconds", works))
         print(summary("process / design", ratios))
         print(summary("import cvxpy alone / design", solver))

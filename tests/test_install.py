@@ -93,7 +93,9 @@ def test_the_installed_packages_carry_their_bytecode():
     import cvxpy
     import fastapi
 
-    for module in (cvxpy, fastapi):
+    import dse_engine.synthesis.design  # the project's own, installed editable: compiled by make as well
+
+    for module in (cvxpy, fastapi, dse_engine.synthesis.design):
         cached = Path(importlib.util.cache_from_source(module.__file__))
         assert cached.exists(), f"{module.__name__} has no bytecode at {cached.name}: install with `make`"
 
