@@ -142,6 +142,14 @@ def test_the_plot_takes_noise_and_link_loss_as_json(designed) -> None:
     assert client.get(f"/designs/{design_id}/plots/comparison.svg", params={**params, "link_loss": "0.05"}).is_success
 
 
+def test_the_plots_of_a_continuous_time_design_have_their_time_in_seconds(designed) -> None:
+    client, design_id = designed
+    label = f"<!-- time t = k·h [s] (h = {H:g} s) -->".encode()  # matplotlib's SVG keeps each text as a comment
+    for path, params in (("errors.svg", {"steps": 20}), ("comparison.svg", {"steps": 20, "runs": 3})):
+        picture = client.get(f"/designs/{design_id}/plots/{path}", params=params)
+        assert picture.status_code == 200 and label in picture.content, path
+
+
 @pytest.mark.parametrize(
     ("params", "field"),
     [
