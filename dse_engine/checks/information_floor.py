@@ -22,11 +22,10 @@ from __future__ import annotations
 import weakref
 from collections.abc import Sequence
 
-import networkx as nx
 import numpy as np
 
 from dse_engine.checks.kalman import KalmanError, steady_state_predictor
-from dse_engine.model.graph import digraph
+from dse_engine.model import graph
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
@@ -50,16 +49,8 @@ def hop_distances(problem: Problem, link_delay: Sequence[int] | None = None) -> 
     arrives d steps late carries what its sender knew d steps earlier.
     """
     if link_delay is None or not any(link_delay):
-        reverse = digraph(problem.n_nodes, problem.edges).reverse(copy=False)
-        return [dict(nx.single_source_shortest_path_length(reverse, i)) for i in range(problem.n_nodes)]
-    reverse = nx.DiGraph()
-    reverse.add_nodes_from(range(problem.n_nodes))
-    for (j, i), d in zip(problem.edges, link_delay, strict=True):
-        reverse.add_edge(i, j, steps=1 + int(d))
-    return [
-        {j: int(length) for j, length in nx.single_source_dijkstra_path_length(reverse, i, weight="steps").items()}
-        for i in range(problem.n_nodes)
-    ]
+        return graph.hop_distances(problem.n_nodes, problem.edges)
+    return graph.hop_distances(problem.n_nodes, problem.edges, [1 + int(d) for d in link_delay])
 
 
 def information_matrix(C: Matrix, sigma: Matrix) -> Matrix:
