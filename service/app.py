@@ -19,6 +19,7 @@ from service.db import migrate
 from service.db.database import Database
 from service.errors import install_error_handlers
 from service.jobs.backends import make_backend
+from service.ui.routes import install as install_dashboard
 from service.webhooks.delivery import DeliveryLoop
 
 logger = logging.getLogger(__name__)
@@ -64,6 +65,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(HeadAsGet)
     app.include_router(api_router)
+    install_dashboard(app)  # /ui: the dashboard, on the same stores and keys as the API
     document_body_limit(app)
     document_links(app)
     document_constraints(app)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import hmac
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Annotated, Protocol
 
 from fastapi import Depends, Request
@@ -58,18 +58,28 @@ def authenticate(
     """The caller, by API key when the service has keys (401 without a valid one), else by host."""
     keys = settings.api_key_list
     if not keys:
-        return Caller.of_host(request.client.host if request.client else "unknown")
-    given = credentials.credentials.encode() if credentials else b""
-    matched = False
-    for key in keys:  # every key is compared, in constant time, whichever matches
-        matched |= hmac.compare_digest(given, key.encode())
-    if not matched:
+        return host_caller(request)
+    caller = key_caller(keys, credentials.credentials if credentials else "")
+    if caller is None:
         raise ApiError(
             401,
             "This service needs an API key: send `Authorization: Bearer <key>` with one of its keys.",
             headers={"WWW-Authenticate": "Bearer"},
         )
-    return Caller.of_key(given.decode())
+    return caller
+
+
+def host_caller(request: Request) -> Caller:
+    """The caller of a service without API keys: known by its address."""
+    return Caller.of_host(request.client.host if request.client else "unknown")
+
+
+def key_caller(keys: Sequence[str], given: str) -> Caller | None:
+    """The holder of ``given`` when it is one of ``keys``, else None; the dashboard checks its keys here too."""
+    matched = False
+    for key in keys:  # every key is compared, in constant time, whichever matches
+        matched |= hmac.compare_digest(given.encode(), key.encode())
+    return Caller.of_key(given) if matched else None
 
 
 CallerDep = Annotated[Caller, Depends(authenticate)]

@@ -311,9 +311,11 @@ class DesignStore(Store):
         study_id: int | None = None,
         created_after: datetime | None = None,
         created_before: datetime | None = None,
+        objective: str | None = None,
     ) -> tuple[list[DesignRecord], int]:
         """The caller's designs newest first, and how many match: of each filter given the designs that
-        pass it (``created_after`` and ``created_before`` exclusive, aware times)."""
+        pass it (``created_after`` and ``created_before`` exclusive, aware times; ``objective`` the stored
+        problem's ``options.objective``)."""
         conditions = []
         if (owner := self.caller.only_own) is not None:
             conditions.append(Design.owner == owner)
@@ -329,6 +331,8 @@ class DesignStore(Store):
             conditions.append(Design.created_at > created_after)
         if created_before is not None:
             conditions.append(Design.created_at < created_before)
+        if objective is not None:
+            conditions.append(Design.problem[("options", "objective")].as_string() == objective)
         query = select(Design).where(*conditions).order_by(Design.id.desc()).limit(limit).offset(offset)
         count = select(func.count()).select_from(Design).where(*conditions)
         with self._reading() as session:
