@@ -73,6 +73,15 @@ def install(app: FastAPI) -> None:
         target = request.url.path if request.method == "GET" else "/ui/designs"
         return page(request, "sign_in.html", status_code=401, wrong=False, next=target)
 
+    api_error = app.exception_handlers[ApiError]
+
+    @app.exception_handler(ApiError)
+    async def _as_page(request: Request, error: Exception) -> Response:
+        """On a dashboard page the API's answer (a 404 for a design the caller may not see) as a page."""
+        if not request.url.path.startswith("/ui/") or not isinstance(error, ApiError):
+            return await api_error(request, error)
+        return page(request, "error.html", status_code=error.status, error=error)
+
     @app.exception_handler(ForeignOrigin)
     async def _foreign(request: Request, _: Exception) -> Response:
         detail = "A dashboard form must be sent from a page of this server (its Origin or Referer names another)."
