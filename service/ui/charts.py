@@ -18,6 +18,7 @@ PALETTE = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F
 FONT = 'font-family="system-ui, sans-serif" font-size="13"'
 WIDTH, HEIGHT = 560, 280
 MARGIN_LEFT, MARGIN_RIGHT, MARGIN_TOP, MARGIN_BOTTOM = 64, 16, 28, 44
+LOG_SPREAD = 100
 PLOT_W, PLOT_H = WIDTH - MARGIN_LEFT - MARGIN_RIGHT, HEIGHT - MARGIN_TOP - MARGIN_BOTTOM
 
 
@@ -42,8 +43,17 @@ def _ticks(low: float, high: float, count: int = 5) -> list[float]:
     return [first + k * step for k in range(int((high - first) / step + 1e-9) + 1)]
 
 
+SUPERSCRIPTS = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
 def _label(value: float) -> str:
-    return f"{value:.3g}"
+    """A tick's value: 0.25, 120, or 5·10⁻⁵ for the very small and the very large."""
+    if value == 0 or 1e-3 <= abs(value) < 1e5:
+        return f"{value:.3g}"
+    mantissa, exponent = f"{value:.2e}".split("e")
+    mantissa = mantissa.rstrip("0").rstrip(".")
+    power = f"10{str(int(exponent)).translate(SUPERSCRIPTS)}"
+    return power if mantissa == "1" else f"{mantissa}·{power}"
 
 
 def _y_axis(low: float, high: float, log: bool) -> tuple[Callable[[float], float], list[str]]:
@@ -89,6 +99,7 @@ def line_chart(
     x_label: str,
     log: bool = False,
     reference: float | None = None,
+    reference_label: str = "",
     x_start: int = 0,
 ) -> str:
     """Lines over x = x_start, x_start + 1, …; ``log``: a log-scale y axis; ``reference``: a dashed level (ρ = 1)."""
@@ -120,7 +131,8 @@ def line_chart(
         y = y_of(reference)
         body.append(
             f'<line x1="{MARGIN_LEFT}" x2="{MARGIN_LEFT + plot_w}" y1="{y:.1f}" y2="{y:.1f}" stroke="#555"'
-            ' stroke-dasharray="5 4"/>'
+            f' stroke-dasharray="5 4"/><text x="{MARGIN_LEFT + plot_w - 4}" y="{y - 5:.1f}" text-anchor="end"'
+            f' fill="#555">{escape(reference_label)}</text>'
         )
     for k, line in enumerate(series):
         colour = PALETTE[k % len(PALETTE)]
@@ -135,14 +147,19 @@ def line_chart(
     return _frame(title, body, title, count)
 
 
-def bar_chart(title: str, categories: Sequence[str], series: Sequence[Series], *, log: bool = False) -> str:
-    """Grouped bars: for each category one bar per series (a missing value draws no bar)."""
+def bar_chart(title: str, categories: Sequence[str], series: Sequence[Series], *, log: bool | None = False) -> str:
+    """Grouped bars: for each category one bar per series (a missing value draws no bar). ``log=None``: a log
+    scale when the positive values span more than :data:`LOG_SPREAD`, so that the small ones stay visible."""
+    if log is None:
+        positive = [v for s in series for v in s.values if _finite(v, True)]
+        log = bool(positive) and max(positive) > LOG_SPREAD * min(positive)
+        title += ", log scale" if log else ""
     values = [v for s in series for v in s.values if _finite(v, log)]
     if not values or not categories:
         return _frame(title, [f'<text x="{MARGIN_LEFT}" y="{HEIGHT / 2}">No figures to show.</text>'], title, 0)
     scale = math.log10 if log else float
     high = scale(max(values))
-    low = math.floor(scale(min(values))) if log else 0.0
+    low = math.floor(scale(min(values)) - 0.3) if log else 0.0  # the smallest bar keeps some height
     if log:
         high = math.ceil(high)
     if high - low < 1e-12:
@@ -246,9 +263,13 @@ def graph_drawing(
             f' stroke-width="2"/><text x="{x:.1f}" y="{y + 4.5:.1f}" text-anchor="middle" font-weight="600">'
             f"{escape(node)}</text>"
         )
-        if radius >= 16 and senses.get(node):
-            below = y + radius + 15
-            body.append(f'<text x="{x:.1f}" y="{below:.1f}" text-anchor="middle">{escape(senses[node])}</text>')
+        if radius >= 16 and senses.get(node):  # outwards from the centre, away from the edges
+            away = math.hypot(x - width / 2, y - height / 2) or 1.0
+            ux, uy = (x - width / 2) / away, (y - height / 2) / away
+            lx, ly = x + ux * (radius + 6), y + uy * (radius + 12) + 4
+            anchor = "start" if ux > 0.4 else "end" if ux < -0.4 else "middle"
+            label = escape(senses[node])
+            body.append(f'<text x="{lx:.1f}" y="{ly:.1f}" text-anchor="{anchor}" fill="#333">{label}</text>')
         body.append("</g>")
     label = f"Communication graph: {len(nodes)} nodes, {len(graph.edges)} edges"
     return (

@@ -44,7 +44,8 @@ def _as_html(request: Request, designs: DesignStore, design_id: int) -> events.S
                 html = fragment(request, "_verdict.html", live=True, **design_context(designs, design))
                 rendered.append(HtmlEvent(event.id, "final", html))
         else:
-            rendered.append(HtmlEvent(event.id, "status", fragment(request, "_status.html", status=event.data)))
+            html = fragment(request, "_status_event.html", status=event.data)
+            rendered.append(HtmlEvent(event.id, "status", html))
     return events.Snapshot(rendered, snapshot.final)  # type: ignore[arg-type]
 
 

@@ -114,6 +114,7 @@ def convergence_svg(history: list[RecordedIteration]) -> str:
         [charts.Series("ρ(S)", [row.spectral_radius for row in rows])],
         x_label="k",
         reference=1.0,
+        reference_label="ρ = 1: stable below",
         x_start=rows[0].index if rows else 0,
     )
 

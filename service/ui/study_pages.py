@@ -16,7 +16,7 @@ from service.ui.templating import page
 
 router = APIRouter(prefix="/studies")
 PAGE_SIZE = 50
-CHART_CANDIDATES = 12  # the chart shows the best ones; the table shows all
+CHART_CANDIDATES = 10  # the chart shows the best ones; the table shows all
 
 
 def change_label(result: CandidateResult) -> str:
@@ -24,6 +24,13 @@ def change_label(result: CandidateResult) -> str:
     if change.kind in ("add_edge", "remove_edge"):
         return f"{change.kind.replace('_', ' ')} {change.source}→{change.target}"
     return f"{change.kind.replace('_', ' ')} at {change.node}"
+
+
+def _short_label(result: CandidateResult) -> str:
+    """A change in a few characters, for a chart's axis: +1→3, −2→4, +s4, −s4."""
+    change = result.change
+    sign = "+" if change.kind.startswith("add") else "−"
+    return f"{sign}{change.source}→{change.target}" if "edge" in change.kind else f"{sign}s{change.node}"
 
 
 def _highlight(result: CandidateResult | None) -> charts.Highlight | None:
@@ -59,8 +66,9 @@ def _ranking_chart(document: StudyDocument, lossy: bool) -> str:
     ]
     figure = name or "ρ(S)"
     series = [charts.Series(figure, values)]
-    labels = [f"#{rank}" for rank in range(1, len(ranked) + 1)]
-    return charts.bar_chart(f"{figure} of the best candidates, by rank", labels, series)
+    labels = [_short_label(result) for result in ranked]
+    which = f"the {len(ranked)} best candidates" if len(document.results) > len(ranked) else "each candidate"
+    return charts.bar_chart(f"{figure} of {which}, best first", labels, series, log=None)
 
 
 @router.get("/{study_id}", response_class=HTMLResponse)

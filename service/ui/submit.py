@@ -25,6 +25,7 @@ from service.ui.templating import page
 router = APIRouter(prefix="/submit")
 PARTS = tuple(ProblemDocument.model_fields)  # system, nodes, edges, graph, adjacency, options
 WHOLE = "document"  # the field of a whole document, pasted or uploaded
+LINE = 72
 
 
 def _part_of(field: str) -> str:
@@ -33,14 +34,34 @@ def _part_of(field: str) -> str:
     return first if first in PARTS else WHOLE
 
 
+def _pretty(value: Any, depth: int = 0) -> str:
+    """JSON to edit: what fits in :data:`LINE` characters on one line (a matrix row, a node), the rest an item a
+    line."""
+    pad, inner = " " * depth, " " * (depth + 1)
+    if len(flat := json.dumps(value)) <= LINE:
+        return flat
+    if isinstance(value, dict):
+        items = [f"{inner}{json.dumps(key)}: {_pretty(item, depth + 1)}" for key, item in value.items()]
+        return "{\n" + ",\n".join(items) + f"\n{pad}}}"
+    if isinstance(value, list):
+        return "[\n" + ",\n".join(inner + _pretty(item, depth + 1) for item in value) + f"\n{pad}]"
+    return flat
+
+
 def _as_parts(document: Any) -> dict[str, str]:
     if not isinstance(document, dict):
         return {}
-    return {part: json.dumps(document[part], indent=1) for part in PARTS if document.get(part) is not None}
+    return {part: _pretty(document[part]) for part in PARTS if document.get(part) is not None}
 
 
 def _form(
-    request: Request, parts: dict[str, str], errors: list[FieldError], status_code: int = 200, pasted: str = ""
+    request: Request,
+    parts: dict[str, str],
+    errors: list[FieldError],
+    status_code: int = 200,
+    *,
+    pasted: str = "",
+    example: str = "gb",
 ) -> HTMLResponse:
     by_field: dict[str, list[str]] = {}
     for error in errors:
@@ -53,6 +74,7 @@ def _form(
         values=parts,
         errors=by_field,
         examples=list(PAPER_CASES),
+        example=example,
         pasted=pasted,
     )
 
@@ -64,7 +86,7 @@ def submit_form(request: Request, designs: UiDesigns, example: str | None = None
         return _form(request, {}, [])
     if example not in PAPER_CASES:
         return _form(request, {}, [FieldError(WHOLE, f"There is no example {example!r}.")], 404)
-    return _form(request, _as_parts(paper_document(example)), [])
+    return _form(request, _as_parts(paper_document(example)), [], example=example)
 
 
 def _read(parts: dict[str, str], whole: str) -> tuple[Any, list[FieldError]]:

@@ -12,6 +12,7 @@ from service.store.records import DesignRecord
 from service.ui import charts
 
 SUBSCRIPTS = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
+FLOOR_MET = 1e-3  # an MSE within 0.1 % of the information floor is said to meet it
 
 
 def number(value: float | None, digits: int = 6) -> str:
@@ -20,7 +21,10 @@ def number(value: float | None, digits: int = 6) -> str:
         return "—"
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
-    return f"{value:.{digits}g}"
+    shown = f"{value:.{digits}g}"
+    if shown == "1" and value != 1:  # a rate bound of 0.9999995 is not 1
+        shown = f"{value:.10g}"
+    return shown
 
 
 def total_mse(performance: dict[str, Any] | None) -> float | None:
@@ -118,7 +122,7 @@ def verdict(design: DesignRecord) -> tuple[str, list[str], list[str]]:
         f" {number(verification.get('lyapunov_decrease'), 3)})."
     )
     if certificate.get("rate_bound") is not None:
-        proven.append(f"‖e(t)‖ ≤ c·λᵗ‖e(0)‖ with λ = {number(certificate['rate_bound'])} (certificate).")
+        proven.append(f"‖e(t)‖ ≤ c·λᵗ‖e(0)‖ with λ = {number(certificate['rate_bound'], 8)} (certificate).")
     if certificate.get("mse_bound") is not None:
         proven.append(f"Steady-state Σᵢ E‖eᵢ‖² ≤ {number(certificate['mse_bound'])} under the given noise.")
     elif not (design.problem.get("options") or {}).get("noise"):
@@ -128,14 +132,22 @@ def verdict(design: DesignRecord) -> tuple[str, list[str], list[str]]:
         proven.append(f"Mean-square stable while each message is lost with probability up to {number(margin, 3)}.")
     else:
         not_proven.append(performance.get("loss_note") or "No loss margin was computed.")
-    if performance.get("information_floor_mse"):
-        gap = _floor_gap(performance)
-        if gap is not None:
-            not_proven.append(f"Not optimal: the MSE is {number(gap, 3)}× the information floor summed over nodes.")
+    ratio = _floor_ratio(performance)
+    if ratio is not None and ratio <= 1 + FLOOR_MET:
+        proven.append(
+            "The steady-state MSE is at the information floor (within 0.1 %): no estimator with this network and"
+            " these sensors does better; only a change of either lowers it."
+        )
+    elif ratio is not None:
+        not_proven.append(
+            f"Optimality: the MSE is {number(ratio, 4)}× the information floor (summed over nodes); an estimator"
+            " with this network may do better."
+        )
     return f"Feasible: verified gains, ρ(S) = {number(rho)}.", proven, not_proven
 
 
-def _floor_gap(performance: dict[str, Any]) -> float | None:
+def _floor_ratio(performance: dict[str, Any]) -> float | None:
+    """Σ MSE / Σ information floor, when both are known."""
     mse, floor = performance.get("steady_state_mse") or {}, performance.get("information_floor_mse") or {}
     low = sum(floor.values())
     return sum(mse.values()) / low if low > 0 else None
@@ -152,4 +164,4 @@ def node_chart(design: DesignRecord) -> str | None:
     for key, name in (("information_floor_mse", "information floor"), ("centralized_kalman_mse", "centralised floor")):
         figures = performance.get(key) or {}
         series.append(charts.Series(name, [figures.get(node) for node in nodes]))
-    return charts.bar_chart("Steady-state MSE per node", nodes, series)
+    return charts.bar_chart("Steady-state MSE per node", nodes, series, log=None)
