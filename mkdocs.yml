@@ -73,6 +73,7 @@ nav:
       - "Theory: designs for lossy links": lossy_design.md
   - Service guide:
       - Walk-through: service/walkthrough.md
+      - The dashboard: guide/dashboard.md
       - Events and polling: service/events.md
       - Webhooks: service/webhooks.md
       - Reliability: service/reliability.md

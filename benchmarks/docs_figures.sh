@@ -58,6 +58,8 @@ quick() {
         -o scratch/hard_ring_comparison.json
     dse plot errors scratch/paper_gb.json scratch/gb.json --steps 60 --width 800 --height 450 \
         --output docs/images/paper_gb_errors.png
+    record ui_page python benchmarks/ui_page_benchmark.py
+    python benchmarks/ui_screenshots.py  # docs/images/dashboard_*.png
     record ga_study dse advise scratch/paper_ga.json --changes add-edge,add-sensor --noise "$NOISE" --workers 1 \
         -o scratch/STUDY.json
     record lossy_design python benchmarks/lossy_design_benchmark.py --nodes 3,4,5,6
