@@ -9,6 +9,8 @@ from fastapi import Request
 from fastapi.responses import HTMLResponse
 from fastapi.templating import Jinja2Templates
 
+from service.api.deps import key_caller
+from service.ui.auth import COOKIE
 from service.ui.views import number
 
 templates = Jinja2Templates(directory=str(files("service.ui") / "templates"))
@@ -28,8 +30,10 @@ templates.env.filters["show"] = _show
 
 
 def page(request: Request, name: str, status_code: int = 200, **context: Any) -> HTMLResponse:
-    """``name`` rendered for ``request``; every template may use ``root`` (the app's root path) and ``signed_in``."""
-    signed_in = bool(request.app.state.settings.api_key_list)
+    """``name`` rendered for ``request``; every template may use ``root`` (the app's root path) and ``signed_in``
+    (a valid key is in the cookie: the page offers to sign out)."""
+    keys = request.app.state.settings.api_key_list
+    signed_in = bool(keys) and key_caller(keys, request.cookies.get(COOKIE, "")) is not None
     base = {"root": request.scope.get("root_path", ""), "signed_in": signed_in}
     return templates.TemplateResponse(request, name, {**base, **context}, status_code=status_code)
 

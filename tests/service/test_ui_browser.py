@@ -36,6 +36,7 @@ CHROMIUM_ARGS = [
 ]
 KEYS = "ui-key-a,ui-key-b"
 PATIENCE_MS = 60_000
+UNDER_TEST: set[str] = set()  # host:port of each server this module started
 
 
 @pytest.fixture(scope="session")
@@ -60,6 +61,7 @@ def browser(launch_browser: Any, playwright: Any) -> Iterator[Any]:
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     directory = tmp_path_factory.mktemp("ui")
     server = Server(f"sqlite:///{directory / 'dse.db'}", directory / "server.log", workers=1, events_poll_seconds=0.05)
+    UNDER_TEST.add(urlsplit(server.base_url).netloc)
     yield server
     server.stop()
 
@@ -68,19 +70,20 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 def keyed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     directory = tmp_path_factory.mktemp("ui-keys")
     server = Server(f"sqlite:///{directory / 'dse.db'}", directory / "server.log", workers=1, api_keys=KEYS)
+    UNDER_TEST.add(urlsplit(server.base_url).netloc)
     yield server
     server.stop()
 
 
 @pytest.fixture
 def only_local(context: Any) -> Iterator[list[str]]:
-    """Refuse, and record, every request of the browser to a host that is not 127.0.0.1 (the servers under test,
-    each on its own port of it); the test fails at its end if there was one."""
+    """Refuse, and record, every request of the browser to anything but a server under test (its host and port);
+    the test fails at its end if there was one."""
     foreign: list[str] = []
 
     def guard(route: Any) -> None:
         url = route.request.url
-        if urlsplit(url).hostname == "127.0.0.1":
+        if urlsplit(url).netloc in UNDER_TEST:
             route.continue_()
         else:
             foreign.append(url)

@@ -8,7 +8,7 @@ import re
 from datetime import UTC, datetime
 
 from service_problems import ENDLESS, quick
-from service_support import wait_iterating, wait_status
+from service_support import wait_status
 
 from dse_engine import DesignLimits, ProblemDocument
 from service.db.database import Database
@@ -51,15 +51,27 @@ def test_a_key_sees_its_own_designs_and_nothing_without_signing_in(make_client) 
 
 def test_a_form_posted_from_another_site_changes_nothing(make_client) -> None:
     client = make_client()
-    design = client.post("/designs", json=ENDLESS).json()["id"]
-    wait_iterating(client, design)
+    design = client.post("/designs", json=ENDLESS).json()["id"]  # queued or running: cancellable either way
     for headers in ({}, {"Origin": "https://elsewhere.example"}, {"Referer": "https://elsewhere.example/ui/designs"}):
         assert client.post(f"/ui/designs/{design}/cancel", headers=headers).status_code == 403
         assert client.post("/ui/submit", data={"pasted": "{}"}, headers=headers).status_code == 403
-    assert client.get(f"/designs/{design}").json()["cancel_requested"] is False
+    untouched = client.get(f"/designs/{design}").json()
+    assert untouched["cancel_requested"] is False and untouched["status"] in ("queued", "running")
     answer = client.post(f"/ui/designs/{design}/cancel", headers=SAME_ORIGIN, follow_redirects=False)
     assert answer.status_code == 303
     wait_status(client, design, "cancelled")
+
+
+def test_the_simulation_form_draws_the_apis_simulation_or_names_the_field(make_client) -> None:
+    client = make_client()
+    design = client.post("/designs", json=quick()).json()["id"]
+    wait_status(client, design, "succeeded")
+    drawn = client.post(f"/ui/designs/{design}/simulations", data={"steps": "20", "seed": "3"}, headers=SAME_ORIGIN)
+    simulated = client.post(f"/designs/{design}/simulations", json={"steps": 20, "seed": 3}).json()["error_norms"]
+    lines = re.findall(r'<polyline fill="none" stroke="[^"]+" stroke-width="2" points="([^"]+)"', drawn.text)
+    assert 'data-points="21"' in drawn.text and len(lines) == len(simulated) == 2
+    refused = client.post(f"/ui/designs/{design}/simulations", data={"steps": "-1"}, headers=SAME_ORIGIN)
+    assert 'role="alert"' in refused.text and "steps" in refused.text and "<svg" not in refused.text
 
 
 def test_the_designs_list_filters_and_pages(make_client, database: Database) -> None:
@@ -82,5 +94,8 @@ def test_the_designs_list_filters_and_pages(make_client, database: Database) -> 
     chosen = client.get("/ui/designs", params={"objective": "fastest", "status": "cancelled"})
     assert _ids(chosen.text) == [i for k, i in enumerate(ids) if k % 10 == 0][::-1]
     assert _ids(client.get("/ui/designs", params={"status": "succeeded"}).text) == []
+    # The same plant, sensors and graph: beside each other, only what differs.
+    compared = client.get(f"/ui/designs/{ids[0]}/comparison").text
+    assert re.findall(r'<th scope="row">([^<]+)</th>', compared) == ["options.objective"]
     unknown = html.unescape(client.get("/ui/designs", params={"status": "finished", "study": "x"}).text)
     assert "Status 'finished' is not one of" in unknown and "Study 'x' is not a study id" in unknown
