@@ -1,5 +1,6 @@
-"""The dashboard's routes in-process (TestClient, a SQLite file, a real worker): whose designs a page shows, the
-sign-in cookie, the refusal of forms posted from elsewhere, the filters and the paging of the designs list."""
+"""The dashboard's routes in-process (TestClient, a SQLite file, a real worker; the list also on PostgreSQL): whose
+designs a page shows, the sign-in cookie, the refusal of forms posted from elsewhere, the simulation form, the
+comparison, the filters and the paging of the designs list."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import html
 import re
 from datetime import UTC, datetime
 
+import pytest
 from service_problems import ENDLESS, quick
 from service_support import wait_status
 
@@ -74,6 +76,7 @@ def test_the_simulation_form_draws_the_apis_simulation_or_names_the_field(make_c
     assert 'role="alert"' in refused.text and "steps" in refused.text and "<svg" not in refused.text
 
 
+@pytest.mark.both_databases  # the objective filter reads the stored document's JSON, which each database does its way
 def test_the_designs_list_filters_and_pages(make_client, database: Database) -> None:
     store = DesignStore(database, Caller.of_host("testclient"))
     fastest = ProblemDocument.model_validate({**quick(), "options": {"objective": "fastest"}})
