@@ -5,12 +5,14 @@ design the caller may not see) are exactly the API's."""
 
 from __future__ import annotations
 
+import json
 from enum import StrEnum
 
 from fastapi import APIRouter, Form, Request, Response
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
 from pydantic import ValidationError
 
+from dse_engine import FieldError
 from dse_engine.model.document import errors_from_validation
 from service.api.deps import SettingsDep
 from service.api.files import GainsFormat, ImageFormat
@@ -42,9 +44,15 @@ def simulate(
     runs: str = Form("1"),
     seed: str = Form("0"),
     link_loss: str = Form(""),
+    noise: str = Form(""),
 ) -> HTMLResponse:
-    """The simulation form's answer: the error chart, or the errors beside the fields they name."""
-    given = {"steps": steps, "runs": runs, "seed": seed, **({"link_loss": link_loss} if link_loss else {})}
+    """The simulation form's answer: the error chart, or the errors (each naming its field) in its place."""
+    given: dict[str, object] = {"steps": steps, "runs": runs, "seed": seed}
+    given.update({"link_loss": link_loss} if link_loss else {})
+    try:
+        given.update({"noise": json.loads(noise)} if noise.strip() else {})
+    except json.JSONDecodeError as error:
+        return page(request, "_simulation.html", errors=[FieldError("noise", f"noise is not JSON: {error}")])
     try:
         body = SimulationRequest.model_validate(given)
         answer = api.simulate_design(design_id, body, designs, settings)

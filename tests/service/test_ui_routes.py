@@ -72,8 +72,12 @@ def test_the_simulation_form_draws_the_apis_simulation_or_names_the_field(make_c
     simulated = client.post(f"/designs/{design}/simulations", json={"steps": 20, "seed": 3}).json()["error_norms"]
     lines = re.findall(r'<polyline fill="none" stroke="[^"]+" stroke-width="2" points="([^"]+)"', drawn.text)
     assert 'data-points="21"' in drawn.text and len(lines) == len(simulated) == 2
-    refused = client.post(f"/ui/designs/{design}/simulations", data={"steps": "-1"}, headers=SAME_ORIGIN)
-    assert 'role="alert"' in refused.text and "steps" in refused.text and "<svg" not in refused.text
+    noisy = {"steps": "20", "runs": "4", "noise": '{"process": 0.01, "measurement": 0.1}'}
+    monte_carlo = client.post(f"/ui/designs/{design}/simulations", data=noisy, headers=SAME_ORIGIN).text
+    assert "RMSE over runs" in monte_carlo and 'data-points="21"' in monte_carlo
+    for wrong, field in (({"steps": "-1"}, "steps"), ({"steps": "5", "noise": "{process"}, "noise is not JSON")):
+        refused = client.post(f"/ui/designs/{design}/simulations", data=wrong, headers=SAME_ORIGIN).text
+        assert 'role="alert"' in refused and field in refused and "<svg" not in refused
 
 
 @pytest.mark.both_databases  # the objective filter reads the stored document's JSON, which each database does its way
