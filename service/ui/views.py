@@ -24,6 +24,9 @@ def number(value: float | None, digits: int = 6) -> str:
     shown = f"{value:.{digits}g}"
     if shown == "1" and value != 1:  # a rate bound of 0.9999995 is not 1
         shown = f"{value:.10g}"
+    if "e" in shown:  # 1.00203e+07 → 1.00203·10⁷
+        mantissa, exponent = shown.split("e")
+        shown = f"{mantissa}·10{str(int(exponent)).translate(charts.SUPERSCRIPTS)}"
     return shown
 
 

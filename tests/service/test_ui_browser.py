@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -94,6 +95,13 @@ def only_local(context: Any) -> Iterator[list[str]]:
     assert foreign == [], f"the dashboard asked for something from another host: {foreign}"
 
 
+def printed_number(text: str) -> float:
+    """A number as the pages print it: 0.631272, or 1.44095·10⁻⁴."""
+    mantissa, _, power = text.partition("·10")
+    exponent = power.translate(str.maketrans("⁻⁰¹²³⁴⁵⁶⁷⁸⁹", "-0123456789"))
+    return float(mantissa) * 10 ** int(exponent or 0)
+
+
 def blocker(server: Server) -> int:
     """Occupy the one worker with a design that runs until cancelled; its id."""
     design = server.client.post("/designs", json=ENDLESS).json()
@@ -125,7 +133,8 @@ def test_a_design_submitted_through_the_form_goes_live_and_its_mat_file_loads(
     verdict.wait_for(timeout=PATIENCE_MS)
     detail = wait_status(server.client, design_id, "succeeded")
     rho = detail["verification"]["spectral_radius"]
-    assert verdict.inner_text() == f"Feasible: verified gains, ρ(S) = {rho:.6g}."
+    shown = re.fullmatch(r"Feasible: verified gains, ρ\(S\) = (.+)\.", verdict.inner_text())
+    assert shown and printed_number(shown[1]) == pytest.approx(rho, rel=5e-6), "ρ(S) to 6 digits, as the API has it"
     assert page.evaluate("window.arrived") >= 3, "history rows appeared live, one by one, before the verdict"
     history = server.client.get(f"/designs/{design_id}/history").json()["iterations"]
     assert page.locator("#history tr.iteration").count() == len(history)
