@@ -16,6 +16,8 @@ from dse_engine.model.link_delays import link_delays
 from dse_engine.simulation.delayed import DelayedRecursion
 from dse_engine.simulation.draws import Draws
 from dse_engine.simulation.montecarlo import monte_carlo
+from dse_engine.studies.changes import apply_change, candidate_changes
+from dse_engine.studies.study import study
 from dse_engine.synthesis.delay_design import design_for_delays
 
 NOISE = {"process": 0.01, "measurement": 0.1}
@@ -251,3 +253,31 @@ def test_a_stochastic_simulation_with_late_messages_estimates_the_delayed_mse():
     with pytest.raises(ProblemError) as caught:
         simulate_stochastic(problem, gains, 10, StochasticOptions(link_delay=1, link_loss=0.1))
     assert [error.field for error in caught.value.errors] == ["link_delay"]
+
+
+def test_a_study_of_late_edges_ranks_which_edge_on_time_helps_most():
+    """punctual_edge tries each late edge on time; every candidate is designed for its own delays and its MSE
+    re-checks from its gains, and the candidates' floors are the floors with their delays."""
+    problem, _ = _ring(6)
+    late = {"1->2": 2, "2->3": 2, "4->1": 1}
+    problem = problem.with_options(problem.options.model_copy(update={"link_delay": late}))
+    changes = candidate_changes(problem, ["punctual_edge"])
+    assert [(c.source, c.target) for c in changes] == [("1", "2"), ("2", "3"), ("4", "1")]
+    document = study(problem, ["punctual-edge"], "min_variance")
+    assert {(r.change.source, r.change.target) for r in document.results} == {(c.source, c.target) for c in changes}
+    base_floor = sum(information_floor_mse(problem, link_delay=problem.link_delays).values())
+    assert document.base.floors.information_floor == pytest.approx(base_floor, rel=1e-12)
+    for result in document.results:
+        candidate = apply_change(problem, result.change)
+        edge = problem.edges.index(
+            (problem.node_ids.index(result.change.source), problem.node_ids.index(result.change.target))
+        )
+        assert candidate.link_delays == tuple(0 if k == edge else d for k, d in enumerate(problem.link_delays))
+        gains = Gains.from_document(result.result["gains"], candidate)
+        assert result.mse == pytest.approx(
+            sum(delay_figures(candidate, gains, candidate.link_delays).node_mse), rel=1e-9
+        )
+        assert result.floors.information_floor <= base_floor * (1 + 1e-12)
+    mses = [r.mse for r in document.results]
+    assert mses == sorted(mses)
+    assert document.best is not None and "deliver on time" in document.summary

@@ -2,10 +2,11 @@
 
 A change is what a study tries (:mod:`dse_engine.studies.study`). Its JSON form::
 
-    {"kind": "add_edge" | "remove_edge", "source": "2", "target": "4"}
+    {"kind": "add_edge" | "remove_edge" | "punctual_edge", "source": "2", "target": "4"}
     {"kind": "add_sensor" | "remove_sensor", "node": "4", "row": [0, 1, 0, 0, 0]}
 
-Node ids are the problem's own (strings); ``row`` is one row of C_i, length n. A kind
+Node ids are the problem's own (strings); ``row`` is one row of C_i, length n. ``punctual_edge`` makes a late
+edge (options.link_delay) deliver on time, everything else kept: which edge is worth making faster. A kind
 may be spelled with hyphens too (``add-edge``, as the command line takes it), in a kind
 name or a change's ``kind``; :func:`canonical` turns it into the form above.
 :func:`candidate_changes` turns a request — kind names, each meaning every candidate
@@ -26,13 +27,13 @@ from dse_engine.model.limits import ProblemLimits
 from dse_engine.model.noise import NoiseSpec
 from dse_engine.model.problem import Problem
 
-CHANGE_KINDS = ("add_edge", "add_sensor", "remove_edge", "remove_sensor")
+CHANGE_KINDS = ("add_edge", "add_sensor", "remove_edge", "remove_sensor", "punctual_edge")
 ROW_TOLERANCE = 1e-9  # relative: a row equal to an existing one, or in the span of C_i
 
 
 class EdgeChange(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-    kind: Literal["add_edge", "remove_edge"]
+    kind: Literal["add_edge", "remove_edge", "punctual_edge"]
     source: str = Field(description="Node whose estimate is sent.")
     target: str = Field(description="Node that receives it.")
 
@@ -92,6 +93,10 @@ def _all_of_kind(problem: Problem, kind: str) -> list[EdgeChange | SensorChange]
         ]
     if kind == "remove_edge":
         return [EdgeChange(kind=kind, source=ids[s], target=ids[t]) for s, t in problem.edges]
+    if kind == "punctual_edge":
+        late = problem.link_delays or (0,) * len(problem.edges)
+        pairs = [pair for pair, d in zip(problem.edges, late, strict=True) if d]
+        return [EdgeChange(kind=kind, source=ids[s], target=ids[t]) for s, t in pairs]
     if kind == "add_sensor":
         unit = np.eye(n)
         return [
@@ -123,8 +128,10 @@ def _check(problem: Problem, change: EdgeChange | SensorChange, path: str) -> li
         present = pair in set(problem.edges)
         if change.kind == "add_edge" and present:
             return [FieldError(path, f"{path}: edge {arrow} is already in the graph")]
-        if change.kind == "remove_edge" and not present:
+        if change.kind in ("remove_edge", "punctual_edge") and not present:
             return [FieldError(path, f"{path}: edge {arrow} is not in the graph")]
+        if change.kind == "punctual_edge" and not _delay(problem, pair):
+            return [FieldError(path, f"{path}: edge {arrow} is not late (options.link_delay gives it 0 steps)")]
         return []
     if change.node not in index:
         return [FieldError(f"{path}.node", f"{path}.node '{change.node}' is not a node")]
@@ -145,13 +152,26 @@ def _check(problem: Problem, change: EdgeChange | SensorChange, path: str) -> li
     return []
 
 
+def _delay(problem: Problem, pair: tuple[int, int]) -> int:
+    """The steps edge ``pair`` (source, target indices) delivers late."""
+    late = problem.link_delays
+    return 0 if late is None else late[problem.edges.index(pair)]
+
+
+def _without_edge_key(value: Any, key: str) -> Any:
+    """A per-edge option ({'<source>-><target>': value}) without ``key``; any other form as it is."""
+    if isinstance(value, dict) and key in value:
+        return {k: v for k, v in value.items() if k != key}
+    return value
+
+
 def candidate_changes(problem: Problem, request: ChangeRequest) -> list[EdgeChange | SensorChange]:
     """The changes a request names, validated against ``problem``, in request order.
 
     Each entry is a kind name (every candidate of that kind: every absent ordered pair
     for add_edge, every unit row e_kᵀ a node does not yet measure for add_sensor, every
-    edge or sensor row for the removals) or one explicit change; a kind may be spelled
-    with hyphens (:func:`canonical`). Repeats are dropped.
+    edge or sensor row for the removals, every late edge for punctual_edge) or one explicit
+    change; a kind may be spelled with hyphens (:func:`canonical`). Repeats are dropped.
 
     Raises
     ------
@@ -226,7 +246,7 @@ def _noise_after(spec: NoiseSpec | None, problem: Problem, node: int, change: Se
 
 def apply_change(problem: Problem, change: EdgeChange | SensorChange, limits: ProblemLimits | None = None) -> Problem:
     """The problem with ``change`` made; options are kept (a noise matrix follows the rows, a removed edge's
-    link_loss goes with it).
+    link_loss and link_delay go with it, a punctual edge's delay becomes 0).
 
     ``change`` must come from :func:`candidate_changes` for this problem.
     """
@@ -236,12 +256,15 @@ def apply_change(problem: Problem, change: EdgeChange | SensorChange, limits: Pr
     options = problem.options
     if isinstance(change, EdgeChange):
         pair = (change.source, change.target)
-        edges = [*edges, pair] if change.kind == "add_edge" else [edge for edge in edges if edge != pair]
-        loss = options.link_loss
-        if change.kind == "remove_edge" and isinstance(loss, dict) and f"{pair[0]}->{pair[1]}" in loss:
-            # a removed edge's loss goes with it (an added edge, not listed, loses nothing)
-            kept = {key: p for key, p in loss.items() if key != f"{pair[0]}->{pair[1]}"}
-            options = options.model_copy(update={"link_loss": kept})
+        key = f"{pair[0]}->{pair[1]}"
+        if change.kind == "punctual_edge":
+            late = dict(zip((f"{ids[s]}->{ids[t]}" for s, t in problem.edges), problem.link_delays, strict=True))
+            options = options.model_copy(update={"link_delay": {**late, key: 0}})
+        else:
+            edges = [*edges, pair] if change.kind == "add_edge" else [edge for edge in edges if edge != pair]
+        if change.kind == "remove_edge":  # a removed edge's loss and delay go with it (an added edge has the default)
+            loss, delay = _without_edge_key(options.link_loss, key), _without_edge_key(options.link_delay, key)
+            options = options.model_copy(update={"link_loss": loss, "link_delay": delay})
     else:
         node = ids.index(change.node)
         row = np.array(change.row, dtype=np.float64)

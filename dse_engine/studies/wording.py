@@ -34,8 +34,14 @@ def _adds(change: Any) -> bool:
     return str(_get(change, "kind")).startswith("add")
 
 
+def _punctual(change: Any) -> bool:
+    return _get(change, "kind") == "punctual_edge"
+
+
 def describe(change: Any) -> str:
-    """The change in words: 'adding edge 2→4', 'adding a sensor of x_2 at node 4'."""
+    """The change in words: 'adding edge 2→4', 'adding a sensor of x_2 at node 4', 'making edge 2→4 punctual'."""
+    if _punctual(change):
+        return f"making edge {_get(change, 'source')}→{_get(change, 'target')} deliver on time"
     verb = "adding" if _adds(change) else "removing"
     if _is_edge(change):
         return f"{verb} edge {_get(change, 'source')}→{_get(change, 'target')}"
@@ -46,7 +52,10 @@ def describe(change: Any) -> str:
 
 
 def label(change: Any) -> str:
-    """A short name for charts, with its verb: 'add 2→4', 'remove 2→4', 'add x_2 at 4', 'remove x_2 at 4'."""
+    """A short name for charts, with its verb: 'add 2→4', 'remove 2→4', 'add x_2 at 4', 'remove x_2 at 4',
+    'on time 2→4'."""
+    if _punctual(change):
+        return f"on time {_get(change, 'source')}→{_get(change, 'target')}"
     verb = "add" if _adds(change) else "remove"
     if _is_edge(change):
         return f"{verb} {_get(change, 'source')}→{_get(change, 'target')}"
