@@ -59,6 +59,22 @@ def random_problem(
     )
 
 
+def unstable_ring_problem(
+    seed: int, nodes: int = 3, states: int = 2, unstable: float = 1.6, options: DesignOptions | None = None
+) -> Problem:
+    """A ring (plus a chord 2 → 4 from 4 nodes) watching a plant with one unstable eigenvalue ±``unstable`` (the
+    others in (−0.9, 0.9)) in a random orthonormal basis, node i measuring basis coordinate i mod ``states``."""
+    rng = np.random.default_rng(seed)
+    A = np.diag(rng.uniform(-0.9, 0.9, states))
+    A[0, 0] = unstable * rng.choice([-1.0, 1.0])
+    basis, _ = np.linalg.qr(rng.standard_normal((states, states)))
+    A = basis @ A @ basis.T
+    C = [basis[:, [i % states]].T for i in range(nodes)]
+    ids = [str(i + 1) for i in range(nodes)]
+    edges = [(ids[i], ids[(i + 1) % nodes]) for i in range(nodes)] + ([(ids[1], ids[3])] if nodes > 3 else [])
+    return Problem.build(A, C, edges, node_ids=ids, options=options)
+
+
 def lossy_ring_problem(nodes: int, seed: int = 3, radius: float = 1.5) -> Problem:
     """An unstable 3-state plant (ρ(A) = ``radius``) on a bidirectional ring, node i measuring coordinate i mod 3:
     its default design tolerates only 15–20 % loss per edge (benchmarks/lossy_design_benchmark.py)."""

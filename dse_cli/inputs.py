@@ -131,7 +131,10 @@ NOISE_HELP = (
     "process and measurement variances σ² (each σ²I), e.g. 0.01,0.1, or the noise as JSON:"
     ' \'{"process": 0.01, "measurement": {"1": 0.1}}\''
 )
-LOSS_HELP = 'loss probability per message: 0.01, or JSON {"1->2": 0.05}'
+LOSS_HELP = (
+    'loss probability per message: 0.01, JSON {"1->2": 0.05}, or bursty loss'
+    ' {"model": "gilbert_elliott", "p_fail": 0.03, "p_recover": 0.3}'
+)
 
 
 def add_monte_carlo_flags(command: argparse.ArgumentParser) -> None:

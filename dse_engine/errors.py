@@ -59,12 +59,23 @@ class PlotError(DseError):
     """What was asked to be drawn cannot be (an empty history, a size out of range)."""
 
 
+# The tags of a link_loss's forms (dse_engine.model.options.LinkLossSpec): left out of a field's path, which names
+# link_loss's fields as its own errors do: link_loss.p_fail, link_loss['1->2'].p_fail.
+_LOSS_FORMS = ("probability", "gilbert_elliott", "per_edge")
+
+
 def field_path(location: Sequence[str | int]) -> str:
-    """Render a pydantic error location as ``nodes[3].C[0][1]``."""
-    path = ""
+    """Render a pydantic error location as ``nodes[3].C[0][1]`` (``options.link_loss['1->2'].p_fail``)."""
+    path, in_loss, edge_key = "", False, False
     for part in location:
+        if in_loss and part in _LOSS_FORMS:
+            edge_key = part == "per_edge"
+            continue
         if isinstance(part, int):
             path += f"[{part}]"
+        elif edge_key:
+            path += f"['{part}']"
         else:
             path += f".{part}" if path else str(part)
+        in_loss, edge_key = part == "link_loss" or (edge_key and not isinstance(part, int)), False
     return path or "body"

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -14,18 +17,13 @@ from dse_engine.checks.second_moment import SecondMoment, second_moment_map
 from dse_engine.examples import paper_problem
 from dse_engine.model.options import DesignOptions
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from problems import unstable_ring_problem
+
 
 def random_ring(seed: int, nodes: int = 3, states: int = 2, unstable: float = 1.6) -> tuple[Problem, Gains]:
     """A ring (plus a chord from 4 nodes) where node i sees state i mod n; gains from a design, else random."""
-    rng = np.random.default_rng(seed)
-    A = np.diag(rng.uniform(-0.9, 0.9, states))
-    A[0, 0] = unstable * rng.choice([-1.0, 1.0])
-    basis, _ = np.linalg.qr(rng.standard_normal((states, states)))
-    A = basis @ A @ basis.T
-    C = [basis[:, [i % states]].T for i in range(nodes)]
-    ids = [str(i + 1) for i in range(nodes)]
-    edges = [(ids[i], ids[(i + 1) % nodes]) for i in range(nodes)] + ([(ids[1], ids[3])] if nodes > 3 else [])
-    problem = Problem.build(A, C, edges, node_ids=ids)
+    problem = unstable_ring_problem(seed, nodes, states, unstable)
     return problem, design(problem).numeric_gains(problem)
 
 

@@ -12,6 +12,7 @@ from dse_cli.output import EXIT_OK, write_json
 
 def run(args: argparse.Namespace) -> int:
     from dse_engine import StochasticOptions, load_problem, simulate, simulate_stochastic
+    from dse_engine.model.options import loses_messages
     from dse_engine.simulation.noisy_trajectories import stochastic_trajectories
 
     problem = load_problem(args.problem)
@@ -22,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
         "inputs": json.loads(args.input) if args.input else None,
     }
     options = validated_options(StochasticOptions, stochastic_values(args))
-    lossy = options.link_loss if isinstance(options.link_loss, float | int) else any(options.link_loss.values())
+    lossy = loses_messages(options.link_loss)
     if options.noise is None and problem.noise is None and not lossy and options.runs == 1:
         simulation = simulate(problem, gains, args.steps, seed=args.seed, trajectories=args.trajectories, **given)
         note, document = simulation.precision_note, simulation.to_dict()

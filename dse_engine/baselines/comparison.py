@@ -192,7 +192,7 @@ def _design(problem: Problem, gains: Gains, setup: Setup, x0: Matrix) -> Estimat
     result = _linear(design_system(problem, gains), setup, x0, problem.node_ids, exact)
     # the exact mean-square test up to the size of a simulation's: ρ(T_p) at the request's loss
     exact_test = np.any(setup.loss > 0) and problem.stacked_states <= EXACT_LOSSY_STATES
-    radius = evaluation.mean_square(setup.loss).value if exact_test else None
+    radius = evaluation.loss_radius(setup.chains)[0] if exact_test else None
     if result.status == "ok" and radius is not None and not radius < 1:
         message = "not mean-square stable with these loss probabilities: steady_state_mse is not a stationary value"
         result = result.model_copy(update={"message": message})

@@ -31,9 +31,11 @@ import numpy as np
 from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 from scipy.optimize import brentq
 
+from dse_engine.checks.markov_loss import MarkovLoss
 from dse_engine.checks.second_moment import Radius, SecondMoment, noise_input
 from dse_engine.checks.stein import solve_stein
 from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
+from dse_engine.model.loss_model import EdgeChains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
@@ -143,6 +145,7 @@ class Evaluation:
         self._radii: dict[bytes, Radius] = {}
         self._lossy: dict[tuple[bytes, Noise | None], tuple[Matrix | None, str | None]] = {}
         self._margins: dict[float, Margin] = {}
+        self._markov: dict[int, tuple[EdgeChains, MarkovLoss]] = {}
 
     @cached_property
     def S(self) -> Matrix:
@@ -211,12 +214,40 @@ class Evaluation:
 
     @property
     def mean_square_radius(self) -> float | None:
-        """ρ(T_p) at options.link_loss, exact (from the gains alone); None if it did not converge."""
-        return self.mean_square().value
+        """At options.link_loss, exact (from the gains alone): ρ(T_p), or with bursty loss ρ of the Markov jump
+        system's second-moment map (:meth:`markov`); mean-square stable iff below 1. None if it did not converge
+        (or, bursty, the Markov analysis is beyond its size: :meth:`loss_radius` says why)."""
+        return self.loss_radius()[0]
 
-    def lossy_mse(self, loss: Matrix | None = None, noise: Noise | None = None) -> tuple[Matrix | None, str | None]:
-        """E‖x − x̂_i‖² per node in steady state with loss probabilities ``loss`` (zero without noise), and None;
-        or None and why not (UNCONVERGED_RADIUS, NOT_MEAN_SQUARE_STABLE or UNCONVERGED_MOMENT)."""
+    def markov(self, chains: EdgeChains | None = None) -> MarkovLoss:
+        """The Markov jump error system under ``chains`` (options.link_loss's by default)."""
+        chains = self.problem.link_chains if chains is None else chains
+        if id(chains) not in self._markov:  # the chains are kept with it, so the id stays theirs
+            self._markov[id(chains)] = (chains, MarkovLoss(self.moment, chains))
+        return self._markov[id(chains)][1]
+
+    def loss_radius(self, chains: EdgeChains | None = None) -> tuple[float | None, str | None]:
+        """The exact mean-square spectral radius under ``chains`` (options.link_loss's by default): the Markov
+        one when some lossy edge has memory, else ρ(T_p) at the chains' loss probabilities; or None and why."""
+        chains = self.problem.link_chains if chains is None else chains
+        if chains.has_memory:
+            radius = self.markov(chains).radius()
+            return radius.value, radius.reason
+        value = self.mean_square(chains.mean_loss).value
+        return value, None if value is not None else UNCONVERGED_RADIUS
+
+    def lossy_mse(
+        self, loss: Matrix | EdgeChains | None = None, noise: Noise | None = None
+    ) -> tuple[Matrix | None, str | None]:
+        """E‖x − x̂_i‖² per node in steady state with loss ``loss`` (loss probabilities, or chains; None:
+        options.link_loss) (zero without noise), and None; or None and why not (UNCONVERGED_RADIUS,
+        NOT_MEAN_SQUARE_STABLE, UNCONVERGED_MOMENT, or the Markov analysis's reason)."""
+        if loss is None and self.problem.link_chains is not None:
+            loss = self.problem.link_chains
+        if isinstance(loss, EdgeChains):
+            if loss.has_memory:
+                return self._markov_mse(loss, noise)
+            loss = loss.mean_loss
         loss = self._loss(loss)
         noise = self.problem.noise if noise is None else noise
         key = (loss.tobytes(), noise)
@@ -242,6 +273,18 @@ class Evaluation:
             if sigma is None:
                 return None, UNCONVERGED_MOMENT
         return block_traces(self.problem, sigma), None
+
+    def _markov_mse(self, chains: EdgeChains, noise: Noise | None) -> tuple[Matrix | None, str | None]:
+        noise = self.problem.noise if noise is None else noise
+        radius = self.markov(chains).radius()
+        if radius.value is not None and radius.value < 1 and noise is None:
+            return np.zeros(self.problem.n_nodes), None
+        if radius.value is not None and not radius.value < 1:
+            return None, NOT_MEAN_SQUARE_STABLE
+        if radius.value is None:
+            return None, radius.reason
+        sigma, reason = self.markov(chains).covariance(noise_input(self.problem, self.gains, noise))
+        return (None, reason) if sigma is None else (block_traces(self.problem, sigma), None)
 
     @cached_property
     def loss_bound(self) -> float:

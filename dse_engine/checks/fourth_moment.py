@@ -27,6 +27,12 @@ E|z⁺|⁴ ≥ q_i |μ|⁴ E|z|⁴ (Jensen over the zero-mean noise; every other
 term), so ρ(T₄) ≥ q_i ρ(A + L_iC_i)⁴, and E‖e‖⁴ is unbounded when that reaches 1. On the paper's G_b
 (λ = 10 unseen at node 1, one in-edge) this happens from p = 10⁻⁴: at 0.1 % loss the design is
 mean-square stable (its loss margin is about 1 %) but its fourth moment is not bounded.
+
+Bursty loss (Gilbert–Elliott chains): e⊗e is itself a Markov jump system, (e⊗e)⁺ = (A_θ⊗A_θ)(e⊗e) plus
+terms in e and the noise, so E‖e‖⁴ is bounded iff the mode-conditioned second-moment map of the modes
+A_θ⊗A_θ (on Sym², every lossy edge a mode axis; :class:`~dse_engine.checks.markov_loss.JumpSecondMoment`) has
+ρ < 1, exact up to N·n_x = MAX_STATES and 2^E·(N·n_x)⁴ ≤ MAX_MODE_ENTRIES. The necessary condition holds with
+q_i = Π_k (1 − b_k), the probability that node i's in-edges, all bad now, are all bad in the next step.
 """
 
 from __future__ import annotations
@@ -36,9 +42,11 @@ from itertools import combinations, combinations_with_replacement
 
 import numpy as np
 
-from dse_engine.checks.second_moment import loss_operators
+from dse_engine.checks.markov_loss import MAX_MODE_ENTRIES, JumpSecondMoment, MarkovLoss
+from dse_engine.checks.second_moment import SecondMoment, loss_operators
 from dse_engine.checks.verification import spectral_radius
-from dse_engine.model.gains import Gains
+from dse_engine.model.gains import Gains, error_matrix
+from dse_engine.model.loss_model import EdgeChains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
 
@@ -108,34 +116,64 @@ def _place(factors: list[tuple[np.ndarray, tuple[int, ...]]]) -> np.ndarray:
     return np.einsum(",".join(inputs) + "->" + _IN + _OUT, *(array for array, _ in factors))
 
 
-def fourth_moment(problem: Problem, gains: Gains, loss: Matrix) -> FourthMoment:
-    """Whether E‖e‖⁴ stays bounded with these loss probabilities (assuming mean-square stability).
+def fourth_moment(problem: Problem, gains: Gains, loss: Matrix | EdgeChains) -> FourthMoment:
+    """Whether E‖e‖⁴ stays bounded with these loss probabilities, or these loss chains (assuming mean-square
+    stability).
 
     Exact up to N·n_x = MAX_STATES; beyond, only the necessary condition is checked, and a pass
     leaves the answer undecided.
     """
-    loss = np.asarray(loss, dtype=float)
-    bound, node = necessary_bound(problem, gains, loss)
+    chains = loss if isinstance(loss, EdgeChains) else EdgeChains.independent(loss)
+    bursty = chains.has_memory
+    bound, node = necessary_bound(problem, gains, chains.stays_lost())
     if node is not None and bound >= 1:
+        how = "keeps losing all its messages, once lost, with probability" if bursty else "loses all its messages"
         return FourthMoment(
             False,
-            f"E‖e‖⁴ is unbounded: node '{problem.node_ids[node]}' loses all its messages with probability"
-            f" q = {_product(problem, loss, node):.3g}, and q·ρ(A + L_iC_i)⁴ = {bound:.3g} ≥ 1",
+            f"E‖e‖⁴ is unbounded: node '{problem.node_ids[node]}' {how}"
+            f" q = {_product(problem, chains.stays_lost(), node):.3g}, and q·ρ(A + L_iC_i)⁴ = {bound:.3g} ≥ 1",
         )
     d = problem.stacked_states
     if d > MAX_STATES:
         return FourthMoment(None, f"N·n_x = {d} exceeds {MAX_STATES}, the size of the exact fourth-moment test")
-    if _stable(symmetric_part(fourth_moment_map(problem, gains, loss), d), d * (d + 1) // 2):
+    if bursty:
+        return _markov_fourth_moment(problem, gains, chains)
+    if _stable(symmetric_part(fourth_moment_map(problem, gains, chains.mean_loss), d), d * (d + 1) // 2):
         return FourthMoment(True)
     return FourthMoment(False, "E‖e‖⁴ is unbounded: the fourth-moment map has spectral radius ≥ 1")
+
+
+def _markov_fourth_moment(problem: Problem, gains: Gains, chains: EdgeChains) -> FourthMoment:
+    """The exact test under bursty loss: ρ of the jump system of the modes A_θ⊗A_θ on Sym² (module docstring)."""
+    d, lossy = problem.stacked_states, int(chains.lossy.sum())
+    if 2**lossy * d**4 > MAX_MODE_ENTRIES:
+        return FourthMoment(
+            None, f"2^{lossy} loss modes of (N·n_x)⁴ = {d**4} numbers exceed the exact fourth-moment test"
+        )
+    modes = MarkovLoss(SecondMoment(problem, error_matrix(problem, gains)), chains, every_edge=True)
+    basis = _symmetric_basis(d)
+    lifted = np.stack([basis.T @ np.kron(A, A) @ basis for A in modes.system.means])
+    system = JumpSecondMoment(lifted, modes.system.transitions, chains.stationary()[modes.mode_edges])
+    radius = system.radius().value
+    if radius is None:
+        return FourthMoment(None, "the spectral radius of the fourth-moment map did not converge")
+    if radius < 1:
+        return FourthMoment(True)
+    return FourthMoment(False, f"E‖e‖⁴ is unbounded: the Markov fourth-moment map has spectral radius {radius:.3g} ≥ 1")
+
+
+def _symmetric_basis(d: int) -> Matrix:
+    """U: an orthonormal basis of Sym² ⊂ ℝ^{d²}, (d², d(d + 1)/2)."""
+    U = np.zeros((d * d, d * (d + 1) // 2))
+    for column, (i, j) in enumerate(combinations_with_replacement(range(d), 2)):
+        U[i * d + j, column] = U[j * d + i, column] = 1.0 if i == j else np.sqrt(0.5)
+    return U
 
 
 def symmetric_part(T: Matrix, d: int) -> Matrix:
     """T₄ on the fourth moments only: (U⊗U)ᵀ T (U⊗U), U the orthonormal basis of Sym² ⊂ ℝ^{d²}."""
     m = d * (d + 1) // 2
-    U = np.zeros((d * d, m))
-    for column, (i, j) in enumerate(combinations_with_replacement(range(d), 2)):
-        U[i * d + j, column] = U[j * d + i, column] = 1.0 if i == j else np.sqrt(0.5)
+    U = _symmetric_basis(d)
     tensor = T.reshape(d * d, d * d, d * d, d * d)
     return np.einsum("ra,sb,rstu,tc,ue->abce", U, U, tensor, U, U, optimize=True).reshape(m * m, m * m)
 

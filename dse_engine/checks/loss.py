@@ -33,6 +33,12 @@ gives a bound for these gains, min_i ρ(A + L_iC_i)^(−2/|N_i|) ≤ loss_floor,
 the margin search starts (the bound itself is unstable). On the paper's G_b the
 mode λ = 10 is seen by one node only, so loss_floor = 10⁻² for every design.
 
+Bursty loss (Gilbert–Elliott chains, :mod:`dse_engine.model.loss_model`): the same argument with the
+moment conditioned on "all of node i's in-edges bad now" (a Markov jump system, :mod:`dse_engine.checks.markov_loss`):
+they stay bad together in the next step with probability q_i = Π_k (1 − b_k), and then z⁺ = λz plus noise, so
+mean-square stability needs q_i |λ|² < 1 (for independent loss 1 − b_k = p_k, the bound above). Bursts make it
+stricter at the same mean loss: on G_b, 1 − b < 10⁻² is needed at node 1, whatever a.
+
 At options.link_loss (one probability per edge, :attr:`Problem.link_loss`) a design's
 claims are re-checked here from its gains and Q, never taken from the solver: the
 exact ρ(T_p) (:attr:`Evaluation.mean_square_radius`, which decides the outcome through
@@ -88,7 +94,9 @@ class FloorCrossing:
     node: str
     mode: complex
     degree: int
-    all_lost: float  # the product of the node's in-edges' loss probabilities
+    # the probability that all the node's in-messages, lost now, are lost in the next step too: the product of
+    # its in-edges' loss probabilities (independent loss) or of their 1 − p_recover (Gilbert–Elliott)
+    all_lost: float
 
     @property
     def growth(self) -> float:
@@ -99,14 +107,15 @@ def floor_crossing(problem: Problem) -> FloorCrossing | None:
     """The node and mode at which options.link_loss is at or above the loss floor (per edge: the probability that
     all of a node's in-messages are lost, times |λ|², is ≥ 1), the largest such growth; None when there is none
     (or no message is lost). At a uniform loss p it is not None exactly when p ≥ :func:`loss_floor`."""
-    loss = problem.link_loss
-    if loss is None:
+    chains = problem.link_chains
+    if chains is None:
         return None
+    stays = chains.stays_lost()
     worst: FloorCrossing | None = None
     tolerance = problem.options.detectability_tolerance
     for i, C in enumerate(problem.C):
         incoming = [k for k, (_, target) in enumerate(problem.edges) if target == i]
-        all_lost = float(np.prod(loss[incoming])) if incoming else 0.0
+        all_lost = float(np.prod(stays[incoming])) if incoming else 0.0
         if not all_lost > 0:
             continue
         for mode in undetectable_modes(problem.A, C, tolerance):
@@ -130,11 +139,12 @@ def mean_square_refusal(problem: Problem, gains: GainsLike | Evaluation) -> str 
     or when the problem loses no message. ``gains`` may be their Evaluation, which keeps ρ(T_p)."""
     if not problem.loses_messages:
         return None
-    radius = evaluate(problem, gains).mean_square_radius
+    radius, reason = evaluate(problem, gains).loss_radius()
     if radius is None:
-        return "the spectral radius of their second-moment map did not converge, so mean-square stability is unproven"
+        return f"{reason}, so mean-square stability under options.link_loss is unproven"
     if not radius < 1:
-        return f"they are not mean-square stable at options.link_loss: ρ(T_p) = {radius:.6g} ≥ 1"
+        name = "of the Markov second-moment map" if problem.bursty_loss else "ρ(T_p)"
+        return f"they are not mean-square stable at options.link_loss: {name} = {radius:.6g} ≥ 1"
     return None
 
 
@@ -227,10 +237,20 @@ def loss_figures(problem: Problem, gains: GainsLike | Evaluation) -> dict:
             notes.append(margin.note)
     if loss is not None:  # one ρ(T_p) and one stationary solve: at every size, unlike the margin
         figures["mean_square_spectral_radius"] = evaluation.mean_square_radius
-        if figures["mean_square_spectral_radius"] is None:
+        if figures["mean_square_spectral_radius"] is None and not problem.bursty_loss:
             notes.append(
                 "the spectral radius of the second-moment map did not converge; mean_square_spectral_radius is null"
             )
+        figures["loss_model"] = "gilbert_elliott" if problem.bursty_loss else "independent"
+        if problem.bursty_loss:
+            markov = evaluation.markov()
+            notes.append(
+                "mean_square_spectral_radius and lossy_steady_state_mse are for the Gilbert–Elliott model of"
+                f" options.link_loss, exact (a Markov jump system of {markov.modes} loss modes); loss_margin and"
+                " loss_floor are for independent loss"
+            )
+            if figures["mean_square_spectral_radius"] is None:
+                notes.append(str(markov.radius().reason))
         if problem.noise is not None:
             mse, reason = evaluation.lossy_mse()
             if mse is not None:

@@ -123,7 +123,13 @@ def certificate(
             " so mse_bound is null; steady_state_mse is the exact MSE"
         )
     lossy: dict = {}
-    if problem.link_loss is not None:
+    if problem.bursty_loss:
+        notes.append(
+            "the design's Q bounds independent loss only, not the bursty options.link_loss, so mean_square_rate and"
+            " lossy_mse_bound are null; the exact Markov test proves mean-square stability"
+            " (performance.mean_square_spectral_radius)"
+        )
+    elif problem.link_loss is not None:
         lossy = _lossy_certificate(problem, evaluation, Q, notes)
     return Certificate(lyapunov=lyapunov, rate_bound=rate, mse_bound=bound, **lossy), notes
 

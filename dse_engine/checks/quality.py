@@ -103,4 +103,13 @@ class Performance(BaseModel):
             " without that option."
         ),
     )
+    loss_model: Literal["independent", "gilbert_elliott"] | None = Field(
+        None,
+        description=(
+            "With options.link_loss: the loss model mean_square_spectral_radius and lossy_steady_state_mse are"
+            " for. gilbert_elliott: some edge's loss has memory, and both are those of the Markov jump error system"
+            " (exact; dse_engine.checks.markov_loss), ρ its second-moment map's spectral radius. Null without"
+            " link_loss."
+        ),
+    )
     loss_note: str | None = Field(None, description="Why a loss figure is null, or how to read loss_margin.")

@@ -190,7 +190,7 @@ class SecondMoment:
         """
         d = self.size
         mean = self.operator_mean(loss)
-        symmetric = _Symmetric(d)
+        symmetric = Symmetric(d)
         start = np.eye(d).ravel() if start is None else start
         if symmetric.dimension <= 36:  # ARPACK needs k < dimension − 1 and a few more; tiny maps are formed
             return self._formed(symmetric, loss, mean)
@@ -226,7 +226,7 @@ class SecondMoment:
         vector = vector.real if np.linalg.norm(vector.real) >= np.linalg.norm(vector.imag) else vector.imag
         return Radius(float(np.abs(values[top])), symmetric.unpack(vector).ravel())
 
-    def _formed(self, symmetric: _Symmetric, loss: Matrix, mean: Matrix) -> Radius:
+    def _formed(self, symmetric: Symmetric, loss: Matrix, mean: Matrix) -> Radius:
         """ρ(T) from the eigenvalues of T formed on the symmetric matrices, one application per basis matrix."""
         T = np.column_stack(
             [symmetric.pack(self.apply(symmetric.unpack(e), loss, mean)) for e in np.eye(symmetric.dimension)]
@@ -306,7 +306,7 @@ class _Stein:
         return (Z + Z.T) / 2
 
 
-class _Symmetric:
+class Symmetric:
     """The symmetric d × d matrices as vectors of length d(d + 1)/2, isometrically (off-diagonal entries ×√2)."""
 
     def __init__(self, d: int):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictBool, Tag
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictBool, Tag, model_validator
 from pydantic_core import PydanticCustomError
 
 
@@ -57,6 +57,89 @@ class NoiseSpec(BaseModel):
             " (σ²I); one number applies to every node. Nodes not listed measure without noise."
         ),
     )
+
+
+class GilbertElliottSpec(BaseModel):
+    """Bursty loss on an edge (dse_engine.model.loss_model): a two-state Markov chain, the message lost while
+    the chain is bad. Given as its rates (p_fail, p_recover) or as its means (mean_loss, mean_burst)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    model: Literal["gilbert_elliott"] = Field(description="The loss model: gilbert_elliott.")
+    p_fail: Number | None = Field(None, ge=0, le=1, description="a: the probability of going good → bad in a step.")
+    p_recover: Number | None = Field(
+        None, gt=0, le=1, description="b: the probability of going bad → good in a step (mean burst 1/b)."
+    )
+    mean_loss: Number | None = Field(
+        None, ge=0, lt=1, description="a/(a + b): the fraction of messages lost in the long run."
+    )
+    mean_burst: Number | None = Field(None, ge=1, description="1/b: the mean number of consecutive losses.")
+
+    @model_validator(mode="after")
+    def _one_form(self) -> GilbertElliottSpec:
+        rates = (self.p_fail is not None, self.p_recover is not None)
+        means = (self.mean_loss is not None, self.mean_burst is not None)
+        if any(rates) and any(means):
+            raise PydanticCustomError(
+                "loss_model_form", "give p_fail and p_recover, or mean_loss and mean_burst, not both forms"
+            )
+        if not (all(rates) or all(means)):
+            missing = [
+                name
+                for name, given in zip(("p_fail", "p_recover", "mean_loss", "mean_burst"), rates + means, strict=True)
+                if not given
+            ]
+            wanted = missing[:1] if sum(rates + means) == 1 else ["p_fail and p_recover (or mean_loss and mean_burst)"]
+            raise PydanticCustomError("missing", "{fields} missing", {"fields": " and ".join(wanted)})
+        if all(means) and self.mean_loss / (self.mean_burst * (1 - self.mean_loss)) > 1:
+            m, burst = self.mean_loss, self.mean_burst
+            raise PydanticCustomError(
+                "loss_model_means",
+                f"mean_loss {m:g} with mean_burst {burst:g} needs p_fail = m/(L(1 − m)) = {m / (burst * (1 - m)):.6g}"
+                f" > 1: at that mean loss the mean burst must be at least m/(1 − m) = {m / (1 - m):.6g}",
+            )
+        return self
+
+
+def _edge_loss_form(value: Any) -> str:
+    return "gilbert_elliott" if isinstance(value, dict | GilbertElliottSpec) else "probability"
+
+
+def _link_loss_form(value: Any) -> str:
+    if isinstance(value, dict) and "model" not in value:
+        return "per_edge"
+    return _edge_loss_form(value)
+
+
+# One edge's loss: a probability p (independent loss) or a chain; a link_loss is one for every edge, or per edge.
+EdgeLossSpec = Annotated[
+    Annotated[Number, Tag("probability")] | Annotated[GilbertElliottSpec, Tag("gilbert_elliott")],
+    Discriminator(_edge_loss_form),
+]
+LinkLossSpec = Annotated[
+    Annotated[Number, Tag("probability")]
+    | Annotated[GilbertElliottSpec, Tag("gilbert_elliott")]
+    | Annotated[dict[str, EdgeLossSpec], Tag("per_edge")],
+    Discriminator(_link_loss_form),
+]
+LINK_LOSS_FORMS = (
+    " A lost message makes its receiver use its own estimate in place of the neighbour's. Bursty loss: an object"
+    ' {"model": "gilbert_elliott", "p_fail": a, "p_recover": b} (or "mean_loss": a/(a + b), "mean_burst": 1/b)'
+    " for every edge or per edge, each edge a two-state Markov chain good → bad with probability a and bad → good"
+    " with b per step, its message lost while bad, started in its stationary distribution; p is the chain"
+    " a = p, b = 1 − p."
+)
+
+
+def loses_messages(link_loss: LinkLossSpec | None) -> bool:
+    """Whether a link_loss as given loses any message (some edge's mean loss above 0)."""
+    if link_loss is None:
+        return False
+    if isinstance(link_loss, dict):
+        return any(loses_messages(spec) for spec in link_loss.values())
+    if isinstance(link_loss, GilbertElliottSpec):
+        return bool(link_loss.p_fail or link_loss.mean_loss)
+    return link_loss != 0
 
 
 # The consensus weights W of a design (dse_engine.model.weights).
@@ -139,15 +222,17 @@ class DesignOptions(BaseModel):
             " j ∈ 𝒩_i and ϖ_ii = 1 − Σ_j ϖ_ij (𝒩_i: the nodes that node i receives from)."
         ),
     )
-    link_loss: Number | dict[str, Number] | None = Field(
+    link_loss: LinkLossSpec | None = Field(
         None,
         description=(
             "Design for lost messages: the probability p ∈ [0, 1) that a message is lost in a step, independently"
             " per edge and step, for every edge; or {'<source>-><target>': p} per edge (edges not listed lose"
-            " nothing), as a simulation's link_loss. The receiver of a lost message uses its own estimate in place"
-            " of the neighbour's. Every objective then designs for that loss: a feasible design is mean-square"
-            " stable at it (checked exactly from the gains), fastest certifies a mean-square decay rate,"
-            " min_variance minimises a bound on the lossy steady-state MSE. Block-diagonal programs only."
+            " nothing), as a simulation's link_loss. Every objective then designs for that loss: a feasible design"
+            " is mean-square stable at it (checked exactly from the gains), fastest certifies a mean-square decay"
+            " rate, min_variance minimises a bound on the lossy steady-state MSE. Block-diagonal programs only."
+            + LINK_LOSS_FORMS
+            + " With bursty loss the objective is feasible: the gains are accepted only if the exact Markov test"
+            " (dse_engine.checks.markov_loss) proves them mean-square stable under it."
         ),
     )
     loss_margin: StrictBool = Field(  # true or false as JSON writes them, not 0 or "yes"

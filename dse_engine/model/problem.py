@@ -24,9 +24,10 @@ from numpy.typing import ArrayLike
 
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.limits import ProblemLimits
+from dse_engine.model.loss_model import EdgeChains, edge_chains
 from dse_engine.model.matrices import Matrix, as_matrix, check_magnitude, count
 from dse_engine.model.noise import Noise, build_noise
-from dse_engine.model.options import DesignOptions, NoiseSpec
+from dse_engine.model.options import DesignOptions, LinkLossSpec, NoiseSpec
 from dse_engine.model.sampling import Sampling, van_loan, zero_order_hold
 
 Time = Literal["discrete", "continuous"]
@@ -247,15 +248,27 @@ class Problem:
         return {(target, source): k for k, (source, target) in enumerate(self.edges)}
 
     @cached_property
-    def link_loss(self) -> Matrix | None:
-        """options.link_loss as one loss probability per edge of :attr:`edges`; None when it is not given."""
+    def link_chains(self) -> EdgeChains | None:
+        """options.link_loss as one loss chain per edge of :attr:`edges` (dse_engine.model.loss_model); None when
+        it is not given."""
         if self.options.link_loss is None:
             return None
         errors: list[FieldError] = []
-        loss = loss_probabilities(self.options.link_loss, self.node_ids, self.edges, errors, "options.link_loss")
+        chains = edge_chains(self.options.link_loss, self.node_ids, self.edges, errors, "options.link_loss")
         if errors:  # only for a Problem made without build() or with_options(), which check it
             raise ProblemError(errors)
-        return loss
+        return chains
+
+    @property
+    def link_loss(self) -> Matrix | None:
+        """options.link_loss as one (mean) loss probability per edge of :attr:`edges`; None when it is not given."""
+        return None if self.link_chains is None else self.link_chains.mean_loss
+
+    @property
+    def bursty_loss(self) -> bool:
+        """Whether options.link_loss has memory on some lossy edge (a Gilbert–Elliott chain with a + b ≠ 1): its
+        exact figures are then those of the Markov jump error system (dse_engine.checks.markov_loss)."""
+        return self.link_chains is not None and self.link_chains.has_memory
 
     @property
     def loses_messages(self) -> bool:
@@ -284,34 +297,15 @@ class Problem:
 
 
 def loss_probabilities(
-    value: float | dict[str, float],
+    value: LinkLossSpec,
     node_ids: Sequence[str],
     edges: Sequence[tuple[int, int]],
     errors: list[FieldError],
     field: str,
 ) -> Matrix:
-    """A link_loss (p for every edge, or {'<source>-><target>': p}; edges not listed: 0) as one probability
-    per edge of ``edges``; violations appended to ``errors`` under ``field`` or ``field['<source>-><target>']``."""
-    loss = np.zeros(len(edges))
-
-    def check(p: float, name: str) -> bool:
-        if not (np.isfinite(p) and 0 <= p < 1):
-            errors.append(FieldError(name, f"{name} is {p}; a loss probability must be in [0, 1)"))
-            return False
-        return True
-
-    if not isinstance(value, dict):
-        if check(float(value), field):
-            loss[:] = value
-        return loss
-    index = {f"{node_ids[s]}->{node_ids[t]}": k for k, (s, t) in enumerate(edges)}
-    for key, p in value.items():
-        name = f"{field}['{key}']"
-        if key not in index:
-            errors.append(FieldError(name, f"{name}: '{key}' is not an edge '<source>-><target>' of the graph"))
-        elif check(float(p), name):
-            loss[index[key]] = p
-    return loss
+    """A link_loss as one mean loss probability per edge of ``edges`` (:func:`edge_chains`, whose checks it
+    makes): a chain's stationary a/(a + b), a number's p."""
+    return edge_chains(value, node_ids, edges, errors, field).mean_loss
 
 
 def _sample_period(time: str, sample_period: float | None, errors: list[FieldError]) -> float | None:

@@ -30,9 +30,11 @@ from dse_engine.checks.evaluation import EXACT_LOSSY_STATES, NOT_MEAN_SQUARE_STA
 from dse_engine.checks.fourth_moment import fourth_moment
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
+from dse_engine.model.loss_model import EdgeChains, edge_chains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise, NoiseSpec
-from dse_engine.model.problem import Problem, loss_probabilities
+from dse_engine.model.options import LINK_LOSS_FORMS, LinkLossSpec
+from dse_engine.model.problem import Problem
 from dse_engine.simulation.deterministic import MAX_STEPS, _initial_states, _input_sequence
 from dse_engine.simulation.draws import Draws
 from dse_engine.simulation.montecarlo import Statistics, divergence_threshold, monte_carlo
@@ -56,12 +58,11 @@ class StochasticOptions(BaseModel):
     noise: NoiseSpec | None = Field(
         None, description="Process and measurement covariances, as options.noise; default: the design's own."
     )
-    link_loss: float | dict[str, float] = Field(
+    link_loss: LinkLossSpec = Field(
         0.0,
         description=(
             "Probability p ∈ [0, 1) that a message is lost in a step, independently per edge and step; or"
-            " {'<source>-><target>': p} per edge (edges not listed lose nothing). The receiver of a lost"
-            " message uses its own estimate in place of the neighbour's in every term of the observer."
+            " {'<source>-><target>': p} per edge (edges not listed lose nothing)." + LINK_LOSS_FORMS
         ),
     )
     runs: int = Field(1, description="Monte Carlo runs.")
@@ -76,10 +77,15 @@ class Setup:
     runs: int
     seed: int
     noise: Noise | None
-    loss: Matrix  # (E,), the loss probability of each edge of problem.edges
+    chains: EdgeChains  # the loss chain of each edge of problem.edges
+
+    @property
+    def loss(self) -> Matrix:
+        """(E,): each edge's (mean) loss probability."""
+        return self.chains.mean_loss
 
     def draws(self, width: int) -> Draws:
-        return Draws(self.noise, self.loss, self.runs, self.steps, self.seed, width)
+        return Draws(self.noise, self.chains, self.runs, self.steps, self.seed, width)
 
 
 def prepare(
@@ -120,10 +126,10 @@ def prepare(
     noise = problem.noise
     if options.noise is not None:
         noise = problem.noise_of(options.noise, errors, field="noise")
-    loss = loss_probabilities(options.link_loss, problem.node_ids, problem.edges, errors, "link_loss")
+    chains = edge_chains(options.link_loss, problem.node_ids, problem.edges, errors, "link_loss")
     if errors:
         raise ProblemError(errors)
-    return Setup(steps=steps, runs=options.runs, seed=options.seed, noise=noise, loss=loss)
+    return Setup(steps=steps, runs=options.runs, seed=options.seed, noise=noise, chains=chains)
 
 
 TRUST_STANDARD_ERRORS = 4.0  # a Monte Carlo mean further than this from the exact value is not to be trusted
@@ -251,9 +257,10 @@ class StochasticResult(BaseModel):
     )
     exact_lossy_steady_state_mse: dict[str, float | None] | None = Field(
         None,
-        description="Stationary E‖x − x̂_i‖² with the loss probabilities (exact second moment, N·n_x ≤"
-        f" {EXACT_LOSSY_STATES}); exact_steady_state_mse without loss; null if not mean-square stable or not"
-        " computed (trust_note says why).",
+        description="Stationary E‖x − x̂_i‖² with the request's link_loss (exact second moment, N·n_x ≤"
+        f" {EXACT_LOSSY_STATES}; for bursty loss that of the Markov jump system, dse_engine.checks.markov_loss);"
+        " exact_steady_state_mse without loss; null if not mean-square stable or not computed (trust_note says"
+        " why).",
     )
     trust_note: str | None = Field(
         None,
@@ -324,7 +331,7 @@ def _lossy_exact(
     size = problem.stacked_states
     if size > EXACT_LOSSY_STATES:
         return None, f"N·n_x = {size} exceeds {EXACT_LOSSY_STATES}, the size of a simulation's exact lossy MSE"
-    return evaluation.lossy_mse(setup.loss, setup.noise)
+    return evaluation.lossy_mse(setup.chains, setup.noise)
 
 
 def trust_note(
@@ -343,7 +350,7 @@ def trust_note(
         return f"{UNSTABLE[0].upper()}{UNSTABLE[1:]}: steady_state_mse estimates no stationary value."
     notes = []
     if np.any(setup.loss > 0):
-        moment = fourth_moment(problem, gains, setup.loss)
+        moment = fourth_moment(problem, gains, setup.chains)
         if moment.bounded is False:
             notes.append(
                 f"{moment.note}, so steady_state_mse has infinite variance and its standard error does not bound"

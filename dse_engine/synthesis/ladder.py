@@ -944,7 +944,40 @@ def _lossy_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:
             )
         ]
     refusal = loss_floor_refusal(problem)
-    return [] if refusal is None else [refusal]
+    return ([] if refusal is None else [refusal]) + _bursty_refusals(problem)
+
+
+def _bursty_refusals(problem: Problem) -> list[FieldError]:
+    """Bursty options.link_loss: the lossy programs design for independent loss at each edge's mean loss, and the
+    exact Markov test accepts or refuses the gains, so only objective feasible without a rate, and only up to
+    the Markov analysis's size, can be answered honestly."""
+    if not problem.bursty_loss:
+        return []
+    from dse_engine.checks.markov_loss import MAX_MODE_EDGES, MAX_MODE_ENTRIES  # numpy: only for bursty loss
+
+    options, errors = problem.options, []
+    if options.objective != "feasible" or options.rate is not None:
+        field = "options.rate" if options.objective == "feasible" else "options.objective"
+        errors.append(
+            FieldError(
+                field,
+                f"{field} is not designed for a bursty (gilbert_elliott) options.link_loss: its programs certify"
+                " independent loss; use objective 'feasible' without options.rate, whose gains are accepted only if"
+                " the exact Markov test proves them mean-square stable under the bursty loss",
+            )
+        )
+    bursty, stacked = int(problem.link_chains.bursty.sum()), problem.stacked_states
+    if bursty > MAX_MODE_EDGES or 2**bursty * stacked**2 > MAX_MODE_ENTRIES:
+        errors.append(
+            FieldError(
+                "options.link_loss",
+                f"{bursty} edges with bursty loss at N·n_x = {stacked} need 2^{bursty} loss modes of"
+                f" {stacked}² numbers, beyond the exact Markov test (up to {MAX_MODE_EDGES} bursty edges and"
+                f" {MAX_MODE_ENTRIES:.3g} numbers), so no design could be verified; give fewer edges a"
+                " gilbert_elliott loss",
+            )
+        )
+    return errors
 
 
 def loss_floor_refusal(problem: Problem) -> FieldError | None:
@@ -956,10 +989,15 @@ def loss_floor_refusal(problem: Problem) -> FieldError | None:
     if crossing is None:
         return None
     messages = "its in-message" if crossing.degree == 1 else f"all {crossing.degree} of its in-messages"
+    losing = (
+        f"keeps losing {messages}, once lost, in the next step with probability {crossing.all_lost:.6g}"
+        if problem.bursty_loss
+        else f"loses {messages} in a step with probability {crossing.all_lost:.6g}"
+    )
     return FieldError(
         "options.link_loss",
-        f"no gains of this observer are mean-square stable at this loss: node '{crossing.node}' loses"
-        f" {messages} in a step with probability {crossing.all_lost:.6g}, and then runs open loop on the mode"
+        f"no gains of this observer are mean-square stable at this loss: node '{crossing.node}' {losing},"
+        " and then runs open loop on the mode"
         f" |λ| = {abs(crossing.mode):.6g} that it cannot see alone, so its mean-square error grows by at least"
         f" {crossing.all_lost:.6g}·|λ|² = {crossing.growth:.6g} ≥ 1 per step, whatever the gains. The loss floor"
         f" of this plant and graph is {loss_floor(problem):.6g}: a uniform loss must be below it"

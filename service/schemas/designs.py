@@ -21,6 +21,7 @@ from dse_engine import (
     StochasticResult,
     Verification,
 )
+from dse_engine.model.options import loses_messages
 from dse_engine.simulation.deterministic import SimulationDocument, Trajectories
 from service import links
 from service.status import Status
@@ -195,7 +196,7 @@ class SimulationRequest(StochasticOptions):
     def is_stochastic(self, problem: Problem) -> bool:
         """Noise (given, or the design's own), lost messages or several runs ask for Monte Carlo."""
         noisy = self.noise is not None or problem.noise is not None
-        lossy = self.link_loss != 0 if isinstance(self.link_loss, float | int) else any(self.link_loss.values())
+        lossy = loses_messages(self.link_loss)
         return noisy or lossy or self.runs > 1
 
 
