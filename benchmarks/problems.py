@@ -41,6 +41,17 @@ def ring_problem(n_nodes: int, n_states: int, seed: int = 0, options: DesignOpti
     return Problem.build(A, C, edges, node_ids=ids, options=options, limits=LIMITS)
 
 
+def sensor_ring_problem(n_nodes: int, n_states: int, seed: int = 0, options: DesignOptions | None = None) -> Problem:
+    """``ring_problem``'s plant and graph with node i measuring every modal coordinate j ≡ i (mod N), so that
+    fewer nodes than states suffice (N·n_x = 60 with 4 nodes and 5 edges)."""
+    rng = np.random.default_rng(seed)
+    A, basis = _plant(n_states, rng)
+    C = [basis[:, i::n_nodes].T for i in range(n_nodes)]
+    ids = [str(i + 1) for i in range(n_nodes)]
+    edges = [(ids[i], ids[(i + 1) % n_nodes]) for i in range(n_nodes)] + ([(ids[1], ids[3])] if n_nodes > 3 else [])
+    return Problem.build(A, C, edges, node_ids=ids, options=options, limits=LIMITS)
+
+
 def random_problem(
     n_nodes: int, n_states: int, seed: int = 0, extra: float = 0.5, options: DesignOptions | None = None
 ) -> Problem:

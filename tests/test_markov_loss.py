@@ -15,12 +15,15 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from dse_engine import ProblemError, design, paper_document, parse_problem
+from dse_engine import ProblemError, StochasticOptions, design, paper_document, parse_problem, simulate_stochastic
+from dse_engine.checks.critical_curve import RELATIVE_TOLERANCE, critical_curve, radius_grid
 from dse_engine.checks.evaluation import Evaluation
+from dse_engine.checks.fourth_moment import fourth_moment
 from dse_engine.checks.markov_loss import MarkovLoss
 from dse_engine.checks.performance import performance
 from dse_engine.checks.second_moment import noise_input
-from dse_engine.model.loss_model import EdgeChains, GilbertElliott
+from dse_engine.io.plots import critical_curve_figure, render
+from dse_engine.model.loss_model import EdgeChains, GilbertElliott, edge_chains
 from dse_engine.model.options import DesignOptions, NoiseSpec
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -191,3 +194,78 @@ def test_other_objectives_and_too_many_bursty_edges_are_refused(ring):
         chains(np.full(many + 1, 0.03), np.full(many + 1, 0.3)),
     )
     assert wide_markov.radius().value is None and "2^14 loss modes" in wide_markov.radius().reason
+
+
+def _monte_carlo(problem, gains, link_loss, steps: int):
+    """10⁴ runs from e(0) = 0: the window t = steps/2..steps starts after the transient (ρ^(steps/2) ≤ 1 %)."""
+    options = StochasticOptions(noise={"process": 0.01, "measurement": 0.1}, link_loss=link_loss, runs=10_000, seed=4)
+    zero = np.zeros(problem.n_states)
+    return simulate_stochastic(problem, gains, steps, options, x0=zero, xhat0=zero)
+
+
+@pytest.mark.parametrize("burst", [1.0, 3.3, 10.0])
+def test_the_exact_bursty_mse_agrees_with_monte_carlo_on_a_small_ring(burst):
+    """Mean loss 10 % in bursts of 1 to 10 steps on every edge of a ring whose plant is barely unstable
+    (ρ of the Markov map up to 0.94), where the exact test proves E‖e‖⁴ bounded."""
+    problem = unstable_ring_problem(0, 3, 2, 1.02, DesignOptions(noise=NOISE))
+    gains = design(problem).numeric_gains(problem)
+    link_loss = {"model": "gilbert_elliott", "mean_loss": 0.1, "mean_burst": burst}
+    chain = edge_chains(link_loss, problem.node_ids, problem.edges, [], "link_loss")
+    assert fourth_moment(problem, gains, chain).bounded is True
+    result = _monte_carlo(problem, gains, link_loss, 160)
+    exact = sum(result.exact_lossy_steady_state_mse.values())
+    assert sum(result.steady_state_mse.values()) == pytest.approx(exact, rel=0.05)
+    assert result.trust_note is None and result.realised_loss_rate == pytest.approx(0.1, rel=0.05)
+    independent = Evaluation(problem, gains).lossy_mse(chain.mean_loss)[0].sum()
+    assert (exact > independent) == (burst > 1 / 0.9)  # longer bursts than independent loss's 1/(1 − p) cost more
+
+
+@pytest.mark.parametrize("burst", [1.0, 1.2])
+def test_the_exact_bursty_mse_agrees_with_monte_carlo_on_g_b(paper_designs, burst):
+    """G_b's default design with bursty loss on edge 3 → 4: losing it for good gives ρ = 2, so its bursts must be
+    shorter than 4/3 steps ((1 − b)·2² < 1; ρ of the Markov map is 0.67 at 1.2); every other edge's bursts must
+    be shorter still (1 − b < ρ(S with it lost)⁻², at most 1/9)."""
+    problem, result = paper_designs("gb")
+    gains = result.numeric_gains(problem)
+    link_loss = {"3->4": {"model": "gilbert_elliott", "mean_loss": 0.01, "mean_burst": burst}}
+    result = _monte_carlo(problem, gains, link_loss, 60)
+    exact = sum(result.exact_lossy_steady_state_mse.values())
+    assert sum(result.steady_state_mse.values()) == pytest.approx(exact, rel=0.05)
+
+
+def test_an_unbounded_fourth_moment_is_stated_where_monte_carlo_misleads():
+    """Bursts of 10 on a ring with ρ(A + L_iC_i) = 1.05 at a node that sees nothing of the unstable mode:
+    0.9·1.05⁴ ≥ 1, so E‖e‖⁴ is unbounded although the MSE is finite (ρ of the Markov map 0.99)."""
+    problem = unstable_ring_problem(0, 3, 2, 1.05)
+    gains = design(problem).numeric_gains(problem)
+    result = _monte_carlo(problem, gains, {"model": "gilbert_elliott", "mean_loss": 0.1, "mean_burst": 10}, 40)
+    assert result.exact_lossy_steady_state_mse is not None
+    assert "E‖e‖⁴ is unbounded" in result.trust_note and "keeps losing" in result.trust_note
+
+
+def test_the_critical_curve_brackets_the_boundary_of_the_dense_jump_system(ring):
+    """Each critical p_fail is stable and 1 % above it is not, by the dense jump system; where the floor argument
+    answers 0 (no ρ computed), the dense ρ is ≥ 1 already at p_fail = 10⁻⁴; and the grid is ρ point by point."""
+    problem, gains, result = ring
+    recover = [0.2, 0.32, 0.9]
+    curve = critical_curve(problem, gains, recover)
+    assert curve.notes == []
+
+    def dense(a, b):
+        chain = EdgeChains.uniform(len(problem.edges), GilbertElliott(a, b))
+        return brute_force(problem.with_options(DesignOptions(noise=NOISE)), result, chain)[0]
+
+    checked = 0
+    for b, a in zip(recover, curve.p_fail, strict=True):
+        if a == 0.0:
+            assert dense(1e-4, b) >= 1
+        elif a < 1.0:
+            assert dense(a, b) < 1 <= dense(a * (1 + RELATIVE_TOLERANCE), b)
+            checked += 1
+        else:
+            assert dense(1.0, b) < 1
+    assert checked >= 1, curve.p_fail  # the cases are chosen so that one crossing is bracketed
+    grid = radius_grid(problem, gains, [1e-3, 0.1], recover)
+    assert grid[2, 1] == pytest.approx(dense(0.1, recover[2]), abs=1e-9)  # rows: p_recover, columns: p_fail
+    picture = render(critical_curve_figure(curve, grid, [1e-3, 0.1], width=640, height=400))
+    assert picture[:8] == b"\x89PNG\r\n\x1a\n" and int.from_bytes(picture[16:20], "big") == 640

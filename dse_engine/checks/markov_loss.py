@@ -42,11 +42,12 @@ from dse_engine.model.matrices import Matrix
 
 MAX_MODE_EDGES = 12  # bursty edges: 4096 modes
 MAX_MODE_ENTRIES = 4_000_000  # 2^K·(N·n_x)²: 32 MB per tuple of mode moments
-DENSE_UNKNOWNS = 400  # 2^K·d(d + 1)/2 up to which 𝓛 is formed (its eigenvalues take ~0.1 s there)
-EIGEN_TOLERANCE = 1e-10
+DENSE_UNKNOWNS = 400  # 2^K·d(d + 1)/2 up to which 𝓛 is formed for its eigenvalues (~0.1 s there)
+DENSE_SOLVE_UNKNOWNS = 2_000  # and for the stationary tuple (one dense solve, ~0.3 s and 32 MB there)
+EIGEN_TOLERANCE = 1e-9  # relative accuracy of ρ asked of ARPACK, as of ρ(T_p)
 EIGEN_BASIS = 20
 EIGEN_RESTARTS = 300
-SOLVE_TOLERANCE = 1e-12
+SOLVE_TOLERANCE = 1e-10  # GMRES's relative residual, as for the independent stationary Σ
 SOLVE_RESTART = 100
 SOLVE_ROUNDS = 20
 
@@ -89,11 +90,12 @@ class JumpSecondMoment:
 
     def mix(self, Y: Matrix) -> Matrix:
         """Σ_{m'} P(m' → m) Y_{m'} for every m, one 2 × 2 contraction per mode axis; Y is (..., M, D, D)."""
-        lead = Y.ndim - 3
-        tensor = Y.reshape(Y.shape[:lead] + (2,) * self.K + Y.shape[-2:])
+        shape = Y.shape
+        lead, block = int(np.prod(shape[:-3], dtype=int)), shape[-1] * shape[-2]
         for k, P in enumerate(self.transitions):
-            tensor = np.moveaxis(np.tensordot(P, tensor, axes=([0], [lead + k])), 0, lead + k)
-        return tensor.reshape(Y.shape)
+            # digit k of the mode splits the modes into (before, θ_k, after): new[θ'] = Σ_θ P[θ, θ'] Y[θ]
+            Y = P.T @ Y.reshape(lead * 2**k, 2, 2 ** (self.K - k - 1) * block)
+        return Y.reshape(shape)
 
     def apply(self, Q: Matrix) -> Matrix:
         """𝓛(Q) for Q of shape (..., M, D, D)."""
@@ -130,29 +132,39 @@ class JumpSecondMoment:
         """𝓛 on the packed symmetric tuples, applied to every basis tuple at once."""
         return self._packed(np.eye(self.unknowns)).T
 
+    def _full(self, v: Matrix) -> Matrix:
+        """𝓛 on a tuple of symmetric matrices as one vector, symmetrised against rounding (ARPACK's operator: no
+        packing, which cost more than the products)."""
+        Y = self.apply(v.reshape(self.M, self.D, self.D))
+        return ((Y + Y.transpose(0, 2, 1)) / 2).ravel()
+
     def radius(self, start: Matrix | None = None) -> JumpRadius:
-        """ρ(𝓛): the eigenvalues of the formed map up to DENSE_UNKNOWNS, ARPACK beyond."""
+        """ρ(𝓛): the eigenvalues of the formed map up to DENSE_UNKNOWNS, ARPACK beyond (on the symmetric tuples:
+        it starts on one and 𝓛 keeps them symmetric); ``start``: a neighbouring map's Perron tuple."""
         if self.unknowns <= DENSE_UNKNOWNS:
             return JumpRadius(float(np.max(np.abs(np.linalg.eigvals(self.formed())))))
-        operator = scipy.sparse.linalg.LinearOperator((self.unknowns,) * 2, matvec=self._packed, dtype=float)
-        identity = self._pack(self.weights[:, None, None] * np.eye(self.D)[None])
+        size = self.M * self.D * self.D
+        operator = scipy.sparse.linalg.LinearOperator((size, size), matvec=self._full, dtype=float)
+        identity = (self.weights[:, None, None] * np.eye(self.D)[None]).ravel()
+        # k = 1: ρ(𝓛) is an eigenvalue with a positive semidefinite eigenvector (𝓛 is positive), which the start
+        # (the stationary law times I, or a neighbour's Perron tuple) does not miss; measured on a 4-node ring of
+        # N·n_x = 60 with 32 modes, k = 2 took twice the products for the same ρ to 10⁻¹⁰
         for first, basis in ((identity if start is None else start, EIGEN_BASIS), (identity, 2 * EIGEN_BASIS)):
             try:
                 values, vectors = scipy.sparse.linalg.eigs(
-                    operator, k=2, which="LM", v0=first, tol=EIGEN_TOLERANCE, ncv=basis, maxiter=EIGEN_RESTARTS
+                    operator, k=1, which="LM", v0=first, tol=EIGEN_TOLERANCE, ncv=basis, maxiter=EIGEN_RESTARTS
                 )
             except scipy.sparse.linalg.ArpackError:
                 continue
-            top = int(np.argmax(np.abs(values)))
-            vector = vectors[:, top]
+            vector = vectors[:, 0]
             vector = vector.real if np.linalg.norm(vector.real) >= np.linalg.norm(vector.imag) else vector.imag
-            return JumpRadius(float(np.abs(values[top])), vector=vector)
+            return JumpRadius(float(np.abs(values[0])), vector=vector)
         return JumpRadius(None, "the spectral radius of the Markov second-moment map did not converge")
 
     def stationary(self, V: Matrix) -> Matrix | None:
         """The stationary tuple Q = 𝓛(Q) + forcing(V) (requires ρ(𝓛) < 1); None if the solve fails."""
         forcing = self._pack(self.forcing(V))
-        if self.unknowns <= DENSE_UNKNOWNS:
+        if self.unknowns <= DENSE_SOLVE_UNKNOWNS:
             solution = np.linalg.solve(np.eye(self.unknowns) - self.formed(), forcing)
         else:
             operator = scipy.sparse.linalg.LinearOperator(
@@ -214,12 +226,12 @@ class MarkovLoss:
             result[..., i, :, i, :] += self.averaged[k] * (1 - self.averaged[k]) * (K @ difference @ K.T)
         return result.reshape(Q.shape)
 
-    def radius(self) -> JumpRadius:
-        """ρ(𝓛): mean-square stable iff below 1."""
+    def radius(self, start: Matrix | None = None) -> JumpRadius:
+        """ρ(𝓛): mean-square stable iff below 1; ``start``: a Perron tuple of a neighbouring chain (same modes)."""
         if self.refusal is not None:
             return JumpRadius(None, self.refusal)
         if self._radius is None:
-            self._radius = self.system.radius()
+            self._radius = self.system.radius(start)
         return self._radius
 
     def covariance(self, V: Matrix) -> tuple[Matrix | None, str | None]:

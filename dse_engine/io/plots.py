@@ -28,6 +28,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from dse_engine.baselines.comparison import ComparisonResult
+from dse_engine.checks.critical_curve import CriticalCurve
 from dse_engine.errors import PlotError
 from dse_engine.io.plot_sizes import (
     DEFAULT_DPI,
@@ -38,6 +39,7 @@ from dse_engine.io.plot_sizes import (
     PIXEL_RANGE,
     PlotFormat,
 )
+from dse_engine.model.matrices import Matrix
 from dse_engine.simulation.deterministic import SimulationResult
 from dse_engine.synthesis.result import DesignResult, IterationRecord
 
@@ -494,3 +496,44 @@ def ranking_plot(
     """:func:`ranking_figure` rendered as PNG or SVG bytes."""
     _check_format(format)
     return render(ranking_figure(study, width=width, height=height, dpi=dpi), format)
+
+
+def critical_curve_figure(
+    curve: CriticalCurve,
+    grid: Matrix | None = None,
+    grid_fail: Sequence[float] | None = None,
+    *,
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
+    dpi: float = DEFAULT_DPI,
+    title: str | None = None,
+) -> Figure:
+    """The mean-square stability boundary of bursty loss (:mod:`dse_engine.checks.critical_curve`): the critical
+    p_fail over p_recover on a log scale; with ``grid`` (ρ at curve.p_recover × ``grid_fail``, shaped as
+    :func:`~dse_engine.checks.critical_curve.radius_grid` returns it) the ρ values behind it as colours and the
+    contour ρ = 1 drawn, without it the stable region below the curve shaded."""
+    figure = _figure(width, height, dpi)
+    axes = figure.subplots()
+    recover = np.asarray(curve.p_recover, dtype=float)
+    if grid is not None and grid_fail is not None:
+        shown = np.log10(np.clip(grid, 1e-3, None)).T  # rows: p_fail, columns: p_recover
+        mesh = axes.pcolormesh(recover, grid_fail, shown, shading="nearest", cmap="RdYlGn_r", vmin=-1, vmax=1)
+        bar = figure.colorbar(mesh, ax=axes)
+        bar.set_label(r"$\log_{10} \rho$ of the second-moment map")
+        axes.contour(recover, grid_fail, shown, levels=[0.0], colors="k", linewidths=1.0, linestyles="dashed")
+        axes.plot([], [], color="k", linewidth=1.0, linestyle="dashed", label="ρ = 1 between the grid's points")
+    critical, dropped = _positive(curve.p_fail)
+    axes.set_yscale("log")
+    if grid is None and np.any(np.isfinite(critical)):  # without the colours, the stable region is shaded
+        floor = float(np.nanmin(critical)) / 10
+        axes.fill_between(recover, np.full_like(recover, floor), critical, color="tab:green", alpha=0.15)
+    axes.plot(recover, critical, color="tab:green", marker="o", label="critical p_fail (mean-square stable below)")
+    axes.set_ylim(top=4.0)  # room above a = 1 for the note
+    axes.set_xlabel(r"p_recover $b$ (bad → good per step; mean burst $1/b$)")
+    axes.set_ylabel(r"p_fail $a$ (good → bad per step)")
+    axes.grid(True, which="major", alpha=0.3)
+    axes.legend(fontsize="small", loc="lower right")
+    axes.set_title(title or "Mean-square stability under bursty loss")
+    if dropped:
+        _note(axes, f"{dropped} p_recover value(s) with no stable p_fail > 0 not shown")
+    return figure

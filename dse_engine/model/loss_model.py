@@ -74,6 +74,12 @@ class EdgeChains:
         loss = np.asarray(loss, dtype=float)
         return cls(loss.copy(), 1.0 - loss, loss.copy())
 
+    @classmethod
+    def uniform(cls, edges: int, chain: GilbertElliott) -> EdgeChains:
+        """The same chain on every one of ``edges`` edges."""
+        full = np.full(edges, 1.0)
+        return cls(chain.p_fail * full, chain.p_recover * full, chain.mean_loss * full)
+
     @cached_property
     def lossy(self) -> np.ndarray:
         """Edges that ever lose a message."""
@@ -127,7 +133,9 @@ def edge_chains(
     E = len(edges)
     p_fail, p_recover, mean = np.zeros(E), np.ones(E), np.zeros(E)
 
-    def put(spec: float | GilbertElliottSpec, name: str, where: slice | int) -> None:
+    def put(spec: float | dict | GilbertElliottSpec, name: str, where: slice | int) -> None:
+        if isinstance(spec, dict):  # an option set without validation (model_copy): its fields are checked here
+            spec = GilbertElliottSpec.model_validate(spec)
         if isinstance(spec, GilbertElliottSpec):
             chain = GilbertElliott.of(spec)
             p_fail[where], p_recover[where], mean[where] = chain.p_fail, chain.p_recover, chain.mean_loss
@@ -138,7 +146,7 @@ def edge_chains(
             return
         p_fail[where], p_recover[where], mean[where] = p, 1.0 - p, p
 
-    if not isinstance(value, dict):
+    if not isinstance(value, dict) or "model" in value:
         put(value, field, slice(None))
     else:
         index = {f"{node_ids[s]}->{node_ids[t]}": k for k, (s, t) in enumerate(edges)}
