@@ -2,10 +2,22 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
+from service_support import finished
 from test_service_api import assert_problem
 
-from dse_engine import paper_document
+from dse_engine import paper_document, problem_to_document
+from dse_engine.checks.evaluation import Evaluation
+from dse_engine.model.gains import GainsDocument
+from dse_engine.model.options import DesignOptions, NoiseSpec
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from problems import unstable_ring_problem
+
+BURSTY = {"model": "gilbert_elliott", "p_fail": 0.03, "p_recover": 0.3}
 
 
 @pytest.mark.parametrize(
@@ -14,6 +26,8 @@ from dse_engine import paper_document
         (1.0, "options.link_loss"),
         ({"1->3": 0.1}, "options.link_loss['1->3']"),  # G_b has no edge 1 → 3
         ({"1->2": -0.5}, "options.link_loss['1->2']"),
+        ({**BURSTY, "p_recover": 0}, "options.link_loss.p_recover"),
+        ({"1->2": {**BURSTY, "mean_burst": 3}}, "options.link_loss['1->2']"),  # both forms
     ],
 )
 def test_a_bad_link_loss_is_refused_naming_its_key(make_client, link_loss, field) -> None:
@@ -35,3 +49,23 @@ def test_a_link_loss_above_the_floor_is_refused_before_it_is_queued(start_server
     assert server.client.get("/designs").json()["total"] == 0
     document["options"]["link_loss"] = 0.005
     assert server.client.post("/designs", json=document).status_code == 202
+
+
+def test_a_design_for_bursty_loss_returns_the_exact_markov_figures(start_server) -> None:
+    """`dse serve` with a real worker: a gilbert_elliott options.link_loss is designed (objective feasible) and the
+    result's lossy figures are those of the Markov jump system, recomputed here from the returned gains; the
+    OpenAPI schema shows the model's fields."""
+    server = start_server(workers=1)
+    noise = NoiseSpec(process=0.01, measurement=0.1)
+    problem = unstable_ring_problem(0, 3, 2, 1.18, DesignOptions(noise=noise, link_loss=BURSTY))
+    design = finished(server.client, problem_to_document(problem))
+    result = server.client.get(design["links"]["result"]).json()
+    assert result["outcome"] == "feasible", result["message"]
+    performance = result["performance"]
+    assert performance["loss_model"] == "gilbert_elliott"
+    evaluation = Evaluation(problem, GainsDocument.model_validate(result["gains"]).to_gains(problem))
+    assert performance["mean_square_spectral_radius"] == pytest.approx(evaluation.markov().radius().value, abs=1e-9)
+    mse, _ = evaluation.lossy_mse()
+    assert list(performance["lossy_steady_state_mse"].values()) == pytest.approx(mse.tolist(), abs=1e-9)
+    schemas = server.client.get("/openapi.json").json()["components"]["schemas"]
+    assert {"p_fail", "p_recover", "mean_loss", "mean_burst"} <= set(schemas["GilbertElliottSpec"]["properties"])
