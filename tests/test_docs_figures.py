@@ -59,7 +59,8 @@ from dse_engine.baselines.comparison import BUILT_IN  # the estimators `dse comp
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT / "benchmarks"))
-import objectives_benchmark  # noqa: E402 (benchmarks/ is not a package)
+import bursty_loss_example  # noqa: E402 (benchmarks/ is not a package)
+import objectives_benchmark  # noqa: E402
 from problems import hard_ring_problem  # noqa: E402
 
 NOISE = {"process": 0.01, "measurement": 0.1}  # Σ_w = 0.01 I, Σ_i = 0.1, as every documented command here uses
@@ -706,6 +707,34 @@ def test_plan_of_gb_is_what_plan_prints(paper_designs):
     found.equal("G_b history rows", 1, len(result.history))
     first = plan(paper_problem("gb")).rungs[0].program
     found.equal("G_b's row is the first rung", str(first), str(result.history[0].program))
+    found.assert_none()
+
+
+BURSTY_SECTION = Section("guide/lost-messages.md", "Worked example")
+
+
+def test_bursty_loss_worked_example():
+    """docs/guide/lost-messages.md "Worked example": the default design's MSE without loss, under bursty and under
+    independent loss at the same mean rate, with both spectral radii and their ratio.
+
+    Produced by `PYTHONPATH=. python benchmarks/bursty_loss_example.py`, whose `example` this test calls.
+    """
+    sentence = find_sentence(
+        docs_section(BURSTY_SECTION),
+        rf"total steady-state MSE is (?P<lossless>{FIGURE}) without loss\. With a = 0\.03 and b = 0\.3 on every edge"
+        rf" \(mean loss 1/11 ≈ 9\.1 % in bursts of 3\.3\) it is (?P<bursty>{FIGURE}) \(ρ (?P<bursty_rho>{FIGURE})\),"
+        rf" against (?P<independent>{FIGURE}) \(ρ (?P<independent_rho>{FIGURE})\) for independent loss at the same"
+        rf" mean rate: bursts cost (?P<ratio>{FIGURE}) times as much",
+        "the worked example of bursty loss",
+    )
+    measured = bursty_loss_example.example()
+    found = Discrepancies("the worked example of bursty loss")
+    found.figure("MSE without loss", sentence["lossless"], measured["lossless_mse"])
+    found.figure("MSE with bursty loss", sentence["bursty"], measured["bursty_mse"])
+    found.figure("its ρ", sentence["bursty_rho"], measured["bursty_radius"])
+    found.figure("MSE with independent loss", sentence["independent"], measured["independent_mse"])
+    found.figure("its ρ", sentence["independent_rho"], measured["independent_radius"])
+    found.figure("ratio", sentence["ratio"], measured["bursty_mse"] / measured["independent_mse"])
     found.assert_none()
 
 
