@@ -143,7 +143,7 @@ def mean_square_refusal(problem: Problem, gains: GainsLike | Evaluation) -> str 
     if radius is None:
         return f"{reason}, so mean-square stability under options.link_loss is unproven"
     if not radius < 1:
-        name = "of the Markov second-moment map" if problem.bursty_loss else "ρ(T_p)"
+        name = "ρ of the Markov second-moment map" if problem.bursty_loss else "ρ(T_p)"
         return f"they are not mean-square stable at options.link_loss: {name} = {radius:.6g} ≥ 1"
     return None
 
@@ -244,13 +244,13 @@ def loss_figures(problem: Problem, gains: GainsLike | Evaluation) -> dict:
         figures["loss_model"] = "gilbert_elliott" if problem.bursty_loss else "independent"
         if problem.bursty_loss:
             markov = evaluation.markov()
+            exact = "" if markov.refusal else f", exact (a Markov jump system of {markov.modes} loss modes)"
             notes.append(
                 "mean_square_spectral_radius and lossy_steady_state_mse are for the Gilbert–Elliott model of"
-                f" options.link_loss, exact (a Markov jump system of {markov.modes} loss modes); loss_margin and"
-                " loss_floor are for independent loss"
+                f" options.link_loss{exact}; loss_margin and loss_floor are for independent loss"
             )
             if figures["mean_square_spectral_radius"] is None:
-                notes.append(str(markov.radius().reason))
+                notes.append(f"{markov.radius().reason}; mean_square_spectral_radius is null")
         if problem.noise is not None:
             mse, reason = evaluation.lossy_mse()
             if mse is not None:
