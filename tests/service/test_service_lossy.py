@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from service_support import finished
+from service_support import Server, finished
 from test_service_api import assert_problem
 
 from dse_engine import paper_document, problem_to_document
@@ -37,25 +38,33 @@ def test_a_bad_link_loss_is_refused_naming_its_key(make_client, link_loss, field
     assert [error["field"] for error in assert_problem(response, 422)["errors"]] == [field]
 
 
-def test_a_link_loss_above_the_floor_is_refused_before_it_is_queued(start_server) -> None:
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """`dse serve` with a real worker, shared by this module's tests."""
+    directory: Path = tmp_path_factory.mktemp("lossy")
+    server = Server(f"sqlite:///{directory / 'dse.db'}", directory / "server.log", workers=1)
+    yield server
+    server.stop()
+
+
+def test_a_link_loss_above_the_floor_is_refused_before_it_is_queued(server) -> None:
     """At or above the loss floor no gains are mean-square stable: the server (`dse serve`, real workers) answers
     422 naming options.link_loss and the floor, and queues nothing; below it the design is accepted."""
-    server = start_server(workers=1)
     document = paper_document("gb")
     document.setdefault("options", {})["link_loss"] = 0.05
+    queued = server.client.get("/designs").json()["total"]
     (error,) = assert_problem(server.client.post("/designs", json=document), 422)["errors"]
     assert error["field"] == "options.link_loss"
     assert "loss floor of this plant and graph is 0.01" in error["message"]
-    assert server.client.get("/designs").json()["total"] == 0
+    assert server.client.get("/designs").json()["total"] == queued
     document["options"]["link_loss"] = 0.005
     assert server.client.post("/designs", json=document).status_code == 202
 
 
-def test_a_design_for_bursty_loss_returns_the_exact_markov_figures(start_server) -> None:
+def test_a_design_for_bursty_loss_returns_the_exact_markov_figures(server) -> None:
     """`dse serve` with a real worker: a gilbert_elliott options.link_loss is designed (objective feasible) and the
     result's lossy figures are those of the Markov jump system, recomputed here from the returned gains; the
     OpenAPI schema shows the model's fields."""
-    server = start_server(workers=1)
     noise = NoiseSpec(process=0.01, measurement=0.1)
     problem = unstable_ring_problem(0, 3, 2, 1.18, DesignOptions(noise=noise, link_loss=BURSTY))
     design = finished(server.client, problem_to_document(problem))
