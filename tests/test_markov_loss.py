@@ -161,6 +161,7 @@ def test_a_design_for_bursty_loss_reports_the_exact_markov_figures(ring):
             np.trace(sigma[i * n : (i + 1) * n, i * n : (i + 1) * n]), abs=1e-9
         )
     assert result.certificate.mean_square_rate is None  # Q certifies independent loss only
+    assert "Markov jump system's second-moment test proves them mean-square stable" in result.message
     # bursts at the same mean loss cost more than independent loss
     independent = Evaluation(bursty, gains).lossy_mse(bursty.link_loss)[0].sum()
     assert sum(figures.lossy_steady_state_mse.values()) > 1.2 * independent

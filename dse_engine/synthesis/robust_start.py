@@ -112,7 +112,8 @@ def required_rate_descent(state: DesignState, rung: Rung) -> None:
 def lossless_default(state: DesignState, rung: Rung) -> None:
     """The default design's SDP without loss as a candidate at options.link_loss: its gains, if they verify and are
     mean-square stable at the loss, replace the lossy design's when better by the objective's figure (feasible: the
-    larger loss margin; min_variance: the lower exact lossy MSE), or give the design if the lossy programs gave
+    larger loss margin, with bursty loss the smaller ρ of the Markov map; min_variance: the lower exact lossy
+    MSE), or give the design if the lossy programs gave
     none; the kept design's ``how`` says what the two give."""
     if state.stopped():
         return
@@ -133,6 +134,11 @@ def lossless_default(state: DesignState, rung: Rung) -> None:
     mine, theirs = _candidate_figures(state, kept.check), _candidate_figures(state, check)
     better = theirs[1] < mine[1] if by_mse else theirs[0] > mine[0]  # a tie keeps the lossy design
     trade = _trade(mine, theirs)
+    if problem.bursty_loss:
+        radii = kept.check.dynamics.mean_square_radius, check.dynamics.mean_square_radius
+        trade += f"; ρ of the Markov second-moment map {radii[0]:.4g} and {radii[1]:.4g}"
+        if not by_mse:  # the loss margin is of independent loss: the Markov ρ says which has more room
+            better = radii[1] < radii[0]
     if better:
         how = f"{LOSSLESS_HOW}, kept over the design for the loss ({trade})"
         state.kept = Kept(point, how, "block_diagonal", check)

@@ -195,7 +195,8 @@ class DesignRun:
             " proves stability (independent check)."
         )
         if self.problem.loses_messages:
-            message += " The exact second-moment test proves them mean-square stable at options.link_loss."
+            test = "Markov jump system's second-moment" if self.problem.bursty_loss else "second-moment"
+            message += f" The exact {test} test proves them mean-square stable at options.link_loss."
         bounds = []
         if proof.rate_bound is not None:
             bounds.append(f"the decay rate λ = {proof.rate_bound:.8g}")
