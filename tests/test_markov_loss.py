@@ -270,3 +270,17 @@ def test_the_critical_curve_brackets_the_boundary_of_the_dense_jump_system(ring)
     assert grid[2, 1] == pytest.approx(dense(0.1, recover[2]), abs=1e-9)  # rows: p_recover, columns: p_fail
     picture = render(critical_curve_figure(curve, grid, [1e-3, 0.1], width=640, height=400))
     assert picture[:8] == b"\x89PNG\r\n\x1a\n" and int.from_bytes(picture[16:20], "big") == 640
+
+
+def test_a_design_for_bursty_loss_is_mean_square_stable_where_the_default_design_is_not(ring):
+    """a = 0.5, b = 0.3 on every edge of the ring (mean loss 0.625 in bursts of 3.3): the default design's errors are
+    not mean-square stable, the design for the bursty loss (the lossy program at the mean loss, accepted by the
+    Markov test) is, both by the dense jump system."""
+    problem, _, default = ring
+    chain = {"model": "gilbert_elliott", "p_fail": 0.5, "p_recover": 0.3}
+    bursty = problem.with_options(DesignOptions(noise=NOISE, link_loss=chain))
+    assert brute_force(bursty, default, bursty.link_chains)[0] > 1
+    result = design(bursty)
+    assert result.outcome == "feasible"
+    radius = brute_force(bursty, result, bursty.link_chains)[0]
+    assert radius < 1 and result.performance.mean_square_spectral_radius == pytest.approx(radius, abs=1e-9)
