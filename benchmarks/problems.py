@@ -41,6 +41,17 @@ def ring_problem(n_nodes: int, n_states: int, seed: int = 0, options: DesignOpti
     return Problem.build(A, C, edges, node_ids=ids, options=options, limits=LIMITS)
 
 
+def sensor_ring_problem(n_nodes: int, n_states: int, seed: int = 0, options: DesignOptions | None = None) -> Problem:
+    """``ring_problem``'s plant and graph with node i measuring every modal coordinate j ≡ i (mod N), so that
+    fewer nodes than states suffice (N·n_x = 60 with 4 nodes and 5 edges)."""
+    rng = np.random.default_rng(seed)
+    A, basis = _plant(n_states, rng)
+    C = [basis[:, i::n_nodes].T for i in range(n_nodes)]
+    ids = [str(i + 1) for i in range(n_nodes)]
+    edges = [(ids[i], ids[(i + 1) % n_nodes]) for i in range(n_nodes)] + ([(ids[1], ids[3])] if n_nodes > 3 else [])
+    return Problem.build(A, C, edges, node_ids=ids, options=options, limits=LIMITS)
+
+
 def random_problem(
     n_nodes: int, n_states: int, seed: int = 0, extra: float = 0.5, options: DesignOptions | None = None
 ) -> Problem:
@@ -57,6 +68,22 @@ def random_problem(
     return Problem.build(
         A, C, [(ids[s], ids[t]) for s, t in sorted(edges)], node_ids=ids, options=options, limits=LIMITS
     )
+
+
+def unstable_ring_problem(
+    seed: int, nodes: int = 3, states: int = 2, unstable: float = 1.6, options: DesignOptions | None = None
+) -> Problem:
+    """A ring (plus a chord 2 → 4 from 4 nodes) watching a plant with one unstable eigenvalue ±``unstable`` (the
+    others in (−0.9, 0.9)) in a random orthonormal basis, node i measuring basis coordinate i mod ``states``."""
+    rng = np.random.default_rng(seed)
+    A = np.diag(rng.uniform(-0.9, 0.9, states))
+    A[0, 0] = unstable * rng.choice([-1.0, 1.0])
+    basis, _ = np.linalg.qr(rng.standard_normal((states, states)))
+    A = basis @ A @ basis.T
+    C = [basis[:, [i % states]].T for i in range(nodes)]
+    ids = [str(i + 1) for i in range(nodes)]
+    edges = [(ids[i], ids[(i + 1) % nodes]) for i in range(nodes)] + ([(ids[1], ids[3])] if nodes > 3 else [])
+    return Problem.build(A, C, edges, node_ids=ids, options=options)
 
 
 def lossy_ring_problem(nodes: int, seed: int = 3, radius: float = 1.5) -> Problem:

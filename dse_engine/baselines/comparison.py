@@ -40,10 +40,10 @@ from dse_engine.model.problem import Problem
 from dse_engine.simulation.montecarlo import Statistics, divergence_threshold, monte_carlo
 from dse_engine.simulation.stochastic import (
     LinearErrorSystem,
+    MonteCarloOptions,
     Series,
     Setup,
     StochasticLimits,
-    StochasticOptions,
     design_system,
     noise_scale,
     prepare,
@@ -56,7 +56,7 @@ DESIGN_PREFIX = "design:"
 Status = Literal["ok", "diverged", "not_applicable"]
 
 
-class ComparisonOptions(StochasticOptions):
+class ComparisonOptions(MonteCarloOptions):
     """The body of a comparison request."""
 
     steps: int = Field(1000, description="Steps of every run.")
@@ -193,7 +193,7 @@ def _design(problem: Problem, gains: Gains, setup: Setup, x0: Matrix) -> Estimat
     result = _linear(design_system(problem, gains), setup, x0, problem.node_ids, exact)
     # the exact mean-square test up to the size of a simulation's: ρ(T_p) at the request's loss
     exact_test = np.any(setup.loss > 0) and problem.stacked_states <= EXACT_LOSSY_STATES
-    radius = evaluation.mean_square(setup.loss).value if exact_test else None
+    radius = evaluation.loss_radius(setup.chains)[0] if exact_test else None
     if result.status == "ok" and radius is not None and not radius < 1:
         message = "not mean-square stable with these loss probabilities: steady_state_mse is not a stationary value"
         result = result.model_copy(update={"message": message})
@@ -340,8 +340,6 @@ def compare(
     if not (np.isfinite(gain) and gain > 0):
         errors.append(FieldError("consensus_gain", f"consensus_gain must be a finite number > 0, got {gain}"))
     setup = prepare(problem, options, options.steps, limits=limits, errors=errors)
-    if setup.delays is not None:  # the baselines' timing has no late messages
-        raise ProblemError([FieldError("link_delay", "comparisons run without late messages; link_delay must be 0")])
     if setup.noise is None or noise_scale(setup.noise) == 0:
         raise ProblemError([FieldError("noise", "a comparison needs noise: give noise here or in options.noise")])
     x0 = np.random.default_rng(setup.seed).standard_normal((setup.runs, problem.n_states))
