@@ -51,6 +51,7 @@ OPTION_FLAGS = (
     "rate",
     "noise",
     "link_loss",
+    "link_delay",
 )
 
 
@@ -85,7 +86,12 @@ def loss_value(text: str) -> Any:
     return _json(text, "--link-loss")
 
 
-_PARSED = {"noise": noise_value, "link_loss": loss_value}
+def delay_value(text: str) -> Any:
+    """``--link-delay``: steps late for every edge, or JSON ``{"<source>-><target>": d}``."""
+    return _json(text, "--link-delay")
+
+
+_PARSED = {"noise": noise_value, "link_loss": loss_value, "link_delay": delay_value}
 
 
 def with_overrides(args: argparse.Namespace, problem: Problem) -> Problem:
@@ -115,6 +121,8 @@ def stochastic_values(args: argparse.Namespace) -> dict[str, Any]:
         values["noise"] = noise_value(args.noise)
     if args.link_loss:
         values["link_loss"] = loss_value(args.link_loss)
+    if getattr(args, "link_delay", None):  # simulate has the flag, compare does not
+        values["link_delay"] = delay_value(args.link_delay)
     return values
 
 
@@ -135,6 +143,7 @@ LOSS_HELP = (
     'loss probability per message: 0.01, JSON {"1->2": 0.05}, or bursty loss'
     ' {"model": "gilbert_elliott", "p_fail": 0.03, "p_recover": 0.3}'
 )
+DELAY_HELP = 'steps each message arrives late: 2, or JSON {"1->2": 3}'
 
 
 def add_monte_carlo_flags(command: argparse.ArgumentParser) -> None:
@@ -157,9 +166,10 @@ def add_method_flags(command: argparse.ArgumentParser) -> None:
 
 
 def add_problem_flags(command: argparse.ArgumentParser) -> None:
-    """Flags for the options that describe the problem rather than the method: noise, loss, required rate."""
+    """Flags for the options that describe the problem rather than the method: noise, loss, delay, required rate."""
     command.add_argument("--noise", help=f"override options.noise: {NOISE_HELP}")
     command.add_argument("--link-loss", help=f"override options.link_loss: {LOSS_HELP}")
+    command.add_argument("--link-delay", help=f"override options.link_delay: {DELAY_HELP}")
     command.add_argument(
         "--rate", type=float, help="override options.rate: the ρ(S) the design must certify, in (0, 1)"
     )

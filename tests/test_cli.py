@@ -15,7 +15,17 @@ from numpy.testing import assert_allclose
 
 from dse_cli.main import main
 from dse_cli.output import EXIT_INVALID, EXIT_OK, ending
-from dse_engine import Gains, StochasticLimits, paper_document, paper_problem, parse_problem, simulate, verify
+from dse_engine import (
+    Gains,
+    NoiseSpec,
+    StochasticLimits,
+    paper_document,
+    paper_problem,
+    parse_problem,
+    simulate,
+    verify,
+)
+from dse_engine.checks.delays import delay_figures
 from dse_engine.examples import PAPER_CASES
 
 ANALYSIS_KEYS = {
@@ -468,3 +478,24 @@ def test_example_write_dir_imports_no_solver(tmp_path):
     finished = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert finished.returncode == 0, finished.stderr
     assert sorted(path.name for path in tmp_path.iterdir()) == sorted(PAPER_CASES.values())
+
+
+def test_design_and_simulate_take_link_delay(tmp_path, capsys):
+    """`dse design --link-delay 3` designs G_b for messages 3 steps late; `dse simulate --link-delay 3` of it
+    reports the delayed system's exact MSE."""
+    problem_path = write_json(tmp_path / "gb.json", paper_document("gb"))
+    result_path = tmp_path / "late.json"
+    assert main(["design", str(problem_path), "--link-delay", "3", "-q", "-o", str(result_path)]) == EXIT_OK
+    result = json.loads(result_path.read_text())
+    assert result["outcome"] == "feasible" and result["performance"]["delayed_states"] == 115
+    simulation = tmp_path / "simulation.json"
+    arguments = ["simulate", str(problem_path), str(result_path), "--steps", "20", "--noise", "0.01,0.1"]
+    assert main([*arguments, "--link-delay", "3", "-o", str(simulation)]) == EXIT_OK
+    exact = json.loads(simulation.read_text())["exact_steady_state_mse"]
+    problem = parse_problem(paper_document("gb"))
+    gains = Gains.from_document(result["gains"], problem)
+    noise = problem.noise_of(NoiseSpec(process=0.01, measurement=0.1), [])
+    figures = delay_figures(problem, gains, [3] * len(problem.edges), noise)
+    assert list(exact.values()) == pytest.approx(figures.node_mse, rel=1e-9)
+    assert main(["design", str(problem_path), "--link-delay", "-2", "-q"]) == EXIT_INVALID
+    assert "options.link_delay" in capsys.readouterr().err

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from dse_cli.inputs import add_monte_carlo_flags, load_gains, stochastic_values, validated_options
+from dse_cli.inputs import DELAY_HELP, add_monte_carlo_flags, load_gains, stochastic_values, validated_options
 from dse_cli.output import EXIT_OK, write_json
 
 
@@ -24,7 +24,9 @@ def run(args: argparse.Namespace) -> int:
     }
     options = validated_options(StochasticOptions, stochastic_values(args))
     lossy = loses_messages(options.link_loss)
-    if options.noise is None and problem.noise is None and not lossy and options.runs == 1:
+    delay = options.link_delay  # late messages are simulated by the stochastic path, noise or not
+    late = delay != 0 if isinstance(delay, int) else any(delay.values())
+    if options.noise is None and problem.noise is None and not lossy and not late and options.runs == 1:
         simulation = simulate(problem, gains, args.steps, seed=args.seed, trajectories=args.trajectories, **given)
         note, document = simulation.precision_note, simulation.to_dict()
     else:
@@ -54,5 +56,6 @@ def add_command(commands: argparse._SubParsersAction) -> None:
     simulate_cmd.add_argument("--input", help="u as a JSON list (constant) or list of lists (per step)")
     simulate_cmd.add_argument("--trajectories", action="store_true", help="also return x(t) and x̂_i(t)")
     add_monte_carlo_flags(simulate_cmd)
+    simulate_cmd.add_argument("--link-delay", help=DELAY_HELP)
     simulate_cmd.add_argument("--output", "-o", help="write the JSON here instead of stdout")
     simulate_cmd.set_defaults(run=run)

@@ -194,10 +194,11 @@ class SimulationRequest(StochasticOptions):
     trajectories: bool = Field(False, description="Also return x(t) and x̂_i(t) (of run 0).")
 
     def is_stochastic(self, problem: Problem) -> bool:
-        """Noise (given, or the design's own), lost messages or several runs ask for Monte Carlo."""
+        """Noise (given, or the design's own), lost or late messages or several runs ask for Monte Carlo."""
         noisy = self.noise is not None or problem.noise is not None
         lossy = loses_messages(self.link_loss)
-        return noisy or lossy or self.runs > 1
+        late = self.link_delay != 0 if isinstance(self.link_delay, int) else any(self.link_delay.values())
+        return noisy or lossy or late or self.runs > 1
 
 
 class Simulation(SimulationDocument):

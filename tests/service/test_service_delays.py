@@ -4,7 +4,7 @@ served gains, a simulation with late messages, and bad values refused by name.""
 from __future__ import annotations
 
 import pytest
-from service_support import finished
+from service_support import finished, wait_status
 from test_service_api import assert_problem
 
 from dse_engine import Gains, NoiseSpec, paper_document, parse_problem
@@ -48,3 +48,16 @@ def test_a_bad_link_delay_is_refused_naming_its_field(make_client, update, field
     document.setdefault("options", {}).update(update)
     response = make_client().post("/designs", json=document)
     assert [error["field"] for error in assert_problem(response, 422)["errors"]] == [field]
+
+
+def test_late_messages_without_noise_are_simulated_with_the_delays(make_client) -> None:
+    """One noise-free run with link_delay is the delayed error system's, not the on-time simulation."""
+    client = make_client()
+    document = paper_document("gb")
+    design = client.post("/designs", json=document).json()
+    wait_status(client, design["id"], "succeeded")
+    on_time = client.post(f"/designs/{design['id']}/simulations", json={"steps": 30}).json()
+    late = client.post(f"/designs/{design['id']}/simulations", json={"steps": 30, "link_delay": 3}).json()
+    # the default design diverges with every message 3 steps late (ρ of the delayed system 1.42)
+    assert "diverged" in late["precision_note"] and on_time["precision_note"] is None
+    assert late["error_norms"] != on_time.get("error_norms")
