@@ -25,6 +25,9 @@ from dse_engine.checks.second_moment import noise_input
 from dse_engine.io.plots import critical_curve_figure, render
 from dse_engine.model.loss_model import EdgeChains, GilbertElliott, edge_chains
 from dse_engine.model.options import DesignOptions, NoiseSpec
+from dse_engine.studies.changes import apply_change, candidate_changes
+from dse_engine.studies.study import study
+from dse_engine.studies.wording import describe
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from problems import unstable_ring_problem
@@ -284,3 +287,28 @@ def test_a_design_for_bursty_loss_is_mean_square_stable_where_the_default_design
     assert result.outcome == "feasible"
     radius = brute_force(bursty, result, bursty.link_chains)[0]
     assert radius < 1 and result.performance.mean_square_spectral_radius == pytest.approx(radius, abs=1e-9)
+
+
+def test_a_study_of_lossy_edges_makes_each_reliable_in_turn(ring):
+    """reliable_edge tries each lossy edge without loss, the others' chains kept; each candidate's design is
+    judged by the exact Markov test of its own loss model."""
+    problem, _, _ = ring
+    bursty = problem.with_options(problem.options.model_copy(update={"link_loss": BURSTY}))
+    changes = candidate_changes(bursty, ["reliable-edge"])
+    assert len(changes) == len(problem.edges)
+    for change in changes:
+        candidate = apply_change(bursty, change)
+        k = problem.edges.index((problem.node_ids.index(change.source), problem.node_ids.index(change.target)))
+        assert candidate.link_loss[k] == 0
+        assert np.delete(candidate.link_loss, k) == pytest.approx(np.delete(bursty.link_loss, k), rel=1e-12)
+        assert candidate.bursty_loss
+    document = study(bursty, ["reliable_edge"], "feasible")
+    assert len(document.results) == len(changes)
+    for result in document.results:
+        if result.outcome == "feasible":
+            candidate = apply_change(bursty, result.change)
+            assert candidate.link_chains is not None
+            assert result.result["performance"]["mean_square_spectral_radius"] < 1
+    assert {describe(result.change) for result in document.results} == {
+        f"making edge {change.source}→{change.target} lose no message" for change in changes
+    }

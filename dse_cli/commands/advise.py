@@ -89,8 +89,8 @@ def add_command(commands: argparse._SubParsersAction) -> None:
     advise.add_argument(
         "--changes",
         required=True,
-        help="kinds: add-edge, add-sensor, remove-edge, remove-sensor, punctual-edge (comma-separated; add_edge and"
-        " the like too),"
+        help="kinds: add-edge, add-sensor, remove-edge, remove-sensor, punctual-edge, reliable-edge (comma-separated;"
+        " add_edge and the like too),"
         " or a JSON list of changes",
     )
     advise.add_argument(

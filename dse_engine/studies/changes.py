@@ -2,11 +2,12 @@
 
 A change is what a study tries (:mod:`dse_engine.studies.study`). Its JSON form::
 
-    {"kind": "add_edge" | "remove_edge" | "punctual_edge", "source": "2", "target": "4"}
+    {"kind": "add_edge" | "remove_edge" | "punctual_edge" | "reliable_edge", "source": "2", "target": "4"}
     {"kind": "add_sensor" | "remove_sensor", "node": "4", "row": [0, 1, 0, 0, 0]}
 
 Node ids are the problem's own (strings); ``row`` is one row of C_i, length n. ``punctual_edge`` makes a late
-edge (options.link_delay) deliver on time, everything else kept: which edge is worth making faster. A kind
+edge (options.link_delay) deliver on time, ``reliable_edge`` makes a lossy edge (options.link_loss, independent or
+bursty) lose nothing, everything else kept: which edge is worth making faster, or reliable. A kind
 may be spelled with hyphens too (``add-edge``, as the command line takes it), in a kind
 name or a change's ``kind``; :func:`canonical` turns it into the form above.
 :func:`candidate_changes` turns a request — kind names, each meaning every candidate
@@ -27,13 +28,13 @@ from dse_engine.model.limits import ProblemLimits
 from dse_engine.model.noise import NoiseSpec
 from dse_engine.model.problem import Problem
 
-CHANGE_KINDS = ("add_edge", "add_sensor", "remove_edge", "remove_sensor", "punctual_edge")
+CHANGE_KINDS = ("add_edge", "add_sensor", "remove_edge", "remove_sensor", "punctual_edge", "reliable_edge")
 ROW_TOLERANCE = 1e-9  # relative: a row equal to an existing one, or in the span of C_i
 
 
 class EdgeChange(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-    kind: Literal["add_edge", "remove_edge", "punctual_edge"]
+    kind: Literal["add_edge", "remove_edge", "punctual_edge", "reliable_edge"]
     source: str = Field(description="Node whose estimate is sent.")
     target: str = Field(description="Node that receives it.")
 
@@ -97,6 +98,10 @@ def _all_of_kind(problem: Problem, kind: str) -> list[EdgeChange | SensorChange]
         late = problem.link_delays or (0,) * len(problem.edges)
         pairs = [pair for pair, d in zip(problem.edges, late, strict=True) if d]
         return [EdgeChange(kind=kind, source=ids[s], target=ids[t]) for s, t in pairs]
+    if kind == "reliable_edge":
+        loss = problem.link_loss if problem.link_loss is not None else np.zeros(len(problem.edges))
+        pairs = [pair for pair, p in zip(problem.edges, loss, strict=True) if p > 0]
+        return [EdgeChange(kind=kind, source=ids[s], target=ids[t]) for s, t in pairs]
     if kind == "add_sensor":
         unit = np.eye(n)
         return [
@@ -128,10 +133,12 @@ def _check(problem: Problem, change: EdgeChange | SensorChange, path: str) -> li
         present = pair in set(problem.edges)
         if change.kind == "add_edge" and present:
             return [FieldError(path, f"{path}: edge {arrow} is already in the graph")]
-        if change.kind in ("remove_edge", "punctual_edge") and not present:
+        if change.kind in ("remove_edge", "punctual_edge", "reliable_edge") and not present:
             return [FieldError(path, f"{path}: edge {arrow} is not in the graph")]
         if change.kind == "punctual_edge" and not _delay(problem, pair):
             return [FieldError(path, f"{path}: edge {arrow} is not late (options.link_delay gives it 0 steps)")]
+        if change.kind == "reliable_edge" and not _loss(problem, pair) > 0:
+            return [FieldError(path, f"{path}: edge {arrow} loses nothing (options.link_loss gives it 0)")]
         return []
     if change.node not in index:
         return [FieldError(f"{path}.node", f"{path}.node '{change.node}' is not a node")]
@@ -158,6 +165,24 @@ def _delay(problem: Problem, pair: tuple[int, int]) -> int:
     return 0 if late is None else late[problem.edges.index(pair)]
 
 
+def _loss(problem: Problem, pair: tuple[int, int]) -> float:
+    """The (mean) probability that edge ``pair`` (source, target indices) loses a message."""
+    loss = problem.link_loss
+    return 0.0 if loss is None else float(loss[problem.edges.index(pair)])
+
+
+def _per_edge(problem: Problem, value: Any, default: Any) -> dict[str, Any]:
+    """A per-edge option as {'<source>-><target>': value} for every edge of ``problem``: a dict gives its own
+    (``default`` for the edges it does not list), any other form applies to every edge."""
+    ids = problem.node_ids
+    keys = [f"{ids[s]}->{ids[t]}" for s, t in problem.edges]
+    if isinstance(value, BaseModel):  # a chain for every edge, as the document spells it
+        value = value.model_dump(exclude_none=True)
+    if isinstance(value, dict) and "model" not in value:
+        return {key: value.get(key, default) for key in keys}
+    return dict.fromkeys(keys, value)
+
+
 def _without_edge_key(value: Any, key: str) -> Any:
     """A per-edge option ({'<source>-><target>': value}) without ``key``; any other form as it is."""
     if isinstance(value, dict) and key in value:
@@ -170,8 +195,8 @@ def candidate_changes(problem: Problem, request: ChangeRequest) -> list[EdgeChan
 
     Each entry is a kind name (every candidate of that kind: every absent ordered pair
     for add_edge, every unit row e_kᵀ a node does not yet measure for add_sensor, every
-    edge or sensor row for the removals, every late edge for punctual_edge) or one explicit
-    change; a kind may be spelled with hyphens (:func:`canonical`). Repeats are dropped.
+    edge or sensor row for the removals, every late edge for punctual_edge, every lossy edge for
+    reliable_edge) or one explicit change; a kind may be spelled with hyphens (:func:`canonical`). Repeats are dropped.
 
     Raises
     ------
@@ -246,7 +271,7 @@ def _noise_after(spec: NoiseSpec | None, problem: Problem, node: int, change: Se
 
 def apply_change(problem: Problem, change: EdgeChange | SensorChange, limits: ProblemLimits | None = None) -> Problem:
     """The problem with ``change`` made; options are kept (a noise matrix follows the rows, a removed edge's
-    link_loss and link_delay go with it, a punctual edge's delay becomes 0).
+    link_loss and link_delay go with it, a punctual edge's delay and a reliable edge's loss become 0).
 
     ``change`` must come from :func:`candidate_changes` for this problem.
     """
@@ -258,8 +283,11 @@ def apply_change(problem: Problem, change: EdgeChange | SensorChange, limits: Pr
         pair = (change.source, change.target)
         key = f"{pair[0]}->{pair[1]}"
         if change.kind == "punctual_edge":
-            late = dict(zip((f"{ids[s]}->{ids[t]}" for s, t in problem.edges), problem.link_delays, strict=True))
-            options = options.model_copy(update={"link_delay": {**late, key: 0}})
+            delays = {**_per_edge(problem, options.link_delay, 0), key: 0}
+            options = options.model_validate({**options.model_dump(), "link_delay": delays})
+        elif change.kind == "reliable_edge":
+            losses = {**_per_edge(problem, options.link_loss, 0.0), key: 0.0}
+            options = options.model_validate({**options.model_dump(), "link_loss": losses})
         else:
             edges = [*edges, pair] if change.kind == "add_edge" else [edge for edge in edges if edge != pair]
         if change.kind == "remove_edge":  # a removed edge's loss and delay go with it (an added edge has the default)

@@ -579,7 +579,8 @@ def study(
         The base; its options (start, lyapunov, noise, ...) apply to every candidate,
         with ``options.objective`` set to ``objective``.
     changes : list
-        Kind names ("add_edge", "add_sensor", "remove_edge", "remove_sensor", "punctual_edge"; "add-edge"
+        Kind names ("add_edge", "add_sensor", "remove_edge", "remove_sensor", "punctual_edge",
+        "reliable_edge"; "add-edge"
         and the like too) and/or explicit changes (:mod:`dse_engine.studies.changes`).
     objective : "feasible", "fastest" or "min_variance"
         Also what candidates are ranked by (:func:`rank`): the floors for feasible, ρ(S) for

@@ -38,10 +38,16 @@ def _punctual(change: Any) -> bool:
     return _get(change, "kind") == "punctual_edge"
 
 
+def _reliable(change: Any) -> bool:
+    return _get(change, "kind") == "reliable_edge"
+
+
 def describe(change: Any) -> str:
     """The change in words: 'adding edge 2→4', 'adding a sensor of x_2 at node 4', 'making edge 2→4 punctual'."""
     if _punctual(change):
         return f"making edge {_get(change, 'source')}→{_get(change, 'target')} deliver on time"
+    if _reliable(change):
+        return f"making edge {_get(change, 'source')}→{_get(change, 'target')} lose no message"
     verb = "adding" if _adds(change) else "removing"
     if _is_edge(change):
         return f"{verb} edge {_get(change, 'source')}→{_get(change, 'target')}"
@@ -56,6 +62,8 @@ def label(change: Any) -> str:
     'on time 2→4'."""
     if _punctual(change):
         return f"on time {_get(change, 'source')}→{_get(change, 'target')}"
+    if _reliable(change):
+        return f"reliable {_get(change, 'source')}→{_get(change, 'target')}"
     verb = "add" if _adds(change) else "remove"
     if _is_edge(change):
         return f"{verb} {_get(change, 'source')}→{_get(change, 'target')}"

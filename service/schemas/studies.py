@@ -20,8 +20,9 @@ class StudyRequest(BaseModel):
 
     problem: ProblemDocument
     changes: list[str | dict[str, Any]] = Field(
-        description='Kinds ("add_edge", "add_sensor", "remove_edge", "remove_sensor", "punctual_edge": every'
-        ' candidate of that kind; punctual_edge: each late edge of options.link_delay on time) or explicit'
+        description='Kinds ("add_edge", "add_sensor", "remove_edge", "remove_sensor", "punctual_edge",'
+        ' "reliable_edge": every candidate of that kind; punctual_edge: each late edge of options.link_delay on'
+        ' time; reliable_edge: each lossy edge of options.link_loss without loss) or explicit'
         ' changes ({"kind": "add_edge", "source": "2", "target": "4"}, {"kind": "add_sensor",'
         ' "node": "4", "row": [0, 1, 0, 0, 0]}). A kind may be spelled with hyphens ("add-edge", as `dse advise`'
         " takes it); the study stores it with underscores.",

@@ -120,7 +120,8 @@ def test_kinds_may_be_spelled_with_hyphens_and_are_stored_with_underscores(make_
         '"add_edge", "add_sensor", "remove_edge", "remove_sensor"'
         in schema["StudyRequest"]["properties"]["changes"]["description"]
     )
-    assert schema["EdgeChange"]["properties"]["kind"]["enum"] == ["add_edge", "remove_edge", "punctual_edge"]
+    kinds = ["add_edge", "remove_edge", "punctual_edge", "reliable_edge"]
+    assert schema["EdgeChange"]["properties"]["kind"]["enum"] == kinds
     floors = schema["Floors"]["properties"]
     assert "summed over nodes" in floors["information_floor"]["description"]
     assert {"rate_floor", "loss_floor", "note"} <= set(floors)
