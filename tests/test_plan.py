@@ -267,3 +267,12 @@ def test_an_option_of_algorithm_1_is_taken_where_it_runs_or_left_at_its_default(
     with pytest.raises(ProblemError) as refused:
         plan(gb, DesignOptions(start="lmi"), DesignLimits(max_full_stacked_states=10))
     assert "N·n_x = 25 is above 10" in refused.value.errors[0].message
+
+
+def test_with_late_messages_the_plan_says_what_runs_after_its_rungs():
+    problem = paper_problem("gb")
+    delayed = plan(problem, problem.options.model_copy(update={"link_delay": 3, "objective": "fastest"}))
+    assert delayed.programs == plan(problem, problem.options.model_copy(update={"objective": "fastest"})).programs
+    assert "delayed error system" in delayed.then and "lower ρ(Z)" in delayed.then
+    assert delayed.to_text().endswith(f"then: {delayed.then}") and delayed.to_dict()["then"] == delayed.then
+    assert plan(problem).then is None

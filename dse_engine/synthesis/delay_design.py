@@ -34,10 +34,11 @@ from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
 from dse_engine.synthesis.descent import DescentReport, Objective, descend
+from dse_engine.synthesis.ladder import DELAY_STABLE_RADIUS
 from dse_engine.synthesis.structured_gains import StructuredGains
 from dse_engine.synthesis.variance_descent import _metric
 
-STABLE_RADIUS = 0.98  # the stabilising search stops once ρ(Z) is this far inside the unit circle
+STABLE_RADIUS = DELAY_STABLE_RADIUS  # the stabilising search stops once ρ(Z) is this far inside the unit circle
 ITERATIONS = 300  # of each search
 RADIUS_SEARCH = "spectral radius of the delayed error system"
 MSE_SEARCH = "steady-state MSE of the delayed error system"

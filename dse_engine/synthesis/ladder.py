@@ -240,6 +240,10 @@ class Rung:
         }
 
 
+# options.link_delay: the search on the delayed error system stabilises it to this ρ(Z) before its objective's turn.
+DELAY_STABLE_RADIUS = 0.98
+
+
 @dataclass(frozen=True)
 class Plan:
     """The ordered rungs :func:`dse_engine.design` will try on a problem."""
@@ -248,6 +252,7 @@ class Plan:
     stacked_states: int  # N·n_x
     objective: str
     lyapunov: str
+    then: str | None = None  # what runs after the rungs (options.link_delay: the search on the delayed system)
 
     @property
     def stages(self) -> tuple[Stage, ...]:
@@ -275,6 +280,7 @@ class Plan:
             "objective": self.objective,
             "lyapunov": self.lyapunov,
             "rungs": [rung.to_dict() for rung in self.rungs],
+            "then": self.then,
         }
 
     def to_text(self) -> str:
@@ -284,6 +290,8 @@ class Plan:
             cost = f"  ({rung.footprint.describe()})" if rung.footprint is not None else ""
             skipped = f"  SKIPPED: {rung.skipped}" if rung.skipped else ""
             lines.append(f"{k:>3}. {rung.program.value:<{width}}  [{rung.certificate}]  {rung.reason}{cost}{skipped}")
+        if self.then:
+            lines.append(f"then: {self.then}")
         return "\n".join(lines)
 
     def __str__(self) -> str:
@@ -305,7 +313,15 @@ def plan(problem: Problem, options: DesignOptions | None = None, limits: DesignL
         raise ProblemError(errors)
     rungs = _rungs(problem, limits)
     _check_executable(rungs)
-    return Plan(tuple(rungs), problem.stacked_states, problem.options.objective, problem.options.lyapunov)
+    then = None
+    if problem.link_delays is not None:
+        search = {"feasible": "", "fastest": ", then lower ρ(Z)", "min_variance": ", then lower its exact MSE"}
+        then = (
+            "from the verified gains, a local search on the delayed error system (options.link_delay): BFGS on"
+            f" ρ(Z) until ρ(Z) ≤ {DELAY_STABLE_RADIUS:g}{search[problem.options.objective]}; verification and"
+            " figures are that system's"
+        )
+    return Plan(tuple(rungs), problem.stacked_states, problem.options.objective, problem.options.lyapunov, then)
 
 
 def _rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
