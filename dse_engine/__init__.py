@@ -25,6 +25,9 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ imports each name on first use
     from dse_engine.baselines.comparison import ComparisonOptions, ComparisonResult, compare
     from dse_engine.checks.analysis import Analysis, AnalysisReport, analyze
+    from dse_engine.checks.critical_curve import CriticalCurve, critical_curve
+    from dse_engine.checks.delays import DelayFigures, delay_figures
+    from dse_engine.checks.information_floor import information_floor_mse
     from dse_engine.checks.quality import Certificate, Performance
     from dse_engine.checks.verification import Verification, verify
     from dse_engine.errors import DseError, ExportError, FieldError, GainsError, PlotError, ProblemError
@@ -47,6 +50,7 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ im
     )
     from dse_engine.studies.changes import EdgeChange, SensorChange, apply_change, candidate_changes
     from dse_engine.studies.study import CandidateResult, StudyDocument, study
+    from dse_engine.synthesis.delay_design import design_for_delays
     from dse_engine.synthesis.design import design
     from dse_engine.synthesis.ladder import DesignLimits, Plan, Rung, plan, refusals
     from dse_engine.synthesis.outcomes import Outcome, StopReason
@@ -78,6 +82,10 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "studies.study": ("CandidateResult", "StudyDocument", "study"),
     "checks.verification": ("Verification", "verify"),
     "model.weights": ("consensus_weights", "reweight"),
+    "checks.delays": ("DelayFigures", "delay_figures"),
+    "synthesis.delay_design": ("design_for_delays",),
+    "checks.critical_curve": ("CriticalCurve", "critical_curve"),
+    "checks.information_floor": ("information_floor_mse",),
 }
 _SUBMODULE = {name: module for module, names in _EXPORTS.items() for name in names}
 
@@ -102,6 +110,8 @@ __all__ = [
     "Certificate",
     "ComparisonOptions",
     "ComparisonResult",
+    "CriticalCurve",
+    "DelayFigures",
     "DesignLimits",
     "DesignOptions",
     "DesignResult",
@@ -140,11 +150,15 @@ __all__ = [
     "comparison_plot",
     "consensus_weights",
     "convergence_plot",
+    "critical_curve",
+    "delay_figures",
     "design",
+    "design_for_delays",
     "error_matrix",
     "error_plot",
     "gains_to_mat",
     "gains_to_npz",
+    "information_floor_mse",
     "load_problem",
     "paper_document",
     "paper_problem",
