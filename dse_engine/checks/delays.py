@@ -39,9 +39,9 @@ CERTIFICATE_FRACTIONS = (0.5, 0.1, 0.9)  # μ = ρ + f·(1 − ρ), tried in thi
 SERIES_TAIL = 1e-18  # ‖Z^(2^k)‖_F below which the rest of the series is beneath rounding
 
 
-def augmented_size(problem: Problem, delays: Sequence[int]) -> int:
-    """(D + 1)·N·n + D·n, the size of the delayed error system."""
-    D = max(delays, default=0)
+def augmented_size(problem: Problem, delays: Sequence[int], depth: int | None = None) -> int:
+    """(D + 1)·N·n + D·n, the size of the delayed error system (D: ``depth``, else the largest delay)."""
+    D = max(delays, default=0) if depth is None else depth
     return (D + 1) * problem.n_nodes * problem.n_states + D * problem.n_states
 
 
@@ -91,14 +91,19 @@ class DelayedErrorSystem:
         return None
 
 
-def delayed_error_system(problem: Problem, gains: GainsLike, delays: Sequence[int]) -> DelayedErrorSystem:
-    """The delayed error system of ``gains`` with ``delays[k]`` steps on ``problem.edges[k]`` (module docstring)."""
+def delayed_error_system(
+    problem: Problem, gains: GainsLike, delays: Sequence[int], depth: int | None = None
+) -> DelayedErrorSystem:
+    """The delayed error system of ``gains`` with ``delays[k]`` steps on ``problem.edges[k]`` (module docstring),
+    its state holding ``depth`` ≥ max(delays) past copies (default: max(delays))."""
     gains = as_gains(problem, gains)
     n, N, A = problem.n_states, problem.n_nodes, problem.A
     delays = tuple(int(d) for d in delays)
-    D = max(delays, default=0)
+    D = max(delays, default=0) if depth is None else depth
+    if max(delays, default=0) > D:
+        raise ValueError(f"depth {D} is below the largest delay {max(delays)}")
     errors = N * n  # one copy e(t − k)
-    size = augmented_size(problem, delays)
+    size = augmented_size(problem, delays, D)
     stored = (D + 1) * errors  # where w(t − 1) starts
     Z = np.zeros((size, size))
     powers = [np.eye(n)]

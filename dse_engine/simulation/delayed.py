@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from dse_engine.checks.delays import delayed_error_system
+from dse_engine.checks.random_delays import late_changes
 from dse_engine.model.gains import Gains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.problem import Problem
@@ -21,8 +22,8 @@ from dse_engine.model.problem import Problem
 class DelayedRecursion:
     """``advance`` for :func:`~dse_engine.simulation.montecarlo.monte_carlo` with per-edge delays."""
 
-    def __init__(self, problem: Problem, gains: Gains, delays: Sequence[int]):
-        system = delayed_error_system(problem, gains, delays)
+    def __init__(self, problem: Problem, gains: Gains, delays: Sequence[int], depth: int | None = None):
+        system = delayed_error_system(problem, gains, delays, depth)
         n = problem.n_states
         self.nodes, self.n = problem.n_nodes, n
         self.states = system.transition.shape[0]
@@ -43,7 +44,7 @@ class DelayedRecursion:
         runs = z.shape[0]
         squared = np.empty((length, runs, self.nodes))
         for k in range(length):
-            z = z @ self.transition_t
+            z = self.step(z)
             if w is not None:
                 z += w[k] @ self.process_t
             if v is not None and self.measurement_t.size:
@@ -51,3 +52,40 @@ class DelayedRecursion:
             errors = z[:, : self.nodes * self.n].reshape(runs, self.nodes, self.n)
             squared[k] = np.einsum("rbk,rbk->rb", errors, errors)
         return z, squared
+
+    def step(self, z: Matrix) -> Matrix:
+        """z(t+1) of every run without its noise."""
+        return z @ self.transition_t
+
+
+class RandomDelayRecursion(DelayedRecursion):
+    """``advance`` with each edge's delay drawn afresh every step and run from its law
+    (:mod:`dse_engine.checks.random_delays`): z(t+1) = Z_0 z(t) + Σ_k E_k(d_k(t)) z(t) + G (w(t), v(t))."""
+
+    def __init__(
+        self,
+        problem: Problem,
+        gains: Gains,
+        laws: Sequence[Sequence[float]],
+        seed: int | np.random.SeedSequence | None = None,
+    ):
+        depth = max((len(law) - 1 for law in laws), default=0)
+        super().__init__(problem, gains, [0] * len(problem.edges), depth)
+        _, changes = late_changes(problem, gains, laws)
+        n = problem.n_states
+        self.laws = [np.asarray(law, dtype=float) / np.sum(law) for law in laws]
+        # per edge: its first row of block i and, per delay d, (rows i of E_k(d))ᵀ
+        self.changes = [
+            (i * n, [E[i * n : (i + 1) * n].T.copy() for E in late])
+            for (_, i), late in zip(problem.edges, changes, strict=True)
+        ]
+        self.rng = np.random.default_rng(seed)
+
+    def step(self, z: Matrix) -> Matrix:
+        following = z @ self.transition_t
+        for (row, changes), law in zip(self.changes, self.laws, strict=True):
+            drawn = self.rng.choice(len(law), size=z.shape[0], p=law)
+            for d in range(1, len(law)):  # E_k(0) = 0
+                late = drawn == d
+                following[late, row : row + self.n] += z[late] @ changes[d]
+        return following

@@ -1,0 +1,87 @@
+"""Random delays: the second-moment analysis against the fixed delays, each step's delayed error system and
+Monte Carlo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from test_delays import NOISE, _ring
+
+from dse_engine import DesignOptions, design, paper_problem
+from dse_engine.checks.delays import delay_figures, delayed_error_system
+from dse_engine.checks.random_delays import late_changes, random_delay_figures
+from dse_engine.simulation.delayed import RandomDelayRecursion
+from dse_engine.simulation.draws import Draws
+from dse_engine.simulation.montecarlo import monte_carlo
+
+
+def _one_hot(d: int, depth: int) -> list[float]:
+    law = [0.0] * (depth + 1)
+    law[d] = 1.0
+    return law
+
+
+@pytest.mark.parametrize("delays", [(1, 0, 2, 0, 1), (2, 2, 2, 2, 2), (0, 0, 0, 0, 0)])
+def test_a_law_with_one_delay_is_the_deterministic_delayed_system(delays):
+    """ρ(T) = ρ(Z)² and the same exact MSE, whatever depth the state is held at."""
+    problem, gains = _ring(2)
+    depth = 3
+    figures = random_delay_figures(problem, gains, [_one_hot(d, depth) for d in delays])
+    deterministic = delay_figures(problem, gains, delays)
+    assert figures.stable == deterministic.stable
+    assert figures.mean_square_radius == pytest.approx(deterministic.spectral_radius**2, rel=1e-9)
+    assert_allclose(figures.node_mse, deterministic.node_mse, rtol=1e-9)
+
+
+def test_each_step_of_random_delays_is_the_delayed_system_of_that_steps_delays():
+    """Z_0 + Σ_k E_k(δ_k) is the delayed error system of the delays δ, at the common depth."""
+    problem, gains = _ring(1)
+    laws = [[0.5, 0.3, 0.2], [0.2, 0.8], [0.4, 0.1, 0.5], [1.0], [0.1, 0.2, 0.7]]
+    punctual, changes = late_changes(problem, gains, laws)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        delays = [int(rng.integers(len(law))) for law in laws]
+        summed = punctual.transition + sum(change[d] for change, d in zip(changes, delays, strict=True))
+        assert_allclose(summed, delayed_error_system(problem, gains, delays, 2).transition, atol=1e-12)
+
+
+def test_random_delays_cost_more_than_no_delay_and_less_than_the_longest_every_step():
+    problem, gains = _ring(2)
+    edges = len(problem.edges)
+    mse = random_delay_figures(problem, gains, [[0.5, 0.3, 0.2]] * edges).steady_state_mse
+    punctual = delay_figures(problem, gains, [0] * edges).steady_state_mse
+    late = delay_figures(problem, gains, [2] * edges).steady_state_mse
+    assert punctual < mse < late
+
+
+@pytest.mark.parametrize("law", [[0.5, 0.3, 0.2], [0.2, 0.5, 0.3], [0.6, 0.0, 0.0, 0.4]])
+def test_the_exact_mse_under_random_delays_agrees_with_monte_carlo(law):
+    problem, gains = _ring(2)
+    laws = [law] * len(problem.edges)
+    figures = random_delay_figures(problem, gains, laws)
+    assert figures.stable, figures.note
+    recursion = RandomDelayRecursion(problem, gains, laws, seed=len(law))
+    runs, steps = 10_000, 300
+    draws = Draws(problem.noise, np.zeros(len(problem.edges)), runs, steps, seed=7, width=recursion.states)
+    e0 = np.zeros((runs, problem.stacked_states))
+    stats = monte_carlo(recursion.advance, recursion.start(e0), np.zeros((runs, problem.n_nodes)), draws, np.inf)
+    assert_allclose(stats.steady_state_mse, figures.node_mse, rtol=0.05)
+
+
+def test_on_g_b_random_delays_of_up_to_two_steps_keep_the_default_design_stable_and_three_do_not():
+    """G_b's default design is stable with every message 1 or 2 steps late and not at 3 (ρ(Z) 1.42): a law
+    that puts weight on 3 steps loses it only if that weight is large."""
+    problem = paper_problem("gb").with_options(DesignOptions(noise=NOISE))
+    gains = design(problem).numeric_gains(problem)
+    edges = len(problem.edges)
+    up_to_two = random_delay_figures(problem, gains, [[0.4, 0.3, 0.3]] * edges)
+    mostly_three = random_delay_figures(problem, gains, [[0.05, 0.05, 0.1, 0.8]] * edges)
+    assert up_to_two.stable and up_to_two.steady_state_mse > delay_figures(problem, gains, [0] * edges).steady_state_mse
+    assert not mostly_three.stable and mostly_three.note is not None
+
+
+def test_the_depth_must_hold_the_largest_delay():
+    problem, gains = _ring(0)
+    with pytest.raises(ValueError, match="below the largest delay"):
+        delayed_error_system(problem, gains, [2, 0, 0, 0, 0], depth=1)
