@@ -143,7 +143,10 @@ LOSS_HELP = (
     'loss probability per message: 0.01, JSON {"1->2": 0.05}, or bursty loss'
     ' {"model": "gilbert_elliott", "p_fail": 0.03, "p_recover": 0.3}'
 )
-DELAY_HELP = 'steps each message arrives late: 2, or JSON {"1->2": 3}'
+DELAY_HELP = (
+    'steps each message arrives late: 2, JSON {"1->2": 3}, or random delays'
+    ' {"model": "random", "probabilities": [0.5, 0.3, 0.2]}'
+)
 
 
 def add_monte_carlo_flags(command: argparse.ArgumentParser) -> None:

@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ im
     from dse_engine.checks.delays import DelayFigures, delay_figures
     from dse_engine.checks.information_floor import information_floor_mse
     from dse_engine.checks.quality import Certificate, Performance
+    from dse_engine.checks.random_delays import RandomDelayFigures, random_delay_figures
     from dse_engine.checks.verification import Verification, verify
     from dse_engine.errors import DseError, ExportError, FieldError, GainsError, PlotError, ProblemError
     from dse_engine.examples import paper_document, paper_problem
@@ -83,6 +84,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "checks.verification": ("Verification", "verify"),
     "model.weights": ("consensus_weights", "reweight"),
     "checks.delays": ("DelayFigures", "delay_figures"),
+    "checks.random_delays": ("RandomDelayFigures", "random_delay_figures"),
     "synthesis.delay_design": ("design_for_delays",),
     "checks.critical_curve": ("CriticalCurve", "critical_curve"),
     "checks.information_floor": ("information_floor_mse",),
@@ -133,6 +135,7 @@ __all__ = [
     "ProblemDocument",
     "ProblemError",
     "ProblemLimits",
+    "RandomDelayFigures",
     "Rung",
     "SensorChange",
     "SimulationDocument",
@@ -165,6 +168,7 @@ __all__ = [
     "parse_problem",
     "plan",
     "problem_to_document",
+    "random_delay_figures",
     "ranking_plot",
     "refusals",
     "reweight",

@@ -26,6 +26,7 @@ from dse_engine import (
     verify,
 )
 from dse_engine.checks.delays import delay_figures
+from dse_engine.checks.random_delays import random_delay_figures
 from dse_engine.examples import PAPER_CASES
 
 ANALYSIS_KEYS = {
@@ -499,3 +500,21 @@ def test_design_and_simulate_take_link_delay(tmp_path, capsys):
     assert list(exact.values()) == pytest.approx(figures.node_mse, rel=1e-9)
     assert main(["design", str(problem_path), "--link-delay", "-2", "-q"]) == EXIT_INVALID
     assert "options.link_delay" in capsys.readouterr().err
+
+
+def test_simulate_takes_random_delays_and_design_refuses_them(tmp_path, capsys):
+    problem_path = write_json(tmp_path / "gb.json", paper_document("gb"))
+    result_path = tmp_path / "design.json"
+    assert main(["design", str(problem_path), "-q", "-o", str(result_path)]) == EXIT_OK
+    law = '{"model": "random", "probabilities": [0.5, 0.5]}'
+    simulation = tmp_path / "simulation.json"
+    arguments = ["simulate", str(problem_path), str(result_path), "--steps", "20", "--noise", "0.01,0.1"]
+    assert main([*arguments, "--link-delay", law, "-o", str(simulation)]) == EXIT_OK
+    exact = json.loads(simulation.read_text())["exact_steady_state_mse"]
+    problem = parse_problem(paper_document("gb"))
+    gains = Gains.from_document(json.loads(result_path.read_text())["gains"], problem)
+    noise = problem.noise_of(NoiseSpec(process=0.01, measurement=0.1), [])
+    figures = random_delay_figures(problem, gains, [(0.5, 0.5)] * len(problem.edges), noise)
+    assert list(exact.values()) == pytest.approx(figures.node_mse, rel=1e-9)
+    assert main(["design", str(problem_path), "--link-delay", law, "-q"]) == EXIT_INVALID
+    assert "random delays, which designs do not take" in capsys.readouterr().err

@@ -12,7 +12,7 @@ from dse_cli.output import EXIT_OK, write_json
 
 def run(args: argparse.Namespace) -> int:
     from dse_engine import StochasticOptions, load_problem, simulate, simulate_stochastic
-    from dse_engine.model.options import loses_messages
+    from dse_engine.model.options import delays_messages, loses_messages
     from dse_engine.simulation.noisy_trajectories import stochastic_trajectories
 
     problem = load_problem(args.problem)
@@ -24,8 +24,7 @@ def run(args: argparse.Namespace) -> int:
     }
     options = validated_options(StochasticOptions, stochastic_values(args))
     lossy = loses_messages(options.link_loss)
-    delay = options.link_delay  # late messages are simulated by the stochastic path, noise or not
-    late = delay != 0 if isinstance(delay, int) else any(delay.values())
+    late = delays_messages(options.link_delay)  # late messages are simulated by the stochastic path, noise or not
     if options.noise is None and problem.noise is None and not lossy and not late and options.runs == 1:
         simulation = simulate(problem, gains, args.steps, seed=args.seed, trajectories=args.trajectories, **given)
         note, document = simulation.precision_note, simulation.to_dict()

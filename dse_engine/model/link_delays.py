@@ -1,4 +1,5 @@
-"""options.link_delay: how many steps late each edge delivers its messages (:mod:`dse_engine.checks.delays`)."""
+"""link_delay: how late each edge delivers its messages, fixed steps (:mod:`dse_engine.checks.delays`) or random
+delays (:mod:`dse_engine.checks.random_delays`)."""
 
 from __future__ import annotations
 
@@ -7,38 +8,79 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from dse_engine.errors import FieldError
+from dse_engine.model.options import RandomDelaySpec
 
 MAX_DELAY = 20  # steps; a larger delay is refused by name (the delayed error system grows with it)
 
+DelayLaw = tuple[float, ...]  # the probabilities of 0, 1, …, D steps late
 
-def link_delays(
-    value: int | Mapping[str, int],
+
+def delay_laws(
+    value: int | RandomDelaySpec | Mapping[str, int | RandomDelaySpec],
     node_ids: Sequence[str],
     edges: Sequence[tuple[int, int]],
     errors: list[FieldError],
-    field: str = "options.link_delay",
-) -> tuple[int, ...]:
-    """A link_delay (d steps for every edge, or {'<source>-><target>': d}; edges not listed: 0) as one delay
-    per edge of ``edges``; violations appended to ``errors`` under ``field`` or ``field['<source>-><target>']``."""
-    delays = [0] * len(edges)
+    field: str = "link_delay",
+) -> tuple[DelayLaw, ...]:
+    """A link_delay (d steps or random delays for every edge, or either per edge '<source>-><target>'; edges not
+    listed: 0) as one law per edge of ``edges``, a fixed delay d being the law with p_d = 1; violations appended to
+    ``errors`` under ``field`` or ``field['<source>-><target>']``."""
+    laws: list[DelayLaw] = [(1.0,)] * len(edges)
 
-    def check(d: object, name: str) -> bool:
+    def law(d: object, name: str) -> DelayLaw | None:
+        if isinstance(d, RandomDelaySpec):
+            drawn = d.law()
+            if len(drawn) - 1 > MAX_DELAY:
+                message = f"{name}.probabilities gives {len(drawn) - 1} steps; a delay must be at most {MAX_DELAY}"
+                errors.append(FieldError(f"{name}.probabilities", message))
+                return None
+            return drawn
         if isinstance(d, bool) or not isinstance(d, int | np.integer) or not 0 <= d <= MAX_DELAY:
             errors.append(
                 FieldError(name, f"{name} is {d!r}; a delay must be a whole number of steps in 0…{MAX_DELAY}")
             )
-            return False
-        return True
+            return None
+        return (0.0,) * int(d) + (1.0,)
 
     if not isinstance(value, Mapping):
-        if check(value, field):
-            delays = [int(value)] * len(edges)
-        return tuple(delays)
+        every = law(value, field)
+        return tuple(laws) if every is None else (every,) * len(edges)
     index = {f"{node_ids[s]}->{node_ids[t]}": k for k, (s, t) in enumerate(edges)}
     for key, d in value.items():
         name = f"{field}['{key}']"
         if key not in index:
             errors.append(FieldError(name, f"{name}: '{key}' is not an edge '<source>-><target>' of the graph"))
-        elif check(d, name):
-            delays[index[key]] = int(d)
-    return tuple(delays)
+        elif (edge := law(d, name)) is not None:
+            laws[index[key]] = edge
+    return tuple(laws)
+
+
+def fixed_delays(laws: Sequence[DelayLaw]) -> tuple[int, ...] | None:
+    """The steps of each edge where every law is a fixed delay; None where some delay is random."""
+    if any(sum(p > 0 for p in law) > 1 for law in laws):
+        return None
+    return tuple(len(law) - 1 for law in laws)
+
+
+def link_delays(
+    value: int | RandomDelaySpec | Mapping[str, int | RandomDelaySpec],
+    node_ids: Sequence[str],
+    edges: Sequence[tuple[int, int]],
+    errors: list[FieldError],
+    field: str = "options.link_delay",
+) -> tuple[int, ...]:
+    """A link_delay of fixed steps as one delay per edge of ``edges`` (random delays are refused, under
+    ``field``: designs certify fixed delays); violations appended to ``errors``."""
+    laws = delay_laws(value, node_ids, edges, errors, field)
+    delays = fixed_delays(laws)
+    if delays is None:
+        errors.append(
+            FieldError(
+                field,
+                f"{field} gives random delays, which designs do not take: a design certifies fixed delays (the"
+                " steps of each edge). Design for fixed delays, then simulate the gains with the random"
+                " link_delay: its exact steady-state MSE and mean-square stability are those of the random delays",
+            )
+        )
+        return (0,) * len(edges)
+    return delays

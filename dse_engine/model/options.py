@@ -52,15 +52,57 @@ CovarianceSpec = Annotated[
 ]
 
 
+class RandomDelaySpec(BaseModel):
+    """Random delays on an edge (dse_engine.checks.random_delays): each step its message is d steps old, d drawn
+    afresh from these probabilities of 0, 1, …, D steps, independently of other steps and edges."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    model: Literal["random"] = Field(description="The delay model: random.")
+    probabilities: list[Annotated[Number, Field(ge=0, le=1)]] = Field(
+        min_length=1, description="The probabilities of 0, 1, …, D steps late; they sum to 1."
+    )
+
+    @model_validator(mode="after")
+    def _a_law(self) -> RandomDelaySpec:
+        total = sum(self.probabilities)
+        if abs(total - 1) > 1e-9:
+            raise PydanticCustomError("delay_law", "probabilities sum to {total}, not 1", {"total": f"{total:.12g}"})
+        return self
+
+    def law(self) -> tuple[float, ...]:
+        """The probabilities, without the zeros after the longest delay that occurs."""
+        last = max(d for d, p in enumerate(self.probabilities) if p > 0)
+        return tuple(float(p) for p in self.probabilities[: last + 1])
+
+
+def _edge_delay_form(value: Any) -> str:
+    return "random" if isinstance(value, dict | RandomDelaySpec) else "steps"
+
+
 def _delay_form(value: Any) -> str:
-    return "per_edge" if isinstance(value, dict) else "steps"
+    if isinstance(value, dict) and "model" not in value:
+        return "per_edge"
+    return _edge_delay_form(value)
 
 
-# Steps late for every edge, or per edge '<source>-><target>'; an error's path says which form (…link_delay.steps).
+# One edge's delay: steps, or random delays; a link_delay is one for every edge, or per edge '<source>-><target>'.
+# An error's path says which form (…link_delay.steps, …link_delay.random.probabilities).
+EdgeDelaySpec = Annotated[
+    Annotated[StrictInt, Tag("steps")] | Annotated[RandomDelaySpec, Tag("random")],
+    Discriminator(_edge_delay_form),
+]
 DelaySpec = Annotated[
-    Annotated[StrictInt, Tag("steps")] | Annotated[dict[str, StrictInt], Tag("per_edge")],
+    Annotated[StrictInt, Tag("steps")]
+    | Annotated[RandomDelaySpec, Tag("random")]
+    | Annotated[dict[str, EdgeDelaySpec], Tag("per_edge")],
     Discriminator(_delay_form),
 ]
+RANDOM_DELAY_FORM = (
+    ' Random delays: {"model": "random", "probabilities": [p_0, p_1, …, p_D]} for every edge or per edge, the'
+    " message of each step d steps old with probability p_d, drawn afresh every step and edge; the exact"
+    " steady-state MSE is then that of the second-moment recursion over the delays."
+)
 
 
 class NoiseSpec(BaseModel):
@@ -161,6 +203,17 @@ def loses_messages(link_loss: LinkLossSpec | None) -> bool:
     if isinstance(link_loss, GilbertElliottSpec):
         return bool(link_loss.p_fail or link_loss.mean_loss)
     return link_loss != 0
+
+
+def delays_messages(link_delay: DelaySpec | None) -> bool:
+    """Whether a link_delay as given makes any message late (a delay above 0, or a random delay that can be)."""
+    if link_delay is None:
+        return False
+    if isinstance(link_delay, dict):
+        return any(delays_messages(spec) for spec in link_delay.values())
+    if isinstance(link_delay, RandomDelaySpec):
+        return len(link_delay.law()) > 1
+    return link_delay != 0
 
 
 # The consensus weights W of a design (dse_engine.model.weights).

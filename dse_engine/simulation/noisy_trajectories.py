@@ -82,7 +82,7 @@ def stochastic_trajectories(
     xs0, x_hats0, errors = initial_states(problem, runs, max(options.seed, 0), x0, xhat0)
     u = _input_sequence(problem, inputs, steps if 0 <= steps <= limits.max_steps else 0, errors)
     setup = prepare(problem, options, steps, limits=limits, errors=errors)
-    if setup.delays is not None:
+    if setup.late:
         message = "trajectories are written without late messages; ask for the statistics alone with link_delay"
         raise ProblemError([FieldError("link_delay", message)])
     w, v, lost = run_zero_draws(problem, setup)

@@ -26,18 +26,19 @@ from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.linalg import block_diag
 
-from dse_engine.checks.delays import delay_figures
+from dse_engine.checks.delays import DelayFigures, delay_figures
 from dse_engine.checks.evaluation import EXACT_LOSSY_STATES, NOT_MEAN_SQUARE_STABLE, Evaluation, evaluate
 from dse_engine.checks.fourth_moment import fourth_moment
+from dse_engine.checks.random_delays import RandomDelayFigures, random_delay_figures
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, GainsLike, as_gains, error_matrix
-from dse_engine.model.link_delays import link_delays
+from dse_engine.model.link_delays import DelayLaw, delay_laws, fixed_delays
 from dse_engine.model.loss_model import EdgeChains, edge_chains
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise, NoiseSpec
-from dse_engine.model.options import LINK_LOSS_FORMS, DelaySpec, LinkLossSpec
+from dse_engine.model.options import LINK_LOSS_FORMS, RANDOM_DELAY_FORM, DelaySpec, LinkLossSpec
 from dse_engine.model.problem import Problem
-from dse_engine.simulation.delayed import DelayedRecursion
+from dse_engine.simulation.delayed import DelayedRecursion, RandomDelayRecursion
 from dse_engine.simulation.deterministic import MAX_STEPS, _initial_states, _input_sequence
 from dse_engine.simulation.draws import Draws
 from dse_engine.simulation.montecarlo import Statistics, divergence_threshold, monte_carlo
@@ -81,7 +82,7 @@ class StochasticOptions(MonteCarloOptions):
         description=(
             "Steps d ≥ 0 by which every edge delivers its messages late, or {'<source>-><target>': d} per edge"
             " (edges not listed: 0): node i uses A^d x̂_j(t − d) in place of x̂_j(t), as options.link_delay. The"
-            " exact steady-state MSE is then that of the delayed error system. Not with link_loss."
+            " exact steady-state MSE is then that of the delayed error system. Not with link_loss." + RANDOM_DELAY_FORM
         ),
     )
 
@@ -96,6 +97,12 @@ class Setup:
     noise: Noise | None
     chains: EdgeChains  # the loss chain of each edge of problem.edges
     delays: tuple[int, ...] | None = None  # steps late per edge of problem.edges; None when no edge is late
+    delay_laws: tuple[DelayLaw, ...] | None = None  # per edge, when some delay is random (then delays is None)
+
+    @property
+    def late(self) -> bool:
+        """Whether some message arrives late, by fixed or random delays."""
+        return self.delays is not None or self.delay_laws is not None
 
     @property
     def loss(self) -> Matrix:
@@ -145,13 +152,17 @@ def prepare(
     if options.noise is not None:
         noise = problem.noise_of(options.noise, errors, field="noise")
     chains = edge_chains(options.link_loss, problem.node_ids, problem.edges, errors, "link_loss")
-    delays = link_delays(getattr(options, "link_delay", 0), problem.node_ids, problem.edges, errors, "link_delay")
-    if any(delays) and np.any(chains.mean_loss > 0):
+    laws = delay_laws(getattr(options, "link_delay", 0), problem.node_ids, problem.edges, errors, "link_delay")
+    late = any(len(law) > 1 for law in laws)
+    if late and np.any(chains.mean_loss > 0):
         errors.append(FieldError("link_delay", "link_delay cannot be combined with link_loss in a simulation"))
     if errors:
         raise ProblemError(errors)
-    late = delays if any(delays) else None
-    return Setup(steps=steps, runs=options.runs, seed=options.seed, noise=noise, chains=chains, delays=late)
+    delays = fixed_delays(laws) if late else None
+    random = laws if late and delays is None else None
+    return Setup(
+        steps=steps, runs=options.runs, seed=options.seed, noise=noise, chains=chains, delays=delays, delay_laws=random
+    )
 
 
 TRUST_STANDARD_ERRORS = 4.0  # a Monte Carlo mean further than this from the exact value is not to be trusted
@@ -430,7 +441,7 @@ def simulate_stochastic(
     if inputs is not None:
         _input_sequence(problem, inputs, steps if 0 <= steps <= bounds.max_steps else 0, errors)
     setup = prepare(problem, options, steps, limits=limits, errors=errors)
-    if setup.delays is not None:
+    if setup.late:
         return _simulate_late_messages(problem, gains, setup, e0)
     evaluation = Evaluation(problem, gains)
     system = design_system(problem, gains)
@@ -463,11 +474,19 @@ def simulate_stochastic(
 
 def _simulate_late_messages(problem: Problem, gains: Gains, setup: Setup, e0: Matrix) -> StochasticResult:
     """The Monte Carlo runs with late messages (:mod:`dse_engine.simulation.delayed`), against the delayed error
-    system's exact MSE (:func:`~dse_engine.checks.delays.delay_figures`)."""
-    recursion = DelayedRecursion(problem, gains, setup.delays)
+    system's exact MSE (:func:`~dse_engine.checks.delays.delay_figures`, or with random delays
+    :func:`~dse_engine.checks.random_delays.random_delay_figures`)."""
+    figures: DelayFigures | RandomDelayFigures
+    if setup.delay_laws is not None:
+        # the delays' own stream: the draws take the first three children of the seed
+        delays_seed = np.random.SeedSequence(setup.seed).spawn(4)[3]
+        recursion = RandomDelayRecursion(problem, gains, setup.delay_laws, seed=delays_seed)
+        figures = random_delay_figures(problem, gains, setup.delay_laws, setup.noise)
+    else:
+        recursion = DelayedRecursion(problem, gains, setup.delays)
+        figures = delay_figures(problem, gains, setup.delays, setup.noise)
     blocks = e0.reshape(setup.runs, problem.n_nodes, problem.n_states)
     squared0 = np.einsum("rbk,rbk->rb", blocks, blocks)
-    figures = delay_figures(problem, gains, setup.delays, setup.noise)
     exact = None if figures.node_mse is None else np.array(figures.node_mse)
     if exact is None and figures.stable and setup.noise is None:
         exact = np.zeros(problem.n_nodes)  # stable without noise: the errors vanish
@@ -478,9 +497,14 @@ def _simulate_late_messages(problem: Problem, gains: Gains, setup: Setup, e0: Ma
     note = divergence_note(stats, threshold)
     reason = None if exact is not None else figures.note
     if note is None and not figures.stable:
+        unstable = (
+            "not proven mean-square stable (dse_engine.checks.random_delays)"
+            if setup.delay_laws is not None
+            else "not stable (ρ of the delayed error system ≥ 1)"
+        )
         note = (
-            "With these delays the errors are not stable (ρ of the delayed error system ≥ 1), so steady_state_mse"
-            " is the mean over the last half of this horizon, not a stationary value."
+            f"With these delays the errors are {unstable}, so steady_state_mse is the mean over the last half of"
+            " this horizon, not a stationary value."
         )
     return StochasticResult.model_construct(
         steps=setup.steps,

@@ -21,7 +21,7 @@ from dse_engine import (
     StochasticResult,
     Verification,
 )
-from dse_engine.model.options import loses_messages
+from dse_engine.model.options import delays_messages, loses_messages
 from dse_engine.simulation.deterministic import SimulationDocument, Trajectories
 from service import links
 from service.status import Status
@@ -197,7 +197,7 @@ class SimulationRequest(StochasticOptions):
         """Noise (given, or the design's own), lost or late messages or several runs ask for Monte Carlo."""
         noisy = self.noise is not None or problem.noise is not None
         lossy = loses_messages(self.link_loss)
-        late = self.link_delay != 0 if isinstance(self.link_delay, int) else any(self.link_delay.values())
+        late = delays_messages(self.link_delay)
         return noisy or lossy or late or self.runs > 1
 
 

@@ -9,6 +9,7 @@ from test_service_api import assert_problem
 
 from dse_engine import Gains, NoiseSpec, paper_document, parse_problem
 from dse_engine.checks.delays import delay_figures
+from dse_engine.checks.random_delays import random_delay_figures
 
 
 def test_a_design_for_messages_three_steps_late_is_served_and_its_figures_recheck(start_server) -> None:
@@ -39,7 +40,7 @@ def test_a_design_for_messages_three_steps_late_is_served_and_its_figures_rechec
         ({"link_delay": -1}, "options.link_delay"),
         ({"link_delay": {"1->3": 1}}, "options.link_delay['1->3']"),  # G_b has no edge 1 → 3
         ({"link_delay": 1.5}, "options.link_delay.steps"),  # the form it was read as, as noise's paths say
-        ({"link_delay": {"1->2": "2"}}, "options.link_delay.per_edge.1->2"),
+        ({"link_delay": {"1->2": "2"}}, "options.link_delay.per_edge.1->2.steps"),
         ({"link_delay": 2, "link_loss": 0.001}, "options.link_delay"),
     ],
 )
@@ -61,3 +62,51 @@ def test_late_messages_without_noise_are_simulated_with_the_delays(make_client) 
     # the default design diverges with every message 3 steps late (ρ of the delayed system 1.42)
     assert "diverged" in late["precision_note"] and on_time["precision_note"] is None
     assert late["error_norms"] != on_time.get("error_norms")
+
+
+def test_a_simulation_with_random_delays_is_served_with_the_exact_figures_of_the_random_delays(make_client) -> None:
+    client = make_client()
+    document = paper_document("gb")
+    design = client.post("/designs", json=document).json()
+    wait_status(client, design["id"], "succeeded")
+    law = {"model": "random", "probabilities": [0.5, 0.3, 0.2]}
+    body = {"steps": 100, "runs": 20, "noise": {"process": 0.01, "measurement": 0.1}, "link_delay": law}
+    simulation = client.post(f"/designs/{design['id']}/simulations", json=body)
+    assert simulation.status_code == 200
+    problem = parse_problem(document)
+    gains = Gains.from_document(client.get(f"/designs/{design['id']}/gains").json(), problem)
+    noise = problem.noise_of(NoiseSpec(process=0.01, measurement=0.1), [])
+    exact = random_delay_figures(problem, gains, [(0.5, 0.3, 0.2)] * len(problem.edges), noise)
+    assert exact.stable
+    assert list(simulation.json()["exact_steady_state_mse"].values()) == pytest.approx(exact.node_mse, rel=1e-9)
+    # fixed delays of 2 steps on every edge cost more than delays of 0, 1 or 2 steps
+    fixed = delay_figures(problem, gains, [2] * len(problem.edges), noise)
+    assert exact.steady_state_mse < fixed.steady_state_mse
+
+
+@pytest.mark.parametrize(
+    ("link_delay", "field"),
+    [
+        ({"model": "random", "probabilities": [0.5, 0.4]}, "link_delay.random"),  # sums to 0.9
+        (
+            {"1->2": {"model": "random", "probabilities": [0.5, -0.5, 1]}},
+            "link_delay.per_edge.1->2.random.probabilities[1]",
+        ),
+        ({"model": "random", "probabilities": [0.0] * 21 + [1.0]}, "link_delay.probabilities"),  # 21 steps
+    ],
+)
+def test_a_bad_random_delay_is_refused_naming_its_field(make_client, link_delay, field) -> None:
+    client = make_client()
+    design = client.post("/designs", json=paper_document("gb")).json()
+    wait_status(client, design["id"], "succeeded")
+    response = client.post(f"/designs/{design['id']}/simulations", json={"steps": 10, "link_delay": link_delay})
+    assert [error["field"] for error in assert_problem(response, 422)["errors"]] == [field]
+
+
+def test_a_design_for_random_delays_is_refused_with_what_to_do_instead(make_client) -> None:
+    document = paper_document("gb")
+    document.setdefault("options", {})["link_delay"] = {"model": "random", "probabilities": [0.5, 0.5]}
+    response = make_client().post("/designs", json=document)
+    errors = assert_problem(response, 422)["errors"]
+    assert [error["field"] for error in errors] == ["options.link_delay"]
+    assert "simulate the gains with the random link_delay" in errors[0]["message"]
