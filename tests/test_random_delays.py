@@ -8,9 +8,9 @@ import pytest
 from numpy.testing import assert_allclose
 from test_delays import NOISE, _ring
 
-from dse_engine import DesignOptions, design, paper_problem
+from dse_engine import DesignOptions, StochasticOptions, design, paper_problem, simulate_stochastic
 from dse_engine.checks.delays import delay_figures, delayed_error_system
-from dse_engine.checks.random_delays import late_changes, random_delay_figures
+from dse_engine.checks.random_delays import MAX_RANDOM_DELAY_STATES, late_changes, random_delay_figures
 from dse_engine.simulation.delayed import RandomDelayRecursion
 from dse_engine.simulation.draws import Draws
 from dse_engine.simulation.montecarlo import monte_carlo
@@ -85,3 +85,15 @@ def test_the_depth_must_hold_the_largest_delay():
     problem, gains = _ring(0)
     with pytest.raises(ValueError, match="below the largest delay"):
         delayed_error_system(problem, gains, [2, 0, 0, 0, 0], depth=1)
+
+
+def test_above_the_size_of_the_analysis_the_figures_say_why_and_the_simulation_still_runs():
+    problem, gains = _ring(5, states=10, radius=0.95)
+    laws = [[0.5, 0.2, 0.1, 0.1, 0.1]] * len(problem.edges)
+    figures = random_delay_figures(problem, gains, laws)
+    assert figures.augmented_states == 240 and figures.node_mse is None
+    assert f"computed up to {MAX_RANDOM_DELAY_STATES}" in figures.note
+    options = StochasticOptions(runs=10, link_delay={"model": "random", "probabilities": laws[0]})
+    result = simulate_stochastic(problem, gains, 20, options)
+    assert set(result.exact_steady_state_mse.values()) == {None} and len(result.steady_state_mse) == problem.n_nodes
+    assert f"computed up to {MAX_RANDOM_DELAY_STATES}" in result.precision_note

@@ -14,7 +14,9 @@ errors are mean-square stable iff ρ(T) < 1, and the e(t) block of the stationar
 MSE. A law with a single delay has F = 0 and is the deterministic delayed system. T is a one-mode
 :class:`~dse_engine.checks.markov_loss.JumpSecondMoment` (its dense and iterative solves), on matrices balanced by
 a diagonal of powers of 2 (exact: gains of 10⁴ times A^d span many decades, see :mod:`dse_engine.checks.delays`),
-exact up to MAX_AUGMENTED_STATES as the deterministic figures.
+computed up to MAX_RANDOM_DELAY_STATES states: each product with T costs (size)³, and ρ(T) and the certificate
+take hundreds to thousands of them (measured on 2 cores shared with other jobs: 6–13 s at 114 states, 84–114 s
+at 240; G_b with delays of up to 3 steps has 115).
 
 The verdict is a certificate, not the eigenvalue: X solving X = T(X) + I with X ≻ 0 has X − T(X) = I ≻ 0, which
 proves ρ(T) < 1 (T is positive), and ρ(T) < 1 gives X = Σ T^k(I) ≻ 0, so the test is exact; both eigenvalue
@@ -35,7 +37,6 @@ import scipy.sparse.linalg
 from scipy.linalg import matrix_balance
 
 from dse_engine.checks.delays import (
-    MAX_AUGMENTED_STATES,
     DelayedErrorSystem,
     augmented_size,
     delayed_error_system,
@@ -47,6 +48,7 @@ from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
 
+MAX_RANDOM_DELAY_STATES = 128  # the augmented states up to which the figures are computed (module docstring)
 RADIUS_EIGENVALUES = 6  # asked of ARPACK, with a basis of RADIUS_BASIS (module docstring)
 RADIUS_BASIS = 40
 RADIUS_TOLERANCE = 1e-9
@@ -150,8 +152,11 @@ def random_delay_figures(
     random ``laws``."""
     depth = max((len(law) - 1 for law in laws), default=0)
     size = augmented_size(problem, [depth])
-    if size > MAX_AUGMENTED_STATES:
-        note = f"the delayed error system has {size} states; its figures are computed up to {MAX_AUGMENTED_STATES}"
+    if size > MAX_RANDOM_DELAY_STATES:
+        note = (
+            f"the delayed error system has {size} states; the figures of random delays are computed up to"
+            f" {MAX_RANDOM_DELAY_STATES}"
+        )
         return RandomDelayFigures(size, None, False, None, note)
     system = random_delay_system(problem, gains, laws)
     moment = system.moment()

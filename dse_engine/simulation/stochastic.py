@@ -498,7 +498,7 @@ def _simulate_late_messages(problem: Problem, gains: Gains, setup: Setup, e0: Ma
     reason = None if exact is not None else figures.note
     if note is None and not figures.stable:
         unstable = (
-            "not proven mean-square stable (dse_engine.checks.random_delays)"
+            f"not proven mean-square stable ({figures.note})"
             if setup.delay_laws is not None
             else "not stable (ρ of the delayed error system ≥ 1)"
         )
