@@ -61,7 +61,6 @@ from typing import Literal
 
 import cvxpy as cp
 import numpy as np
-import scipy.sparse
 from scipy.linalg import sqrtm
 
 from dse_engine.model.matrices import Matrix
@@ -149,30 +148,14 @@ class BlockProgram:
         return lmi - self.margin * np.eye(2 * self.problem.stacked_states) >> 0
 
     def _lossy_lmi(self) -> cp.Constraint:
-        """The mean-square LMI of lost messages (module docstring), one extra block row per lossy edge.
-
-        The extra rows are sums of n×n blocks placed by sparse selectors (a grid of mostly zero blocks costs
-        seconds to compile on a 40-node ring).
-        """
+        """The mean-square LMI of lost messages (module docstring), one extra block row per lossy edge."""
         blocks, problem, loss = self.blocks, self.problem, self.loss
-        n, N, d = problem.n_states, problem.n_nodes, problem.stacked_states
+        n, d = problem.n_states, problem.stacked_states
         lossy = [k for k in range(len(problem.edges)) if loss[k] > 0]
         m = len(lossy)
-
-        def selector(count: int, index: int) -> scipy.sparse.csr_array:  # block ``index`` of ``count`` is I_n
-            unit = scipy.sparse.coo_array(([1.0], ([index], [0])), shape=(count, 1))
-            return scipy.sparse.csr_array(scipy.sparse.kron(unit, np.eye(n)))
-
         c = self.inverse_rate if self.goal == "min_variance" else 1.0
-        rows, diagonal = [], []  # √c_k R_k in block row a, Q_{i(k)} in block (a, a)
-        for a, k in enumerate(lossy):
-            source, target = problem.edges[k]
-            weight = c * np.sqrt(loss[k] * (1 - loss[k]))
-            place = selector(m, a)
-            rows.append(place @ (weight * blocks.edge_term(k)) @ selector(N, target).T)
-            rows.append(place @ (-weight * blocks.H[k]) @ selector(N, source).T)
-            diagonal.append(place @ blocks.Q_blocks[target] @ place.T)
-        R, D = sum(rows), sum(diagonal)
+        R = blocks.spread_rows(lossy, [c * np.sqrt(loss[k] * (1 - loss[k])) for k in lossy])
+        D = blocks.spread_diagonal([blocks.Q_blocks[problem.edges[k][1]] for k in lossy])
         Q, QS = blocks.Q(), blocks.QS_mean(loss)
         top = Q - blocks.offset() if self.goal == "min_variance" else self.rate_squared * Q
         lmi = cp.bmat([[top, c * QS.T, R.T], [c * QS, Q, np.zeros((d, m * n))], [R, np.zeros((m * n, d)), D]])

@@ -22,10 +22,11 @@ S̄ = S + Σ_k p_k G_k (:meth:`BlockVariables.QS_mean`; the edge term of R_k is 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse
 from scipy.linalg import block_diag
 
 from dse_engine.model.gains import Gains
@@ -100,6 +101,29 @@ class BlockVariables:
             return block
 
         return assemble(problem, diagonal, lambda k: (1 - loss[k]) * self.H[k])
+
+    def spread_rows(self, edges: Sequence[int], weights: Sequence[float]) -> cp.Expression:
+        """The rows w_k·R_k of a lossy LMI, one block row of n per edge k = j → i of ``edges``: R_k = Q̃_iK̃_ij
+        (e_i − e_j)ᵀ ⊗ I, the edge term in column i and −H̃_ij in column j. The blocks are placed by sparse
+        selectors (a grid of mostly zero blocks costs seconds to compile on a 40-node ring)."""
+        m, N = len(edges), self.problem.n_nodes
+        rows = []
+        for a, (k, weight) in enumerate(zip(edges, weights, strict=True)):
+            source, target = self.problem.edges[k]
+            place = self._selector(m, a)
+            rows.append(place @ (weight * self.edge_term(k)) @ self._selector(N, target).T)
+            rows.append(place @ (-weight * self.H[k]) @ self._selector(N, source).T)
+        return sum(rows)
+
+    def spread_diagonal(self, diagonal: Sequence[cp.Expression]) -> cp.Expression:
+        """blkdiag(diagonal) of n×n blocks, placed by sparse selectors, for the block rows of :meth:`spread_rows`."""
+        m = len(diagonal)
+        return sum(self._selector(m, a) @ block @ self._selector(m, a).T for a, block in enumerate(diagonal))
+
+    def _selector(self, count: int, index: int) -> scipy.sparse.csr_array:
+        """(count·n) × n, block ``index`` of ``count`` the identity."""
+        unit = scipy.sparse.coo_array(([1.0], ([index], [0])), shape=(count, 1))
+        return scipy.sparse.csr_array(scipy.sparse.kron(unit, np.eye(self.problem.n_states)))
 
     def QS(self) -> cp.Expression:
         """Q̃S̃, linear in (Q̃_i, G̃_i, H̃_ij): (Q̃S̃)_ii as :meth:`coupling` and (Q̃S̃)_ij = H̃_ij for an edge j → i."""

@@ -17,6 +17,10 @@ With d = N·n and s(k) = k(k+1)/2, the programs (dse_engine.synthesis.block_prog
 - factor width: the block variables and 2E·s(n) (Γ, Δ); cones N of side n, the Schur cones (min-variance),
   then E + N of side 2n.
 - Algorithm 1 (lmi_start, ccl): 2·s(d) + N + E + n·Σp_i + E·n² variables; cones 2d, 2d, d; N equality rows.
+- the mode-coupled program of bursty loss (K bursty edges, m' memoryless lossy ones): the block variables, 2^K + 1
+  full P of s(d) and t; cones 2^K of side 2d + m'·n, then 2d, then N of side n. Every P_m enters every mode LMI,
+  so the KKT system is dense in the V = (2^K + 1)·s(d) entries of the P's: its metric is V², its time fitted on
+  four solves (8 to 64 modes, 0.5 to 490 s) and its memory not measured (twice the dense V × V block).
 
 Memory. Clarabel's interior-point method factors a KKT system in which every PSD cone of side k is a dense
 s(k)×s(k) block, after a chordal decomposition of the big LMI along the sparsity of Q and QS. The size metric is
@@ -37,7 +41,7 @@ busy machine doubles it) and meant for "seconds or hours", not for deadlines.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -91,6 +95,7 @@ class Dimensions:
     edges: tuple[tuple[int, int], ...]
     noisy: tuple[bool, ...]
     lossy_edges: int = 0
+    bursty_edges: int = 0  # lossy edges whose loss has memory (a Gilbert–Elliott chain with a + b ≠ 1)
 
     @classmethod
     def of(cls, problem: Problem) -> Dimensions:
@@ -98,8 +103,9 @@ class Dimensions:
         noise = problem.noise
         noisy = tuple(p > 0 and noise is not None and bool(noise.measurement[i].any()) for i, p in enumerate(outputs))
         lossy = int((problem.link_loss > 0).sum()) if problem.loses_messages else 0
+        bursty = int(problem.link_chains.bursty.sum()) if problem.bursty_loss else 0
         edges = tuple((int(s), int(t)) for s, t in problem.edges)
-        return cls(problem.n_nodes, problem.n_states, outputs, edges, noisy, lossy)
+        return cls(problem.n_nodes, problem.n_states, outputs, edges, noisy, lossy, bursty)
 
     @property
     def stacked(self) -> int:
@@ -119,6 +125,7 @@ class Dimensions:
 # The SDP each program solves, by the name of its history rows.
 FEASIBLE, MARGIN, MIN_VARIANCE_SDP = "feasible", "margin", "min_variance"
 FACTOR_WIDTH_SDP, FACTOR_WIDTH_MIN_VARIANCE_SDP, FULL_Q = "factor_width", "factor_width_min_variance", "full_q"
+MARKOV = "markov"
 SDP_OF = {
     "block_diagonal": FEASIBLE,
     "lossless_default": FEASIBLE,  # the same SDP without loss (estimated with the lossy one's sizes: above it)
@@ -136,6 +143,7 @@ SDP_OF = {
     "factor_width_min_variance": FACTOR_WIDTH_MIN_VARIANCE_SDP,
     "lmi_start": FULL_Q,
     "ccl": FULL_Q,
+    "markov_program": MARKOV,
 }
 
 
@@ -145,6 +153,10 @@ def sdp_sizes(dims: Dimensions, sdp: str) -> Sizes:
     if sdp == FULL_Q:
         variables = 2 * _s(d) + N + len(dims.edges) + dims.gains
         return Sizes(variables, (2 * d, 2 * d, d), N)
+    if sdp == MARKOV:
+        modes, memoryless = 2**dims.bursty_edges, dims.lossy_edges - dims.bursty_edges
+        cones = (2 * d + memoryless * n,) * modes + (2 * d,) + (n,) * N
+        return Sizes(dims.block_variables + (modes + 1) * _s(d) + 1, cones)
     schur = tuple(n + p for p, noisy in zip(dims.outputs, dims.noisy, strict=True) if noisy)
     wells = sum(_s(p) for p, noisy in zip(dims.outputs, dims.noisy, strict=True) if noisy)  # the Y_i
     variables = dims.block_variables
@@ -243,6 +255,9 @@ def sizes(problem: Problem | Dimensions, program: str) -> Sizes:
         return Sizes(theta, metric=float(10 * m * m + metric_floats))
     sdp = SDP_OF[str(program)]
     compiled = sdp_sizes(dims, sdp)
+    if sdp == MARKOV:
+        dense = (2**dims.bursty_edges + 1) * _s(m)
+        return replace(compiled, metric=float(dense * dense))
     if sdp == FULL_Q or sdp in (FACTOR_WIDTH_SDP, FACTOR_WIDTH_MIN_VARIANCE_SDP):
         metric = _kkt(compiled.cone_sides)
     else:
@@ -260,6 +275,7 @@ MODEL_OF = {
     "factor_width_min_variance": "factor_width",
     "lmi_start": "full_q",
     "ccl": "full_q",
+    "markov_program": "markov",
     "min_variance_descent": "descent",
     "polish": "polish",
     VERIFICATION: "verification",
@@ -273,6 +289,9 @@ MODEL_OF = {
 # seconds_scale·metric^seconds_power seconds.
 MODELS: dict[str, dict[str, float]] = {
     "block_lmi": {"base_mb": 156, "mb_per_metric": 5.31e-05, "seconds_scale": 6.95e-05, "seconds_power": 0.813},
+    # the time fitted by hand to 8 modes at N·n_x = 6 (0.5 s), 16 and 32 at 8 (6 s, 25 s), 8 at 12 (5 s) and 64 at
+    # 10 (490 s), one solve each on 2 cores; the memory not measured: the block LMIs' base and twice the V² floats
+    "markov": {"base_mb": 156, "mb_per_metric": 2 * FLOAT / MB, "seconds_scale": 5.1e-7, "seconds_power": 1.25},
     "factor_width": {"base_mb": 162, "mb_per_metric": 5.49e-05, "seconds_scale": 0.000712, "seconds_power": 0.637},
     "full_q": {"base_mb": 153, "mb_per_metric": 4.47e-05, "seconds_scale": 2.29e-05, "seconds_power": 0.779},
     "descent": {"base_mb": 114, "mb_per_metric": 6.22e-06, "seconds_scale": 1.4e-05, "seconds_power": 0.509},

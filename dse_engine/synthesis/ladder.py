@@ -30,6 +30,10 @@ order, routing rule and size threshold lives here:
   whose gain-finding rungs fits.
 - with lost messages (options.link_loss, some p > 0): the lossy block-diagonal programs of every objective
   (full cone; no factor-width certificate, no Algorithm 1, no ρ(S) polish), each rung's reason saying so.
+- with bursty loss (a Gilbert–Elliott chain with memory on some edge), objective feasible: if neither the lossy
+  programs (at each edge's mean loss) nor the default design gave gains the exact Markov test accepts, the
+  mode-coupled program (:mod:`dse_engine.synthesis.markov_program`), up to :data:`MARKOV_MAX_MODE_EDGES` bursty
+  edges and :data:`MARKOV_MAX_ENTRIES` entries of its mode LMIs (skipped beyond, its row saying why).
 
 A rung whose ``reason`` starts with "if" runs only when the rungs before it gave no answer (its ``when``).
 To add a rung: one entry here (its program, reason, condition and action) and the action in its stage module.
@@ -128,6 +132,7 @@ class Program(StrEnum):
     BLUE_START = "blue_start"
     OPEN_LOOP = "open_loop"
     LOSSLESS_DEFAULT = "lossless_default"
+    MARKOV_PROGRAM = "markov_program"
 
 
 class Stage(StrEnum):
@@ -329,9 +334,9 @@ def _rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
     rungs: list[Rung] = []
     for stage in _stages(problem, limits):
         rungs.extend(_STAGE_RUNGS[stage](problem, limits, rungs[-1].stage if rungs else None))
-    if problem.loses_messages:  # every rung but the default design's, which is solved without loss
+    if problem.loses_messages:  # every rung but the default design's (solved without loss) and the Markov one's
         rungs = [
-            rung if rung.program is Program.LOSSLESS_DEFAULT else replace(rung, reason=rung.reason + LOSSY_REASON)
+            rung if rung.program in OWN_LOSS_REASON else replace(rung, reason=rung.reason + LOSSY_REASON)
             for rung in rungs
         ]
     if rungs[0].program is Program.BLUE_START:
@@ -366,8 +371,9 @@ def _with_open_loop(rungs: list[Rung], descends: bool) -> list[Rung]:
 
 
 def _budgeted(rung: Rung, limits: DesignLimits) -> Rung:
-    """The rung, marked skipped when its estimated peak memory is above ``limits.memory_budget_mb``."""
-    if rung.footprint is None or rung.footprint.memory_mb <= limits.memory_budget_mb:
+    """The rung, marked skipped when its estimated peak memory is above ``limits.memory_budget_mb`` (unless it is
+    skipped already, for its size)."""
+    if rung.skipped or rung.footprint is None or rung.footprint.memory_mb <= limits.memory_budget_mb:
         return rung
     return replace(rung, skipped=_over_budget(rung.footprint, limits))
 
@@ -392,6 +398,7 @@ LOSSY_REASON = (
     "; lossy: the mean-square LMI at options.link_loss, its gains accepted only if mean-square stable by the"
     " exact second-moment test"
 )
+OWN_LOSS_REASON = (Program.LOSSLESS_DEFAULT, Program.MARKOV_PROGRAM)  # rungs whose reason says how they meet the loss
 
 
 def _stages(problem: Problem, limits: DesignLimits) -> tuple[Stage, ...]:
@@ -614,7 +621,55 @@ def _factor_width_rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
 
 def _feasible(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
     rungs = _robust_start(Stage.FEASIBLE, problem.options.rate or 1.0, True, _after(previous))
-    return rungs + _required_rate_descent(problem, Stage.FEASIBLE) + _lossless_default(problem, Stage.FEASIBLE)
+    rungs += _required_rate_descent(problem, Stage.FEASIBLE) + _lossless_default(problem, Stage.FEASIBLE)
+    return rungs + _markov_program(problem)
+
+
+# The mode-coupled program of bursty loss (synthesis/markov_program.py) is built up to this many bursty edges (2^K
+# mode LMIs, every one coupled to every full P_m) and 2^K·side² entries of those LMIs. Measured (one solve, 2
+# cores): 8 modes of side 12 in 0.5 s, 16 of side 16 in 6 s, 32 of side 16 in 25 s, 64 of side 20 in 490 s.
+MARKOV_MAX_MODE_EDGES = 5
+MARKOV_MAX_ENTRIES = 10_000
+
+
+def markov_lmi_side(problem: Problem) -> int:
+    """The side of one mode LMI of the mode-coupled program: 2·N·n_x, and n_x per memoryless lossy edge."""
+    chains = problem.link_chains
+    return 2 * problem.stacked_states + int((chains.lossy & ~chains.bursty).sum()) * problem.n_states
+
+
+def markov_size_refusal(problem: Problem) -> str | None:
+    """Why the mode-coupled program is not built for this bursty loss (its size), else None."""
+    bursty, side = int(problem.link_chains.bursty.sum()), markov_lmi_side(problem)
+    if bursty <= MARKOV_MAX_MODE_EDGES and 2**bursty * side**2 <= MARKOV_MAX_ENTRIES:
+        return None
+    return (
+        f"options.link_loss has {bursty} edges with bursty loss: the mode-coupled LMI needs 2^{bursty} LMIs of side"
+        f" {side}, and it is built up to {MARKOV_MAX_MODE_EDGES} bursty edges and 2^K·side² = {MARKOV_MAX_ENTRIES}"
+        " entries"
+    )
+
+
+def _markov_program(problem: Problem) -> list[Rung]:
+    """Bursty loss: the mode-coupled program where the programs for independent loss gave no gains that the exact
+    Markov test accepts."""
+    if not problem.bursty_loss:
+        return []
+    modes = 2 ** int(problem.link_chains.bursty.sum())
+    return [
+        Rung(
+            Program.MARKOV_PROGRAM,
+            "full",
+            "if no gains so far are mean-square stable under the bursty loss: the mode-coupled LMI of the Markov"
+            f" jump error system ({modes} loss modes, one full P_m each, coupled by the chains' transitions; the"
+            " gains in a block-diagonal slack Q shared by the modes), its gains accepted only if the exact Markov"
+            " test proves them mean-square stable",
+            Stage.FEASIBLE,
+            "robust_start.markov_program",
+            nothing_kept,
+            skipped=markov_size_refusal(problem),
+        )
+    ]
 
 
 def _lossless_default(problem: Problem, stage: Stage) -> list[Rung]:

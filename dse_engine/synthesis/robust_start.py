@@ -12,7 +12,9 @@ options.rate). All of them rest on the block program of :mod:`dse_engine.synthes
 
 Lost messages (options.link_loss): every program is its lossy variant (the mean-square LMI of
 :mod:`dse_engine.synthesis.block_program`), λ is a certified mean-square rate, and gains are accepted only
-when they also pass the exact second-moment test at that loss (:meth:`RateSearch.accepts`).
+when they also pass the exact second-moment test at that loss (:meth:`RateSearch.accepts`). After them the
+default design without loss is a candidate; with bursty loss, where no gains are yet accepted, the mode-coupled
+program of :mod:`dse_engine.synthesis.markov_program`, accepted by the exact Markov test alone.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from dse_engine.checks.verification import GainsCheck, spectral_radius, verify_g
 from dse_engine.model.problem import Problem
 from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.ladder import BELOW_TARGET, ROBUST_START, Program, Rung
+from dse_engine.synthesis.markov_program import MarkovProgram
 from dse_engine.synthesis.rate import Attempt, RateSearch
 from dse_engine.synthesis.result import DesignResult, Outcome
 from dse_engine.synthesis.run import DesignRun, Step
@@ -122,9 +125,8 @@ def lossless_default(state: DesignState, rung: Rung) -> None:
     program = BlockProgram(lossless)
     report = program.solve()
     point = program.iterate() if report.usable else None
-    check = verify_gains(problem, point.gains) if point is not None else None
-    state.run.record(Step.solved(Program.LOSSLESS_DEFAULT, report, point, check.dynamics if check else None))
-    if check is None or not check.passed or mean_square_refusal(problem, check.dynamics) is not None:
+    check = _accepted(state, Program.LOSSLESS_DEFAULT, report, point)
+    if check is None:
         return
     kept, default = state.kept, Kept(point, LOSSLESS_HOW, "block_diagonal", check)
     if kept is None:
@@ -147,6 +149,33 @@ def lossless_default(state: DesignState, rung: Rung) -> None:
 
 
 LOSSLESS_HOW = "from the default design's block-diagonal SDP without loss"
+
+
+def markov_program(state: DesignState, rung: Rung) -> None:
+    """Bursty loss, no gains accepted yet: the mode-coupled program; its gains give the design if they verify and
+    the exact Markov test proves them mean-square stable (the program's own feasibility decides nothing)."""
+    if state.stopped():
+        return
+    program = MarkovProgram(state.problem)
+    report = program.solve()
+    point = program.iterate(report)
+    check = _accepted(state, Program.MARKOV_PROGRAM, report, point)
+    if check is not None:
+        state.kept = Kept(point, MARKOV_HOW.format(modes=program.modes), "full", check)
+
+
+MARKOV_HOW = "from the mode-coupled LMI of the Markov jump error system ({modes} loss modes)"
+
+
+def _accepted(state: DesignState, program: Program, report: SolveReport, point: Iterate | None) -> GainsCheck | None:
+    """Record a candidate's solve; its gains' check if they verify and are mean-square stable at options.link_loss
+    by the exact test, else None."""
+    problem = state.problem
+    check = verify_gains(problem, point.gains) if point is not None else None
+    state.run.record(Step.solved(program, report, point, check.dynamics if check else None))
+    if check is None or not check.passed or mean_square_refusal(problem, check.dynamics) is not None:
+        return None
+    return check
 
 
 def _candidate_figures(state: DesignState, check: GainsCheck) -> tuple[float, float]:
