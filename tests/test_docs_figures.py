@@ -60,6 +60,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT / "benchmarks"))
 import bursty_loss_example  # noqa: E402 (benchmarks/ is not a package)
+import markov_program_example  # noqa: E402
 import objectives_benchmark  # noqa: E402
 from problems import hard_ring_problem  # noqa: E402
 
@@ -735,6 +736,34 @@ def test_bursty_loss_worked_example():
     found.figure("MSE with independent loss", sentence["independent"], measured["independent_mse"])
     found.figure("its ρ", sentence["independent_rho"], measured["independent_radius"])
     found.figure("ratio", sentence["ratio"], measured["bursty_mse"] / measured["independent_mse"])
+    found.assert_none()
+
+
+MARKOV_SECTION = Section("guide/lost-messages.md", "The exact figures")
+
+
+def test_bursty_loss_mode_coupled_program_example():
+    """docs/guide/lost-messages.md "The exact figures": ρ of the Markov map of the mean-loss design, the default design
+    and the mode-coupled program's design on the long-burst ring, its ρ(S), and the loss floor it meets.
+
+    Produced by `PYTHONPATH=. python benchmarks/markov_program_example.py`, whose `example` this test calls.
+    """
+    sentence = find_sentence(
+        docs_section(MARKOV_SECTION),
+        rf"gives gains with ρ of the Markov map (?P<mean_loss>{FIGURE}) and the default design (?P<default>{FIGURE}),"
+        rf" neither mean-square stable; the mode-coupled program \(8 modes\) gives ρ = (?P<radius>{FIGURE}), stable,"
+        rf" with ρ\(S\) = (?P<spectral>{FIGURE})\. That is the loss floor itself: .* = (?P<floor>{FIGURE}) a step",
+        "the example of the mode-coupled program",
+    )
+    measured = markov_program_example.example()
+    found = Discrepancies("the example of the mode-coupled program")
+    found.equal("outcome", "feasible", measured["result"].outcome)
+    found.equal("last row", "markov_program", str(measured["result"].history[-1].program))
+    found.figure("ρ of the mean-loss design", sentence["mean_loss"], measured["mean_loss_radius"])
+    found.figure("ρ of the default design", sentence["default"], measured["default_radius"])
+    found.figure("ρ of the design", sentence["radius"], measured["radius"])
+    found.figure("its ρ(S)", sentence["spectral"], measured["spectral_radius"])
+    found.figure("the loss floor", sentence["floor"], measured["floor"])
     found.assert_none()
 
 
