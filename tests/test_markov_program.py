@@ -96,3 +96,14 @@ def test_above_the_size_cap_the_program_is_skipped_with_the_field_and_the_reason
     rung = plan(problem).rungs[-1]
     assert rung.program is Program.MARKOV_PROGRAM
     assert rung.skipped is not None and "options.link_loss" in rung.skipped and why in rung.skipped
+
+
+def test_a_skipped_program_is_a_history_row_saying_why_and_no_unproven_gains_are_returned():
+    problem = unstable_ring_problem(0, MARKOV_MAX_MODE_EDGES + 1, 2, 1.18, DesignOptions(link_loss=BURSTY))
+    result = design(problem)
+    last = result.history[-1]
+    assert last.program == Program.MARKOV_PROGRAM and last.solver_status == "skipped"
+    assert "options.link_loss" in last.note
+    # nothing else was mean-square stable by the exact test, so nothing is returned
+    assert result.outcome == "not_found" and result.gains is None
+    assert "exact second-moment test" in result.message
