@@ -16,6 +16,7 @@ from dse_engine import design, plan
 from dse_engine.checks.evaluation import Evaluation
 from dse_engine.checks.verification import verify
 from dse_engine.model.options import DesignOptions
+from dse_engine.synthesis import footprint
 from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.ladder import MARKOV_MAX_ENTRIES, MARKOV_MAX_MODE_EDGES, Program
 from dse_engine.synthesis.markov_program import MarkovProgram
@@ -107,3 +108,13 @@ def test_a_skipped_program_is_a_history_row_saying_why_and_no_unproven_gains_are
     # nothing else was mean-square stable by the exact test, so nothing is returned
     assert result.outcome == "not_found" and result.gains is None
     assert "exact second-moment test" in result.message
+
+
+def test_the_planned_sizes_are_cvxpys_compiled_program_with_bursty_and_memoryless_edges():
+    mixed = {"1->2": BURSTY, "2->3": 0.1}  # one mode axis, one averaged edge with its own block row
+    problem = unstable_ring_problem(0, 3, 2, 1.18, DesignOptions(link_loss=mixed))
+    data, _, _ = MarkovProgram(problem)._program.get_problem_data("CLARABEL")
+    sizes = footprint.sdp_sizes(footprint.Dimensions.of(problem), footprint.MARKOV)
+    assert sizes.variables == data["c"].shape[0]
+    assert sizes.cone_sides == tuple(data["dims"].psd) == (14, 14, 12, 2, 2, 2)
+    assert sizes.equalities == data["dims"].zero
