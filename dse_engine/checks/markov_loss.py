@@ -97,6 +97,13 @@ class JumpSecondMoment:
             Y = P.T @ Y.reshape(lead * 2**k, 2, 2 ** (self.K - k - 1) * block)
         return Y.reshape(shape)
 
+    def mix_back(self, Y: Matrix) -> Matrix:
+        """Σ_{m'} P(m → m') Y_{m'} for every m, the adjoint of :meth:`mix` (for 𝓛*); Y is (M, D, D)."""
+        block = self.D * self.D
+        for k, P in enumerate(self.transitions):
+            Y = P @ Y.reshape(2**k, 2, 2 ** (self.K - k - 1) * block)
+        return Y.reshape(self.M, self.D, self.D)
+
     def apply(self, Q: Matrix) -> Matrix:
         """𝓛(Q) for Q of shape (..., M, D, D)."""
         Y = self.means @ Q @ self.means.transpose(0, 2, 1)
@@ -201,6 +208,7 @@ class MarkovLoss:
         states = np.array(list(product((0.0, 1.0), repeat=K))).reshape(2**K, K)
         losses = np.tile(self.averaged, (2**K, 1))
         losses[:, self.mode_edges] = states
+        self.losses = losses  # (modes, E): each mode's ℓ_k, the mode edges' 0/1 states and the others' p_k
         means = np.stack([moment.mean(loss) for loss in losses])
         self.system = JumpSecondMoment(
             means,

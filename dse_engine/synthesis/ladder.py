@@ -78,6 +78,11 @@ DESCENT_TOLERANCE = 1e-6  # its stopping rule: the relative gradient norm ‖∇
 # again under the next (without options.rate).
 DESCENT_RADII = (0.999, 0.99)
 DESCENT_RADIUS = DESCENT_RADII[0]
+# Bursty loss (synthesis/markov_descent.py): the descent on the exact Markov MSE forms 𝓛 on the packed mode tuples up
+# to this many unknowns, 2^K·d(d + 1)/2 (K bursty edges, d = N·n_x), and one LU factorisation per evaluation gives
+# the stationary tuple and its adjoint; from gains that are not mean-square stable it first lowers ρ(𝓛) to this.
+MARKOV_DESCENT_UNKNOWNS = 2000
+MARKOV_STABLE_RADIUS = 0.98
 BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
 LARGE_TOLERANCE = 0.1  # the same from COARSE_FROM on
 BISECTION_STEPS = 8
@@ -329,9 +334,9 @@ def _rungs(problem: Problem, limits: DesignLimits) -> list[Rung]:
     rungs: list[Rung] = []
     for stage in _stages(problem, limits):
         rungs.extend(_STAGE_RUNGS[stage](problem, limits, rungs[-1].stage if rungs else None))
-    if problem.loses_messages:  # every rung but the default design's, which is solved without loss
+    if problem.loses_messages:  # every rung but the default design's (solved without loss) and bursty's descent
         rungs = [
-            rung if rung.program is Program.LOSSLESS_DEFAULT else replace(rung, reason=rung.reason + LOSSY_REASON)
+            rung if rung.program in WITHOUT_LOSSY_LMI else replace(rung, reason=rung.reason + LOSSY_REASON)
             for rung in rungs
         ]
     if rungs[0].program is Program.BLUE_START:
@@ -388,6 +393,7 @@ def _check_executable(rungs: list[Rung]) -> None:
             raise AssertionError(f"no rung runs {rung.program.value}")
 
 
+WITHOUT_LOSSY_LMI = (Program.LOSSLESS_DEFAULT, Program.MIN_VARIANCE_DESCENT)
 LOSSY_REASON = (
     "; lossy: the mean-square LMI at options.link_loss, its gains accepted only if mean-square stable by the"
     " exact second-moment test"
@@ -708,6 +714,8 @@ def _fastest(problem: Problem, limits: DesignLimits, previous: Stage | None) -> 
 def _min_variance(problem: Problem, limits: DesignLimits, previous: Stage | None) -> list[Rung]:
     lossless, stacked = not problem.loses_messages, problem.stacked_states
     rungs = [] if previous is Stage.FACTOR_WIDTH else _min_variance_sdps(problem, previous)
+    if problem.bursty_loss:
+        return rungs + _markov_descent(problem)
     if not lossless or stacked > DESCENT_MAX_STACKED:
         return rungs  # the descent lowers the MSE without loss, not the lossy MSE options.link_loss asks for
     rate = problem.options.rate
@@ -720,9 +728,6 @@ def _min_variance(problem: Problem, limits: DesignLimits, previous: Stage | None
         )
     )
     evaluations = descent_evaluations(stacked)
-    budget = MappingProxyType(
-        {"iterations": DESCENT_ITERATIONS, "evaluations": evaluations, "tolerance": DESCENT_TOLERANCE}
-    )
     what = (
         f"BFGS (L-BFGS where the gains are too many for a dense estimate) on the exact MSE over the structured gains"
         f" from the kept design ({keeps}): a Wolfe line search keeps every iterate inside and its Stein"
@@ -735,18 +740,33 @@ def _min_variance(problem: Problem, limits: DesignLimits, previous: Stage | None
             else " MSE, certified by a full Q if one is found, else by the verification's Stein solution"
         )
     )
-    return [
-        *rungs,
-        Rung(
-            Program.MIN_VARIANCE_DESCENT,
-            "full",
-            what,
-            Stage.MIN_VARIANCE,
-            "min_variance.mse_descent",
-            kept,
-            settings=budget,
-        ),
-    ]
+    return [*rungs, _descent_rung(what, "min_variance.mse_descent", evaluations)]
+
+
+def _descent_rung(what: str, action: str, evaluations: int) -> Rung:
+    """The rung of a descent on the exact MSE from the kept design, with the descent's budget."""
+    budget = MappingProxyType(
+        {"iterations": DESCENT_ITERATIONS, "evaluations": evaluations, "tolerance": DESCENT_TOLERANCE}
+    )
+    return Rung(Program.MIN_VARIANCE_DESCENT, "full", what, Stage.MIN_VARIANCE, action, kept, settings=budget)
+
+
+def _markov_descent(problem: Problem) -> list[Rung]:
+    """Bursty loss: the descent on the exact MSE of the Markov jump error system from the kept design, up to
+    :data:`MARKOV_DESCENT_UNKNOWNS` (beyond, the lossy SDPs' design is the answer)."""
+    bursty, stacked = int(problem.link_chains.bursty.sum()), problem.stacked_states
+    if 2**bursty * stacked * (stacked + 1) // 2 > MARKOV_DESCENT_UNKNOWNS:
+        return []
+    what = (
+        "BFGS on the exact MSE of the Markov jump error system (the bursty loss's modes) over the structured gains"
+        f" from the kept design, with ρ(S) < max({DESCENT_RADIUS:g}, its start's) and S's Stein certificate resolved"
+        " in floating point; a Wolfe line search keeps ρ of the Markov second-moment map below 1 (the MSE is"
+        f" infinite beyond); it stops at a relative gradient norm ≤ {DESCENT_TOLERANCE:g}, after"
+        f" {DESCENT_ITERATIONS} iterations / {DESCENT_EVALUATIONS} evaluations (one LU factorisation of the formed"
+        " map each) or where no step lowers the MSE; kept if the gains verify, are mean-square stable by the exact"
+        " Markov test and lower its exact MSE"
+    )
+    return [_descent_rung(what, "min_variance.markov_descent", DESCENT_EVALUATIONS)]
 
 
 def _min_variance_sdps(problem: Problem, previous: Stage | None) -> list[Rung]:
@@ -786,7 +806,8 @@ def _min_variance_sdps(problem: Problem, previous: Stage | None) -> list[Rung]:
         Rung(
             Program.MIN_VARIANCE_SCS,
             "block_diagonal",
-            "if still none: the same with SCS (lost messages: no descent on the exact MSE)",
+            "if still none: the same with SCS"
+            + ("" if problem.bursty_loss else " (lost messages: no descent on the exact MSE)"),
             Stage.MIN_VARIANCE,
             action,
             no_min_variance_design,
@@ -965,21 +986,22 @@ def _lossy_refusals(problem: Problem, limits: DesignLimits) -> list[FieldError]:
 
 def _bursty_refusals(problem: Problem) -> list[FieldError]:
     """Bursty options.link_loss: the lossy programs design for independent loss at each edge's mean loss, and the
-    exact Markov test accepts or refuses the gains, so only objective feasible without a rate, and only up to
-    the Markov analysis's size, can be answered honestly."""
+    exact Markov test accepts or refuses the gains; min_variance then descends on the exact Markov MSE. A rate or
+    objective fastest would need a certificate of the Markov jump system, which no program gives, so only
+    objectives feasible and min_variance without a rate, and only up to the Markov analysis's size, are answered."""
     if not problem.bursty_loss:
         return []
     from dse_engine.checks.markov_loss import MAX_MODE_EDGES, MAX_MODE_ENTRIES  # numpy: only for bursty loss
 
     options, errors = problem.options, []
-    if options.objective != "feasible" or options.rate is not None:
-        field = "options.rate" if options.objective == "feasible" else "options.objective"
+    if options.objective == "fastest" or options.rate is not None:
+        field = "options.objective" if options.objective == "fastest" else "options.rate"
         errors.append(
             FieldError(
                 field,
                 f"{field} is not designed for a bursty (gilbert_elliott) options.link_loss: its programs certify"
-                " independent loss; use objective 'feasible' without options.rate, whose gains are accepted only if"
-                " the exact Markov test proves them mean-square stable under the bursty loss",
+                " independent loss; use objective 'feasible' or 'min_variance' without options.rate, whose gains are"
+                " accepted only if the exact Markov test proves them mean-square stable under the bursty loss",
             )
         )
     bursty, stacked = int(problem.link_chains.bursty.sum()), problem.stacked_states

@@ -6,7 +6,8 @@ design and the robust start's, the lower exact MSE is kept: with Q spanning many
 exact figures only. Where the plan has it, a descent on the exact MSE from the kept design follows, whose gains
 replace it if they pass the independent verification and lower the exact MSE; their certificate is a full Q
 certifying an MSE bound where one is found, else the verification's own Lyapunov matrix. With lost messages
-the exact figure is the lossy MSE.
+the exact figure is the lossy MSE; under bursty loss the descent is on the exact MSE of the Markov jump error
+system (:mod:`dse_engine.synthesis.markov_descent`), judged the same way.
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ import numpy as np
 
 from dse_engine.checks.loss import certified_mean_square_rate, mean_square_refusal
 from dse_engine.checks.verification import GainsCheck, certified_rate, error_dynamics, verify_gains
+from dse_engine.model.gains import Gains
 from dse_engine.synthesis.block_program import BlockProgram
 from dse_engine.synthesis.ladder import COARSE_FROM, DESCENT_RADII, Program, Rung
+from dse_engine.synthesis.markov_descent import descend_markov_mse
 from dse_engine.synthesis.rate import node_scalings
 from dse_engine.synthesis.run import DesignRun, Step
 from dse_engine.synthesis.solver import Iterate, SolveReport
@@ -78,31 +81,73 @@ def _descended_design(
         tolerance=settings["tolerance"],
         stop=run.stop_requested,
     )
-    dynamics = error_dynamics(problem, found.gains)
+    return _judged(run, found.gains, before, f"{DESCENT_NOTE}: {found.describe()}")
+
+
+def markov_descent(state: DesignState, rung: Rung) -> None:
+    """Bursty loss: the exact MSE of the Markov jump error system descended from the kept gains (the rung's
+    budget); the descended gains replace them if they verify, are mean-square stable by the exact Markov test and
+    lower that MSE. Their certificate is the verification's Stein solution (no program certifies the Markov
+    system: the result's mean-square bounds are null under bursty loss, whatever the design)."""
+    if state.stopped():
+        return
+    run, kept, settings = state.run, state.kept, rung.settings
+    start = kept.check.dynamics.gains
+    found = descend_markov_mse(
+        run.problem,
+        start,
+        limit=descent_limit(run.problem, start),
+        iterations=settings["iterations"],
+        evaluations=settings["evaluations"],
+        tolerance=settings["tolerance"],
+        stop=run.stop_requested,
+    )
+    descended, _ = _judged(run, found.gains, _exact_mse(state, kept.check), f"{MARKOV_NOTE}: {found.describe()}")
+    if descended is not None:
+        point, check = descended
+        reached = "to a local optimum of" if found.converged else "by"
+        how = f"{kept.how}, then descended {reached} BFGS on the exact bursty MSE ({found.summary()})"
+        state.kept = Kept(point, how, "full", check)
+
+
+MARKOV_NOTE = "BFGS on the exact MSE of the Markov jump error system (bursty loss), its objective that of the gains"
+
+
+def _judged(run: DesignRun, gains: Gains, before: float, note: str) -> tuple[tuple[Iterate, GainsCheck] | None, bool]:
+    """Descended ``gains`` judged by the exact figures alone and recorded with ``note``: their point and
+    verification if they verify (with lost messages, are mean-square stable by the exact test), lower the exact
+    MSE ``before`` by more than :data:`DESCENT_GAIN` and (with options.rate) a full Q certifies it; and whether
+    they passed the verification. Their Q is :func:`certify`'s, else (without options.rate) the verification's own
+    Stein solution X − SᵀXS = I, the Lyapunov matrix the independent check proved stability with."""
+    problem, rate = run.problem, run.problem.options.rate
+    dynamics = error_dynamics(problem, gains)
     descended = verify_gains(problem, dynamics)
+    lossy = mean_square_refusal(problem, dynamics) if descended.passed else None
     after = exact_mse(run, descended)
     lower = after < before * (1 - DESCENT_GAIN)
     Q = None
-    if descended.passed and lower and dynamics.spectral_radius < (rate or 1.0):
-        # above COARSE_FROM without a rate, the verification's X at once: certify()'s search solves five more
-        large = rate is None and problem.stacked_states > COARSE_FROM
+    if descended.passed and lossy is None and lower and dynamics.spectral_radius < (rate or 1.0):
+        # above COARSE_FROM without a rate, or under loss (Q certifies nothing of the lossy system), the
+        # verification's X at once: certify()'s search solves five more
+        large = rate is None and (problem.stacked_states > COARSE_FROM or problem.loses_messages)
         Q = descended.stein if large else certify(problem, dynamics, rate, descended.stein)
         if Q is None and rate is None:
             Q = descended.stein  # passed the independent check: a Lyapunov matrix of S
-    point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=found.gains) if Q is not None else None
+    point = Iterate(Q=Q, P=np.linalg.inv(Q), gains=gains) if Q is not None else None
     # the row's objective is the exact MSE of the descended gains, the figure the descent minimises
     objective = after if np.isfinite(after) else None
-    note = f"{DESCENT_NOTE}: {found.describe()}"
     if point is not None:
         note += "; kept"
     elif not descended.passed:
         note += "; not kept: they fail the independent verification (" + "; ".join(descended.verification.reasons) + ")"
+    elif lossy is not None:
+        note += f"; not kept: {lossy}"
     elif not lower:
         note += f"; not kept: the exact MSE is not lower by more than {DESCENT_GAIN:g} (relative)"
     else:
         note += f"; not kept: no full Q certifies the rate {rate:g}"
     report = SolveReport("certified" if point is not None else "uncertified", objective, 0.0)
-    run.record(Step(Program.MIN_VARIANCE_DESCENT, report, objective, point, dynamics, found.gains, note=note))
+    run.record(Step(Program.MIN_VARIANCE_DESCENT, report, objective, point, dynamics, gains, note=note))
     return ((point, descended) if point is not None else None), descended.passed
 
 

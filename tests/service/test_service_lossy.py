@@ -78,3 +78,22 @@ def test_a_design_for_bursty_loss_returns_the_exact_markov_figures(server) -> No
     assert list(performance["lossy_steady_state_mse"].values()) == pytest.approx(mse.tolist(), abs=1e-9)
     schemas = server.client.get("/openapi.json").json()["components"]["schemas"]
     assert {"p_fail", "p_recover", "mean_loss", "mean_burst"} <= set(schemas["GilbertElliottSpec"]["properties"])
+
+
+def test_min_variance_under_bursty_loss_is_designed_and_a_rate_is_still_refused(server) -> None:
+    """`dse serve` with a real worker: objective min_variance with a gilbert_elliott options.link_loss is accepted
+    and descended on the exact Markov MSE (the returned gains' exact MSE, recomputed here, is the result's);
+    objective fastest and options.rate stay 422s naming their field."""
+    noise = NoiseSpec(process=0.1, measurement=0.1)
+    options = DesignOptions(noise=noise, link_loss=BURSTY, objective="min_variance")
+    problem = unstable_ring_problem(0, 3, 2, 1.18, options)
+    design = finished(server.client, problem_to_document(problem))
+    result = server.client.get(design["links"]["result"]).json()
+    assert result["outcome"] == "feasible", result["message"]
+    assert "then descended to a local optimum of BFGS on the exact bursty MSE" in result["message"]
+    mse, _ = Evaluation(problem, GainsDocument.model_validate(result["gains"]).to_gains(problem)).lossy_mse()
+    assert list(result["performance"]["lossy_steady_state_mse"].values()) == pytest.approx(mse.tolist(), rel=1e-9)
+    for update, field in (({"objective": "fastest"}, "options.objective"), ({"rate": 0.9}, "options.rate")):
+        refused = problem.with_options(options.model_copy(update=update))
+        (error,) = assert_problem(server.client.post("/designs", json=problem_to_document(refused)), 422)["errors"]
+        assert error["field"] == field and "gilbert_elliott" in error["message"]
