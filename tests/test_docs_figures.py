@@ -60,6 +60,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT / "benchmarks"))
 import bursty_loss_example  # noqa: E402 (benchmarks/ is not a package)
+import bursty_min_variance  # noqa: E402
 import objectives_benchmark  # noqa: E402
 from problems import hard_ring_problem  # noqa: E402
 
@@ -735,6 +736,39 @@ def test_bursty_loss_worked_example():
     found.figure("MSE with independent loss", sentence["independent"], measured["independent_mse"])
     found.figure("its ρ", sentence["independent_rho"], measured["independent_radius"])
     found.figure("ratio", sentence["ratio"], measured["bursty_mse"] / measured["independent_mse"])
+    found.assert_none()
+
+
+BURSTY_MIN_VARIANCE_SECTION = Section("guide/lost-messages.md", "The exact figures")
+
+
+def test_bursty_min_variance_table():
+    """docs/guide/lost-messages.md, min_variance under bursty loss: each noise level's exact bursty MSE of the
+    feasible design, before and after the descent, and the information floor; then the same descent from the
+    independent-loss design. Produced by `PYTHONPATH=. python benchmarks/bursty_min_variance.py`."""
+    section = docs_section(BURSTY_MIN_VARIANCE_SECTION)
+    table = table_after(section, "benchmarks/bursty_min_variance.py", "the table of min_variance under bursty loss")
+    sentence = find_sentence(
+        section,
+        rf"lowers the independent-loss MSE from (?P<a>{FIGURE}) to (?P<b>{FIGURE}) and from (?P<c>{FIGURE}) to"
+        rf" (?P<d>{FIGURE})",
+        "what the descent does from the independent-loss design",
+    )
+    found = Discrepancies("min_variance under bursty loss")
+    for noise, label, (before, after) in zip(
+        bursty_min_variance.NOISES, ("0.1·I, 0.1", "0.01·I, 0.1"), (("a", "b"), ("c", "d")), strict=True
+    ):
+        measured = bursty_min_variance.figures(noise)
+        row = table.row({"noise (Σ_w, Σ_v)": label})
+        for column, key in (
+            ("`feasible`", "feasible"),
+            ("before the descent (min-variance SDP)", "before"),
+            ("`min_variance` (descended)", "min_variance"),
+            ("information floor", "floor"),
+        ):
+            found.figure(f"{label}: {column}", table.column(row, column), measured[key])
+        found.figure(f"{label}: independent loss", sentence[before], measured["independent"])
+        found.figure(f"{label}: independent loss, descended", sentence[after], measured["independent_descended"])
     found.assert_none()
 
 
