@@ -83,6 +83,9 @@ DESCENT_RADIUS = DESCENT_RADII[0]
 # the stationary tuple and its adjoint; from gains that are not mean-square stable it first lowers ρ(𝓛) to this.
 MARKOV_DESCENT_UNKNOWNS = 2000
 MARKOV_STABLE_RADIUS = 0.98
+# Its budget of evaluations is MARKOV_DESCENT_WORK / unknowns², at most DESCENT_EVALUATIONS: forming 𝓛 dominates an
+# evaluation, 0.5 s at 1152 unknowns and 0.75–1 s at 1760 (one BLAS thread), so about two minutes at most.
+MARKOV_DESCENT_WORK = 3e8
 BISECTION_TOLERANCE = 0.02  # relative width of the final bracket on λ
 LARGE_TOLERANCE = 0.1  # the same from COARSE_FROM on
 BISECTION_STEPS = 8
@@ -755,18 +758,20 @@ def _markov_descent(problem: Problem) -> list[Rung]:
     """Bursty loss: the descent on the exact MSE of the Markov jump error system from the kept design, up to
     :data:`MARKOV_DESCENT_UNKNOWNS` (beyond, the lossy SDPs' design is the answer)."""
     bursty, stacked = int(problem.link_chains.bursty.sum()), problem.stacked_states
-    if 2**bursty * stacked * (stacked + 1) // 2 > MARKOV_DESCENT_UNKNOWNS:
+    unknowns = 2**bursty * stacked * (stacked + 1) // 2
+    if unknowns > MARKOV_DESCENT_UNKNOWNS:
         return []
+    evaluations = int(min(DESCENT_EVALUATIONS, max(10, MARKOV_DESCENT_WORK / unknowns**2)))
     what = (
         "BFGS on the exact MSE of the Markov jump error system (the bursty loss's modes) over the structured gains"
         f" from the kept design, with ρ(S) < max({DESCENT_RADIUS:g}, its start's) and S's Stein certificate resolved"
         " in floating point; a Wolfe line search keeps ρ of the Markov second-moment map below 1 (the MSE is"
         f" infinite beyond); it stops at a relative gradient norm ≤ {DESCENT_TOLERANCE:g}, after"
-        f" {DESCENT_ITERATIONS} iterations / {DESCENT_EVALUATIONS} evaluations (one LU factorisation of the formed"
-        " map each) or where no step lowers the MSE; kept if the gains verify, are mean-square stable by the exact"
-        " Markov test and lower its exact MSE"
+        f" {DESCENT_ITERATIONS} iterations / {evaluations} evaluations (the map on its {unknowns} unknowns formed"
+        " and factorised once each) or where no step lowers the MSE; kept if the gains verify, are mean-square"
+        " stable by the exact Markov test and lower its exact MSE"
     )
-    return [_descent_rung(what, "min_variance.markov_descent", DESCENT_EVALUATIONS)]
+    return [_descent_rung(what, "min_variance.markov_descent", evaluations)]
 
 
 def _min_variance_sdps(problem: Problem, previous: Stage | None) -> list[Rung]:
