@@ -17,6 +17,8 @@ from dse_engine import design
 from dse_engine.checks.evaluation import Evaluation
 from dse_engine.model.options import DesignOptions, NoiseSpec
 from dse_engine.synthesis.descent import relative_gradient_norm
+from dse_engine.synthesis.footprint import MB
+from dse_engine.synthesis.ladder import plan
 from dse_engine.synthesis.markov_descent import MSE_SEARCH, RADIUS_SEARCH, MarkovGains, descend_markov_mse
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -122,3 +124,15 @@ def test_gains_not_mean_square_stable_are_first_stabilised():
     mse_report = found.searches[1][1]
     assert np.isfinite(exact_mse(problem, found.gains)) and mse_report.value <= mse_report.start_value
     assert exact_mse(problem, found.gains) == pytest.approx(mse_report.value, rel=1e-9)
+
+
+def test_the_descent_budget_falls_with_the_markov_map_and_stops_at_its_cap():
+    """5 bursty edges on a 5-node ring (32 modes of N·n_x = 10: 1760 unknowns): ⌊3·10⁸/1760²⌋ = 96 evaluations,
+    and the footprint counts the formed map; the sixth edge bursty too (3520 unknowns): no descent is planned."""
+    five = {f"{a}->{b}": BURSTY for a, b in (("1", "2"), ("2", "3"), ("3", "4"), ("4", "5"), ("5", "1"))}
+    options = DesignOptions(noise=NOISE, link_loss=five, objective="min_variance")
+    rung = plan(unstable_ring_problem(0, 5, 2, 1.18, options)).rungs[-1]
+    assert rung.program == "min_variance_descent" and rung.settings["evaluations"] == 96
+    assert rung.footprint.memory_mb * MB >= 2 * 1760**2 * 8  # the map and its LU factors
+    every = unstable_ring_problem(0, 5, 2, 1.18, options.model_copy(update={"link_loss": BURSTY}))
+    assert "min_variance_descent" not in [rung.program for rung in plan(every).rungs]

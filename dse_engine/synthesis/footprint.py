@@ -30,6 +30,10 @@ Hessian over θ = n·Σp_i + E·n² gains: about 5θ² floats up to :data:`DENSE
 forthcoming blue start (a fixed point of a covariance recursion: about 10 m×m matrices, an m³ step an iteration;
 not measured yet). Every SDP rung also verifies its gains: its estimate is the larger of the two.
 
+The descent on the exact Markov MSE under bursty loss (its rung's settings give the map's u unknowns and the
+M·D² floats of one mode tuple) forms the map on every basis tuple each evaluation: about 4·u·M·D² + 2·u² floats
+(196 MB measured at u = 1760, M = 32, D = 10) and 3·10⁻⁷·u² s (0.66–1 s there, one BLAS thread).
+
 Time is a power law scale·metric^power fitted alike, times the solves a rung typically makes; it is rough (a
 busy machine doubles it) and meant for "seconds or hours", not for deadlines.
 """
@@ -212,6 +216,8 @@ BLUE_TYPICAL_ITERATIONS = 100  # steps of its recursion (50–130 measured on re
 # one step of the blue start's recursion is about 4·(in-degree + 1)·n·m² flops; one evaluation of the MSE descent
 # (one real Schur form and a dozen m×m products) about 60·m³. Measured (benchmarks/big_plants_benchmark.py, one
 # BLAS thread): the recursion about 0.07 s a step and the descent 1.6 s an evaluation at m = 800 (20 × 40).
+MARKOV_TUPLE_COPIES, MARKOV_MAP_COPIES = 4, 2  # the Markov descent's basis tuples and u×u matrices (module docstring)
+MARKOV_SECONDS_PER_SQUARE = 3e-7  # its seconds per evaluation per unknown²
 SECONDS_PER_FLOP = 5e-11
 DESCENT_FLOPS_PER_CUBE = 60
 BLUE_SECONDS_PER_FLOP = 2.5e-10  # its products are n × n by n × m blocks, far from BLAS-3's peak
@@ -324,14 +330,28 @@ def estimate(problem: Problem | Dimensions, program: str, settings: Mapping[str,
     """The estimated peak memory of a rung of ``program`` on ``problem`` and its rough time: its solves (or
     evaluations; the rung's ``settings`` may bound them) and, after each solve of an SDP, the verification of the
     gains it gives."""
+    settings = settings or {}
+    if "markov_unknowns" in settings:
+        return _markov_descent(settings)
     dims = problem if isinstance(problem, Dimensions) else Dimensions.of(problem)
     full = None if isinstance(problem, Dimensions) else problem
     one = _model(MODEL_OF[str(program)], sizes(dims, program).metric)
-    count = _solves(dims, str(program), full, settings or {})
+    count = _solves(dims, str(program), full, settings)
     if str(program) in DENSE:
         return Footprint(one.memory_mb, (one.seconds + _dense_seconds(dims, str(program))) * count)
     check = _model(VERIFICATION, sizes(dims, VERIFICATION).metric)
     return Footprint(max(one.memory_mb, check.memory_mb), (one.seconds + check.seconds) * count)
+
+
+def _markov_descent(settings: Mapping[str, Any]) -> Footprint:
+    """The descent on the exact Markov MSE: the formed map's floats, and its evaluations (module docstring)."""
+    unknowns, floats = settings["markov_unknowns"], settings["markov_tuple_floats"]
+    memory = (
+        MODELS["descent"]["base_mb"]
+        + (MARKOV_TUPLE_COPIES * unknowns * floats + MARKOV_MAP_COPIES * unknowns**2) * FLOAT / MB
+    )
+    evaluations = min(DESCENT_TYPICAL_EVALUATIONS, settings["evaluations"])
+    return Footprint(memory, MARKOV_SECONDS_PER_SQUARE * unknowns**2 * evaluations)
 
 
 def _round(seconds: float) -> float:

@@ -746,10 +746,11 @@ def _min_variance(problem: Problem, limits: DesignLimits, previous: Stage | None
     return [*rungs, _descent_rung(what, "min_variance.mse_descent", evaluations)]
 
 
-def _descent_rung(what: str, action: str, evaluations: int) -> Rung:
-    """The rung of a descent on the exact MSE from the kept design, with the descent's budget."""
+def _descent_rung(what: str, action: str, evaluations: int, sizes: Mapping[str, int] | None = None) -> Rung:
+    """The rung of a descent on the exact MSE from the kept design, with the descent's budget (and ``sizes`` for
+    its footprint)."""
     budget = MappingProxyType(
-        {"iterations": DESCENT_ITERATIONS, "evaluations": evaluations, "tolerance": DESCENT_TOLERANCE}
+        {"iterations": DESCENT_ITERATIONS, "evaluations": evaluations, "tolerance": DESCENT_TOLERANCE, **(sizes or {})}
     )
     return Rung(Program.MIN_VARIANCE_DESCENT, "full", what, Stage.MIN_VARIANCE, action, kept, settings=budget)
 
@@ -771,7 +772,8 @@ def _markov_descent(problem: Problem) -> list[Rung]:
         " and factorised once each) or where no step lowers the MSE; kept if the gains verify, are mean-square"
         " stable by the exact Markov test and lower its exact MSE"
     )
-    return [_descent_rung(what, "min_variance.markov_descent", evaluations)]
+    modes = {"markov_unknowns": unknowns, "markov_tuple_floats": 2**bursty * stacked**2}  # its footprint's sizes
+    return [_descent_rung(what, "min_variance.markov_descent", evaluations, modes)]
 
 
 def _min_variance_sdps(problem: Problem, previous: Stage | None) -> list[Rung]:
