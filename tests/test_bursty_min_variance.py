@@ -134,5 +134,5 @@ def test_the_descent_budget_falls_with_the_markov_map_and_stops_at_its_cap():
     rung = plan(unstable_ring_problem(0, 5, 2, 1.18, options)).rungs[-1]
     assert rung.program == "min_variance_descent" and rung.settings["evaluations"] == 96
     assert rung.footprint.memory_mb * MB >= 2 * 1760**2 * 8  # the map and its LU factors
-    every = unstable_ring_problem(0, 5, 2, 1.18, options.model_copy(update={"link_loss": BURSTY}))
+    every = unstable_ring_problem(0, 5, 2, 1.18, DesignOptions(noise=NOISE, link_loss=BURSTY, objective="min_variance"))
     assert "min_variance_descent" not in [rung.program for rung in plan(every).rungs]

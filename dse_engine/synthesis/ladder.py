@@ -29,7 +29,9 @@ order, routing rule and size threshold lives here:
   ``limits.memory_budget_mb`` is skipped (a history row says why), and :func:`refusals` refuses a problem none of
   whose gain-finding rungs fits.
 - with lost messages (options.link_loss, some p > 0): the lossy block-diagonal programs of every objective
-  (full cone; no factor-width certificate, no Algorithm 1, no ρ(S) polish), each rung's reason saying so.
+  (full cone; no factor-width certificate, no Algorithm 1, no ρ(S) polish), each rung's reason saying so; under
+  bursty loss, min_variance then descends the exact MSE of the Markov jump error system (up to
+  :data:`MARKOV_DESCENT_UNKNOWNS`), and fastest and options.rate are refused.
 
 A rung whose ``reason`` starts with "if" runs only when the rungs before it gave no answer (its ``when``).
 To add a rung: one entry here (its program, reason, condition and action) and the action in its stage module.

@@ -20,7 +20,9 @@ symmetric tuples (:meth:`JumpSecondMoment.formed`) and one LU factorisation give
 :data:`~dse_engine.synthesis.ladder.MARKOV_DESCENT_UNKNOWNS` unknowns. Two searches, both by
 :func:`~dse_engine.synthesis.descent.descend`, as :mod:`dse_engine.synthesis.delay_design` does for late messages:
 BFGS on ρ(𝓛) until it is at most MARKOV_STABLE_RADIUS (only from gains that are not mean-square stable), then BFGS
-on J. What they return is judged by the exact Markov test and the verification alone.
+on J. What they return is judged by the exact Markov test and the verification alone. Where the gains grow large
+(an unstable 3-node ring at Σ_w = 0.01·I: M_ij up to 10²) the MSE's curvature spans decades and BFGS may end at its
+rounding floor rather than at a gradient zero; its report says which (benchmarks/bursty_min_variance.py).
 """
 
 from __future__ import annotations
