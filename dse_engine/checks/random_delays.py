@@ -20,17 +20,17 @@ at 240; G_b with delays of up to 3 steps has 115).
 
 The verdict is a certificate, not the eigenvalue: X solving X = T(X) + I with X ≻ 0 has X − T(X) = I ≻ 0, which
 proves ρ(T) < 1 (T is positive), and ρ(T) < 1 gives X = Σ T^k(I) ≻ 0, so the test is exact; both eigenvalue
-bounds are checked on the computed X with their rounding allowance. An eigenvalue of modulus ≥ 1 proves the
-opposite (ρ(T) is at least it), and no certificate is sought then. ρ(T) itself is reported from ARPACK asked
-for RADIUS_EIGENVALUES eigenvalues: a delay mixes complex modes of Z whose squares tie in modulus, and asked for
-one, ARPACK settled on a smaller one (G_b, every edge 0…3 steps late with 5/5/10/80 %: 1.8789 where the power
-iteration's growth is 1.883 and six eigenvalues give 1.8829).
+bounds are checked on the computed X beyond the rounding of its products (:func:`_certified`). An eigenvalue of
+modulus ≥ 1 proves the opposite (ρ(T) is at least it), and no certificate is sought then. ρ(T) itself is
+reported from ARPACK asked for RADIUS_EIGENVALUES eigenvalues: a delay mixes complex modes of Z whose squares
+tie in modulus, and asked for one, ARPACK settled on a smaller one (G_b, every edge 0…3 steps late with
+5/5/10/80 %: 1.8789 where the power iteration's growth is 1.883 and six eigenvalues give 1.8829).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse.linalg
@@ -44,16 +44,15 @@ from dse_engine.checks.delays import (
 from dse_engine.checks.evaluation import block_traces
 from dse_engine.checks.markov_loss import DENSE_UNKNOWNS, JumpSecondMoment
 from dse_engine.model.gains import GainsLike, as_gains
+from dse_engine.model.link_delays import MAX_RANDOM_DELAY_STATES
 from dse_engine.model.matrices import Matrix
 from dse_engine.model.noise import Noise
 from dse_engine.model.problem import Problem
 
-MAX_RANDOM_DELAY_STATES = 128  # the augmented states up to which the figures are computed (module docstring)
 RADIUS_EIGENVALUES = 6  # asked of ARPACK, with a basis of RADIUS_BASIS (module docstring)
 RADIUS_BASIS = 40
 RADIUS_TOLERANCE = 1e-9
 RADIUS_RESTARTS = 300
-CERTIFICATE_MARGIN = 1e-9  # λ_min of X and of X − T(X), relative to ‖X‖, that rounding cannot account for
 
 DelayLaws = Sequence[Sequence[float]]  # per edge of problem.edges: the probabilities of 0, 1, …, D_k steps late
 
@@ -162,7 +161,7 @@ def random_delay_figures(
     moment = system.moment()
     radius = mean_square_radius(moment)
     # an eigenvalue of modulus ≥ 1 proves instability (ρ is at least it): no certificate to seek then
-    certified = (radius is None or radius < 1) and _certified(moment)
+    certified = (radius is None or radius < 1) and _certified(system, moment)
     if not certified:
         if radius is not None and radius < 1:
             note = (
@@ -215,8 +214,13 @@ def mean_square_radius(moment: JumpSecondMoment) -> float | None:
     return float(np.max(np.abs(values)))
 
 
-def _certified(moment: JumpSecondMoment) -> bool:
-    """Whether X = T(X) + I has X ≻ 0 with X − T(X) ≻ 0 beyond rounding, which proves ρ(T) < 1."""
+def _certified(system: RandomDelaySystem, moment: JumpSecondMoment) -> bool:
+    """Whether X = T(X) + I has X ≻ 0 with X − T(X) ≻ 0 beyond rounding, which proves ρ(T) < 1.
+
+    The computed X − T(X) differs from the exact one by at most the rounding of the products, entrywise
+    γ_{2D}·(|Z̄||X||Z̄|ᵀ + Σ p|F||X||F|ᵀ) plus that of the difference, so its Frobenius norm bounds the shift of
+    every eigenvalue (Weyl); the eigenvalue solver's own error is D·ε·‖·‖ more.
+    """
     D = moment.D
     solved = moment.stationary(np.eye(D))
     if solved is None:
@@ -224,7 +228,15 @@ def _certified(moment: JumpSecondMoment) -> bool:
     X = (solved[0] + solved[0].T) / 2
     image = moment.apply(X[None])[0]
     decrease = X - (image + image.T) / 2
-    allowance = 4 * D * np.finfo(float).eps * (
-        np.linalg.norm(X) + np.linalg.norm(image)
-    ) + CERTIFICATE_MARGIN * np.linalg.norm(X)
+    absolute = replace(
+        system, mean=np.abs(system.mean), changes=tuple((r, p, np.abs(rows)) for r, p, rows in system.changes)
+    )
+    eps = np.finfo(float).eps
+    gamma = 2 * D * eps / (1 - 2 * D * eps)
+    products = absolute.moment().apply(np.abs(X)[None])[0]
+    allowance = (
+        gamma * np.linalg.norm(products)
+        + eps * (np.linalg.norm(X) + np.linalg.norm(image))
+        + D * eps * (np.linalg.norm(X) + np.linalg.norm(decrease))
+    )
     return bool(np.linalg.eigvalsh(X)[0] > allowance and np.linalg.eigvalsh(decrease)[0] > allowance)
