@@ -6,7 +6,8 @@ Part 1, the small unstable ring of late_messages_benchmark (noise 0.01/0.1), its
 of delays (the same law on every edge, the probabilities of 0, 1, … steps) ρ of the second-moment map, the exact
 steady-state MSE summed over nodes and its Monte Carlo estimate (runs × 400 steps, the mean over the last half),
 with the time of the exact figures. Part 2, the paper's G_b (noise 0.01/0.1), its default design: ρ and whether
-it is proven mean-square stable, with the time.
+it is proven mean-square stable, with the time. Part 3, designs for random delays (options.link_delay random):
+the ring's feasible and min_variance designs and G_b's feasible design, their outcome, ρ(T), exact MSE and time.
 """
 
 from __future__ import annotations
@@ -58,6 +59,31 @@ def main() -> None:
         seconds = time.perf_counter() - started
         radius = figures.mean_square_radius
         print(f"{law} | {figures.augmented_states} | {radius:.4g} | {figures.stable} | {seconds:.2f}")
+    designs()
+
+
+def designs() -> None:
+    """Part 3: designs for random delays."""
+    print("designs for random delays: case | law | objective | outcome | ρ(T) | exact MSE | seconds")
+    ring = small_ring()
+    cases = [("ring", ring, law, objective) for law in RING_DESIGN_LAWS for objective in ("feasible", "min_variance")]
+    cases += [("G_b", paper_problem("gb"), law, "feasible") for law in G_B_DESIGN_LAWS]
+    for name, problem, law, objective in cases:
+        delays = {"model": "random", "probabilities": list(law)}
+        options = DesignOptions.model_validate(
+            {**problem.options.model_dump(), "objective": objective, "link_delay": delays}
+        )
+        started = time.perf_counter()
+        result = design(problem.with_options(options))
+        seconds = time.perf_counter() - started
+        performance = result.performance
+        radius = performance.mean_square_spectral_radius if performance else None
+        mse = sum(performance.steady_state_mse.values()) if performance and performance.steady_state_mse else None
+        print(f"{name} | {law} | {objective} | {result.outcome} | {radius} | {mse} | {seconds:.1f}")
+
+
+RING_DESIGN_LAWS = ((0.5, 0.3, 0.2), (0.2, 0.0, 0.0, 0.8))
+G_B_DESIGN_LAWS = ((0.7, 0.1, 0.1, 0.1), (0.2, 0.2, 0.2, 0.4))
 
 
 if __name__ == "__main__":

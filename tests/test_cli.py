@@ -502,7 +502,7 @@ def test_design_and_simulate_take_link_delay(tmp_path, capsys):
     assert "options.link_delay" in capsys.readouterr().err
 
 
-def test_simulate_takes_random_delays_and_design_refuses_them(tmp_path, capsys):
+def test_simulate_takes_random_delays_and_design_refuses_those_it_could_not_verify(tmp_path, capsys):
     problem_path = write_json(tmp_path / "gb.json", paper_document("gb"))
     result_path = tmp_path / "design.json"
     assert main(["design", str(problem_path), "-q", "-o", str(result_path)]) == EXIT_OK
@@ -516,5 +516,6 @@ def test_simulate_takes_random_delays_and_design_refuses_them(tmp_path, capsys):
     noise = problem.noise_of(NoiseSpec(process=0.01, measurement=0.1), [])
     figures = random_delay_figures(problem, gains, [(0.5, 0.5)] * len(problem.edges), noise)
     assert list(exact.values()) == pytest.approx(figures.node_mse, rel=1e-9)
-    assert main(["design", str(problem_path), "--link-delay", law, "-q"]) == EXIT_INVALID
-    assert "random delays, which designs do not take" in capsys.readouterr().err
+    too_long = '{"model": "random", "probabilities": [0.5, 0, 0, 0, 0, 0.5]}'  # 5 steps: 175 delayed states
+    assert main(["design", str(problem_path), "--link-delay", too_long, "-q"]) == EXIT_INVALID
+    assert "designs for random delays are verified up to 128" in capsys.readouterr().err

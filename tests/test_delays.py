@@ -12,7 +12,7 @@ from dse_engine.checks.evaluation import evaluate, noise_covariance
 from dse_engine.checks.information_floor import information_floor_mse
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.gains import Gains, error_matrix
-from dse_engine.model.link_delays import link_delays
+from dse_engine.model.link_delays import delay_laws, fixed_delays
 from dse_engine.simulation.delayed import DelayedRecursion
 from dse_engine.simulation.draws import Draws
 from dse_engine.simulation.montecarlo import monte_carlo
@@ -188,9 +188,11 @@ def test_the_floor_with_delays_bounds_the_delayed_mse():
 def test_link_delays_name_the_field_they_reject():
     problem, _ = _ring(0)
     errors: list[FieldError] = []
-    assert link_delays({"1->2": 2}, problem.node_ids, problem.edges, errors) == (2, 0, 0, 0, 0)
-    link_delays({"1->3": -1, "2->1": 1, "1->2": 1.5}, problem.node_ids, problem.edges, errors)
-    link_delays(True, problem.node_ids, problem.edges, errors)
+    field = "options.link_delay"
+    laws = delay_laws({"1->2": 2}, problem.node_ids, problem.edges, errors, field)
+    assert fixed_delays(laws) == (2, 0, 0, 0, 0)
+    delay_laws({"1->3": -1, "2->1": 1, "1->2": 1.5}, problem.node_ids, problem.edges, errors, field)
+    delay_laws(True, problem.node_ids, problem.edges, errors, field)
     fields = [error.field for error in errors]
     assert fields == [
         "options.link_delay['1->3']",
@@ -245,7 +247,7 @@ def test_a_stochastic_simulation_with_late_messages_estimates_the_delayed_mse():
     problem, gains = _ring(2)
     options = StochasticOptions(link_delay={"1->2": 1, "4->1": 2}, runs=2000, seed=3)
     result = simulate_stochastic(problem, gains, 600, options)
-    delays = link_delays({"1->2": 1, "4->1": 2}, problem.node_ids, problem.edges, [])
+    delays = fixed_delays(delay_laws({"1->2": 1, "4->1": 2}, problem.node_ids, problem.edges, []))
     exact = delay_figures(problem, gains, delays).node_mse
     assert result.exact_steady_state_mse == pytest.approx(dict(zip(problem.node_ids, exact, strict=True)), rel=1e-9)
     assert result.steady_state_mse == pytest.approx(result.exact_steady_state_mse, rel=0.05)

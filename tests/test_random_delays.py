@@ -8,9 +8,11 @@ import pytest
 from numpy.testing import assert_allclose
 from test_delays import NOISE, _ring
 
-from dse_engine import DesignOptions, StochasticOptions, design, paper_problem, simulate_stochastic
+from dse_engine import DesignOptions, StochasticOptions, design, paper_problem, plan, simulate_stochastic
 from dse_engine.checks.delays import delay_figures, delayed_error_system
+from dse_engine.checks.information_floor import information_floor_mse
 from dse_engine.checks.random_delays import MAX_RANDOM_DELAY_STATES, late_changes, random_delay_figures
+from dse_engine.errors import ProblemError
 from dse_engine.simulation.delayed import RandomDelayRecursion
 from dse_engine.simulation.draws import Draws
 from dse_engine.simulation.montecarlo import monte_carlo
@@ -97,3 +99,66 @@ def test_above_the_size_of_the_analysis_the_figures_say_why_and_the_simulation_s
     result = simulate_stochastic(problem, gains, 20, options)
     assert set(result.exact_steady_state_mse.values()) == {None} and len(result.steady_state_mse) == problem.n_nodes
     assert f"computed up to {MAX_RANDOM_DELAY_STATES}" in result.precision_note
+
+
+MOSTLY_THREE_LATE = {"model": "random", "probabilities": [0.2, 0.0, 0.0, 0.8]}
+
+
+@pytest.fixture(scope="module")
+def designed_for_random_delays():
+    """The small ring's designs for messages on time (20 %) or 3 steps late (80 %), feasible and min_variance."""
+    problem, _ = _ring(2)
+    delayed = problem.with_options(DesignOptions(noise=NOISE, link_delay=MOSTLY_THREE_LATE))
+    results = {
+        objective: design(delayed.with_options(delayed.options.model_copy(update={"objective": objective})))
+        for objective in ("feasible", "min_variance")
+    }
+    return delayed, results
+
+
+def test_a_design_for_random_delays_is_proven_mean_square_stable_where_the_default_design_is_not(
+    designed_for_random_delays,
+):
+    problem, results = designed_for_random_delays
+    laws = problem.random_delays
+    default = design(problem.with_options(DesignOptions(noise=NOISE))).numeric_gains(problem)
+    assert not random_delay_figures(problem, default, laws).stable
+    result = results["feasible"]
+    assert result.outcome == "feasible" and result.verification.passed, result.message
+    figures = random_delay_figures(problem, result.numeric_gains(problem), laws)  # re-checked from the gains
+    assert figures.stable
+    performance = result.performance
+    assert performance.mean_square_spectral_radius == pytest.approx(figures.mean_square_radius, rel=1e-9)
+    assert performance.spectral_radius == pytest.approx(figures.mean_square_radius**0.5, rel=1e-9)
+    assert list(performance.steady_state_mse.values()) == pytest.approx(figures.node_mse, rel=1e-9)
+    assert performance.link_delay_probabilities == {key: [0.2, 0.0, 0.0, 0.8] for key in performance.link_delay}
+    assert set(performance.link_delay.values()) == {3} and performance.delayed_states == figures.augmented_states
+    assert [row.program for row in result.history].count("random_delay_check") >= 2
+
+
+def test_min_variance_for_random_delays_lowers_the_exact_mse_and_stays_above_its_floor(designed_for_random_delays):
+    problem, results = designed_for_random_delays
+    feasible, lowest = results["feasible"].performance, results["min_variance"].performance
+    assert sum(lowest.steady_state_mse.values()) < sum(feasible.steady_state_mse.values())
+    floor = lowest.information_floor_mse  # each edge at its shortest delay, here on time
+    assert floor == pytest.approx(information_floor_mse(problem), rel=1e-12)
+    assert all(lowest.steady_state_mse[node] >= floor[node] * (1 - 1e-9) for node in floor)
+
+
+def test_the_plan_says_what_a_design_for_random_delays_runs(designed_for_random_delays):
+    problem, _ = designed_for_random_delays
+    assert "candidates for the random delays" in plan(problem).to_text()
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"link_delay": {"model": "random", "probabilities": [0.5] + [0.0] * 19 + [0.5]}}, "verified up to 128"),
+        ({"link_delay": MOSTLY_THREE_LATE, "link_loss": 0.01}, "cannot be combined with options.link_loss"),
+    ],
+)
+def test_random_delays_that_no_design_could_verify_are_refused_by_name(options, message):
+    problem, _ = _ring(0)
+    with pytest.raises(ProblemError) as raised:
+        problem.with_options(DesignOptions(noise=NOISE, **options))
+    assert [(error.field, message in error.message) for error in raised.value.errors] == [("options.link_delay", True)]

@@ -122,6 +122,16 @@ class Performance(BaseModel):
             " information_floor_mse counts each edge as 1 + its delay hops. Null without delays."
         ),
     )
+    link_delay_probabilities: dict[str, list[float]] | None = Field(
+        None,
+        description=(
+            "With random delays in options.link_delay: each edge's probabilities of 0, 1, … steps late (link_delay"
+            " then gives its longest). spectral_radius is then ρ(T)^(1/2) of the second-moment map T over the"
+            " delays (mean_square_spectral_radius is ρ(T)), settling_steps and peak_gain those of the mean error,"
+            " steady_state_mse exact, and information_floor_mse the floor with each edge at its shortest delay."
+            " Null otherwise."
+        ),
+    )
     delayed_states: int | None = Field(
         None, description="With options.link_delay: the size of the delayed error system, (D + 1)·N·n_x + D·n_x."
     )

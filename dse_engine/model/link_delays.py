@@ -11,6 +11,9 @@ from dse_engine.errors import FieldError
 from dse_engine.model.options import RandomDelaySpec
 
 MAX_DELAY = 20  # steps; a larger delay is refused by name (the delayed error system grows with it)
+# augmented states up to which random delays are analysed: each product with their second-moment map costs size³,
+# and its radius and certificate take hundreds to thousands (6–13 s at 114 states, 84–114 s at 240 measured)
+MAX_RANDOM_DELAY_STATES = 128
 
 DelayLaw = tuple[float, ...]  # the probabilities of 0, 1, …, D steps late
 
@@ -60,27 +63,3 @@ def fixed_delays(laws: Sequence[DelayLaw]) -> tuple[int, ...] | None:
     if any(sum(p > 0 for p in law) > 1 for law in laws):
         return None
     return tuple(len(law) - 1 for law in laws)
-
-
-def link_delays(
-    value: int | RandomDelaySpec | Mapping[str, int | RandomDelaySpec],
-    node_ids: Sequence[str],
-    edges: Sequence[tuple[int, int]],
-    errors: list[FieldError],
-    field: str = "options.link_delay",
-) -> tuple[int, ...]:
-    """A link_delay of fixed steps as one delay per edge of ``edges`` (random delays are refused, under
-    ``field``: designs certify fixed delays); violations appended to ``errors``."""
-    laws = delay_laws(value, node_ids, edges, errors, field)
-    delays = fixed_delays(laws)
-    if delays is None:
-        errors.append(
-            FieldError(
-                field,
-                f"{field} gives random delays, which designs do not take: a design certifies fixed delays (the"
-                " steps of each edge). Design for fixed delays, then simulate the gains with the random"
-                " link_delay: its exact steady-state MSE and mean-square stability are those of the random delays",
-            )
-        )
-        return (0,) * len(edges)
-    return delays

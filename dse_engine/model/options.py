@@ -318,7 +318,11 @@ class DesignOptions(BaseModel):
             " of a local search on the delayed error system (augmented by the delayed copies): feasible keeps it"
             " stable, min_variance lowers its exact MSE, fastest its spectral radius; verification and"
             " performance are then those of the delayed error system, which the result says. Not with"
-            " link_loss or rate."
+            " link_loss or rate. Random delays"
+            ' ({"model": "random", "probabilities": [p_0, …, p_D]}, for every edge or per edge): the design'
+            " without delays and the delay search's gains for each edge's longest and most probable delay are"
+            " candidates, each accepted only if proven mean-square stable under the random delays, the lowest"
+            " exact MSE kept (up to 128 states of the delayed error system)."
         ),
     )
     loss_margin: StrictBool = Field(  # true or false as JSON writes them, not 0 or "yes"

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 
 from dse_engine.errors import FieldError, ProblemError
 from dse_engine.model.limits import ProblemLimits
-from dse_engine.model.link_delays import link_delays
+from dse_engine.model.link_delays import MAX_RANDOM_DELAY_STATES, DelayLaw, delay_laws, fixed_delays
 from dse_engine.model.loss_model import EdgeChains, edge_chains
 from dse_engine.model.matrices import Matrix, as_matrix, check_magnitude, count
 from dse_engine.model.noise import Noise, build_noise
@@ -170,7 +170,7 @@ class Problem:
         if not errors and chosen.link_loss is not None:
             loss_probabilities(chosen.link_loss, ids, edge_list, errors, "options.link_loss")
         if not errors:
-            _check_delays(chosen, ids, edge_list, errors)
+            _check_delays(chosen, ids, edge_list, n, errors)
         if errors:
             raise ProblemError(errors)
         return cls(
@@ -274,15 +274,29 @@ class Problem:
         return self.link_chains is not None and self.link_chains.has_memory
 
     @cached_property
-    def link_delays(self) -> tuple[int, ...] | None:
-        """options.link_delay as steps per edge of :attr:`edges`; None when not given or zero on every edge."""
+    def link_delay_laws(self) -> tuple[DelayLaw, ...] | None:
+        """options.link_delay as one law per edge of :attr:`edges` (the probabilities of 0, 1, … steps late; a
+        fixed delay d has p_d = 1); None when not given or no message is ever late."""
         if self.options.link_delay is None:
             return None
         errors: list[FieldError] = []
-        delays = link_delays(self.options.link_delay, self.node_ids, self.edges, errors)
+        laws = delay_laws(self.options.link_delay, self.node_ids, self.edges, errors, "options.link_delay")
         if errors:  # only for a Problem made without build() or with_options(), which check it
             raise ProblemError(errors)
-        return delays if any(delays) else None
+        return laws if any(len(law) > 1 for law in laws) else None
+
+    @property
+    def link_delays(self) -> tuple[int, ...] | None:
+        """options.link_delay as steps per edge of :attr:`edges` when every delay is fixed; None when not given,
+        zero on every edge, or random (then :attr:`random_delays`)."""
+        laws = self.link_delay_laws
+        return None if laws is None else fixed_delays(laws)
+
+    @property
+    def random_delays(self) -> tuple[DelayLaw, ...] | None:
+        """options.link_delay's laws when some delay is random (dse_engine.checks.random_delays), else None."""
+        laws = self.link_delay_laws
+        return laws if laws is not None and fixed_delays(laws) is None else None
 
     @property
     def loses_messages(self) -> bool:
@@ -305,21 +319,37 @@ class Problem:
         noise = None if options.noise is None else self.noise_of(options.noise, errors)
         if options.link_loss is not None:
             loss_probabilities(options.link_loss, self.node_ids, self.edges, errors, "options.link_loss")
-        _check_delays(options, self.node_ids, self.edges, errors)
+        _check_delays(options, self.node_ids, self.edges, self.n_states, errors)
         if errors:
             raise ProblemError(errors)
         return Problem(self.A, self.B, self.C, self.node_ids, self.edges, options, noise, self.sampling)
 
 
 def _check_delays(
-    options: DesignOptions, node_ids: Sequence[str], edges: Sequence[tuple[int, int]], errors: list[FieldError]
+    options: DesignOptions,
+    node_ids: Sequence[str],
+    edges: Sequence[tuple[int, int]],
+    n_states: int,
+    errors: list[FieldError],
 ) -> None:
-    """options.link_delay's values, and the options it cannot be combined with (yet)."""
+    """options.link_delay's values, the size up to which random delays are analysed, and the options it cannot be
+    combined with (yet)."""
     if options.link_delay is None:
         return
-    delays = link_delays(options.link_delay, node_ids, edges, errors)
-    if not any(delays):
+    laws = delay_laws(options.link_delay, node_ids, edges, errors, "options.link_delay")
+    if not any(len(law) > 1 for law in laws):
         return
+    depth = max(len(law) - 1 for law in laws)
+    size = (depth + 1) * len(node_ids) * n_states + depth * n_states
+    if fixed_delays(laws) is None and size > MAX_RANDOM_DELAY_STATES:
+        errors.append(
+            FieldError(
+                "options.link_delay",
+                f"random delays of up to {depth} steps make a delayed error system of {size} states; designs for"
+                f" random delays are verified up to {MAX_RANDOM_DELAY_STATES} (dse_engine.checks.random_delays),"
+                " so no design could be: shorten the longest delay, or design for fixed delays",
+            )
+        )
     for name, value in (("link_loss", options.link_loss), ("rate", options.rate)):
         if value is not None:
             errors.append(

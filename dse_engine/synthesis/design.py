@@ -16,6 +16,7 @@ from dse_engine.model.problem import DesignOptions, Problem
 from dse_engine.synthesis import algorithm, blue_start, fastest, min_variance, robust_start, scalable
 from dse_engine.synthesis.ladder import DesignLimits, Rung, plan
 from dse_engine.synthesis.late_messages import for_late_messages
+from dse_engine.synthesis.random_delay_design import for_random_delays
 from dse_engine.synthesis.result import DesignResult, Outcome
 from dse_engine.synthesis.run import DesignRun, IterationCallback, Step, StopRequest
 from dse_engine.synthesis.solver import SolveReport
@@ -73,10 +74,11 @@ def design(
     if options is not None:
         problem = problem.with_options(options)
     limits = limits or DesignLimits()
-    if problem.link_delays is not None:  # the design without delays is the delay search's start
+    if problem.link_delay_laws is not None:  # the design without delays is the delay designs' start
         undelayed = problem.with_options(problem.options.model_copy(update={"link_delay": None}))
         base = design(undelayed, on_iteration=on_iteration, should_stop=should_stop, limits=limits)
-        return for_late_messages(problem, base, on_iteration=on_iteration, should_stop=should_stop)
+        then = for_late_messages if problem.random_delays is None else for_random_delays
+        return then(problem, base, on_iteration=on_iteration, should_stop=should_stop)
     ladder = plan(problem, limits=limits)  # raises ProblemError as refusals() says
     run = DesignRun(problem, on_iteration, should_stop)
     analysis = analyze(problem)

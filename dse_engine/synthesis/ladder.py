@@ -329,7 +329,15 @@ def plan(problem: Problem, options: DesignOptions | None = None, limits: DesignL
     rungs = _rungs(problem, limits)
     _check_executable(rungs)
     then = None
-    if problem.link_delays is not None:
+    if problem.random_delays is not None:
+        then = (
+            "from the verified gains, candidates for the random delays (options.link_delay): those gains and the"
+            " delay search's gains for every edge at its longest and at its most probable delay, each accepted only"
+            " if the certificate of the random delays' second-moment map proves it mean-square stable; the lowest"
+            " exact MSE (without noise, the smallest ρ) is kept, and verification and figures are the random"
+            " delays'"
+        )
+    elif problem.link_delays is not None:
         search = {"feasible": "", "fastest": ", then lower ρ(Z)", "min_variance": ", then lower its exact MSE"}
         then = (
             "from the verified gains, a local search on the delayed error system (options.link_delay): BFGS on"

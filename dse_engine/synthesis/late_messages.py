@@ -33,28 +33,13 @@ def for_late_messages(
     delays = problem.link_delays
     assert delays is not None
     if not base.feasible:
-        note = " No search for the delays ran: there are no verified gains without delays to start it from."
-        return base.model_copy(update={"message": base.message + note})
+        return without_start(base, "search for the delays")
     started = time.perf_counter()
     found = design_for_delays(
         problem, base.numeric_gains(problem), delays, objective=problem.options.objective, stop=should_stop
     )
     history = list(base.history)
-    for name, report in found.searches:
-        row = IterationRecord(
-            index=len(history),
-            program="delay_radius" if name == RADIUS_SEARCH else "delay_mse",
-            objective=report.value,
-            complementarity_gap=None,
-            spectral_radius=found.figures.spectral_radius if report is found.searches[-1][1] else None,
-            nmi_max_eigenvalue=None,
-            solver_status=report.reason,
-            seconds=time.perf_counter() - started,
-            note=f"{name}: {report.describe()}",
-        )
-        history.append(row)
-        if on_iteration is not None:
-            on_iteration(row)
+    search_rows(found, history, started, on_iteration)
     if should_stop is not None and should_stop():
         return base.model_copy(update={"outcome": Outcome.CANCELLED, "history": history, "gains": None})
     figures = found.figures
@@ -67,17 +52,7 @@ def for_late_messages(
             " This does not prove that no gains exist; shorter delays, or edges that shorten the hops, make it"
             " easier."
         )
-        return base.model_copy(
-            update={
-                "outcome": Outcome.NOT_FOUND,
-                "message": message,
-                "verification": verification,
-                "certificate": None,
-                "performance": None,
-                "gains": None,
-                **common,
-            }
-        )
+        return not_found(base, message, verification, common)
     message = (
         f"Designed for late messages: the gains of the design without delays were searched on the delayed error"
         f" system ({figures.augmented_states} states), which is stable with a certified decay rate"
@@ -95,6 +70,39 @@ def for_late_messages(
             **common,
         }
     )
+
+
+def without_start(base: DesignResult, what: str) -> DesignResult:
+    """``base`` (no verified gains without delays), its message saying that the ``what`` did not run."""
+    note = f" No {what} ran: there are no verified gains without delays to start it from."
+    return base.model_copy(update={"message": base.message + note})
+
+
+def not_found(base: DesignResult, message: str, verification: Verification, common: dict) -> DesignResult:
+    """The not_found result of a design for delays: ``base`` with no gains and the ``verification`` that failed."""
+    update = {"outcome": Outcome.NOT_FOUND, "message": message, "verification": verification}
+    return base.model_copy(update={**update, "certificate": None, "performance": None, "gains": None, **common})
+
+
+def search_rows(
+    found: DelayDesign, history: list[IterationRecord], started: float, on_iteration: IterationCallback | None
+) -> None:
+    """Append a history row for each search of the delay design (``started``: the clock of its seconds)."""
+    for name, report in found.searches:
+        row = IterationRecord(
+            index=len(history),
+            program="delay_radius" if name == RADIUS_SEARCH else "delay_mse",
+            objective=report.value,
+            complementarity_gap=None,
+            spectral_radius=found.figures.spectral_radius if report is found.searches[-1][1] else None,
+            nmi_max_eigenvalue=None,
+            solver_status=report.reason,
+            seconds=time.perf_counter() - started,
+            note=f"{name}: {report.describe()}",
+        )
+        history.append(row)
+        if on_iteration is not None:
+            on_iteration(row)
 
 
 def _radius(figures: DelayFigures) -> str:

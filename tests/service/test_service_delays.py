@@ -103,10 +103,25 @@ def test_a_bad_random_delay_is_refused_naming_its_field(make_client, link_delay,
     assert [error["field"] for error in assert_problem(response, 422)["errors"]] == [field]
 
 
-def test_a_design_for_random_delays_is_refused_with_what_to_do_instead(make_client) -> None:
+def test_a_design_for_random_delays_is_served_and_its_figures_recheck(start_server) -> None:
+    """G_b with a tenth of the messages 1, 2 or 3 steps late each: the default design is not mean-square stable,
+    the served design is, by the exact analysis of its served gains."""
+    server = start_server(workers=1)
     document = paper_document("gb")
-    document.setdefault("options", {})["link_delay"] = {"model": "random", "probabilities": [0.5, 0.5]}
-    response = make_client().post("/designs", json=document)
-    errors = assert_problem(response, 422)["errors"]
-    assert [error["field"] for error in errors] == ["options.link_delay"]
-    assert "simulate the gains with the random link_delay" in errors[0]["message"]
+    law = [0.7, 0.1, 0.1, 0.1]
+    document.setdefault("options", {})["link_delay"] = {"model": "random", "probabilities": law}
+    design = finished(server.client, document)
+    assert (design["status"], design["outcome"]) == ("succeeded", "feasible")
+    result = server.client.get(f"/designs/{design['id']}/result").json()
+    assert result["verification"]["passed"] and "random delays" in result["message"]
+    problem = parse_problem(document)
+    gains = Gains.from_document(server.client.get(f"/designs/{design['id']}/gains").json(), problem)
+    figures = random_delay_figures(problem, gains, [tuple(law)] * len(problem.edges))
+    assert figures.stable
+    performance = result["performance"]
+    assert performance["mean_square_spectral_radius"] == pytest.approx(figures.mean_square_radius, rel=1e-9)
+    assert set(map(tuple, performance["link_delay_probabilities"].values())) == {tuple(law)}
+    undelayed = parse_problem(paper_document("gb"))
+    default_id = finished(server.client, paper_document("gb"))["id"]
+    default = Gains.from_document(server.client.get(f"/designs/{default_id}/gains").json(), undelayed)
+    assert not random_delay_figures(problem, default, [tuple(law)] * len(problem.edges)).stable
