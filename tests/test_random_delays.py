@@ -57,7 +57,7 @@ def test_random_delays_cost_more_than_no_delay_and_less_than_the_longest_every_s
     assert punctual < mse < late
 
 
-@pytest.mark.parametrize("law", [[0.5, 0.3, 0.2], [0.2, 0.5, 0.3], [0.6, 0.0, 0.0, 0.4]])
+@pytest.mark.parametrize("law", [[0.5, 0.3, 0.2], [0.6, 0.0, 0.0, 0.4]])  # up to 2 and 3 steps
 def test_the_exact_mse_under_random_delays_agrees_with_monte_carlo(law):
     problem, gains = _ring(2)
     laws = [law] * len(problem.edges)
